@@ -1,0 +1,104 @@
+"""The baselines the paper compares with: quadratic fit, piecewise-linear mesh gradient,
+Laplace smoothing, and the smoothness measure of a vector field (section 4.1)."""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from . import validation
+from .areas import triangle_areas
+from .neighbors import knn, project_to_frames, quadratic_gradient, tangent_frames
+
+__all__ = ["fit_gradient", "mesh_gradient", "laplace_smoothing", "smoothness"]
+
+
+def fit_gradient(points, f, k: int = 15):
+    """Fit-gradient: least-squares quadratic ``f(u, v)`` over each point and its k neighbours,
+    in the tangent plane fitted to them; the gradient is its linear part.
+
+    Returns (n, 3) for f of shape (n,), (n, m, 3) for (n, m).
+    """
+    p = validation.check_points(points)
+    a, single = validation.check_function(f, p.shape[0])
+    k = validation.check_k(k, p.shape[0])
+    if k < 5:
+        raise ValueError(f"a quadratic fit needs k >= 5 neighbours, got k={k}")
+    _, idx = knn(p, k)
+    frames = tangent_frames(p, idx)
+    uv = project_to_frames(p[idx] - p[:, None, :], frames)  # (n, k, 2)
+    g2 = quadratic_gradient(uv, a, a[idx])
+    g = np.einsum("ndj,njm->nmd", frames[:, :, :2], g2)
+    return g[:, 0, :] if single else g
+
+
+def mesh_gradient(vertices, faces, f):
+    """Piecewise-linear gradient per triangle, averaged at each vertex with area weights.
+
+    Returns (n, 3) or (n, m, 3).
+    """
+    v = validation.check_points(vertices, "vertices", min_points=3)
+    tri = validation.check_faces(faces, v.shape[0])
+    a, single = validation.check_function(f, v.shape[0])
+    p0, p1, p2 = v[tri[:, 0]], v[tri[:, 1]], v[tri[:, 2]]
+    normal = np.cross(p1 - p0, p2 - p0)
+    area2 = np.linalg.norm(normal, axis=1)  # twice the area
+    ok = area2 > 1e-14 * np.ptp(v, axis=0).max() ** 2
+    nrm = normal[ok] / area2[ok, None]
+    tri, p0, p1, p2, area2 = tri[ok], p0[ok], p1[ok], p2[ok], area2[ok]
+    # grad of the hat function of vertex i in a triangle: (n x e_i) / (2 A), e_i the opposite edge.
+    g = (np.cross(nrm, p2 - p1)[:, None, :] * a[tri[:, 0]][..., None]
+         + np.cross(nrm, p0 - p2)[:, None, :] * a[tri[:, 1]][..., None]
+         + np.cross(nrm, p1 - p0)[:, None, :] * a[tri[:, 2]][..., None]) / area2[:, None, None]
+    w = area2 / 2.0
+    out = np.zeros((v.shape[0], a.shape[1], 3))
+    wsum = np.zeros(v.shape[0])
+    for c in range(3):
+        np.add.at(out, tri[:, c], g * w[:, None, None])
+        np.add.at(wsum, tri[:, c], w)
+    if np.any(wsum <= 0):
+        idx = np.flatnonzero(wsum <= 0)
+        raise ValueError(f"vertices: {idx.size} vertices belong to no triangle (first: {idx[:5].tolist()})")
+    out /= wsum[:, None, None]
+    return out[:, 0, :] if single else out
+
+
+def laplace_smoothing(points, values, iterations: int = 15, k: int = 10, step: float = 0.5):
+    """Umbrella smoothing over the k-nearest-neighbour graph: ``x <- x + step (mean_nbrs(x) - x)``.
+
+    ``values`` may be a function (n,) / (n, m) or the points themselves (n, 3) (surface
+    smoothing). Returns an array of the same shape.
+    """
+    p = validation.check_points(points)
+    k = validation.check_k(k, p.shape[0])
+    if isinstance(iterations, bool) or not isinstance(iterations, (int, np.integer)) or iterations < 0:
+        raise ValueError(f"iterations must be a non-negative integer, got {iterations!r}")
+    if not 0 < float(step) <= 1:
+        raise ValueError(f"step must be in (0, 1], got {step!r}")
+    a, single = validation.check_function(values, p.shape[0], "values")
+    _, idx = knn(p, k)
+    for _ in range(int(iterations)):
+        a = a + step * (a[idx].mean(axis=1) - a)
+    return a[:, 0] if single else a
+
+
+def smoothness(points, vectors, k: int = 15, normalize: bool = True) -> float:
+    """The paper's smoothness of a vector field: the mean over points of the average dot
+    product of a point's vector with those of its k nearest neighbours.
+
+    With ``normalize`` (default) the vectors are made unit first, so the value lies in [-1, 1]
+    and does not depend on the field's scale; zero vectors count as 0.
+    """
+    p = validation.check_points(points)
+    vec = np.asarray(vectors, dtype=np.float64)
+    if vec.shape != p.shape:
+        raise ValueError(f"vectors must have the points' shape {p.shape}, got {vec.shape}")
+    if not np.isfinite(vec).all():
+        raise ValueError("vectors contain NaN or Inf")
+    k = validation.check_k(k, p.shape[0])
+    if normalize:
+        norm = np.linalg.norm(vec, axis=1, keepdims=True)
+        vec = np.divide(vec, norm, out=np.zeros_like(vec), where=norm > 0)
+    _, idx = cKDTree(p).query(p, k=k + 1)
+    dots = np.einsum("nd,nkd->nk", vec, vec[idx[:, 1:]])
+    return float(dots.mean())

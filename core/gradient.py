@@ -1,0 +1,173 @@
+"""Eigen-gradients (paper section 3.2, Steps 1 to 3).
+
+Step 1: ``alpha_i = <f, phi_i>_D``; ``V = [e^{t lambda_i / 2} alpha_i]`` (first K1 entries).
+Step 2: embed every point as ``Phi(x) = [e^{-t lambda_i / 2} phi_i(x)]`` (first K2 entries).
+Step 3: at each point fit the tangent planes of its k neighbours in R^3 and in the eigenspace,
+project V on the latter, estimate ``D Phi`` by least squares and pull the projection back.
+
+Two estimators of Step 3 are offered:
+
+- ``method="paper"``: the paper's pull-back, ``|v_x| u_x / (C |u_x|)`` with
+  ``C = sqrt(2 t (4 pi t)^{d/2})`` (Theorem 3.2).
+- ``method="chain"``: ``F(y) = V . y`` is linear on the eigenspace, so by the chain rule the
+  gradient is ``D Phi^T V``. ``Phi . V`` is the low-pass reconstruction
+  ``sum_{i<K1} alpha_i phi_i``; ``D Phi`` is estimated to second order, by a least-squares
+  quadratic over each point's neighbours in its tangent plane, and contracted with V, which is
+  the same as the linear part of a quadratic fit of the reconstruction. It needs neither t nor
+  C, and K2 does not enter.
+
+``benchmarks/RESULTS.md`` compares the two; the default is the more accurate.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from . import validation
+from .laplacian import PointGeometry, point_geometry
+from .neighbors import knn, mean_spacing, project_to_frames, quadratic_gradient
+
+__all__ = ["eigen_gradient", "eigen_gradient_magnitude", "DEFAULT_METHOD", "METHODS", "DEFAULT_T_FACTOR"]
+
+METHODS = ("chain", "paper")
+DEFAULT_METHOD = "chain"
+#: The paper's diffusion time ``t = 30 d0^2``.
+DEFAULT_T_FACTOR = 30.0
+_CHUNK = 16384
+
+
+def _neighbourhoods(basis, k: int, points) -> tuple[PointGeometry, np.ndarray]:
+    """Geometry of the pose to work on (the basis' own or a deformed one) and its k-NN."""
+    if points is None:
+        geom = basis.geometry
+    else:
+        p = validation.check_points(points, "points")
+        if p.shape != basis.points.shape:
+            raise ValueError(
+                f"points (a deformed pose) must have the basis' shape {basis.points.shape}, got {p.shape}")
+        geom = point_geometry(p)
+    k = validation.check_k(k, geom.points.shape[0])
+    if k == geom.knn_idx.shape[1]:
+        return geom, geom.knn_idx
+    return geom, knn(geom.points, k, geom.tree)[1]
+
+
+def _resolve_t(t, geom: PointGeometry, idx: np.ndarray) -> float:
+    if t is None:
+        d = np.linalg.norm(geom.points[idx] - geom.points[:, None, :], axis=2)
+        return DEFAULT_T_FACTOR * mean_spacing(d) ** 2
+    return validation.check_positive(t, "t")
+
+
+def _prepare(basis, f, n_function, n_embed, k, points, method):
+    if method not in METHODS:
+        raise ValueError(f"method must be one of {METHODS}, got {method!r}")
+    a, single = validation.check_function(f, basis.n_points)
+    k1, k2 = validation.check_counts(n_function, n_embed, basis.n_eigs)
+    geom, idx = _neighbourhoods(basis, k, points)
+    alpha = basis.eigenvectors[:, :k1].T @ (basis.areas[:, None] * a)  # (K1, m)
+    return a, single, k1, k2, geom, idx, alpha
+
+
+def _tangent_offsets(geom: PointGeometry, idx: np.ndarray, rows: slice) -> np.ndarray:
+    """Neighbour offsets in the tangent plane of each point of ``rows``: (r, k, 2)."""
+    p = geom.points
+    return project_to_frames(p[idx[rows]] - p[rows][:, None, :], geom.frames[rows])
+
+
+def _least_squares_2d(U: np.ndarray, rhs: np.ndarray) -> np.ndarray:
+    """Per-point least squares ``U g = rhs``: U (r, k, 2), rhs (r, k, m) -> g (r, 2, m)."""
+    UtU = np.einsum("rki,rkj->rij", U, U)
+    Utb = np.einsum("rki,rkm->rim", U, rhs)
+    return np.linalg.solve(UtU, Utb)
+
+
+def _to_ambient(frames: np.ndarray, g2: np.ndarray) -> np.ndarray:
+    """Tangent coordinates (r, 2, m) to 3-D vectors (r, m, 3)."""
+    return np.einsum("rdj,rjm->rmd", frames[:, :, :2], g2)
+
+
+def _chain(basis, geom, idx, alpha, k1):
+    recon = basis.eigenvectors[:, :k1] @ alpha  # (n, m): Phi . V
+    n, m = recon.shape
+    out = np.empty((n, m, 3))
+    for lo in range(0, n, _CHUNK):
+        rows = slice(lo, min(n, lo + _CHUNK))
+        U = _tangent_offsets(geom, idx, rows)
+        g2 = quadratic_gradient(U, recon[rows], recon[idx[rows]])
+        out[rows] = _to_ambient(geom.frames[rows], g2)
+    return out
+
+
+def _paper(basis, geom, idx, alpha, k1, k2, t, magnitude_only):
+    lam = basis.eigenvalues[:k2]
+    embed = np.exp(-0.5 * t * lam)  # Step 2 scaling
+    V = np.zeros((k2, alpha.shape[1]))
+    V[:k1] = np.exp(0.5 * t * lam[:k1])[:, None] * alpha  # Step 1
+    phi = basis.eigenvectors[:, :k2] * embed  # Phi(x), (n, K2)
+    C = np.sqrt(2.0 * t * (4.0 * np.pi * t))  # d = 2
+    n, m = geom.points.shape[0], alpha.shape[1]
+    out = np.empty((n, m)) if magnitude_only else np.empty((n, m, 3))
+    for lo in range(0, n, _CHUNK):
+        rows = slice(lo, min(n, lo + _CHUNK))
+        off = phi[idx[rows]] - phi[rows][:, None, :]  # (r, k, K2)
+        # Tangent plane of the images: top-2 right singular vectors of the offsets, via the
+        # small k x k Gram matrix.
+        gram = np.einsum("rai,rbi->rab", off, off)
+        w, vec = np.linalg.eigh(gram)
+        sig = np.sqrt(np.maximum(w[:, -2:][:, ::-1], 0.0))  # (r, 2)
+        sig = np.where(sig > 0, sig, 1.0)
+        basis_omega = np.einsum("rki,rkj->rij", off, vec[:, :, -2:][:, :, ::-1]) / sig[:, None, :]  # (r, K2, 2)
+        c = np.einsum("rij,im->rjm", basis_omega, V)  # coordinates of v_x in T Omega, (r, 2, m)
+        mag = np.linalg.norm(c, axis=1) / C  # |v_x| / C, (r, m)
+        if magnitude_only:
+            out[rows] = mag
+            continue
+        U = _tangent_offsets(geom, idx, rows)  # (r, k, 2)
+        Ut = np.einsum("rki,rij->rkj", off, basis_omega)  # (r, k, 2) image offsets in T Omega
+        # D Phi: Ut ~ U M^T; least squares M^T = (U^T U)^-1 U^T Ut.
+        Mt = _least_squares_2d(U, Ut)  # (r, 2, 2) = M^T
+        u = np.linalg.solve(np.swapaxes(Mt, 1, 2), c)  # pull back: M u = c
+        norm_u = np.linalg.norm(u, axis=1, keepdims=True)
+        norm_u = np.where(norm_u > 0, norm_u, 1.0)
+        out[rows] = _to_ambient(geom.frames[rows], u / norm_u * mag[:, None, :])
+    return out
+
+
+def eigen_gradient(basis, f, n_function=None, n_embed=None, t=None, k: int = 10, points=None,
+                   method: str = DEFAULT_METHOD):
+    """Eigen-gradient of ``f`` at every point.
+
+    Parameters
+    ----------
+    basis : SpectralBasis
+    f : (n,) or (n, m) function values at the basis' points.
+    n_function : K1, eigenvectors used for the function (default: all N).
+    n_embed : K2 >= K1, eigenvectors of the embedding (default: all N); ``method="paper"`` only.
+    t : diffusion time (default ``30 d0^2``, d0 the mean distance to the k nearest neighbours).
+    k : neighbours of the tangent-plane fits (paper: 10).
+    points : (n, 3) positions of a deformed (isometric) pose of the same shape; the spectral
+        part is reused and the tangent planes come from the pose.
+    method : ``"chain"`` or ``"paper"`` (see the module docstring).
+
+    Returns
+    -------
+    grad : (n, 3) for one function, (n, m, 3) for m functions; tangent to the surface.
+    """
+    a, single, k1, k2, geom, idx, alpha = _prepare(basis, f, n_function, n_embed, k, points, method)
+    if method == "chain":
+        g = _chain(basis, geom, idx, alpha, k1)
+    else:
+        g = _paper(basis, geom, idx, alpha, k1, k2, _resolve_t(t, geom, idx), False)
+    return g[:, 0, :] if single else g
+
+
+def eigen_gradient_magnitude(basis, f, n_function=None, n_embed=None, t=None, k: int = 10,
+                             points=None, method: str = DEFAULT_METHOD):
+    """``|grad f|`` at every point: (n,) or (n, m). With ``method="paper"`` the pull-back is skipped."""
+    if method == "paper":
+        a, single, k1, k2, geom, idx, alpha = _prepare(basis, f, n_function, n_embed, k, points, method)
+        mag = _paper(basis, geom, idx, alpha, k1, k2, _resolve_t(t, geom, idx), True)
+        return mag[:, 0] if single else mag
+    g = eigen_gradient(basis, f, n_function, n_embed, t, k, points, method)
+    return np.linalg.norm(g, axis=-1)

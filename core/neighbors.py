@@ -1,0 +1,131 @@
+"""Nearest neighbours, point spacing and local tangent frames (batched PCA)."""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+__all__ = ["knn", "mean_spacing", "tangent_frames", "project_to_frames", "quadratic_design", "quadratic_gradient"]
+
+
+def knn(points: np.ndarray, k: int, tree: cKDTree | None = None):
+    """The ``k`` nearest neighbours of every point, itself excluded.
+
+    Returns
+    -------
+    dist : (n, k) float64, ascending.
+    idx : (n, k) int64.
+    """
+    tree = cKDTree(points) if tree is None else tree
+    dist, idx = tree.query(points, k=k + 1, workers=-1)
+    # The point itself comes first unless it has a duplicate at distance 0; drop one copy of i per row.
+    n = points.shape[0]
+    rows = np.arange(n)
+    is_self = idx == rows[:, None]
+    has_self = is_self.any(axis=1)
+    drop = np.where(has_self, np.argmax(is_self, axis=1), k)
+    keep = np.ones_like(idx, dtype=bool)
+    keep[rows, drop] = False
+    return dist[keep].reshape(n, k), idx[keep].reshape(n, k).astype(np.int64)
+
+
+def mean_spacing(knn_dist: np.ndarray) -> float:
+    """The paper's d0: the mean distance of a point to its k nearest neighbours."""
+    return float(knn_dist.mean())
+
+
+def tangent_frames(points: np.ndarray, neighbor_idx: np.ndarray, center: str = "point"):
+    """Least-squares tangent planes of every neighbourhood (PCA of the offsets).
+
+    Parameters
+    ----------
+    points : (n, D) positions (D = 3 for the surface, D = K2 in the eigenspace).
+    neighbor_idx : (n, k) neighbour indices.
+    center : ``"point"`` fits a plane through the point itself (offsets p_j - p_i);
+        ``"mean"`` through the neighbourhood's centroid.
+
+    Returns
+    -------
+    frames : (n, D, D) orthonormal columns, sorted by decreasing spread: columns 0 and 1 span
+        the tangent plane, column 2 (for D = 3) is the unoriented normal.
+    """
+    offsets = points[neighbor_idx] - points[:, None, :]
+    if center == "mean":
+        offsets = offsets - offsets.mean(axis=1, keepdims=True)
+    cov = np.einsum("nki,nkj->nij", offsets, offsets)
+    _, vecs = np.linalg.eigh(cov)
+    frames = vecs[:, :, ::-1]
+    if points.shape[1] == 3 and neighbor_idx.shape[1] >= 6:
+        frames = _refine_normals(offsets, frames)
+    return frames
+
+
+def _refine_normals(offsets: np.ndarray, frames: np.ndarray) -> np.ndarray:
+    """Tilt each PCA frame to the normal of a quadratic height fit through the point.
+
+    PCA of a lopsided neighbourhood on a curved surface tilts the plane by an angle of the
+    order of spacing / radius; the slope of the fitted ``w = a u + b v + c u^2 + d uv + e v^2``
+    at the point removes that first-order tilt.
+    """
+    local = np.einsum("nki,nij->nkj", offsets, frames)  # (n, k, 3) in the PCA frame
+    u, v, w = local[..., 0], local[..., 1], local[..., 2]
+    X = quadratic_design(u, v, constant=False)
+    XtX = np.einsum("nki,nkj->nij", X, X)
+    XtX += 1e-12 * np.trace(XtX, axis1=1, axis2=2)[:, None, None] * np.eye(X.shape[-1])
+    coef = np.linalg.solve(XtX, np.einsum("nki,nk->ni", X, w)[..., None])[..., 0]
+    scale = np.sqrt((u * u + v * v).mean(axis=1))
+    slope_u, slope_v = coef[:, 0] / scale, coef[:, 1] / scale
+    normal_local = np.stack([-slope_u, -slope_v, np.ones_like(slope_u)], axis=1)
+    normal = np.einsum("nij,nj->ni", frames, normal_local)
+    normal /= np.linalg.norm(normal, axis=1, keepdims=True)
+    # Re-orthonormalise the tangent axes against the new normal (Gram-Schmidt).
+    t1 = frames[:, :, 0] - np.einsum("ni,ni->n", frames[:, :, 0], normal)[:, None] * normal
+    t1 /= np.linalg.norm(t1, axis=1, keepdims=True)
+    t2 = np.cross(normal, t1)
+    return np.stack([t1, t2, normal], axis=2)
+
+
+def quadratic_design(u: np.ndarray, v: np.ndarray, constant: bool = True) -> np.ndarray:
+    """Design matrix of a quadratic in (u, v), rescaled per row to unit mean radius.
+
+    Columns: [1,] u, v, u^2, u v, v^2 (u, v divided by the row's RMS radius). Returns (n, k, 5|6).
+    """
+    scale = np.sqrt((u * u + v * v).mean(axis=1, keepdims=True))
+    scale = np.where(scale > 0, scale, 1.0)
+    u, v = u / scale, v / scale
+    cols = [u, v, u * u, u * v, v * v]
+    if constant:
+        cols.insert(0, np.ones_like(u))
+    return np.stack(cols, axis=-1)
+
+
+def quadratic_gradient(uv: np.ndarray, values_center: np.ndarray, values_nbrs: np.ndarray) -> np.ndarray:
+    """Linear part of the least-squares quadratic through each point and its neighbours.
+
+    Parameters
+    ----------
+    uv : (n, k, 2) neighbour offsets in tangent coordinates.
+    values_center : (n, m) values at the points; values_nbrs : (n, k, m) at the neighbours.
+
+    Returns
+    -------
+    (n, 2, m) gradient in tangent coordinates.
+    """
+    u, v = uv[..., 0], uv[..., 1]
+    scale = np.sqrt((u * u + v * v).mean(axis=1))
+    scale = np.where(scale > 0, scale, 1.0)
+    X = quadratic_design(u, v, constant=True)
+    n = uv.shape[0]
+    centre_row = np.zeros((n, 1, X.shape[-1]))
+    centre_row[:, 0, 0] = 1.0
+    X = np.concatenate([centre_row, X], axis=1)  # the point itself samples (0, 0)
+    y = np.concatenate([values_center[:, None, :], values_nbrs], axis=1)
+    XtX = np.einsum("nki,nkj->nij", X, X)
+    XtX += 1e-12 * np.trace(XtX, axis1=1, axis2=2)[:, None, None] * np.eye(X.shape[-1])
+    coef = np.linalg.solve(XtX, np.einsum("nki,nkm->nim", X, y))
+    return coef[:, 1:3, :] / scale[:, None, None]
+
+
+def project_to_frames(offsets: np.ndarray, frames: np.ndarray, dims: int = 2) -> np.ndarray:
+    """Coordinates of ``offsets`` (n, k, D) in the first ``dims`` columns of ``frames``: (n, k, dims)."""
+    return np.einsum("nkd,ndj->nkj", offsets, frames[:, :, :dims])

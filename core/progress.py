@@ -1,0 +1,75 @@
+"""One progress channel for every long stage.
+
+Library functions accept ``progress=``: None (silent), a callable
+``progress(stage: str, done: int, total: int)``, or a :class:`Progress`. The command line
+shows it as tqdm bars (:func:`tqdm_progress`); Blender maps it onto its window-manager
+progress indicator.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Callable
+
+__all__ = ["Progress", "tqdm_progress"]
+
+
+class Progress:
+    """Forwards ``(stage, done, total)`` to a callback and records each stage's duration."""
+
+    def __init__(self, callback: Callable[[str, int, int], None] | None = None):
+        self.callback = callback
+        self.stage: str | None = None
+        self.total = 0
+        self.done = 0
+        self.timings: dict[str, float] = {}
+        self._t0 = 0.0
+
+    @classmethod
+    def wrap(cls, progress) -> "Progress":
+        if isinstance(progress, Progress):
+            return progress
+        if progress is not None and not callable(progress):
+            raise ValueError(f"progress must be None, a callable (stage, done, total) or a Progress, got {progress!r}")
+        return cls(progress)
+
+    def start(self, stage: str, total: int = 1) -> None:
+        self.close()
+        self.stage, self.total, self.done, self._t0 = stage, max(int(total), 1), 0, time.perf_counter()
+        if self.callback is not None:
+            self.callback(stage, 0, self.total)
+
+    def update(self, steps: int = 1) -> None:
+        self.done = min(self.total, self.done + steps)
+        if self.callback is not None and self.stage is not None:
+            self.callback(self.stage, self.done, self.total)
+
+    def close(self) -> None:
+        if self.stage is not None:
+            self.timings[self.stage] = self.timings.get(self.stage, 0.0) + time.perf_counter() - self._t0
+            if self.callback is not None and self.done < self.total:
+                self.callback(self.stage, self.total, self.total)
+        self.stage = None
+
+
+def tqdm_progress(disable: bool = False):
+    """A ``progress`` callback that draws one tqdm bar per stage on stderr."""
+    try:
+        from tqdm import tqdm
+    except ImportError:  # progress is optional; silent without tqdm
+        return None
+    bars: dict[str, object] = {}
+
+    def callback(stage: str, done: int, total: int) -> None:
+        bar = bars.get(stage)
+        if bar is None:
+            for other in bars.values():
+                other.close()
+            bar = bars[stage] = tqdm(total=total, desc=f"{stage:<11}", leave=True, disable=disable,
+                                     bar_format="{desc} {percentage:3.0f}%|{bar:20}| {elapsed}")
+        bar.n = done
+        bar.refresh()
+        if done >= total:
+            bar.close()
+
+    return callback

@@ -1,0 +1,241 @@
+"""Test shapes and functions with known gradients and Laplace-Beltrami values.
+
+Samplers of the unit sphere (uniform icosphere, non-uniform random clouds) and ambient test
+functions ``F(x, y, z)`` with their gradient and Hessian, from which the surface gradient
+(tangential part of grad F) and, on the unit sphere, the Laplace-Beltrami operator follow.
+
+Non-uniform samplers (the paper does not say how its spheres were sampled; these are the
+definitions used by the benchmarks):
+
+- ``"polar"``: density proportional to ``1 + 4 ((1 + z) / 2)^2``, five times denser at the
+  north pole than at the south pole;
+- ``"patches"``: density ``1 + 4 max_c exp(-|x - c|^2 / 0.3)`` around four random centres,
+  up to five times denser inside the patches;
+- ``"stripes"``: density ``1 + 2 (1 + sin(4 atan2(y, x)))``, five bands of 1:5 around the axis.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable
+
+import numpy as np
+
+__all__ = [
+    "icosphere",
+    "sample_sphere",
+    "TestFunction",
+    "FUNCTIONS",
+    "surface_gradient",
+    "sphere_laplacian",
+    "SAMPLERS",
+]
+
+
+def icosphere(subdivisions: int = 4):
+    """Unit icosphere: ``10 * 4**s + 2`` vertices (2562 for s = 4). Returns (vertices, faces)."""
+    t = (1.0 + 5**0.5) / 2.0
+    v = np.array(
+        [[-1, t, 0], [1, t, 0], [-1, -t, 0], [1, -t, 0], [0, -1, t], [0, 1, t],
+         [0, -1, -t], [0, 1, -t], [t, 0, -1], [t, 0, 1], [-t, 0, -1], [-t, 0, 1]], float)
+    f = np.array(
+        [[0, 11, 5], [0, 5, 1], [0, 1, 7], [0, 7, 10], [0, 10, 11], [1, 5, 9], [5, 11, 4],
+         [11, 10, 2], [10, 7, 6], [7, 1, 8], [3, 9, 4], [3, 4, 2], [3, 2, 6], [3, 6, 8],
+         [3, 8, 9], [4, 9, 5], [2, 4, 11], [6, 2, 10], [8, 6, 7], [9, 8, 1]], np.int64)
+    v /= np.linalg.norm(v, axis=1, keepdims=True)
+    for _ in range(subdivisions):
+        edges = np.sort(np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]), axis=1)
+        uniq, inv = np.unique(edges, axis=0, return_inverse=True)
+        inv = inv.ravel()
+        mid = v[uniq[:, 0]] + v[uniq[:, 1]]
+        mid /= np.linalg.norm(mid, axis=1, keepdims=True)
+        m = f.shape[0]
+        e01, e12, e20 = (inv[:m] + len(v), inv[m : 2 * m] + len(v), inv[2 * m :] + len(v))
+        f = np.concatenate([
+            np.stack([f[:, 0], e01, e20], 1), np.stack([f[:, 1], e12, e01], 1),
+            np.stack([f[:, 2], e20, e12], 1), np.stack([e01, e12, e20], 1)])
+        v = np.concatenate([v, mid])
+    return v, f
+
+
+def _density_polar(p, rng):
+    return 1.0 + 4.0 * ((1.0 + p[:, 2]) / 2.0) ** 2
+
+
+def _density_patches(p, rng):
+    centres = rng.normal(size=(4, 3))
+    centres /= np.linalg.norm(centres, axis=1, keepdims=True)
+    d2 = ((p[:, None, :] - centres[None]) ** 2).sum(-1)
+    return 1.0 + 4.0 * np.exp(-d2 / 0.3).max(axis=1)
+
+
+def _density_stripes(p, rng):
+    return 1.0 + 2.0 * (1.0 + np.sin(4.0 * np.arctan2(p[:, 1], p[:, 0])))
+
+
+SAMPLERS: dict[str, Callable] = {
+    "polar": _density_polar,
+    "patches": _density_patches,
+    "stripes": _density_stripes,
+}
+
+
+def sample_sphere(n: int, sampler: str = "polar", seed: int = 0, spacing: str = "blue") -> np.ndarray:
+    """``n`` random points on the unit sphere, uniform (``sampler="uniform"``) or non-uniform.
+
+    Points are drawn by rejection from one of the densities listed in the module docstring
+    (maximum 5, minimum 1). With ``spacing="blue"`` (default) three times too many are drawn
+    and the ones closest to a neighbour, relative to the local spacing ``density^(-1/2)``, are
+    eliminated until ``n`` remain: the density is kept, but no two points nearly coincide, as
+    in a scan or a mesh's vertices. ``spacing="random"`` keeps independent samples.
+    """
+    rng = np.random.default_rng(seed)
+    if sampler != "uniform" and sampler not in SAMPLERS:
+        raise ValueError(f"sampler must be 'uniform' or one of {sorted(SAMPLERS)}, got {sampler!r}")
+    if spacing not in ("blue", "random"):
+        raise ValueError(f"spacing must be 'blue' or 'random', got {spacing!r}")
+    params_seed = int(rng.integers(2**31))
+
+    def density(p):
+        if sampler == "uniform":
+            return np.ones(p.shape[0])
+        return SAMPLERS[sampler](p, np.random.default_rng(params_seed))
+
+    want = n if spacing == "random" else 3 * n
+    out, count = [], 0
+    while count < want:
+        p = rng.normal(size=(4 * want, 3))
+        p /= np.linalg.norm(p, axis=1, keepdims=True)
+        p = p[rng.uniform(0, 5.0, size=p.shape[0]) < density(p)]
+        out.append(p)
+        count += p.shape[0]
+    p = np.concatenate(out)[:want]
+    if spacing == "blue":
+        p = _eliminate_to(p, n, 1.0 / np.sqrt(density(p)))
+    return p
+
+
+def _eliminate_to(p: np.ndarray, n: int, local_scale: np.ndarray) -> np.ndarray:
+    """Drop the points nearest to a neighbour (relative to ``local_scale``) until ``n`` remain."""
+    from scipy.spatial import cKDTree
+
+    while p.shape[0] > n:
+        d, j = cKDTree(p).query(p, k=2)
+        d, j = d[:, 1], j[:, 1]
+        ratio = d / np.minimum(local_scale, local_scale[j])
+        excess = p.shape[0] - n
+        # Drop at most a tenth per round, and of each closest pair only one point.
+        order = np.argsort(ratio)[: max(1, min(excess, p.shape[0] // 10))]
+        drop = np.zeros(p.shape[0], bool)
+        drop[order] = True
+        drop &= ~(drop[j] & (j < np.arange(p.shape[0])))
+        keep = ~drop
+        p, local_scale = p[keep], local_scale[keep]
+    return p
+
+
+@dataclass(frozen=True)
+class TestFunction:
+    """An ambient function with its gradient and Hessian, vectorised over (n, 3) points."""
+
+    name: str
+    value: Callable[[np.ndarray], np.ndarray]
+    gradient: Callable[[np.ndarray], np.ndarray]  # (n, 3)
+    hessian: Callable[[np.ndarray], np.ndarray]  # (n, 3, 3)
+
+    __test__ = False  # not a pytest class
+
+
+def _hess(entries):
+    def h(p):
+        out = np.zeros((p.shape[0], 3, 3))
+        for (a, b), fn in entries.items():
+            out[:, a, b] = out[:, b, a] = fn(p)
+        return out
+    return h
+
+
+def _f2(p):
+    x, y = p[:, 0], p[:, 1]
+    return (np.sin(2 * x) + 2) * (2 - np.cos(2 * y))
+
+
+def _f2_grad(p):
+    x, y = p[:, 0], p[:, 1]
+    return np.stack([2 * np.cos(2 * x) * (2 - np.cos(2 * y)), (np.sin(2 * x) + 2) * 2 * np.sin(2 * y), 0 * x], 1)
+
+
+def _f3(p):
+    x, y, z = p.T
+    return (np.sin(5 * x) + 5) * (y**3 + 5) * np.exp(z)
+
+
+def _f3_grad(p):
+    x, y, z = p.T
+    a, b, c = np.sin(5 * x) + 5, y**3 + 5, np.exp(z)
+    return np.stack([5 * np.cos(5 * x) * b * c, a * 3 * y**2 * c, a * b * c], 1)
+
+
+def _f3_hess(p):
+    x, y, z = p.T
+    a, b, c = np.sin(5 * x) + 5, y**3 + 5, np.exp(z)
+    da, db = 5 * np.cos(5 * x), 3 * y**2
+    return _hess({
+        (0, 0): lambda q: -25 * np.sin(5 * x) * b * c, (1, 1): lambda q: a * 6 * y * c,
+        (2, 2): lambda q: a * b * c, (0, 1): lambda q: da * db * c,
+        (0, 2): lambda q: da * b * c, (1, 2): lambda q: a * db * c})(p)
+
+
+FUNCTIONS: dict[str, TestFunction] = {
+    "x": TestFunction("x", lambda p: p[:, 0].copy(),
+                      lambda p: np.tile([1.0, 0, 0], (p.shape[0], 1)), _hess({})),
+    "x^2": TestFunction("x^2", lambda p: p[:, 0] ** 2,
+                        lambda p: np.stack([2 * p[:, 0], 0 * p[:, 0], 0 * p[:, 0]], 1),
+                        _hess({(0, 0): lambda p: 2.0 + 0 * p[:, 0]})),
+    "e^x": TestFunction("e^x", lambda p: np.exp(p[:, 0]),
+                        lambda p: np.stack([np.exp(p[:, 0]), 0 * p[:, 0], 0 * p[:, 0]], 1),
+                        _hess({(0, 0): lambda p: np.exp(p[:, 0])})),
+    "xyz": TestFunction("xyz", lambda p: p[:, 0] * p[:, 1] * p[:, 2],
+                        lambda p: np.stack([p[:, 1] * p[:, 2], p[:, 0] * p[:, 2], p[:, 0] * p[:, 1]], 1),
+                        _hess({(0, 1): lambda p: p[:, 2], (0, 2): lambda p: p[:, 1], (1, 2): lambda p: p[:, 0]})),
+    # Table 3's f2 and figure 2/3's test function.
+    "f2": TestFunction("f2", _f2, _f2_grad, _hess({
+        (0, 0): lambda p: -4 * np.sin(2 * p[:, 0]) * (2 - np.cos(2 * p[:, 1])),
+        (1, 1): lambda p: (np.sin(2 * p[:, 0]) + 2) * 4 * np.cos(2 * p[:, 1]),
+        (0, 1): lambda p: 4 * np.cos(2 * p[:, 0]) * np.sin(2 * p[:, 1])})),
+    "f3": TestFunction("f3", _f3, _f3_grad, _f3_hess),
+}
+
+
+def surface_gradient(fn: TestFunction, points: np.ndarray, normals: np.ndarray | None = None) -> np.ndarray:
+    """Tangential part of the ambient gradient: (n, 3). Normals default to the unit sphere's."""
+    n = points / np.linalg.norm(points, axis=1, keepdims=True) if normals is None else normals
+    g = fn.gradient(points)
+    return g - np.einsum("ij,ij->i", g, n)[:, None] * n
+
+
+def sphere_laplacian(fn: TestFunction, points: np.ndarray) -> np.ndarray:
+    """Laplace-Beltrami of ``fn`` restricted to the unit sphere (points on it): (n,).
+
+    ``Delta_S F = tr(H) - n^T H n - 2 dF/dn`` (mean curvature of the unit sphere: 1).
+    """
+    n = points / np.linalg.norm(points, axis=1, keepdims=True)
+    H = fn.hessian(points)
+    g = fn.gradient(points)
+    return np.trace(H, axis1=1, axis2=2) - np.einsum("ni,nij,nj->n", n, H, n) - 2 * np.einsum("ij,ij->i", g, n)
+
+
+def spherical_function_fig7(points: np.ndarray):
+    """Figure 7's ``f = sin(theta) sin(6 theta) sin(2 phi)`` and its surface gradient on the unit sphere.
+
+    theta is the polar angle from +z, phi the azimuth. Returns (values (n,), gradient (n, 3)).
+    """
+    x, y, z = points.T
+    theta = np.arccos(np.clip(z, -1, 1))
+    phi = np.arctan2(y, x)
+    f = np.sin(theta) * np.sin(6 * theta) * np.sin(2 * phi)
+    d_theta = (np.cos(theta) * np.sin(6 * theta) + 6 * np.sin(theta) * np.cos(6 * theta)) * np.sin(2 * phi)
+    d_phi_over_sin = np.sin(6 * theta) * 2 * np.cos(2 * phi)
+    e_theta = np.stack([np.cos(theta) * np.cos(phi), np.cos(theta) * np.sin(phi), -np.sin(theta)], 1)
+    e_phi = np.stack([-np.sin(phi), np.cos(phi), 0 * phi], 1)
+    return f, d_theta[:, None] * e_theta + d_phi_over_sin[:, None] * e_phi
