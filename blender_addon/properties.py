@@ -1,0 +1,105 @@
+"""Settings: the scale controls on the scene (``scene.eigengrad``), the source pickers and the
+last run's report on each object (``object.eigengrad``)."""
+
+from __future__ import annotations
+
+import bpy
+from bpy.props import BoolProperty, EnumProperty, FloatProperty, IntProperty, StringProperty
+
+from . import convert
+
+LAPLACIAN_ITEMS = (
+    ("AUTO", "Auto", "Mesh Laplacian when the object has faces, point-cloud Laplacian otherwise"),
+    ("MESH", "Mesh", "Mesh-Laplace operator of the triangles (n-gons are triangulated)"),
+    ("POINTS", "Points", "Voronoi-Laplace operator of the points alone"),
+)
+
+# Blender keeps only pointers to the strings of dynamic enum items: hold them here.
+_source_items_keepalive: list = []
+
+
+def _source_items(self, context):
+    obj = self.id_data if isinstance(self.id_data, bpy.types.Object) else None
+    icons = {"coordinate": "EMPTY_AXIS", "attribute": "SPREADSHEET", "vertex group": "GROUP_VERTEX"}
+    items = [(name, name, f"{kind}: {name}", icons[kind], i)
+             for i, (name, kind) in enumerate(convert.available_sources(obj))]
+    _source_items_keepalive[:] = items
+    return items
+
+
+# Shared between the scene settings and the operators, so that both offer the same controls.
+def n_eigs_property():
+    return IntProperty(name="Eigenpairs (N)", default=100, min=2, soft_max=300,
+                       description="Eigenpairs of the Laplacian in the spectral basis (the paper uses 100)")
+
+
+def n_function_property():
+    return IntProperty(name="Function K1", default=0, min=0,
+                       description="Eigenvectors used for the function; fewer smooth it (0: all N)")
+
+
+def n_embed_property():
+    return IntProperty(name="Embedding K2", default=0, min=0,
+                       description="Eigenvectors of the embedding, K1 <= K2 <= N (0: all N)")
+
+
+def k_property():
+    return IntProperty(name="Neighbours k", default=10, min=3, soft_max=30,
+                       description="Neighbours of the tangent-plane fits (the paper uses 10)")
+
+
+def laplacian_property():
+    return EnumProperty(name="Laplacian", items=LAPLACIAN_ITEMS, default="AUTO",
+                        description="Which discrete Laplace operator gives the spectral basis")
+
+
+def use_deformed_property():
+    return BoolProperty(name="Deformed Shape", default=False,
+                        description="Use the evaluated shape (shape keys, armature) instead of the "
+                                    "rest positions of the object's data")
+
+
+def reuse_rest_basis_property():
+    return BoolProperty(name="Reuse Rest Basis", default=True,
+                        description="With the deformed shape, keep the rest pose's spectral basis "
+                                    "and only refit the tangent planes (for near-isometric poses)")
+
+
+class EigengradSceneSettings(bpy.types.PropertyGroup):
+    n_eigs: n_eigs_property()
+    n_function: n_function_property()
+    n_embed: n_embed_property()
+    k: k_property()
+    laplacian: laplacian_property()
+    use_deformed: use_deformed_property()
+    reuse_rest_basis: reuse_rest_basis_property()
+    as_curves: BoolProperty(name="Draw as Curves", default=True,
+                            description="Also make a Curves object with one segment per point")
+    length_scale: FloatProperty(name="Segment Length", default=0.0, min=0.0, subtype="DISTANCE",
+                                description="Length of the longest gradient segment "
+                                            "(0: 1.5 times the mean point spacing)")
+
+
+class EigengradObjectSettings(bpy.types.PropertyGroup):
+    source: EnumProperty(name="Function", items=_source_items, default=0,
+                         description="The scalar function: a coordinate, a float point attribute "
+                                     "or a vertex group")
+    second_source: EnumProperty(name="Second Function", items=_source_items, default=1,
+                                description="The second function of a Jacobi set")
+    last_operation: StringProperty(name="Last Run", default="")
+    last_seconds: FloatProperty(name="Seconds", default=0.0)
+    last_summary: StringProperty(name="Result", default="")
+    last_basis: StringProperty(name="Basis", default="")
+
+
+classes = (EigengradSceneSettings, EigengradObjectSettings)
+
+
+def register_properties():
+    bpy.types.Scene.eigengrad = bpy.props.PointerProperty(type=EigengradSceneSettings)
+    bpy.types.Object.eigengrad = bpy.props.PointerProperty(type=EigengradObjectSettings)
+
+
+def unregister_properties():
+    del bpy.types.Object.eigengrad
+    del bpy.types.Scene.eigengrad
