@@ -1,0 +1,415 @@
+"""eigengrad as filters on a :class:`pymeshlab.MeshSet`.
+
+Each function acts on the MeshSet's current mesh, as a PyMeshLab filter does: the results are
+stored on the mesh (custom per-vertex attributes, the vertex quality, the vertex selection,
+optionally new meshes in the MeshSet) and a small dict of measurements is returned, like
+``ms.get_geometric_measures()``.
+
+The spectral basis of a mesh is kept in a cache keyed by its vertex positions, its faces, the
+number of eigenpairs and the operator, so calling several filters on the same mesh (another
+source, other K1/K2, critical points after the gradient) solves the eigenproblem once.
+"""
+
+from __future__ import annotations
+
+import itertools
+
+import numpy as np
+
+from ..pipeline import BasisCache, coordinate_source
+from ..spectrum import SpectralBasis
+from ..validation import check_function
+
+__all__ = [
+    "GRADIENT_ATTRIBUTE",
+    "MAGNITUDE_ATTRIBUTE",
+    "CRITICAL_ATTRIBUTE",
+    "JACOBI_ATTRIBUTE",
+    "KAPPA_ATTRIBUTE",
+    "eigen_gradient",
+    "critical_points",
+    "jacobi_set",
+    "mesh_arrays",
+    "vertex_function",
+    "set_vertex_scalar_attribute",
+    "set_vertex_point_attribute",
+    "basis_cache",
+]
+
+#: Custom per-vertex point attribute: the eigen-gradient, (n, 3).
+GRADIENT_ATTRIBUTE = "eigengrad_gradient"
+#: Custom per-vertex scalar attribute: its magnitude, (n,); also copied into the vertex quality.
+MAGNITUDE_ATTRIBUTE = "eigengrad_magnitude"
+#: Custom per-vertex scalar attribute: 0 none, 1 minimum, 2 saddle, 3 maximum.
+CRITICAL_ATTRIBUTE = "eigengrad_critical"
+#: Custom per-vertex scalar attribute: 1 on the Jacobi set, else 0.
+JACOBI_ATTRIBUTE = "eigengrad_jacobi"
+#: Custom per-vertex scalar attribute: ``kappa = <grad f x grad g, n>`` of the Jacobi set.
+KAPPA_ATTRIBUTE = "eigengrad_kappa"
+
+_CACHE = BasisCache(max_entries=4)
+_scratch_counter = itertools.count()
+
+
+def basis_cache() -> BasisCache:
+    """The cache of spectral bases shared by the filters of this module (``.clear()`` empties it)."""
+    return _CACHE
+
+
+def _pymeshlab():
+    try:
+        import pymeshlab
+    except ImportError as exc:  # optional dependency
+        raise ImportError(
+            "eigengrad.meshlab_filter needs PyMeshLab: pip install 'eigengrad[meshlab]' "
+            f"(import failed: {exc})") from None
+    return pymeshlab
+
+
+def _current_mesh(ms):
+    pymeshlab = _pymeshlab()
+    if not isinstance(ms, pymeshlab.MeshSet):
+        raise ValueError(f"ms must be a pymeshlab.MeshSet, got {type(ms).__name__}")
+    if ms.mesh_number() == 0:
+        raise ValueError("the MeshSet holds no mesh: load one first (ms.load_new_mesh(path))")
+    mesh = ms.current_mesh()
+    if not mesh.is_compact():
+        # Custom attributes and the matrices need a compact mesh (no deleted elements).
+        mesh.compact()
+    return mesh
+
+
+def mesh_arrays(ms):
+    """Vertex positions and triangles of the current mesh.
+
+    Returns
+    -------
+    vertices : (n, 3) float64.
+    faces : (m, 3) int64, or None for a point cloud (no faces).
+    """
+    mesh = _current_mesh(ms)
+    vertices = np.array(mesh.vertex_matrix(), dtype=np.float64)
+    faces = None
+    if mesh.face_number() > 0:
+        faces = np.array(mesh.face_matrix(), dtype=np.int64)
+    return vertices, faces
+
+
+def _has_scalar_attribute(mesh, name: str) -> bool:
+    try:
+        mesh.vertex_custom_scalar_attribute_array(name)
+    except _pymeshlab().PyMeshLabException:
+        return False
+    return True
+
+
+def _has_point_attribute(mesh, name: str) -> bool:
+    try:
+        mesh.vertex_custom_point_attribute_matrix(name)
+    except _pymeshlab().PyMeshLabException:
+        return False
+    return True
+
+
+def vertex_function(ms, source) -> np.ndarray:
+    """The function named by ``source`` at the current mesh's vertices.
+
+    Parameters
+    ----------
+    source : ``"quality"`` (the vertex quality), the name of a custom per-vertex scalar
+        attribute, ``"x"`` / ``"y"`` / ``"z"``, or an array of shape (n,) of values.
+
+    Returns
+    -------
+    f : (n,) float64.
+    """
+    mesh = _current_mesh(ms)
+    n = mesh.vertex_number()
+    if not isinstance(source, str):
+        return _one_function(source, n)
+    if source.lower() == "quality":
+        if not mesh.has_vertex_scalar():
+            raise ValueError(
+                "source='quality': the mesh has no vertex quality; name a custom scalar attribute "
+                "or x, y, z instead")
+        return np.array(mesh.vertex_scalar_array(), dtype=np.float64)
+    if _has_scalar_attribute(mesh, source):
+        return np.array(mesh.vertex_custom_scalar_attribute_array(source), dtype=np.float64)
+    coordinate = coordinate_source(mesh.vertex_matrix(), source)
+    if coordinate is not None:
+        return coordinate
+    raise ValueError(
+        f"source {source!r} is neither 'quality', a custom per-vertex scalar attribute of the "
+        "mesh, nor one of x, y, z")
+
+
+def _one_function(source, n: int) -> np.ndarray:
+    values, single = check_function(source, n, "source")
+    if not single:
+        raise ValueError(f"source must be one function of shape ({n},), got shape {np.shape(source)}")
+    return values[:, 0]
+
+
+def _scratch_name(mesh) -> str:
+    while True:
+        name = f"eigengrad_scratch_{next(_scratch_counter)}"
+        if not _has_scalar_attribute(mesh, name):
+            return name
+
+
+def set_vertex_scalar_attribute(ms, name: str, values) -> None:
+    """Store ``values`` (n,) as the custom per-vertex scalar attribute ``name`` of the current
+    mesh, replacing it when it exists.
+
+    PyMeshLab can add an attribute but not overwrite or remove one, so a replacement goes
+    through a fresh scratch attribute copied over by MeshLab's own attribute filter.
+    """
+    mesh = _current_mesh(ms)
+    values = np.ascontiguousarray(values, dtype=np.float64).reshape(-1)
+    if values.shape[0] != mesh.vertex_number():
+        raise ValueError(f"attribute {name!r} needs {mesh.vertex_number()} values, got {values.shape[0]}")
+    if not _has_scalar_attribute(mesh, name):
+        mesh.add_vertex_custom_scalar_attribute(values, name)
+        return
+    scratch = _scratch_name(mesh)
+    mesh.add_vertex_custom_scalar_attribute(values, scratch)
+    ms.compute_new_custom_scalar_attribute_per_vertex(name=name, expr=scratch)
+
+
+def set_vertex_point_attribute(ms, name: str, values) -> None:
+    """Store ``values`` (n, 3) as the custom per-vertex point attribute ``name`` of the
+    current mesh, replacing it when it exists (see :func:`set_vertex_scalar_attribute`)."""
+    mesh = _current_mesh(ms)
+    values = np.ascontiguousarray(values, dtype=np.float64)
+    if values.shape != (mesh.vertex_number(), 3):
+        raise ValueError(f"attribute {name!r} needs shape ({mesh.vertex_number()}, 3), got {values.shape}")
+    if not _has_point_attribute(mesh, name):
+        mesh.add_vertex_custom_point_attribute(values, name)
+        return
+    scratch = []
+    for column in range(3):
+        scratch.append(_scratch_name(mesh))
+        mesh.add_vertex_custom_scalar_attribute(np.ascontiguousarray(values[:, column]), scratch[-1])
+    ms.compute_new_custom_point_attribute_per_vertex(
+        name=name, x_expr=scratch[0], y_expr=scratch[1], z_expr=scratch[2])
+
+
+def _select_vertices(ms, attribute: str) -> None:
+    """Vertex selection = the vertices whose ``attribute`` is non-zero."""
+    ms.set_selection_none()
+    ms.compute_selection_by_condition_per_vertex(condselect=f"({attribute} > 0)")
+
+
+def _add_point_mesh(ms, positions, name: str, scalar_name: str, scalars, edges=None):
+    """Add a mesh of the given points (and edges) to the MeshSet, keeping the current one
+    current; the points carry ``scalars`` as quality and as the attribute ``scalar_name``.
+    Returns the new mesh's id, or None when there are no points."""
+    if len(positions) == 0:
+        return None
+    pymeshlab = _pymeshlab()
+    kwargs = {}
+    if edges is not None and len(edges):
+        kwargs["edge_matrix"] = np.ascontiguousarray(edges, dtype=np.int32)
+    scalars = np.ascontiguousarray(scalars, dtype=np.float64)
+    points = pymeshlab.Mesh(vertex_matrix=np.ascontiguousarray(positions, dtype=np.float64),
+                            v_scalar_array=scalars, **kwargs)
+    points.add_vertex_custom_scalar_attribute(scalars, scalar_name)
+    current = ms.current_mesh_id()
+    ms.add_mesh(points, mesh_name=name, set_as_current=True)
+    new_id = ms.current_mesh_id()
+    ms.set_current_mesh(current)
+    return new_id
+
+
+def _basis(ms, n_eigs, laplacian, h, progress, cache, basis):
+    vertices, faces = mesh_arrays(ms)
+    if basis is not None:
+        if not isinstance(basis, SpectralBasis):
+            raise ValueError(f"basis must be an eigengrad.SpectralBasis or None, got {type(basis).__name__}")
+        if basis.n_points != vertices.shape[0]:
+            raise ValueError(
+                f"basis was built on {basis.n_points} points, the current mesh has {vertices.shape[0]} vertices")
+        return basis, vertices, False
+    cache = _CACHE if cache is None else cache
+    if not isinstance(cache, BasisCache):
+        raise ValueError(f"cache must be an eigengrad.pipeline.BasisCache or None, got {type(cache).__name__}")
+    hits = cache.hits
+    built = cache.get(vertices, faces, n_eigs, laplacian, h, progress)
+    return built, vertices, cache.hits > hits
+
+
+def _pose(basis, vertices):
+    """The mesh's own positions when they differ from the basis' (a deformed pose), else None."""
+    if basis.points.shape == vertices.shape and np.array_equal(basis.points, vertices):
+        return None
+    return vertices
+
+
+def _mesh_label(ms) -> str:
+    label = ms.current_mesh().label()
+    return label if label else f"mesh {ms.current_mesh_id()}"
+
+
+def eigen_gradient(ms, source="quality", n_eigs: int = 100, n_function=None, n_embed=None,
+                   k: int = 10, t=None, method: str = "chain", laplacian: str = "auto", h=None,
+                   set_quality: bool = True, colorize: bool = False, basis=None, cache=None,
+                   progress=None) -> dict:
+    """Eigen-gradient of a per-vertex function of the current mesh.
+
+    Parameters
+    ----------
+    ms : pymeshlab.MeshSet; its current mesh (triangles or a point cloud) is used.
+    source : ``"quality"``, a custom scalar attribute's name, ``"x"``/``"y"``/``"z"``, or (n,) values.
+    n_eigs : eigenpairs N of the basis.
+    n_function, n_embed : K1 and K2 (default N), see :func:`eigengrad.eigen_gradient`.
+    k, t, method : neighbours, diffusion time and Step-3 estimator of :func:`eigengrad.eigen_gradient`.
+    laplacian : ``"auto"`` (mesh-Laplace with faces, Voronoi-Laplace without), ``"mesh"`` or ``"points"``.
+    h : kernel width of the operator (default: the core's).
+    set_quality : copy the magnitude into the vertex quality, so that MeshLab's quality filters
+        (colorize by quality, histogram, select by quality) apply next.
+    colorize : colour the vertices by the magnitude (MeshLab's colorize-by-quality filter).
+    basis : a :class:`eigengrad.SpectralBasis` of these vertices to use instead of the cache.
+    cache : a :class:`eigengrad.pipeline.BasisCache` (default: the module's).
+    progress : None, a callable ``progress(stage, done, total)`` or an :class:`eigengrad.Progress`.
+
+    Returns
+    -------
+    dict with ``vertex_number``, ``n_eigs``, ``laplacian`` (``"mesh"``/``"points"``),
+    ``basis_reused`` (bool), ``magnitude_min``, ``magnitude_max``, ``magnitude_mean``.
+    The mesh gets the point attribute ``eigengrad_gradient`` (n, 3) and the scalar attribute
+    ``eigengrad_magnitude`` (n,).
+    """
+    from ..gradient import eigen_gradient as core_eigen_gradient
+
+    f = vertex_function(ms, source)
+    spectral, vertices, reused = _basis(ms, n_eigs, laplacian, h, progress, cache, basis)
+    gradient = core_eigen_gradient(spectral, f, n_function=n_function, n_embed=n_embed, t=t, k=k,
+                                   points=_pose(spectral, vertices), method=method)
+    magnitude = np.linalg.norm(gradient, axis=1)
+    set_vertex_point_attribute(ms, GRADIENT_ATTRIBUTE, gradient)
+    set_vertex_scalar_attribute(ms, MAGNITUDE_ATTRIBUTE, magnitude)
+    if set_quality or colorize:
+        ms.compute_scalar_by_function_per_vertex(q=MAGNITUDE_ATTRIBUTE)
+    if colorize:
+        ms.compute_color_from_scalar_per_vertex(minval=float(magnitude.min()), maxval=float(magnitude.max()))
+    return {
+        "vertex_number": int(vertices.shape[0]),
+        "n_eigs": int(spectral.n_eigs),
+        "laplacian": spectral.kind,
+        "basis_reused": bool(reused),
+        "magnitude_min": float(magnitude.min()),
+        "magnitude_max": float(magnitude.max()),
+        "magnitude_mean": float(magnitude.mean()),
+    }
+
+
+def critical_points(ms, source="quality", n_eigs: int = 100, n_function=None, k: int = 10,
+                    laplacian: str = "auto", h=None, select: bool = True, new_mesh: bool = False,
+                    basis=None, cache=None, progress=None) -> dict:
+    """Critical points (minima, saddles, maxima) of a per-vertex function of the current mesh.
+
+    Parameters
+    ----------
+    ms, source, n_eigs, n_function, k, laplacian, h, basis, cache, progress : as in
+        :func:`eigen_gradient`; ``n_function`` (K1) below N simplifies the set.
+    select : make the critical points the vertex selection (the rest unselected).
+    new_mesh : also add a point mesh of the critical points to the MeshSet (the current mesh
+        stays current); its quality and attribute ``eigengrad_critical`` hold the codes.
+
+    Returns
+    -------
+    dict with ``critical_number``, ``minimum_number``, ``saddle_number``, ``maximum_number``,
+    ``n_eigs``, ``laplacian``, ``basis_reused``, ``new_mesh_id`` (None unless ``new_mesh``
+    added one). The mesh gets the scalar attribute ``eigengrad_critical`` (n,): 0 none,
+    1 minimum, 2 saddle, 3 maximum.
+    """
+    from .. import critical as core_critical
+
+    f = vertex_function(ms, source)
+    spectral, vertices, reused = _basis(ms, n_eigs, laplacian, h, progress, cache, basis)
+    found = core_critical.critical_points(spectral, f, n_function=n_function, k=k,
+                                          points=_pose(spectral, vertices))
+    labels = np.asarray(found.labels, dtype=np.float64)
+    set_vertex_scalar_attribute(ms, CRITICAL_ATTRIBUTE, labels)
+    if select:
+        _select_vertices(ms, CRITICAL_ATTRIBUTE)
+    new_id = None
+    if new_mesh:
+        new_id = _add_point_mesh(ms, found.positions, f"{_mesh_label(ms)} critical points",
+                                 CRITICAL_ATTRIBUTE, found.codes)
+    codes = np.asarray(found.codes)
+    return {
+        "critical_number": int(codes.size),
+        "minimum_number": int(np.count_nonzero(codes == 1)),
+        "saddle_number": int(np.count_nonzero(codes == 2)),
+        "maximum_number": int(np.count_nonzero(codes == 3)),
+        "n_eigs": int(spectral.n_eigs),
+        "laplacian": spectral.kind,
+        "basis_reused": bool(reused),
+        "new_mesh_id": new_id,
+    }
+
+
+def _mesh_normals(ms, faces):
+    """Per-vertex normals of a triangle mesh (consistently oriented there); None for a cloud,
+    whose normals come from the core."""
+    if faces is None:
+        return None
+    normals = np.array(ms.current_mesh().vertex_normal_matrix(), dtype=np.float64)
+    lengths = np.linalg.norm(normals, axis=1)
+    if normals.shape != (ms.current_mesh().vertex_number(), 3) or not np.all(np.isfinite(lengths) & (lengths > 0)):
+        return None
+    return normals / lengths[:, None]
+
+
+def jacobi_set(ms, source="quality", second_source="x", n_eigs: int = 100, n_function=None,
+               k: int = 10, laplacian: str = "auto", h=None, select: bool = True,
+               new_mesh: bool = False, basis=None, cache=None, progress=None) -> dict:
+    """Jacobi set of two per-vertex functions of the current mesh: where their gradients are
+    parallel, ``kappa = <grad f x grad g, n>`` changing sign.
+
+    Parameters
+    ----------
+    ms, source, n_eigs, n_function, k, laplacian, h, basis, cache, progress : as in
+        :func:`eigen_gradient`.
+    second_source : the second function g, named like ``source``.
+    select : make the Jacobi points the vertex selection.
+    new_mesh : also add a mesh of the Jacobi points, joined by edges along the set's
+        polylines, to the MeshSet (the current mesh stays current).
+
+    Returns
+    -------
+    dict with ``jacobi_number``, ``polyline_number``, ``n_eigs``, ``laplacian``,
+    ``basis_reused``, ``new_mesh_id``. The mesh gets the scalar attributes ``eigengrad_jacobi``
+    (n,) (1 on the set, else 0) and ``eigengrad_kappa`` (n,).
+    """
+    from .. import jacobi as core_jacobi
+
+    f = vertex_function(ms, source)
+    g = vertex_function(ms, second_source)
+    spectral, vertices, reused = _basis(ms, n_eigs, laplacian, h, progress, cache, basis)
+    faces = mesh_arrays(ms)[1]
+    found = core_jacobi.jacobi_set(spectral, f, g, n_function=n_function, k=k,
+                                   points=_pose(spectral, vertices), normals=_mesh_normals(ms, faces))
+    mask = np.asarray(found.mask, dtype=bool)
+    set_vertex_scalar_attribute(ms, JACOBI_ATTRIBUTE, mask.astype(np.float64))
+    set_vertex_scalar_attribute(ms, KAPPA_ATTRIBUTE, np.asarray(found.kappa, dtype=np.float64))
+    if select:
+        _select_vertices(ms, JACOBI_ATTRIBUTE)
+    new_id = None
+    if new_mesh:
+        indices = np.asarray(found.indices, dtype=np.int64)
+        position_of = {int(v): i for i, v in enumerate(indices)}
+        edges = [(position_of[int(a)], position_of[int(b)])
+                 for line in found.polylines for a, b in zip(line[:-1], line[1:])
+                 if int(a) in position_of and int(b) in position_of]
+        new_id = _add_point_mesh(ms, found.positions, f"{_mesh_label(ms)} Jacobi set", JACOBI_ATTRIBUTE,
+                                 np.ones(indices.size), np.array(edges, dtype=np.int64).reshape(-1, 2))
+    return {
+        "jacobi_number": int(mask.sum()),
+        "polyline_number": int(len(found.polylines)),
+        "n_eigs": int(spectral.n_eigs),
+        "laplacian": spectral.kind,
+        "basis_reused": bool(reused),
+        "new_mesh_id": new_id,
+    }
