@@ -7,8 +7,12 @@ meshes, by the eigen-gradients of Luo, Safa and Wang (SGP 2009).
 """
 
 from .baselines import fit_gradient, laplace_smoothing, mesh_gradient, smoothness
+from .critical import CriticalPoints, critical_points
 from .gradient import eigen_gradient, eigen_gradient_magnitude
+from .jacobi import JacobiSet, jacobi_set
 from .laplacian import mesh_laplacian, pcd_laplacian, voronoi_laplacian
+from .mesh_topology import mesh_critical_points, mesh_jacobi_set
+from .normals import mesh_vertex_normals, orient_normals
 from .progress import Progress
 from .spectrum import SpectralBasis
 
@@ -26,5 +30,13 @@ __all__ = [
     "laplace_smoothing",
     "smoothness",
     "Progress",
+    "critical_points",
+    "CriticalPoints",
+    "jacobi_set",
+    "JacobiSet",
+    "mesh_critical_points",
+    "mesh_jacobi_set",
+    "orient_normals",
+    "mesh_vertex_normals",
     "__version__",
 ]

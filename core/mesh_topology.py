@@ -1,0 +1,183 @@
+"""Combinatorial references on triangle meshes: piecewise-linear critical points (Banchoff 1967)
+and the Jacobi set of two functions (Edelsbrunner and Harer 2002).
+
+Both see a function only through comparisons of vertex values, so ties are broken by a
+simulated perturbation: ``f(a) < f(b)`` means ``(f(a), a) < (f(b), b)`` lexicographically, with
+``a`` and ``b`` vertex indices. Every result is then exact for the piecewise-linear function.
+
+Critical points: the link of a vertex of a closed 2-manifold is a cycle of its neighbours; walking
+around it, ``f - f(v)`` changes sign ``2 m`` times. ``m = 0``: a minimum (all neighbours higher) or
+a maximum; ``m = 1``: a regular vertex; ``m >= 2``: a saddle of multiplicity ``m - 1`` (a monkey
+saddle has 6 changes, multiplicity 2). The number of sign changes equals the number of link edges
+(edges opposite the vertex in its triangles) whose ends lie on different sides, so no ordering of
+the link is needed. Then ``#max - sum(saddle multiplicities) + #min`` is the Euler characteristic.
+
+Jacobi set: an edge ``ab`` belongs to it when it is critical for the one combination of ``f`` and
+``g`` that is level along it, ``h = (g_b - g_a) f - (f_b - f_a) g`` (``h(a) = h(b)``): its link,
+the two opposite vertices ``c`` and ``d``, then lies on one side, ``h(c)`` and ``h(d)`` both above or
+both below ``h(a)``. Edges on the boundary have one opposite vertex and are not tested.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from . import validation
+from .baselines import mesh_gradient
+from .critical import CODES, KINDS, CriticalPoints
+from .jacobi import JacobiSet, chain_edges
+from .normals import mesh_vertex_normals
+
+__all__ = ["mesh_critical_points", "mesh_jacobi_set", "mesh_edges", "euler_characteristic"]
+
+
+def mesh_edges(faces: np.ndarray):
+    """Unique edges and, for each, the vertices opposite it.
+
+    Returns
+    -------
+    edges : (e, 2) int, ``edges[:, 0] < edges[:, 1]``.
+    opposite : (e, 2) int, the opposite vertex in each of the (at most two) triangles; -1 where
+        the edge is on the boundary.
+    face_count : (e,) number of triangles on each edge.
+    """
+    f = np.asarray(faces, dtype=np.int64)
+    half = np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]])
+    opp = np.concatenate([f[:, 2], f[:, 0], f[:, 1]])
+    key = np.sort(half, axis=1)
+    edges, inverse, counts = np.unique(key, axis=0, return_inverse=True, return_counts=True)
+    inverse = inverse.ravel()
+    order = np.argsort(inverse, kind="stable")
+    first = np.zeros(edges.shape[0] + 1, dtype=np.int64)
+    np.cumsum(counts, out=first[1:])
+    opposite = np.full((edges.shape[0], 2), -1, dtype=np.int64)
+    opposite[:, 0] = opp[order[first[:-1]]]
+    two = counts >= 2
+    opposite[two, 1] = opp[order[first[:-1][two] + 1]]
+    return edges, opposite, counts
+
+
+def _above(values: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``values[a] > values[b]`` with ties broken by vertex index (simulated perturbation)."""
+    va, vb = values[a], values[b]
+    return (va > vb) | ((va == vb) & (a > b))
+
+
+def _check_mesh(vertices, faces):
+    v = validation.check_points(vertices, "vertices", min_points=3)
+    f = validation.check_faces(faces, v.shape[0])
+    return v, f
+
+
+def euler_characteristic(vertices, faces) -> int:
+    """``V - E + F`` of a triangle mesh (2 for a sphere)."""
+    v, f = _check_mesh(vertices, faces)
+    edges, _, _ = mesh_edges(f)
+    used = np.unique(f).size
+    return int(used - edges.shape[0] + f.shape[0])
+
+
+def mesh_critical_points(vertices, faces, f) -> CriticalPoints:
+    """Piecewise-linear critical points of ``f`` on a triangle mesh (Banchoff), with multiplicities.
+
+    Parameters
+    ----------
+    vertices : (n, 3); faces : (m, 3) triangles of a 2-manifold (closed, or with a boundary).
+    f : (n,) values at the vertices.
+
+    Returns
+    -------
+    CriticalPoints with ``multiplicity`` (1 for extrema and simple saddles, m - 1 for a saddle
+    with 2m sign changes). Vertices on the boundary and vertices whose link is not one cycle
+    (non-manifold) are not classified. A constant ``f`` has no critical points. ``magnitude``
+    is the piecewise-linear gradient's (area-averaged at the vertices).
+    """
+    v, tri = _check_mesh(vertices, faces)
+    n = v.shape[0]
+    a, single = validation.check_function(f, n)
+    if not single:
+        raise ValueError(f"f must be one function of shape ({n},), got shape {np.shape(f)}")
+    values = a[:, 0]
+    magnitude = np.linalg.norm(mesh_gradient(v, tri, values), axis=1)
+    if np.ptp(values) == 0:
+        return CriticalPoints.empty(magnitude)
+    edges, opposite, counts = mesh_edges(tri)
+    boundary = np.zeros(n, dtype=bool)
+    boundary[edges[counts != 2].ravel()] = True
+    # Link edges: in triangle (p, q, r) the edge (q, r) is in the link of p.
+    corner = tri.ravel()
+    q = tri[:, [1, 2, 0]].ravel()
+    r = tri[:, [2, 0, 1]].ravel()
+    q_up = _above(values, q, corner)
+    r_up = _above(values, r, corner)
+    changes = np.bincount(corner, weights=(q_up != r_up), minlength=n).astype(np.int64)
+    higher = np.bincount(corner, weights=q_up, minlength=n)
+    degree = np.bincount(corner, minlength=n)
+    # A closed 2-manifold vertex has as many link edges as neighbours (one cycle).
+    nbr_count = np.bincount(edges.ravel(), minlength=n)
+    manifold = (degree == nbr_count) & ~boundary & (degree >= 3)
+    labels = np.zeros(n, dtype=np.int64)
+    multiplicity = np.zeros(n, dtype=np.int64)
+    extremum = manifold & (changes == 0)
+    labels[extremum & (higher == degree)] = CODES["minimum"]
+    labels[extremum & (higher == 0)] = CODES["maximum"]
+    saddle = manifold & (changes >= 4)
+    labels[saddle] = CODES["saddle"]
+    multiplicity[labels > 0] = 1
+    multiplicity[saddle] = changes[saddle] // 2 - 1
+    idx = np.flatnonzero(labels)
+    return CriticalPoints(idx, v[idx], KINDS[labels[idx]], labels[idx], magnitude, labels,
+                          multiplicity[idx])
+
+
+def mesh_jacobi_set(vertices, faces, f, g) -> JacobiSet:
+    """The combinatorial Jacobi set of ``f`` and ``g`` on a triangle mesh (Edelsbrunner-Harer 2002).
+
+    Parameters
+    ----------
+    vertices : (n, 3); faces : (m, 3); f, g : (n,) values at the vertices.
+
+    Returns
+    -------
+    JacobiSet whose ``edges`` (e, 2) are the mesh edges in the set; ``indices`` and ``mask`` are
+    their vertices; ``polylines`` chain the edges; ``kappa`` is ``<grad f x grad g, n>`` from the
+    piecewise-linear gradients and the outward face normals (for display and comparison).
+    """
+    v, tri = _check_mesh(vertices, faces)
+    n = v.shape[0]
+    fv = _single(f, n, "f")
+    gv = _single(g, n, "g")
+    normals = mesh_vertex_normals(v, tri)
+    grads = mesh_gradient(v, tri, np.stack([fv, gv], axis=1))
+    kappa = np.einsum("ij,ij->i", np.cross(grads[:, 0], grads[:, 1]), normals)
+    if np.ptp(fv) == 0 or np.ptp(gv) == 0:
+        return JacobiSet.empty(kappa)
+    edges, opposite, counts = mesh_edges(tri)
+    interior = counts == 2
+    e, o = edges[interior], opposite[interior]
+    a, b, c, d = e[:, 0], e[:, 1], o[:, 0], o[:, 1]
+    wf = gv[b] - gv[a]
+    wg = -(fv[b] - fv[a])
+
+    def h(x):
+        return wf * fv[x] + wg * gv[x]
+
+    ha, hc, hd = h(a), h(c), h(d)
+    # Both ends of the edge share one value of h; ties with the link are broken by index
+    # against the edge's lower vertex a.
+    c_up = (hc > ha) | ((hc == ha) & (c > a))
+    d_up = (hd > ha) | ((hd == ha) & (d > a))
+    level = (wf == 0) & (wg == 0)  # f and g both constant along the edge: h vanishes
+    in_set = (c_up == d_up) & ~level
+    jedges = e[in_set]
+    mask = np.zeros(n, dtype=bool)
+    mask[jedges.ravel()] = True
+    idx = np.flatnonzero(mask)
+    return JacobiSet(idx, v[idx], kappa, mask, chain_edges(jedges), jedges)
+
+
+def _single(f, n, name):
+    a, single = validation.check_function(f, n, name)
+    if not single:
+        raise ValueError(f"{name} must be one function of shape ({n},), got shape {np.shape(f)}")
+    return a[:, 0]

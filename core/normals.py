@@ -1,0 +1,132 @@
+"""Consistently oriented normals, for signs that must agree across a surface (Jacobi sets).
+
+A point cloud's PCA normals are defined up to sign. :func:`orient_normals` flips them so that
+neighbours agree, by propagation along a minimum spanning tree of the neighbour graph weighted
+by ``1 - |n_i . n_j|`` (Hoppe et al. 1992, as Open3D and PCL do): the tree crosses from a
+point to its most parallel neighbours first, so sharp bends are crossed last. Each connected
+piece is then turned outwards: on a closed surface the normal at the point farthest from the
+piece's centroid points away from it. A mesh's normals come from its faces
+(:func:`mesh_vertex_normals`), turned outwards by the sign of the enclosed volume.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.sparse as sp
+from scipy.sparse import csgraph
+
+from . import validation
+from .neighbors import knn
+
+__all__ = ["orient_normals", "mesh_vertex_normals", "orientation_agreement"]
+
+
+def _unit_normals(normals, n: int, name: str = "normals") -> np.ndarray:
+    nrm = np.asarray(normals, dtype=np.float64)
+    if nrm.shape != (n, 3):
+        raise ValueError(f"{name} must have shape ({n}, 3) to match the points, got {nrm.shape}")
+    if not np.isfinite(nrm).all():
+        raise ValueError(f"{name} contain NaN or Inf")
+    length = np.linalg.norm(nrm, axis=1)
+    if np.any(length == 0):
+        idx = np.flatnonzero(length == 0)
+        raise ValueError(f"{name} contain {idx.size} zero vectors (first rows: {idx[:5].tolist()})")
+    return nrm / length[:, None]
+
+
+def orient_normals(points, normals, k: int = 10, neighbor_idx=None) -> np.ndarray:
+    """Flip unoriented normals so that they agree over the neighbour graph, outwards.
+
+    Parameters
+    ----------
+    points : (n, 3) positions.
+    normals : (n, 3) normals of either sign (e.g. column 2 of the tangent frames).
+    k : neighbours of each point in the graph (ignored when ``neighbor_idx`` is given).
+    neighbor_idx : optional (n, k) neighbour indices to reuse.
+
+    Returns
+    -------
+    (n, 3) unit normals, ``+/-`` the input's, consistent along the graph; in each connected
+    piece the one at the point farthest from the piece's centroid points away from it (outwards
+    on a closed surface; a fixed, unit-free choice on an open one).
+    """
+    p = validation.check_points(points)
+    n = p.shape[0]
+    nrm = _unit_normals(normals, n)
+    if neighbor_idx is None:
+        k = validation.check_k(k, n)
+        _, idx = knn(p, k)
+    else:
+        idx = np.asarray(neighbor_idx, dtype=np.int64)
+        if idx.ndim != 2 or idx.shape[0] != n or idx.min() < 0 or idx.max() >= n:
+            raise ValueError(f"neighbor_idx must be an (n={n}, k) array of point indices, got shape {idx.shape}")
+    rows = np.repeat(np.arange(n), idx.shape[1])
+    cols = idx.ravel()
+    off = rows != cols
+    rows, cols = rows[off], cols[off]
+    dots = np.einsum("ij,ij->i", nrm[rows], nrm[cols])
+    # 1 - |cos| is 0 for parallel normals; a tiny floor keeps those edges in the sparse graph.
+    weight = 1.0 - np.abs(dots) + 1e-9
+    graph = sp.coo_matrix((weight, (rows, cols)), shape=(n, n)).tocsr()
+    graph = graph.maximum(graph.T)
+    tree = csgraph.minimum_spanning_tree(graph)
+    tree = tree + tree.T
+    # Parity of flips from the root: with edge weights 1 (keep) and 2 (flip) on a tree, the path
+    # length to the root minus its hop count is the number of flips along the path.
+    tr = tree.tocoo()
+    flip = np.einsum("ij,ij->i", nrm[tr.row], nrm[tr.col]) < 0
+    hops = sp.csr_matrix((np.ones(tr.row.size), (tr.row, tr.col)), shape=(n, n))
+    cost = sp.csr_matrix((1.0 + flip, (tr.row, tr.col)), shape=(n, n))
+    n_pieces, piece = csgraph.connected_components(hops, directed=False)
+    out = nrm.copy()
+    for c in range(n_pieces):
+        members = np.flatnonzero(piece == c)
+        if members.size == 1:
+            sign = np.ones(1)
+        else:
+            root = members[0]
+            depth = csgraph.dijkstra(hops, indices=root, unweighted=True)[members]
+            length = csgraph.dijkstra(cost, indices=root)[members]
+            flips = np.rint(length - depth).astype(np.int64)
+            sign = np.where(flips % 2 == 0, 1.0, -1.0)
+        piece_normals = out[members] * sign[:, None]
+        centre = p[members].mean(axis=0)
+        far = np.argmax(np.linalg.norm(p[members] - centre, axis=1))
+        roots_sign = 1.0 if np.dot(piece_normals[far], p[members][far] - centre) >= 0 else -1.0
+        out[members] = piece_normals * roots_sign
+    return out
+
+
+def mesh_vertex_normals(vertices, faces) -> np.ndarray:
+    """Area-weighted vertex normals of a triangle mesh, turned outwards.
+
+    The faces' winding fixes the orientation; if the mesh encloses a negative volume (inward
+    winding) all normals are flipped, so that closed meshes always get outward normals.
+
+    Returns
+    -------
+    (n, 3) unit normals.
+    """
+    v = validation.check_points(vertices, "vertices", min_points=3)
+    f = validation.check_faces(faces, v.shape[0])
+    p0, p1, p2 = v[f[:, 0]], v[f[:, 1]], v[f[:, 2]]
+    face_n = np.cross(p1 - p0, p2 - p0)  # length: twice the area
+    acc = np.zeros_like(v)
+    for c in range(3):
+        np.add.at(acc, f[:, c], face_n)
+    length = np.linalg.norm(acc, axis=1)
+    if np.any(length == 0):
+        idx = np.flatnonzero(length == 0)
+        raise ValueError(f"vertices: {idx.size} vertices have no oriented face area (first: {idx[:5].tolist()})")
+    centre = v.mean(axis=0)
+    volume = np.einsum("ij,ij->i", p0 - centre, np.cross(p1 - centre, p2 - centre)).sum()
+    return acc / length[:, None] * (1.0 if volume >= 0 else -1.0)
+
+
+def orientation_agreement(normals, reference) -> float:
+    """Fraction of rows where two normal fields point the same way (``n . r > 0``)."""
+    a = np.asarray(normals, dtype=np.float64)
+    b = np.asarray(reference, dtype=np.float64)
+    if a.shape != b.shape or a.ndim != 2 or a.shape[1] != 3:
+        raise ValueError(f"normals and reference must be (n, 3) of one shape, got {a.shape} and {b.shape}")
+    return float(np.mean(np.einsum("ij,ij->i", a, b) > 0))
