@@ -20,6 +20,7 @@ from .files import load_mesh, save_mesh
 from .filters import (
     CRITICAL_ATTRIBUTE,
     GRADIENT_ATTRIBUTE,
+    GRADIENT_COMPONENT_ATTRIBUTES,
     JACOBI_ATTRIBUTE,
     KAPPA_ATTRIBUTE,
     MAGNITUDE_ATTRIBUTE,
@@ -29,6 +30,7 @@ from .filters import (
     jacobi_set,
     mesh_arrays,
     set_vertex_point_attribute,
+    select_vertices,
     set_vertex_scalar_attribute,
     vertex_function,
 )
@@ -43,8 +45,10 @@ __all__ = [
     "vertex_function",
     "set_vertex_scalar_attribute",
     "set_vertex_point_attribute",
+    "select_vertices",
     "basis_cache",
     "GRADIENT_ATTRIBUTE",
+    "GRADIENT_COMPONENT_ATTRIBUTES",
     "MAGNITUDE_ATTRIBUTE",
     "CRITICAL_ATTRIBUTE",
     "JACOBI_ATTRIBUTE",

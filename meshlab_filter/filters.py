@@ -16,12 +16,14 @@ import itertools
 
 import numpy as np
 
+from ..meshio import RESULT_PROPERTIES
 from ..pipeline import BasisCache, coordinate_source
 from ..spectrum import SpectralBasis
 from ..validation import check_function
 
 __all__ = [
     "GRADIENT_ATTRIBUTE",
+    "GRADIENT_COMPONENT_ATTRIBUTES",
     "MAGNITUDE_ATTRIBUTE",
     "CRITICAL_ATTRIBUTE",
     "JACOBI_ATTRIBUTE",
@@ -33,11 +35,15 @@ __all__ = [
     "vertex_function",
     "set_vertex_scalar_attribute",
     "set_vertex_point_attribute",
+    "select_vertices",
     "basis_cache",
 ]
 
 #: Custom per-vertex point attribute: the eigen-gradient, (n, 3).
 GRADIENT_ATTRIBUTE = "eigengrad_gradient"
+#: The same as three custom scalar attributes, named as in the PLY files of the other front
+#: ends (Open3D and Blender read scalar PLY properties, not PyMeshLab's 3-lists).
+GRADIENT_COMPONENT_ATTRIBUTES = RESULT_PROPERTIES[:3]
 #: Custom per-vertex scalar attribute: its magnitude, (n,); also copied into the vertex quality.
 MAGNITUDE_ATTRIBUTE = "eigengrad_magnitude"
 #: Custom per-vertex scalar attribute: 0 none, 1 minimum, 2 saddle, 3 maximum.
@@ -194,10 +200,18 @@ def set_vertex_point_attribute(ms, name: str, values) -> None:
         name=name, x_expr=scratch[0], y_expr=scratch[1], z_expr=scratch[2])
 
 
-def _select_vertices(ms, attribute: str) -> None:
-    """Vertex selection = the vertices whose ``attribute`` is non-zero."""
+def select_vertices(ms, *attributes: str) -> int:
+    """Make the vertex selection of the current mesh the vertices where any of the scalar
+    ``attributes`` is positive (e.g. ``eigengrad_critical``); returns how many are selected."""
+    mesh = _current_mesh(ms)
+    for name in attributes:
+        if not _has_scalar_attribute(mesh, name):
+            raise ValueError(f"cannot select by {name!r}: the mesh has no such custom scalar attribute")
     ms.set_selection_none()
-    ms.compute_selection_by_condition_per_vertex(condselect=f"({attribute} > 0)")
+    if attributes:
+        ms.compute_selection_by_condition_per_vertex(
+            condselect=" || ".join(f"({name} > 0)" for name in attributes))
+    return int(ms.current_mesh().selected_vertex_number())
 
 
 def _add_point_mesh(ms, positions, name: str, scalar_name: str, scalars, edges=None):
@@ -213,10 +227,11 @@ def _add_point_mesh(ms, positions, name: str, scalar_name: str, scalars, edges=N
     scalars = np.ascontiguousarray(scalars, dtype=np.float64)
     points = pymeshlab.Mesh(vertex_matrix=np.ascontiguousarray(positions, dtype=np.float64),
                             v_scalar_array=scalars, **kwargs)
-    points.add_vertex_custom_scalar_attribute(scalars, scalar_name)
     current = ms.current_mesh_id()
     ms.add_mesh(points, mesh_name=name, set_as_current=True)
     new_id = ms.current_mesh_id()
+    # add_mesh copies a mesh without its custom attributes: attach them to the MeshSet's copy.
+    ms.current_mesh().add_vertex_custom_scalar_attribute(scalars, scalar_name)
     ms.set_current_mesh(current)
     return new_id
 
@@ -276,7 +291,8 @@ def eigen_gradient(ms, source="quality", n_eigs: int = 100, n_function=None, n_e
     -------
     dict with ``vertex_number``, ``n_eigs``, ``laplacian`` (``"mesh"``/``"points"``),
     ``basis_reused`` (bool), ``magnitude_min``, ``magnitude_max``, ``magnitude_mean``.
-    The mesh gets the point attribute ``eigengrad_gradient`` (n, 3) and the scalar attribute
+    The mesh gets the point attribute ``eigengrad_gradient`` (n, 3), its components as the
+    scalar attributes ``eigengrad_gradient_x``/``_y``/``_z``, and the scalar attribute
     ``eigengrad_magnitude`` (n,).
     """
     from ..gradient import eigen_gradient as core_eigen_gradient
@@ -287,6 +303,8 @@ def eigen_gradient(ms, source="quality", n_eigs: int = 100, n_function=None, n_e
                                    points=_pose(spectral, vertices), method=method)
     magnitude = np.linalg.norm(gradient, axis=1)
     set_vertex_point_attribute(ms, GRADIENT_ATTRIBUTE, gradient)
+    for column, name in enumerate(GRADIENT_COMPONENT_ATTRIBUTES):
+        set_vertex_scalar_attribute(ms, name, gradient[:, column])
     set_vertex_scalar_attribute(ms, MAGNITUDE_ATTRIBUTE, magnitude)
     if set_quality or colorize:
         ms.compute_scalar_by_function_per_vertex(q=MAGNITUDE_ATTRIBUTE)
@@ -332,7 +350,7 @@ def critical_points(ms, source="quality", n_eigs: int = 100, n_function=None, k:
     labels = np.asarray(found.labels, dtype=np.float64)
     set_vertex_scalar_attribute(ms, CRITICAL_ATTRIBUTE, labels)
     if select:
-        _select_vertices(ms, CRITICAL_ATTRIBUTE)
+        select_vertices(ms, CRITICAL_ATTRIBUTE)
     new_id = None
     if new_mesh:
         new_id = _add_point_mesh(ms, found.positions, f"{_mesh_label(ms)} critical points",
@@ -395,7 +413,7 @@ def jacobi_set(ms, source="quality", second_source="x", n_eigs: int = 100, n_fun
     set_vertex_scalar_attribute(ms, JACOBI_ATTRIBUTE, mask.astype(np.float64))
     set_vertex_scalar_attribute(ms, KAPPA_ATTRIBUTE, np.asarray(found.kappa, dtype=np.float64))
     if select:
-        _select_vertices(ms, JACOBI_ATTRIBUTE)
+        select_vertices(ms, JACOBI_ATTRIBUTE)
     new_id = None
     if new_mesh:
         indices = np.asarray(found.indices, dtype=np.int64)
