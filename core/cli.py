@@ -1,0 +1,484 @@
+"""The ``eigengrad`` command: files in, PLY files and pictures out.
+
+::
+
+    eigengrad gradient scan.ply -o grad.ply --source z --png grad.png
+    eigengrad basis scan.ply -o scan.npz            # decompose once ...
+    eigengrad critical scan.ply -o crit.ply --basis scan.npz   # ... reuse for every function
+    eigengrad jacobi scan.ply -o jacobi.ply --source x --second-source y
+    eigengrad demo | eigengrad reproduce
+
+Progress bars go to stderr, a one-line summary to stdout (both silenced by ``--quiet``). An
+error is one line on stderr and exit status 1 (2 for a usage error); no output file is ever
+left half-written.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+
+import numpy as np
+
+__all__ = ["main", "build_parser", "EXIT_OK", "EXIT_ERROR", "EXIT_USAGE"]
+
+EXIT_OK = 0
+EXIT_ERROR = 1
+EXIT_USAGE = 2
+# The command in progress, so that a failure can tidy its progress bar before the error line.
+_RUNS: list = []
+_DELEGATED = {
+    "demo": ("eigengrad.demo", "run the built-in demonstration (its own options follow)"),
+    "reproduce": ("eigengrad.reproduce", "reproduce the paper's tables and write the report "
+                                         "(its own options follow)"),
+}
+
+
+class UsageError(Exception):
+    """A command line that cannot work as given (exit status 2)."""
+
+
+class _Parser(argparse.ArgumentParser):
+    """An argument parser whose errors are one line."""
+
+    def error(self, message):
+        raise UsageError(f"{self.prog}: {message} (see {self.prog} --help)")
+
+
+class _Formatter(argparse.ArgumentDefaultsHelpFormatter):
+    """Shows defaults, except where there is none to show (required options, off switches and
+    None, which each help text explains)."""
+
+    def _get_help_string(self, action):
+        if action.required or action.default is None or action.default is False:
+            return action.help
+        return super()._get_help_string(action)
+
+
+class _StoreExplicit(argparse.Action):
+    """Store a value and remember that it was given, so that it can be checked against a cache."""
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        setattr(namespace, self.dest, values)
+        given = set(getattr(namespace, "explicit", None) or ())
+        given.add(self.dest)
+        namespace.explicit = given
+
+
+def _count(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected a positive whole number, got {value}")
+    return value
+
+
+def _positive(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not np.isfinite(value) or value <= 0:
+        raise argparse.ArgumentTypeError(f"expected a finite positive number, got {text!r}")
+    return value
+
+
+def _kernel_width(text: str):
+    if text == "adaptive":
+        return text
+    return _positive(text)
+
+
+# -- the parser ---------------------------------------------------------------------------
+
+def _add_input(parser, output_help: str) -> None:
+    parser.add_argument("input", metavar="INPUT",
+                        help="point cloud or mesh: .ply .obj .off .stl .xyz .pts .pcd")
+    parser.add_argument("-o", "--output", metavar="OUTPUT", required=True, help=output_help)
+    parser.add_argument("--quiet", "-q", action="store_true",
+                        help="no progress bars and no summary line (errors are still shown)")
+
+
+def _add_basis_options(parser) -> None:
+    group = parser.add_argument_group("spectral basis")
+    group.add_argument("--n-eigs", type=_count, default=100, action=_StoreExplicit, metavar="N",
+                       help="eigenpairs of the Laplace operator")
+    group.add_argument("--laplacian", choices=("auto", "mesh", "points"), default="auto",
+                       action=_StoreExplicit,
+                       help="operator: mesh-Laplace for triangles, Voronoi-Laplace for points; "
+                            "auto picks mesh-Laplace when the input has triangles")
+    group.add_argument("--h", type=_kernel_width, default=None, action=_StoreExplicit, metavar="H",
+                       help="Gaussian kernel width, a number or 'adaptive' (per point); "
+                            "None uses 2 d0^2, d0 the mean distance to the 10 nearest neighbours")
+
+
+def _add_analysis_options(parser, embed: bool) -> None:
+    parser.add_argument("--source", default="z", metavar="NAME",
+                        help="the function: a coordinate (x, y, z) or a per-vertex scalar of the "
+                             "file (a PLY or PCD property, or quality)")
+    group = parser.add_argument_group("eigen-gradient")
+    group.add_argument("--n-function", type=_count, default=None, metavar="K1",
+                       help="eigenvectors used for the function; fewer give a smoother, "
+                            "coarser-scale result (None: all N)")
+    if embed:
+        group.add_argument("--n-embed", type=_count, default=None, metavar="K2",
+                           help="eigenvectors of the embedding, K1 <= K2 <= N (None: all N; "
+                                "used by --method paper)")
+        group.add_argument("--method", choices=("chain", "paper"), default="chain",
+                           help="chain: gradient of the truncated expansion; paper: the paper's "
+                                "step 3 with the constant C")
+        group.add_argument("--t", type=_positive, default=None, metavar="T",
+                           help="diffusion time for --method paper (None: 30 d0^2)")
+    group.add_argument("--k", type=_count, default=10, help="nearest neighbours of the local fits")
+    parser.add_argument("--basis", metavar="CACHE", default=None,
+                        help="spectral basis cache (.npz): reused when it exists and belongs to "
+                             "INPUT, otherwise computed and written there")
+    parser.add_argument("--png", metavar="PICTURE", default=None,
+                        help="also write a picture of the result (.png)")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The ``eigengrad`` argument parser with its subcommands."""
+    from . import __version__
+
+    parser = _Parser(prog="eigengrad", formatter_class=_Formatter,
+                     description="Gradients, critical points and Jacobi sets of functions on point "
+                                 "clouds and meshes, by eigen-gradients (Luo, Safa, Wang, SGP 2009).")
+    parser.add_argument("--version", action="version", version=f"eigengrad {__version__}")
+    commands = parser.add_subparsers(dest="command", metavar="COMMAND")
+
+    gradient = commands.add_parser(
+        "gradient", formatter_class=_Formatter, help="gradient of a function at every point",
+        description="Eigen-gradient of a function at every point. Writes a PLY with the vertex "
+                    "properties eigengrad_gradient_x/y/z and eigengrad_magnitude (also as quality).")
+    _add_input(gradient, "result PLY")
+    _add_analysis_options(gradient, embed=True)
+    _add_basis_options(gradient)
+
+    critical = commands.add_parser(
+        "critical", formatter_class=_Formatter, help="critical points of a function",
+        description="Critical points (minima, saddles, maxima) of a function. Writes a PLY with "
+                    "eigengrad_critical (0 regular, 1 minimum, 2 saddle, 3 maximum; also as "
+                    "quality), eigengrad_magnitude and eigengrad_gradient_x/y/z.")
+    _add_input(critical, "result PLY")
+    _add_analysis_options(critical, embed=False)
+    _add_basis_options(critical)
+
+    jacobi = commands.add_parser(
+        "jacobi", formatter_class=_Formatter, help="Jacobi set of two functions",
+        description="Jacobi set of two functions f (--source) and g (--second-source): where their "
+                    "gradients are parallel. Writes a PLY with eigengrad_jacobi (1 in the set; "
+                    "also as quality) and eigengrad_kappa = <grad f x grad g, n>.")
+    _add_input(jacobi, "result PLY")
+    _add_analysis_options(jacobi, embed=False)
+    jacobi.add_argument("--second-source", required=True, metavar="NAME",
+                        help="the second function g, named like --source")
+    _add_basis_options(jacobi)
+
+    basis = commands.add_parser(
+        "basis", formatter_class=_Formatter, help="decompose once, for reuse with --basis",
+        description="Compute the spectral basis of a shape and write it to a cache file, to be "
+                    "reused by gradient, critical and jacobi with --basis.")
+    _add_input(basis, "basis cache to write (.npz)")
+    _add_basis_options(basis)
+
+    for name, (_, summary) in _DELEGATED.items():
+        commands.add_parser(name, help=summary, add_help=False)
+    return parser
+
+
+# -- running ------------------------------------------------------------------------------
+
+def _check_output(path: str, extension: str | None, option: str) -> None:
+    """Fail before the long computation when an output cannot be written."""
+    if extension is not None and os.path.splitext(path)[1].lower() != extension:
+        raise UsageError(f"{option} must name a {extension} file, got {path!r}")
+    folder = os.path.dirname(os.path.abspath(path))
+    if not os.path.isdir(folder):
+        raise ValueError(f"cannot write {path!r}: folder {folder!r} does not exist")
+    if not os.access(folder, os.W_OK):
+        raise ValueError(f"cannot write {path!r}: folder {folder!r} is not writable")
+    if os.path.isdir(path):
+        raise ValueError(f"cannot write {path!r}: it is a folder")
+
+
+class _Run:
+    """Progress, stage timings and the summary line of one command."""
+
+    def __init__(self, quiet: bool):
+        from .progress import Progress, tqdm_progress
+
+        self.quiet = quiet
+        self.progress = Progress(None if quiet else tqdm_progress())
+        self.started = time.perf_counter()
+        _RUNS.append(self)
+
+    def abandon(self) -> None:
+        """After a failure: end the unfinished bar's line so the error gets a line of its own."""
+        if self.progress.stage is not None and self.progress.callback is not None:
+            sys.stderr.write("\n")
+        self.progress.stage = None
+
+    def stage(self, name: str) -> None:
+        self.progress.start(name, total=1)
+
+    def done(self) -> None:
+        self.progress.update(1)
+        self.progress.close()
+
+    def summary(self, text: str) -> None:
+        self.progress.close()
+        if self.quiet:
+            return
+        times = ", ".join(f"{stage} {seconds:.2f} s" for stage, seconds in self.progress.timings.items())
+        total = time.perf_counter() - self.started
+        print(f"{text}; {times}; total {total:.2f} s", flush=True)
+
+
+def _read(run: _Run, path: str):
+    from . import meshio
+
+    run.stage("read")
+    geometry = meshio.read_geometry(path)
+    run.done()
+    return geometry
+
+
+def _kind_name(kind: str) -> str:
+    return {"mesh": "mesh-Laplace", "points": "Voronoi-Laplace"}.get(kind, kind)
+
+
+def _check_cache(basis, geometry, args, cache: str) -> None:
+    """Raise unless the cached basis was built on this input with the options given."""
+    rebuild = f"rebuild it with: eigengrad basis {args.input} -o {cache}"
+    if basis.n_points != geometry.n_points or not np.array_equal(basis.points, geometry.points):
+        raise ValueError(f"basis cache {cache!r} does not belong to {args.input!r}: it was built on "
+                         f"{basis.n_points} points (fingerprint {basis.fingerprint()}), the input has "
+                         f"{geometry.n_points} points with other positions; {rebuild}")
+    if basis.kind == "mesh" and geometry.is_mesh and not np.array_equal(basis.faces, geometry.faces):
+        raise ValueError(f"basis cache {cache!r} was built on other triangles than {args.input!r}; {rebuild}")
+    explicit = getattr(args, "explicit", None) or set()
+    if "n_eigs" in explicit and args.n_eigs != basis.n_eigs:
+        raise ValueError(f"basis cache {cache!r} holds {basis.n_eigs} eigenpairs, --n-eigs asks for "
+                         f"{args.n_eigs}; drop --n-eigs or {rebuild} --n-eigs {args.n_eigs}")
+    if "laplacian" in explicit and args.laplacian != "auto" and args.laplacian != basis.kind:
+        raise ValueError(f"basis cache {cache!r} holds a {_kind_name(basis.kind)} basis, --laplacian "
+                         f"asks for {args.laplacian}; {rebuild} --laplacian {args.laplacian}")
+    if "h" in explicit and not (np.ndim(basis.h) == 0 and args.h != "adaptive"
+                                and np.isclose(float(basis.h), float(args.h), rtol=1e-9, atol=0.0)):
+        raise ValueError(f"basis cache {cache!r} was built with another kernel width than --h {args.h}; "
+                         f"{rebuild} --h {args.h}")
+
+
+def _basis(run: _Run, geometry, args):
+    from .pipeline import build_basis
+    from .spectrum import SpectralBasis
+
+    cache = getattr(args, "basis", None)
+    if cache is not None and os.path.exists(cache):
+        run.stage("load basis")
+        basis = SpectralBasis.load(cache)
+        run.done()
+        _check_cache(basis, geometry, args, cache)
+        return basis
+    basis = build_basis(geometry.points, geometry.faces, n_eigs=args.n_eigs,
+                        laplacian=args.laplacian, h=args.h, progress=run.progress)
+    run.progress.close()
+    if cache is not None:
+        run.stage("save basis")
+        basis.save(cache)
+        run.done()
+    return basis
+
+
+def _write_results(run: _Run, args, geometry, properties: dict, quality: str, picture: dict) -> None:
+    """Write the PLY and the optional PNG; neither is left behind when one of them fails."""
+    from .fileio import atomic_output
+    from . import meshio
+
+    run.stage("write")
+    with atomic_output(args.output) as ply_tmp:
+        meshio.write_ply(ply_tmp, geometry.points, geometry.faces, properties, quality=quality)
+        if args.png:
+            from .figures import render_result
+
+            render_result(args.png, geometry.points, faces=geometry.faces,
+                          title=os.path.basename(args.input), **picture)
+    run.done()
+
+
+def _prepare_outputs(args, cache_option: bool = True) -> None:
+    _check_output(args.output, ".ply", "-o/--output")
+    if getattr(args, "png", None):
+        _check_output(args.png, ".png", "--png")
+    if cache_option and getattr(args, "basis", None) and not os.path.exists(args.basis):
+        _check_output(args.basis, None, "--basis")
+
+
+def _gradient_properties(gradient: np.ndarray, magnitude: np.ndarray) -> dict:
+    return {
+        "eigengrad_gradient_x": gradient[:, 0],
+        "eigengrad_gradient_y": gradient[:, 1],
+        "eigengrad_gradient_z": gradient[:, 2],
+        "eigengrad_magnitude": magnitude,
+    }
+
+
+def _cmd_gradient(args) -> int:
+    from .gradient import eigen_gradient
+    from .meshio import source_function
+
+    _prepare_outputs(args)
+    run = _Run(args.quiet)
+    geometry = _read(run, args.input)
+    f = source_function(geometry, args.source)
+    basis = _basis(run, geometry, args)
+    run.stage("gradient")
+    gradient = eigen_gradient(basis, f, n_function=args.n_function, n_embed=args.n_embed, t=args.t,
+                              k=args.k, method=args.method)
+    magnitude = np.linalg.norm(gradient, axis=1)
+    run.done()
+    _write_results(run, args, geometry, _gradient_properties(gradient, magnitude), "eigengrad_magnitude",
+                   dict(values=magnitude, gradient=gradient))
+    run.summary(f"gradient of {args.source}: {geometry.n_points} points, {basis.n_eigs} eigenpairs "
+                f"({_kind_name(basis.kind)}), |grad| {magnitude.min():.3g}..{magnitude.max():.3g} "
+                f"-> {args.output}")
+    return EXIT_OK
+
+
+def _cmd_critical(args) -> int:
+    from .critical import critical_points
+    from .gradient import eigen_gradient
+    from .meshio import source_function
+
+    _prepare_outputs(args)
+    run = _Run(args.quiet)
+    geometry = _read(run, args.input)
+    f = source_function(geometry, args.source)
+    basis = _basis(run, geometry, args)
+    run.stage("critical")
+    found = critical_points(basis, f, n_function=args.n_function, k=args.k)
+    gradient = eigen_gradient(basis, f, n_function=args.n_function, k=args.k)
+    run.done()
+    properties = _gradient_properties(gradient, found.magnitude)
+    properties["eigengrad_critical"] = found.labels.astype(np.float64)
+    _write_results(run, args, geometry, properties, "eigengrad_critical",
+                   dict(values=found.magnitude, gradient=gradient, critical=found))
+    counts = ", ".join(f"{found.count(kind)} {kind if found.count(kind) == 1 else plural}"
+                       for kind, plural in (("minimum", "minima"), ("saddle", "saddles"),
+                                            ("maximum", "maxima")))
+    run.summary(f"critical points of {args.source}: {len(found)} ({counts}); {geometry.n_points} points, "
+                f"{basis.n_eigs} eigenpairs ({_kind_name(basis.kind)}) -> {args.output}")
+    return EXIT_OK
+
+
+def _cmd_jacobi(args) -> int:
+    from .jacobi import jacobi_set
+    from .meshio import source_function
+
+    _prepare_outputs(args)
+    run = _Run(args.quiet)
+    geometry = _read(run, args.input)
+    f = source_function(geometry, args.source)
+    g = source_function(geometry, args.second_source)
+    basis = _basis(run, geometry, args)
+    run.stage("jacobi")
+    found = jacobi_set(basis, f, g, n_function=args.n_function, k=args.k)
+    run.done()
+    properties = {"eigengrad_jacobi": found.mask.astype(np.float64), "eigengrad_kappa": found.kappa}
+    _write_results(run, args, geometry, properties, "eigengrad_jacobi",
+                   dict(values=found.kappa, value_label="kappa = <grad f x grad g, n>", signed=True,
+                        jacobi=found.positions))
+    run.summary(f"Jacobi set of {args.source} and {args.second_source}: {len(found)} points in "
+                f"{len(found.polylines)} polylines; {geometry.n_points} points, {basis.n_eigs} eigenpairs "
+                f"({_kind_name(basis.kind)}) -> {args.output}")
+    return EXIT_OK
+
+
+def _cmd_basis(args) -> int:
+    _check_output(args.output, None, "-o/--output")
+    run = _Run(args.quiet)
+    geometry = _read(run, args.input)
+    from .pipeline import build_basis
+
+    basis = build_basis(geometry.points, geometry.faces, n_eigs=args.n_eigs, laplacian=args.laplacian,
+                        h=args.h, progress=run.progress)
+    run.progress.close()
+    run.stage("save basis")
+    basis.save(args.output)
+    run.done()
+    run.summary(f"basis: {geometry.n_points} points, {basis.n_eigs} eigenpairs ({_kind_name(basis.kind)}), "
+                f"eigenvalues {basis.eigenvalues[1]:.4g}..{basis.eigenvalues[-1]:.4g} -> {args.output}")
+    return EXIT_OK
+
+
+_COMMANDS = {"gradient": _cmd_gradient, "critical": _cmd_critical, "jacobi": _cmd_jacobi,
+             "basis": _cmd_basis}
+
+
+def _delegate(name: str, argv: list[str]) -> int:
+    import importlib
+
+    module_name = _DELEGATED[name][0]
+    try:
+        module = importlib.import_module(module_name)
+    except ModuleNotFoundError as exc:
+        if exc.name != module_name:
+            raise
+        raise ValueError(f"'eigengrad {name}' is not available in this installation "
+                         f"({module_name} is missing)") from None
+    status = module.main(argv)
+    return EXIT_OK if status is None else int(status)
+
+
+def _fail(message: str, status: int) -> int:
+    while _RUNS:
+        _RUNS.pop().abandon()
+    print(f"eigengrad: error: {message}", file=sys.stderr, flush=True)
+    return status
+
+
+def main(argv=None) -> int:
+    """Run the command line; returns the exit status (0 ok, 1 error, 2 usage)."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    _RUNS.clear()
+    try:
+        if argv and argv[0] in _DELEGATED:
+            return _delegate(argv[0], argv[1:])
+        parser = build_parser()
+        args = parser.parse_args(argv)
+        if args.command is None:
+            parser.print_help(sys.stderr)
+            return EXIT_USAGE
+        return _COMMANDS[args.command](args)
+    except SystemExit as exc:  # --help and --version
+        return exc.code if isinstance(exc.code, int) else EXIT_OK
+    except UsageError as exc:
+        message = str(exc)
+        print(message if message.startswith("eigengrad") else f"eigengrad: {message}",
+              file=sys.stderr, flush=True)
+        return EXIT_USAGE
+    except ValueError as exc:
+        return _fail(" ".join(str(exc).split()), EXIT_ERROR)
+    except ImportError as exc:
+        return _fail(f"a library is missing: {exc}", EXIT_ERROR)
+    except MemoryError:
+        return _fail("out of memory; try fewer points or a smaller --n-eigs", EXIT_ERROR)
+    except OSError as exc:
+        where = f" {exc.filename!r}" if getattr(exc, "filename", None) else ""
+        return _fail(f"{exc.strerror or exc}{where}", EXIT_ERROR)
+    except KeyboardInterrupt:
+        return _fail("interrupted", 130)
+    except Exception as exc:  # a bug: still one line, with the traceback on request
+        if os.environ.get("EIGENGRAD_TRACEBACK"):
+            raise
+        return _fail(f"internal error {type(exc).__name__}: {exc} "
+                     "(set EIGENGRAD_TRACEBACK=1 to see where)", EXIT_ERROR)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
