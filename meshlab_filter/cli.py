@@ -44,13 +44,17 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--critical", action="store_true", help="find the critical points (selected in the output)")
     parser.add_argument("--jacobi", metavar="G", default=None,
                         help="find the Jacobi set with the second function G (named like --source; selected)")
+    parser.add_argument("--clean", action="store_true",
+                        help="first remove unreferenced and duplicated vertices and zero-area faces (PyMeshLab filters)")
     parser.add_argument("--colorize", action="store_true", help="colour the vertices by the gradient magnitude")
     parser.add_argument("--ascii", action="store_true", help="write an ASCII PLY instead of a binary one")
     parser.add_argument("-q", "--quiet", action="store_true", help="no progress bars")
     return parser
 
 
-def _fail(message: str, status: int = 1) -> int:
+def _fail(message, status: int = 1, state=None) -> int:
+    if state and state.get("bar_open"):
+        print(file=sys.stderr)  # end the unfinished progress bar's line
     print(f"{PROG}: error: {' '.join(str(message).split())}", file=sys.stderr)
     return status
 
@@ -68,19 +72,37 @@ def _check_output(path: str) -> None:
         raise ValueError(f"cannot write {path!r}: folder {folder!r} is not writable")
 
 
-def run(args) -> str:
-    """Do the work of :func:`main` for parsed ``args``; returns the summary line."""
+def _progress_bars(quiet: bool, state: dict):
+    """tqdm bars on stderr that remember whether one is left open (to end its line on error)."""
     from ..progress import tqdm_progress
+
+    bars = tqdm_progress(disable=quiet)
+    if bars is None or quiet:
+        return bars
+
+    def callback(stage: str, done: int, total: int) -> None:
+        state["bar_open"] = done < total
+        bars(stage, done, total)
+
+    return callback
+
+
+def run(args, state=None) -> str:
+    """Do the work of :func:`main` for parsed ``args``; returns the summary line.
+    ``state["bar_open"]`` tells whether a progress bar was left unfinished."""
+    state = {} if state is None else state
     from . import files, filters
 
     pymeshlab = filters._pymeshlab()
     _check_output(args.output)
     ms = pymeshlab.MeshSet()
     loaded = files.load_mesh(ms, args.input)
+    if args.clean:
+        loaded["vertex_number"] = filters.clean_mesh(ms)["vertex_number"]
     # Read the functions before the gradient replaces the vertex quality.
     f = filters.vertex_function(ms, args.source)
     g = filters.vertex_function(ms, args.jacobi) if args.jacobi is not None else None
-    progress = tqdm_progress(disable=args.quiet)
+    progress = _progress_bars(args.quiet, state)
     common = dict(n_eigs=args.n_eigs, n_function=args.n_function, k=args.neighbours,
                   laplacian=args.laplacian, progress=progress)
     measures = filters.eigen_gradient(ms, source=f, n_embed=args.n_embed, method=args.method,
@@ -110,14 +132,15 @@ def run(args) -> str:
 def main(argv=None) -> int:
     """Entry point of ``eigengrad-meshlab``; returns the exit status."""
     args = build_parser().parse_args(argv)
+    state: dict = {}
     try:
-        summary = run(args)
+        summary = run(args, state)
     except KeyboardInterrupt:
-        return _fail("interrupted", 130)
+        return _fail("interrupted", 130, state)
     except (ValueError, ImportError, OSError, MemoryError) as exc:
-        return _fail(exc)
+        return _fail(exc, 1, state)
     except Exception as exc:  # a failure of PyMeshLab or the solver: still one line, no traceback
-        return _fail(f"{type(exc).__name__}: {exc}")
+        return _fail(f"{type(exc).__name__}: {exc}", 1, state)
     print(summary)
     return 0
 

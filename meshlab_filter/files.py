@@ -65,7 +65,9 @@ def load_mesh(ms, path, attributes: bool = True) -> dict:
 
 
 def _one_line(exc) -> str:
-    return " ".join(str(exc).split())
+    detail = " ".join(str(exc).split())
+    # PyMeshLab repeats the file name before the cause; keep the cause.
+    return detail.split("Error details:")[-1].strip() or detail
 
 
 def save_mesh(ms, path, binary: bool = True, scalar_attributes=None, point_attributes=None) -> dict:

@@ -32,6 +32,7 @@ __all__ = [
     "critical_points",
     "jacobi_set",
     "mesh_arrays",
+    "clean_mesh",
     "vertex_function",
     "set_vertex_scalar_attribute",
     "set_vertex_point_attribute",
@@ -99,6 +100,27 @@ def mesh_arrays(ms):
     if mesh.face_number() > 0:
         faces = np.array(mesh.face_matrix(), dtype=np.int64)
     return vertices, faces
+
+
+def clean_mesh(ms) -> dict:
+    """Make the current mesh usable by the operators with MeshLab's own cleaning filters:
+    remove duplicated vertices, zero-area faces and vertices that belong to no face (a mesh's
+    vertex areas come from its faces). A point cloud only loses duplicated points.
+
+    Returns
+    -------
+    dict with ``vertex_number``, ``face_number`` after cleaning and ``removed_vertex_number``.
+    """
+    mesh = _current_mesh(ms)
+    before = mesh.vertex_number()
+    ms.meshing_remove_duplicate_vertices()
+    if mesh.face_number() > 0:
+        ms.meshing_remove_duplicate_faces()
+        ms.meshing_remove_null_faces()
+        ms.meshing_remove_unreferenced_vertices()
+    mesh = _current_mesh(ms)
+    return {"vertex_number": int(mesh.vertex_number()), "face_number": int(mesh.face_number()),
+            "removed_vertex_number": int(before - mesh.vertex_number())}
 
 
 def _has_scalar_attribute(mesh, name: str) -> bool:
