@@ -284,7 +284,9 @@ def critical_points(geometry, values, n_eigs: int = 100, n_function=None, k: int
     host = read_geometry(geometry)
     f = read_values(host, values)
     used, pose = _resolve_basis(host, basis, n_eigs, laplacian, h, progress)
-    result = eg.critical_points(used, f, n_function=n_function, k=k, points=pose)
+    from eigengrad.critical import critical_points as core_critical_points
+
+    result = core_critical_points(used, f, n_function=n_function, k=k, points=pose)
     indices = np.asarray(result.indices, dtype=np.int64)
     kinds = np.asarray(result.kinds).astype(str)
     rgb = np.array([KIND_COLORS[kind] for kind in kinds], dtype=np.float64).reshape(-1, 3)
@@ -328,7 +330,9 @@ def jacobi_set(geometry, f, g, n_eigs: int = 100, n_function=None, k: int = 10, 
     g_values = read_values(host, g, "g")
     nrm = _geometry_normals(host, normals)
     used, pose = _resolve_basis(host, basis, n_eigs, laplacian, h, progress)
-    result = eg.jacobi_set(used, f_values, g_values, n_function=n_function, k=k, points=pose, normals=nrm)
+    from eigengrad.jacobi import jacobi_set as core_jacobi_set
+
+    result = core_jacobi_set(used, f_values, g_values, n_function=n_function, k=k, points=pose, normals=nrm)
     indices = np.asarray(result.indices, dtype=np.int64)
     cloud = _point_cloud(host.points[indices], np.tile(JACOBI_COLOR, (indices.size, 1)))
     # The LineSet holds the Jacobi points; polylines index the geometry's points.
