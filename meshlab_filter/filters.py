@@ -390,18 +390,6 @@ def critical_points(ms, source="quality", n_eigs: int = 100, n_function=None, k:
     }
 
 
-def _mesh_normals(ms, faces):
-    """Per-vertex normals of a triangle mesh (consistently oriented there); None for a cloud,
-    whose normals come from the core."""
-    if faces is None:
-        return None
-    normals = np.array(ms.current_mesh().vertex_normal_matrix(), dtype=np.float64)
-    lengths = np.linalg.norm(normals, axis=1)
-    if normals.shape != (ms.current_mesh().vertex_number(), 3) or not np.all(np.isfinite(lengths) & (lengths > 0)):
-        return None
-    return normals / lengths[:, None]
-
-
 def jacobi_set(ms, source="quality", second_source="x", n_eigs: int = 100, n_function=None,
                k: int = 10, laplacian: str = "auto", h=None, select: bool = True,
                new_mesh: bool = False, basis=None, cache=None, progress=None) -> dict:
@@ -428,9 +416,9 @@ def jacobi_set(ms, source="quality", second_source="x", n_eigs: int = 100, n_fun
     f = vertex_function(ms, source)
     g = vertex_function(ms, second_source)
     spectral, vertices, reused = _basis(ms, n_eigs, laplacian, h, progress, cache, basis)
-    faces = mesh_arrays(ms)[1]
+    # Normals: the core's (from the faces of a mesh basis, else oriented by propagation).
     found = core_jacobi.jacobi_set(spectral, f, g, n_function=n_function, k=k,
-                                   points=_pose(spectral, vertices), normals=_mesh_normals(ms, faces))
+                                   points=_pose(spectral, vertices))
     mask = np.asarray(found.mask, dtype=bool)
     set_vertex_scalar_attribute(ms, JACOBI_ATTRIBUTE, mask.astype(np.float64))
     set_vertex_scalar_attribute(ms, KAPPA_ATTRIBUTE, np.asarray(found.kappa, dtype=np.float64))

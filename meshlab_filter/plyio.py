@@ -116,12 +116,23 @@ def _ascii_rows(stream, properties, count, path):
     return out
 
 
+def _skip_element(stream, fmt, name, count, properties, path) -> None:
+    """Step over an element before the vertices (e.g. a range map's camera)."""
+    if fmt == "ascii":
+        for _ in range(count):
+            stream.readline()
+        return
+    if any(isinstance(kind, tuple) for _, kind in properties):
+        raise ValueError(f"{path!r}: cannot step over the list properties of element {name!r} before the vertices")
+    stream.seek(count * sum(np.dtype(kind).itemsize for _, kind in properties), os.SEEK_CUR)
+
+
 def read_vertex_properties(path) -> dict[str, np.ndarray]:
     """Every per-vertex property of a PLY file.
 
     Parameters
     ----------
-    path : a PLY file whose first element is ``vertex``.
+    path : a PLY file (ASCII or binary).
 
     Returns
     -------
@@ -131,9 +142,12 @@ def read_vertex_properties(path) -> dict[str, np.ndarray]:
     path = os.fspath(path)
     with open(path, "rb") as stream:
         fmt, elements = _parse_header(stream, path)
-        if not elements or elements[0][0] != "vertex":
-            raise ValueError(f"{path!r}: the first PLY element is not 'vertex'")
-        _, count, properties = elements[0]
+        names = [element[0] for element in elements]
+        if "vertex" not in names:
+            raise ValueError(f"{path!r}: the PLY file has no vertex element")
+        for name, count, properties in elements[:names.index("vertex")]:
+            _skip_element(stream, fmt, name, count, properties, path)
+        _, count, properties = elements[names.index("vertex")]
         if fmt == "ascii":
             columns = _ascii_rows(stream, properties, count, path)
             return {name: np.asarray(values, dtype=np.float64) for name, values in columns.items()}
