@@ -39,7 +39,12 @@ NEWTON_RADIUS = 1.5
 #: Names indexed by code: 0 none, 1 minimum, 2 saddle, 3 maximum.
 KINDS = np.array(["none", "minimum", "saddle", "maximum"])
 CODES = {"minimum": 1, "saddle": 2, "maximum": 3}
-CLASSIFIERS = ("ring", "plain", "hessian")
+CLASSIFIERS = ("hessian", "ring", "plain")
+#: The classifier used by :func:`critical_points` (chosen by measurement, module docstring).
+CLASSIFY = "hessian"
+#: A Hessian with ``|det| <= DEGENERATE |H|^2 / 2`` (eigenvalue ratio below about 0.05) is
+#: degenerate; the ring rule classifies those points.
+DEGENERATE = 0.05
 
 
 @dataclass
@@ -150,22 +155,25 @@ def local_quadratic(points, frames, neighbor_idx, values, candidates):
     return uv, grad, hess
 
 
-def classify_points(points, frames, neighbor_idx, values, candidates, classify: str = "ring"):
+def classify_points(points, frames, neighbor_idx, values, candidates, classify: str = "hessian"):
     """Kinds of candidate points from the function around them.
 
     Parameters
     ----------
     points : (n, 3); frames : (n, 3, 3) tangent frames (columns 0, 1 span the plane).
     neighbor_idx : (n, k) neighbours; values : (n,) the function; candidates : (c,) indices.
-    classify : ``"ring"``: sign changes around p, by angle, of ``f - f(p) - grad . (q - p)``
-        (the local fit's linear part removed, so that a sample beside the true critical point
-        still sees the shape of the function there); ``"plain"``: the same with ``f - f(p)``;
-        ``"hessian"``: signs of the determinant and trace of the local quadratic's Hessian.
+    classify : ``"hessian"`` (default): signs of the determinant and trace of the Hessian of the
+        local quadratic fit; where that Hessian is degenerate (``|det| <= DEGENERATE`` times
+        ``|H|^2 / 2``, as at a monkey saddle) the ring rule decides. ``"ring"``: sign changes
+        around p, by angle, of ``f - f(p) - grad . (q - p)`` (the fit's linear part removed, so
+        that a sample beside the true critical point still sees the shape around it): none for
+        an extremum, ``2 m >= 4`` for a saddle of multiplicity ``m - 1``. ``"plain"``: the ring
+        rule on ``f - f(p)`` itself.
 
     Returns
     -------
     codes : (c,) int, 0 regular, 1 minimum, 2 saddle, 3 maximum.
-    multiplicity : (c,) int (``"hessian"``: always 1 where critical).
+    multiplicity : (c,) int, 1 except for degenerate saddles.
     """
     if classify not in CLASSIFIERS:
         raise ValueError(f"classify must be one of {CLASSIFIERS}, got {classify!r}")
@@ -176,27 +184,29 @@ def classify_points(points, frames, neighbor_idx, values, candidates, classify: 
         return codes, mult
     uv, grad, hess = local_quadratic(points, frames, neighbor_idx, values, c)
     nb = neighbor_idx[c]
+    order = np.argsort(np.arctan2(uv[..., 1], uv[..., 0]), axis=1)
+    ring = np.take_along_axis(nb, order, axis=1)
+    rise = values[ring] - values[c][:, None]
+    if classify != "plain":
+        rise = rise - np.einsum("cki,ci->ck", np.take_along_axis(uv, order[..., None], axis=1), grad)
+    up = (rise > 0) | ((rise == 0) & (ring > c[:, None]))
+    changes = np.count_nonzero(up != np.roll(up, 1, axis=1), axis=1)
+    ring_codes = np.zeros_like(codes)
+    ring_codes[(changes == 0) & up[:, 0]] = CODES["minimum"]
+    ring_codes[(changes == 0) & ~up[:, 0]] = CODES["maximum"]
+    ring_codes[changes >= 4] = CODES["saddle"]
+    ring_mult = np.where(changes >= 4, changes // 2 - 1, 1)
     if classify in ("ring", "plain"):
-        order = np.argsort(np.arctan2(uv[..., 1], uv[..., 0]), axis=1)
-        ring = np.take_along_axis(nb, order, axis=1)
-        rise = values[ring] - values[c][:, None]
-        if classify == "ring":
-            rise = rise - np.einsum("cki,ci->ck", np.take_along_axis(uv, order[..., None], axis=1), grad)
-        up = (rise > 0) | ((rise == 0) & (ring > c[:, None]))
-        changes = np.count_nonzero(up != np.roll(up, 1, axis=1), axis=1)
-        codes[(changes == 0) & up[:, 0]] = CODES["minimum"]
-        codes[(changes == 0) & ~up[:, 0]] = CODES["maximum"]
-        saddle = changes >= 4
-        codes[saddle] = CODES["saddle"]
-        mult[codes > 0] = 1
-        mult[saddle] = changes[saddle] // 2 - 1
-        return codes, mult
+        return ring_codes, np.where(ring_codes > 0, ring_mult, 0)
     det = hess[:, 0, 0] * hess[:, 1, 1] - hess[:, 0, 1] ** 2
     trace = hess[:, 0, 0] + hess[:, 1, 1]
     codes[det < 0] = CODES["saddle"]
     codes[(det > 0) & (trace > 0)] = CODES["minimum"]
     codes[(det > 0) & (trace < 0)] = CODES["maximum"]
     mult[codes > 0] = 1
+    degenerate = np.abs(det) <= DEGENERATE * 0.5 * np.einsum("cij,cij->c", hess, hess)
+    codes[degenerate] = ring_codes[degenerate]
+    mult[degenerate] = np.where(ring_codes[degenerate] > 0, ring_mult[degenerate], 0)
     return codes, mult
 
 
@@ -246,7 +256,7 @@ def critical_points(basis, f, n_function=None, k: int = 10, points=None) -> Crit
     nbr_mag = magnitude[idx]
     lowest = np.all((magnitude[:, None] < nbr_mag) | ((magnitude[:, None] == nbr_mag) & (rows < idx)), axis=1)
     cand = np.flatnonzero(lowest)
-    codes, mult = classify_points(geom.points, geom.frames, idx, recon, cand, "ring")
+    codes, mult = classify_points(geom.points, geom.frames, idx, recon, cand, CLASSIFY)
     _, g2, hess = local_quadratic(geom.points, geom.frames, idx, recon, cand)
     spacing = np.linalg.norm(geom.points[idx[cand]] - geom.points[cand][:, None, :], axis=2).mean(axis=1)
     # Newton step to the fitted critical point; a singular Hessian gives an infinite step.
