@@ -251,8 +251,7 @@ def source_function(geometry: Geometry, name: str) -> np.ndarray:
                      f"({coordinates}) or a per-vertex scalar of the file (found: {found})")
 
 
-def write_ply(path, points, faces=None, properties=None, quality: str | None = None,
-              binary: bool = True) -> None:
+def write_ply(path, points, faces=None, properties=None, quality: str | None = None) -> None:
     """Write points (and triangles) to PLY with extra per-vertex double properties, atomically.
 
     Parameters
@@ -262,7 +261,9 @@ def write_ply(path, points, faces=None, properties=None, quality: str | None = N
     faces : (m, 3) triangles or None for a point cloud.
     properties : name -> (n,) values, written as ``property double name``.
     quality : name of one of ``properties`` to write also as the vertex ``quality``.
-    binary : binary little-endian (default) or ASCII PLY.
+
+    The file is binary little-endian, so every double reads back exactly (PyMeshLab's ASCII PLY
+    keeps custom properties to six digits only).
     """
     path = os.fspath(path)
     if _extension(path) != "ply":
@@ -284,16 +285,16 @@ def write_ply(path, points, faces=None, properties=None, quality: str | None = N
     pymeshlab = _import_pymeshlab()
     with atomic_output(path) as tmp:
         if pymeshlab is not None:
-            _write_pymeshlab(pymeshlab, tmp, p, f, props, quality, binary)
+            _write_pymeshlab(pymeshlab, tmp, p, f, props, quality)
         else:
             open3d = _import_open3d()
             if open3d is None or f is not None:
                 raise ImportError("writing PLY results needs PyMeshLab (pip install pymeshlab)"
                                   + ("" if f is not None else " or Open3D"))
-            _write_open3d(open3d, tmp, p, props, quality, binary)
+            _write_open3d(open3d, tmp, p, props, quality)
 
 
-def _write_pymeshlab(pymeshlab, path, points, faces, props, quality, binary) -> None:
+def _write_pymeshlab(pymeshlab, path, points, faces, props, quality) -> None:
     ms = pymeshlab.MeshSet()
     kwargs = {"vertex_matrix": points}
     if faces is not None:
@@ -308,18 +309,18 @@ def _write_pymeshlab(pymeshlab, path, points, faces, props, quality, binary) -> 
         mesh.add_vertex_custom_scalar_attribute(values, name)
         save_flags[f"__ca_vs__{name}"] = True
     try:
-        ms.save_current_mesh(path, binary=binary, save_vertex_color=False,
+        ms.save_current_mesh(path, binary=True, save_vertex_color=False,
                              save_vertex_quality=quality is not None, save_vertex_normal=False,
                              save_face_color=False, save_face_quality=False, **save_flags)
     except pymeshlab.PyMeshLabException as exc:
         raise ValueError(f"cannot write {path!r}: {' '.join(str(exc).split())}") from None
 
 
-def _write_open3d(open3d, path, points, props, quality, binary) -> None:
+def _write_open3d(open3d, path, points, props, quality) -> None:
     cloud = open3d.t.geometry.PointCloud(open3d.core.Tensor(points))
     for name, values in props.items():
         cloud.point[name] = open3d.core.Tensor(values.reshape(-1, 1))
     if quality is not None:
         cloud.point["quality"] = open3d.core.Tensor(props[quality].reshape(-1, 1))
-    if not open3d.t.io.write_point_cloud(path, cloud, write_ascii=not binary):
+    if not open3d.t.io.write_point_cloud(path, cloud, write_ascii=False):
         raise ValueError(f"cannot write {path!r}: Open3D failed to write it")
