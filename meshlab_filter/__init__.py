@@ -16,7 +16,7 @@ scalar attributes ``eigengrad_magnitude``, ``eigengrad_critical``, ``eigengrad_j
 imported only when a function needs it.
 """
 
-from .files import load_mesh, save_mesh
+from .files import load_mesh, sample_mesh_path, save_mesh
 from .filters import (
     CRITICAL_ATTRIBUTE,
     GRADIENT_ATTRIBUTE,
@@ -42,6 +42,7 @@ __all__ = [
     "jacobi_set",
     "load_mesh",
     "save_mesh",
+    "sample_mesh_path",
     "mesh_arrays",
     "clean_mesh",
     "vertex_function",

@@ -13,7 +13,7 @@ import os
 from ..fileio import atomic_output
 from . import filters, plyio
 
-__all__ = ["load_mesh", "save_mesh", "EIGENGRAD_SCALAR_ATTRIBUTES", "EIGENGRAD_POINT_ATTRIBUTES"]
+__all__ = ["load_mesh", "save_mesh", "sample_mesh_path", "EIGENGRAD_SCALAR_ATTRIBUTES", "EIGENGRAD_POINT_ATTRIBUTES"]
 
 EIGENGRAD_SCALAR_ATTRIBUTES = (*filters.GRADIENT_COMPONENT_ATTRIBUTES, filters.MAGNITUDE_ATTRIBUTE,
                                filters.CRITICAL_ATTRIBUTE, filters.JACOBI_ATTRIBUTE, filters.KAPPA_ATTRIBUTE)
@@ -130,3 +130,21 @@ def save_mesh(ms, path, binary: bool = True, scalar_attributes=None, point_attri
         if not os.path.getsize(tmp):
             raise ValueError(f"cannot write {path!r}: PyMeshLab wrote nothing")
     return {"path": path, "format": fmt, "attributes": saved}
+
+
+def sample_mesh_path(name: str) -> str:
+    """Path of one of the real meshes that ship with PyMeshLab (``pymeshlab/tests/sample_meshes``):
+    e.g. ``"bunny.obj"``, ``"cow.obj"``, ``"bone.ply"``, ``"airplane.obj"``,
+    ``"rangemaps/face000.ply"``.
+
+    Raises
+    ------
+    ValueError when the installed PyMeshLab has no such file (the message lists those it has).
+    """
+    pymeshlab = filters._pymeshlab()
+    folder = os.path.join(os.path.dirname(pymeshlab.__file__), "tests", "sample_meshes")
+    path = os.path.join(folder, name)
+    if not os.path.isfile(path):
+        found = sorted(os.listdir(folder)) if os.path.isdir(folder) else []
+        raise ValueError(f"PyMeshLab ships no sample mesh {name!r} in {folder!r} (found: {', '.join(found) or 'none'})")
+    return path
