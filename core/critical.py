@@ -1,24 +1,31 @@
 """Critical points of a function on a point cloud from its eigen-gradient (paper section 4).
 
-A point is critical when its eigen-gradient magnitude is near zero and the smallest among its
-k nearest neighbours. "Near zero" is relative to the field: the magnitude must be at most
-``NEAR_ZERO`` times the median magnitude over the cloud, which does not depend on the units
-of the coordinates or of the function. The value was chosen by measurement
-(``benchmarks/applications.py``): at a true critical point the magnitude at the nearest sample
-is of the order of the Hessian times half a spacing, well below the median, while the local
-minima of the magnitude that are not critical (along ridges and valleys of ``|grad f|``) sit
-near or above the median.
+The paper's rule: a point is critical when its eigen-gradient magnitude is near zero and the
+smallest among its k nearest neighbours. Everything is computed on ``F``, the low-pass
+reconstruction ``sum_{i < K1} alpha_i phi_i`` whose gradient the eigen-gradient is, so that
+fewer eigenvectors (``n_function``) simplify the set.
 
-Type, which the paper does not give, comes from the function around the point: the low-pass
-reconstruction ``sum_{i < K1} alpha_i phi_i`` (the function whose gradient was taken) is
-compared with its value at the point at each of the k neighbours, ordered by angle in the
-tangent plane. No sign change: an extremum (all higher: a minimum; all lower: a maximum); four
-or more: a saddle, of multiplicity ``changes / 2 - 1``. A near-zero local minimum of the
-magnitude with exactly two changes is a regular point that looks flat at this scale and is
-not reported. This ring rule was measured against the Hessian sign of a local quadratic fit
-on the same neighbourhoods (``classify="hessian"`` of :func:`classify_points`) and was at
-least as accurate on the sphere tests (see ``benchmarks/results_applications.md``); it also
-sees monkey saddles, which a quadratic cannot.
+"Near zero" is relative to the field around the point, not to a global constant: the local
+quadratic fit of ``F`` over the point and its k neighbours predicts where its own critical point
+is, one Newton step ``-H^{-1} grad F`` away; the point qualifies when that step is at most
+``NEWTON_RADIUS`` (1.5) times its mean neighbour spacing, i.e. the critical point lies inside
+its neighbourhood. This is unit-free (scaling coordinates or values changes nothing) and adapts
+to the local frequency of the function and the local density of the points. It was chosen by
+measurement (``benchmarks/applications.py``, figure 7's function on the 2562-point sphere): at
+true critical points the step was at most 1.03 spacings, at the other local minima of the
+magnitude (along ridges of ``|grad F|``) at least 2.9; a threshold on the magnitude relative to
+its median separated them less well (0.33 against 0.53) and depends on how much of the surface
+is flat. Two candidates of one kind whose fitted critical points lie within a spacing of each
+other are one critical point seen from two samples; the one nearer to it is kept.
+
+Type, which the paper does not give: the signs of the determinant and trace of the fit's Hessian
+(saddle when negative, else minimum or maximum by the trace). At a degenerate Hessian (a monkey
+saddle) the ring rule decides: the sign changes, around the point and ordered by angle in the
+tangent plane, of ``F(q) - F(p) - grad F . (q - p)``; none for an extremum, ``2 m >= 4`` for a
+saddle of multiplicity ``m - 1``. The choice was measured (the classifier table of
+``benchmarks/results_applications.md``): the ring rule alone loses saddles whose Hessian has one
+small eigenvalue (a ten-point ring then shows only two changes), and the ring on ``F - F(p)``
+without the linear part misreads extrema (a sample beside a maximum sees a neighbour above it).
 """
 
 from __future__ import annotations

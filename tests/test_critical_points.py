@@ -1,0 +1,251 @@
+"""Critical points from eigen-gradients, and the piecewise-linear mesh reference."""
+
+import numpy as np
+import pytest
+from scipy.spatial import cKDTree
+
+import eigengrad as eg
+from eigengrad import shapes
+from eigengrad.critical import KINDS, classify_points
+from eigengrad.mesh_topology import euler_characteristic, mesh_edges
+
+
+@pytest.fixture(scope="module")
+def polar_cloud():
+    """Non-uniform random sphere (5:1 density) and its Voronoi-Laplace basis."""
+    p = shapes.sample_sphere(1500, "polar", seed=1)
+    return p, eg.SpectralBasis.from_points(p, n_eigs=60)
+
+
+@pytest.fixture(scope="module")
+def ico_basis(small_icosphere):
+    v, _ = small_icosphere
+    return eg.SpectralBasis.from_points(v, n_eigs=60)
+
+
+def xyz(p):
+    return p[:, 0] * p[:, 1] * p[:, 2]
+
+
+def _xyz_truth():
+    """Analytic critical points of xyz on the unit sphere: 8 extrema at (+-1,+-1,+-1)/sqrt 3
+    (maximum where the product of signs is positive) and 6 saddles at +-e_i."""
+    s = np.array([[a, b, c] for a in (-1, 1) for b in (-1, 1) for c in (-1, 1)], float)
+    ext = s / np.sqrt(3)
+    ext_codes = np.where(s.prod(axis=1) > 0, 3, 1)
+    sad = np.vstack([np.eye(3), -np.eye(3)])
+    return np.vstack([ext, sad]), np.concatenate([ext_codes, np.full(6, 2)])
+
+
+@pytest.mark.parametrize("which", ["icosphere", "polar"])
+def test_xyz_has_4_maxima_4_minima_6_saddles_at_the_right_places(which, ico_basis, polar_cloud):
+    basis = ico_basis if which == "icosphere" else polar_cloud[1]
+    p = basis.points
+    cp = eg.critical_points(basis, xyz(p))
+    assert (cp.count("maximum"), cp.count("minimum"), cp.count("saddle")) == (4, 4, 6)
+    assert cp.euler_characteristic == 2
+    truth, codes = _xyz_truth()
+    d, j = cKDTree(cp.positions).query(truth)
+    spacing = basis.geometry.local_spacing.mean()
+    assert d.max() < spacing  # each analytic point has a computed one within a spacing
+    assert np.unique(j).size == 14
+    np.testing.assert_array_equal(cp.codes[j], codes)
+    np.testing.assert_array_equal(cp.kinds, KINDS[cp.codes])
+    assert set(cp.kinds) == {"minimum", "saddle", "maximum"}
+
+
+def test_result_fields_are_consistent(ico_basis):
+    p = ico_basis.points
+    cp = eg.critical_points(ico_basis, xyz(p))
+    n = p.shape[0]
+    assert cp.magnitude.shape == (n,) and cp.labels.shape == (n,)
+    np.testing.assert_array_equal(np.flatnonzero(cp.labels), np.sort(cp.indices))
+    np.testing.assert_array_equal(cp.labels[cp.indices], cp.codes)
+    np.testing.assert_array_equal(cp.positions, p[cp.indices])
+    np.testing.assert_allclose(cp.magnitude, eg.eigen_gradient_magnitude(ico_basis, xyz(p)))
+    # Every critical point is the smallest magnitude among its 10 neighbours.
+    nb = ico_basis.geometry.knn_idx[cp.indices]
+    assert np.all(cp.magnitude[cp.indices][:, None] <= cp.magnitude[nb])
+
+
+def test_matches_the_mesh_reference_on_the_icosphere(small_icosphere, ico_basis):
+    v, f = small_icosphere
+    values = xyz(v)
+    ref = eg.mesh_critical_points(v, f, values)
+    cp = eg.critical_points(ico_basis, values)
+    assert len(ref) == len(cp) == 14
+    d, j = cKDTree(cp.positions).query(ref.positions)
+    # Both are vertices near the same analytic point: within one mean neighbour spacing.
+    assert d.max() < ico_basis.geometry.local_spacing.mean()
+    assert np.unique(j).size == 14
+    np.testing.assert_array_equal(cp.codes[j], ref.codes)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2, 3])
+def test_fewer_eigenvectors_simplify_a_noisy_function_keeping_euler(polar_cloud, seed):
+    p, basis = polar_cloud
+    noisy = xyz(p) + 0.1 * np.random.default_rng(seed).normal(size=p.shape[0])
+    counts = []
+    for k1 in (60, 49, 36, 25, 16, 9, 4, 2):
+        cp = eg.critical_points(basis, noisy, n_function=k1)
+        assert cp.euler_characteristic == 2, (k1, cp.count("maximum"), cp.count("saddle"), cp.count("minimum"))
+        counts.append(len(cp))
+    assert all(a >= b for a, b in zip(counts, counts[1:])), counts
+    assert counts[-1] == 2  # the two-eigenvector reconstruction is linear: one max, one min
+
+
+def test_unit_free(polar_cloud):
+    p, basis = polar_cloud
+    cp = eg.critical_points(basis, xyz(p))
+    scaled = eg.SpectralBasis.from_points(250.0 * p + 7.0, n_eigs=60)
+    cp2 = eg.critical_points(scaled, 1e4 * xyz(p) - 3.0)
+    np.testing.assert_array_equal(np.sort(cp.indices), np.sort(cp2.indices))
+
+
+def test_rigid_pose_reuses_the_basis(polar_cloud):
+    from scipy.spatial.transform import Rotation
+
+    p, basis = polar_cloud
+    rot = Rotation.from_euler("xyz", [0.3, -0.7, 1.1]).as_matrix()
+    pose = p @ rot.T + np.array([2.0, 0.0, -1.0])
+    cp = eg.critical_points(basis, xyz(p))
+    cp_pose = eg.critical_points(basis, xyz(p), points=pose)
+    np.testing.assert_array_equal(np.sort(cp.indices), np.sort(cp_pose.indices))
+    np.testing.assert_allclose(cp_pose.positions, pose[cp_pose.indices])
+
+
+def test_constant_function_has_no_critical_points(ico_basis):
+    n = ico_basis.n_points
+    for value in (0.0, 3.5):
+        cp = eg.critical_points(ico_basis, np.full(n, value))
+        assert len(cp) == 0 and cp.indices.shape == (0,) and cp.positions.shape == (0, 3)
+        assert not cp.labels.any()
+    # One eigenvector keeps only the mean: flat, so nothing either.
+    assert len(eg.critical_points(ico_basis, xyz(ico_basis.points), n_function=1)) == 0
+
+
+def test_bad_input(ico_basis):
+    n = ico_basis.n_points
+    f = xyz(ico_basis.points)
+    with pytest.raises(ValueError, match="NaN"):
+        bad = f.copy()
+        bad[5] = np.nan
+        eg.critical_points(ico_basis, bad)
+    with pytest.raises(ValueError, match=f"{n}"):
+        eg.critical_points(ico_basis, f[:-3])
+    with pytest.raises(ValueError, match="one function"):
+        eg.critical_points(ico_basis, np.stack([f, f], axis=1))
+    with pytest.raises(ValueError, match="n_function"):
+        eg.critical_points(ico_basis, f, n_function=0)
+    with pytest.raises(ValueError, match="k"):
+        eg.critical_points(ico_basis, f, k=0)
+    with pytest.raises(ValueError, match="shape"):
+        eg.critical_points(ico_basis, f, points=ico_basis.points[:-1])
+
+
+@pytest.mark.slow
+def test_figure7_every_mesh_critical_point_recovered(icosphere):
+    """Figure 7: 2562 points, f = sin(theta) sin(6 theta) sin(2 phi), 250 eigenvectors."""
+    v, faces = icosphere
+    f, _ = shapes.spherical_function_fig7(v)
+    basis = eg.SpectralBasis.from_points(v, n_eigs=250)
+    cp = eg.critical_points(basis, f)
+    ref = eg.mesh_critical_points(v, faces, f)
+    assert (ref.count("maximum"), ref.count("saddle"), ref.count("minimum")) == (12, 22, 12)
+    assert len(cp) == len(ref)
+    d, j = cKDTree(cp.positions).query(ref.positions)
+    assert d.max() <= 0.14
+    assert np.unique(j).size == len(ref)  # one-to-one, hence no spurious point
+    np.testing.assert_array_equal(cp.codes[j], ref.codes)
+
+
+# -- the mesh reference on hand-built meshes ---------------------------------------------------
+
+def octahedron():
+    v = np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]], float)
+    f = np.array([[0, 2, 4], [2, 1, 4], [1, 3, 4], [3, 0, 4],
+                  [2, 0, 5], [1, 2, 5], [3, 1, 5], [0, 3, 5]])
+    return v, f
+
+
+def hexagonal_bipyramid():
+    ang = np.arange(6) * np.pi / 3
+    ring = np.stack([np.cos(ang), np.sin(ang), 0 * ang], 1)
+    v = np.vstack([ring, [[0, 0, 1], [0, 0, -1]]])
+    f = [[i, (i + 1) % 6, 6] for i in range(6)] + [[(i + 1) % 6, i, 7] for i in range(6)]
+    return v, np.array(f)
+
+
+def torus(n_major=24, n_minor=12, R=2.0, r=0.7):
+    a, b = np.meshgrid(np.arange(n_major), np.arange(n_minor), indexing="ij")
+    u, w = 2 * np.pi * a / n_major, 2 * np.pi * b / n_minor
+    v = np.stack([(R + r * np.cos(w)) * np.cos(u), (R + r * np.cos(w)) * np.sin(u), r * np.sin(w)], -1).reshape(-1, 3)
+    idx = lambda i, j: (i % n_major) * n_minor + (j % n_minor)  # noqa: E731
+    f = []
+    for i in range(n_major):
+        for j in range(n_minor):
+            f += [[idx(i, j), idx(i + 1, j), idx(i + 1, j + 1)], [idx(i, j), idx(i + 1, j + 1), idx(i, j + 1)]]
+    return v, np.array(f)
+
+
+def test_octahedron_height_has_one_max_one_min():
+    v, f = octahedron()
+    cp = eg.mesh_critical_points(v, f, v[:, 2])
+    assert cp.indices.tolist() == [5, 4] or sorted(cp.indices.tolist()) == [4, 5]
+    assert cp.labels[4] == 3 and cp.labels[5] == 1
+    assert cp.euler_characteristic == euler_characteristic(v, f) == 2
+
+
+def test_monkey_saddles_count_with_multiplicity():
+    v, f = hexagonal_bipyramid()
+    values = np.array([1.0, -1, 1, -1, 1, -1, 0, 0])
+    cp = eg.mesh_critical_points(v, f, values)
+    assert cp.count("maximum") == 3 and cp.count("minimum") == 3 and cp.count("saddle") == 2
+    saddles = cp.indices[cp.codes == 2]
+    assert sorted(saddles.tolist()) == [6, 7]
+    np.testing.assert_array_equal(cp.multiplicity[cp.codes == 2], [2, 2])
+    assert cp.euler_characteristic == 2  # 3 - 2 * 2 + 3
+
+
+def test_torus_height_function():
+    v, f = torus()
+    tilted = v[:, 0] + 0.1 * v[:, 2]  # a generic height on a torus lying flat: 1 max, 2 saddles, 1 min
+    cp = eg.mesh_critical_points(v, f, tilted)
+    assert euler_characteristic(v, f) == 0
+    assert (cp.count("maximum"), cp.count("saddle"), cp.count("minimum")) == (1, 2, 1)
+    assert cp.euler_characteristic == 0
+
+
+def test_mesh_reference_ties_and_constants():
+    v, f = octahedron()
+    assert len(eg.mesh_critical_points(v, f, np.zeros(6))) == 0
+    # Ties broken by index: f = 0 except one vertex, still a consistent Morse count.
+    values = np.zeros(6)
+    values[4] = 1.0
+    assert eg.mesh_critical_points(v, f, values).euler_characteristic == 2
+    with pytest.raises(ValueError, match="NaN"):
+        eg.mesh_critical_points(v, f, np.array([0, 1, 2, np.nan, 4, 5.0]))
+    with pytest.raises(ValueError, match="6"):
+        eg.mesh_critical_points(v, f, np.zeros(5))
+
+
+def test_mesh_edges_of_a_closed_mesh():
+    v, f = octahedron()
+    edges, opposite, counts = mesh_edges(f)
+    assert edges.shape == (12, 2) and np.all(counts == 2) and np.all(opposite >= 0)
+    # Each opposite vertex forms a face with its edge.
+    faces = {tuple(sorted(t)) for t in f.tolist()}
+    for (a, b), (c, d) in zip(edges.tolist(), opposite.tolist()):
+        assert tuple(sorted((a, b, c))) in faces and tuple(sorted((a, b, d))) in faces
+
+
+def test_classifiers_agree_on_a_nondegenerate_function(ico_basis):
+    geom = ico_basis.geometry
+    f = xyz(ico_basis.points)
+    cp = eg.critical_points(ico_basis, f)
+    recon = ico_basis.reconstruct(f)
+    for method in ("hessian", "ring"):
+        codes, _ = classify_points(geom.points, geom.frames, geom.knn_idx, recon, cp.indices, method)
+        np.testing.assert_array_equal(codes, cp.codes)
+    with pytest.raises(ValueError, match="classify"):
+        classify_points(geom.points, geom.frames, geom.knn_idx, recon, cp.indices, "other")
