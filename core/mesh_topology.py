@@ -151,7 +151,9 @@ def mesh_jacobi_set(vertices, faces, f, g) -> JacobiSet:
     grads = mesh_gradient(v, tri, np.stack([fv, gv], axis=1))
     kappa = np.einsum("ij,ij->i", np.cross(grads[:, 0], grads[:, 1]), normals)
     if np.ptp(fv) == 0 or np.ptp(gv) == 0:
-        return JacobiSet.empty(kappa)
+        empty = JacobiSet.empty(kappa)
+        empty.edges = np.zeros((0, 2), dtype=np.int64)
+        return empty
     edges, opposite, counts = mesh_edges(tri)
     interior = counts == 2
     e, o = edges[interior], opposite[interior]
