@@ -218,9 +218,15 @@ class _Run:
         _RUNS.append(self)
 
     def abandon(self) -> None:
-        """After a failure: end the unfinished bar's line so the error gets a line of its own."""
+        """After a failure: close the unfinished bar, so that it is not redrawn below the
+        error line when the program exits."""
         if self.progress.stage is not None and self.progress.callback is not None:
-            sys.stderr.write("\n")
+            tqdm_module = sys.modules.get("tqdm")
+            bars = list(getattr(getattr(tqdm_module, "tqdm", None), "_instances", ()) or ())
+            for bar in bars:
+                bar.close()
+            if not bars:
+                sys.stderr.write("\n")
         self.progress.stage = None
 
     def stage(self, name: str) -> None:
