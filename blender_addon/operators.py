@@ -45,6 +45,9 @@ class _WindowProgress:
         self.wm.progress_update(int(100 * done / max(total, 1)))
 
 
+_SKIP = {"options": {"SKIP_SAVE"}}
+
+
 def _count(value: int):
     return None if value == 0 else int(value)
 
@@ -52,18 +55,18 @@ def _count(value: int):
 class _EigengradOperator:
     bl_options = {"REGISTER", "UNDO"}
 
-    source: StringProperty(name="Function", default="POSITION_X",
+    source: StringProperty(name="Function", default="POSITION_X", **_SKIP,
                            description="A float POINT attribute, a vertex group, or POSITION_X / "
                                        "POSITION_Y / POSITION_Z")
-    n_eigs: properties.n_eigs_property()
-    n_function: properties.n_function_property()
-    n_embed: properties.n_embed_property()
-    k: properties.k_property()
-    laplacian: properties.laplacian_property()
-    use_deformed: properties.use_deformed_property()
-    reuse_rest_basis: properties.reuse_rest_basis_property()
+    n_eigs: properties.n_eigs_property(**_SKIP)
+    n_function: properties.n_function_property(**_SKIP)
+    n_embed: properties.n_embed_property(**_SKIP)
+    k: properties.k_property(**_SKIP)
+    laplacian: properties.laplacian_property(**_SKIP)
+    use_deformed: properties.use_deformed_property(**_SKIP)
+    reuse_rest_basis: properties.reuse_rest_basis_property(**_SKIP)
 
-    #: Properties filled from the object's source pickers when not given.
+    #: Properties taken from the object's source pickers when not given.
     _object_settings = ("source",)
 
     @classmethod
@@ -71,19 +74,19 @@ class _EigengradOperator:
         obj = context.active_object
         return obj is not None and obj.type in convert.SUPPORTED_TYPES
 
-    def invoke(self, context, event):
-        """From the panel or the search menu: unset properties take the panel's settings."""
+    def _fill_from_settings(self, context) -> None:
+        """Properties not given (from the panel, the search menu, or a script that names only
+        some) take the panel's settings: the scene's scale controls, the object's sources."""
         scene_settings = context.scene.eigengrad
         for name in ("n_eigs", "n_function", "n_embed", "k", "laplacian", "use_deformed",
                      "reuse_rest_basis", "as_curves", "length_scale"):
             if hasattr(self.properties, name) and not self.properties.is_property_set(name):
                 setattr(self, name, getattr(scene_settings, name))
         obj = context.active_object
-        if obj is not None and hasattr(obj, "eigengrad"):
+        if obj is not None and obj.type in convert.SUPPORTED_TYPES:
             for name in self._object_settings:
                 if not self.properties.is_property_set(name):
                     setattr(self, name, getattr(obj.eigengrad, name))
-        return self.execute(context)
 
     # -- shared steps --------------------------------------------------------------------
     def _basis(self, obj, geometry, progress):
@@ -102,6 +105,7 @@ class _EigengradOperator:
     def execute(self, context):
         from eigengrad.progress import Progress
 
+        self._fill_from_settings(context)
         obj = context.active_object
         wm = context.window_manager
         window_progress = _WindowProgress(wm)
@@ -143,10 +147,10 @@ class EIGENGRAD_OT_gradient(_EigengradOperator, bpy.types.Operator):
     bl_idname = "eigengrad.gradient"
     bl_label = "Eigen-Gradient"
 
-    as_curves: BoolProperty(name="Draw as Curves", default=True,
+    as_curves: BoolProperty(name="Draw as Curves", default=True, **_SKIP,
                             description="Also make a Curves object <object>_gradient with one "
                                         "segment per point along the gradient")
-    length_scale: FloatProperty(name="Segment Length", default=0.0, min=0.0, subtype="DISTANCE",
+    length_scale: FloatProperty(name="Segment Length", default=0.0, min=0.0, subtype="DISTANCE", **_SKIP,
                                 description="Length of the longest segment "
                                             "(0: 1.5 times the mean point spacing)")
 
@@ -212,7 +216,7 @@ class EIGENGRAD_OT_jacobi_set(_EigengradOperator, bpy.types.Operator):
     bl_idname = "eigengrad.jacobi_set"
     bl_label = "Jacobi Set"
 
-    second_source: StringProperty(name="Second Function", default="POSITION_Y",
+    second_source: StringProperty(name="Second Function", default="POSITION_Y", **_SKIP,
                                   description="The second function: a float POINT attribute, a "
                                               "vertex group, or POSITION_X / _Y / _Z")
     _object_settings = ("source", "second_source")

@@ -28,39 +28,41 @@ def _source_items(self, context):
 
 
 # Shared between the scene settings and the operators, so that both offer the same controls.
-def n_eigs_property():
-    return IntProperty(name="Eigenpairs (N)", default=100, min=2, soft_max=300,
+# The operators' copies are SKIP_SAVE: a value not given then comes from the panel's settings
+# rather than from the previous run.
+def n_eigs_property(**options):
+    return IntProperty(name="Eigenpairs (N)", default=100, min=2, soft_max=300, **options,
                        description="Eigenpairs of the Laplacian in the spectral basis (the paper uses 100)")
 
 
-def n_function_property():
-    return IntProperty(name="Function K1", default=0, min=0,
+def n_function_property(**options):
+    return IntProperty(name="Function K1", default=0, min=0, **options,
                        description="Eigenvectors used for the function; fewer smooth it (0: all N)")
 
 
-def n_embed_property():
-    return IntProperty(name="Embedding K2", default=0, min=0,
+def n_embed_property(**options):
+    return IntProperty(name="Embedding K2", default=0, min=0, **options,
                        description="Eigenvectors of the embedding, K1 <= K2 <= N (0: all N)")
 
 
-def k_property():
-    return IntProperty(name="Neighbours k", default=10, min=3, soft_max=30,
+def k_property(**options):
+    return IntProperty(name="Neighbours k", default=10, min=3, soft_max=30, **options,
                        description="Neighbours of the tangent-plane fits (the paper uses 10)")
 
 
-def laplacian_property():
-    return EnumProperty(name="Laplacian", items=LAPLACIAN_ITEMS, default="AUTO",
+def laplacian_property(**options):
+    return EnumProperty(name="Laplacian", items=LAPLACIAN_ITEMS, default="AUTO", **options,
                         description="Which discrete Laplace operator gives the spectral basis")
 
 
-def use_deformed_property():
-    return BoolProperty(name="Deformed Shape", default=False,
+def use_deformed_property(**options):
+    return BoolProperty(name="Deformed Shape", default=False, **options,
                         description="Use the evaluated shape (shape keys, armature) instead of the "
                                     "rest positions of the object's data")
 
 
-def reuse_rest_basis_property():
-    return BoolProperty(name="Reuse Rest Basis", default=True,
+def reuse_rest_basis_property(**options):
+    return BoolProperty(name="Reuse Rest Basis", default=True, **options,
                         description="With the deformed shape, keep the rest pose's spectral basis "
                                     "and only refit the tangent planes (for near-isometric poses)")
 
