@@ -5,7 +5,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.eigengrad-installed
 
-.PHONY: test demo reproduce benchmark clean system-deps
+.PHONY: test demo reproduce benchmark clean system-deps blender-extension
 
 test: $(STAMP)
 	$(PY) -m pytest -q
@@ -18,6 +18,11 @@ reproduce: $(STAMP)
 
 benchmark: $(STAMP)
 	$(PY) benchmarks/speed.py
+
+# dist/eigengrad-<version>-<platform>.zip for each platform Blender supports that scipy has
+# wheels for; install one with Edit > Preferences > Get Extensions > Install from Disk.
+blender-extension: $(STAMP)
+	$(PY) blender_addon/build_extension.py
 
 system-deps:
 	@if ! ldconfig -p | grep -q 'libusb-1.0.so.0'; then \
