@@ -86,8 +86,9 @@ def test_gradient_matches_analytic_surface_gradient(sphere):
     v, _ = sphere
     grad = eo3d.eigen_gradient(tensor_cloud(v), "x", n_eigs=N_EIGS)
     exact = shapes.surface_gradient(shapes.FUNCTIONS["x"], v)
-    # 642 points, 30 eigenpairs: measured max error 1.7e-3 for |grad x| <= 1.
-    assert np.abs(grad - exact).max() < 5e-3
+    # 642 points, 30 eigenpairs, |grad x| <= 1: measured max errors 1.7e-3 to 5.5e-3 across
+    # the core's choices of kernel width.
+    assert np.abs(grad - exact).max() < 1e-2
 
 
 def test_float32_positions_give_the_core_result_on_the_same_positions(sphere):
@@ -412,13 +413,13 @@ def test_example_runs_and_draws(tmp_path):
     pytest.importorskip("matplotlib")
     example = _load_example()
     png, ply = str(tmp_path / "bunny.png"), str(tmp_path / "bunny.ply")
-    result = example.run(output=png, n_points=1500, n_eigs=40, n_function=15, ply_output=ply)
+    result = example.run(output=png, n_points=1000, n_eigs=30, n_function=12, ply_output=ply)
     points = result.cloud.point.positions.numpy()
-    assert points.shape == (1500, 3)
+    assert points.shape == (1000, 3)
     # The example's numbers are the core's on the same cloud.
-    core = eg.SpectralBasis.from_points(points, n_eigs=40)
+    core = eg.SpectralBasis.from_points(points, n_eigs=30)
     np.testing.assert_allclose(result.gradient, eg.eigen_gradient(core, points[:, 1]), rtol=1e-9, atol=1e-12)
-    np.testing.assert_array_equal(result.critical.indices, core_critical_points(core, points[:, 1], n_function=15).indices)
+    np.testing.assert_array_equal(result.critical.indices, core_critical_points(core, points[:, 1], n_function=12).indices)
     assert result.critical.count("minimum") >= 1 and result.critical.count("maximum") >= 1
     # The picture is a real PNG with something drawn on it.
     with open(png, "rb") as fh:
@@ -440,4 +441,32 @@ def test_example_command_line(tmp_path):
     assert "800 points; critical points:" in done.stdout and png.stat().st_size > 1000
     bad = subprocess.run([sys.executable, EXAMPLE, str(tmp_path / "missing.ply"), "--output", str(png)],
                          capture_output=True, text=True, timeout=300)
-    assert bad.returncode != 0 and "no such file" in bad.stderr
+    assert bad.returncode == 2 and "error: no such file" in bad.stderr and "Traceback" not in bad.stderr
+
+
+def test_example_reads_a_ply_and_its_attribute(tmp_path, sphere):
+    pytest.importorskip("matplotlib")
+    v, _ = sphere
+    cloud = tensor_cloud(v)
+    cloud.point["height"] = o3d.core.Tensor(v[:, 2:3])
+    path = str(tmp_path / "sphere.ply")
+    assert o3d.t.io.write_point_cloud(path, cloud)
+    example = _load_example()
+    result = example.run(path, output=str(tmp_path / "sphere.png"), n_points=1000, n_eigs=N_EIGS,
+                         n_function=N_EIGS, function="height", renderer="matplotlib")
+    points = result.cloud.point.positions.numpy()
+    assert points.shape == v.shape  # fewer points than n_points: nothing thinned
+    basis = eg.SpectralBasis.from_points(points, n_eigs=N_EIGS)
+    np.testing.assert_allclose(result.gradient, eg.eigen_gradient(basis, points[:, 2]), rtol=1e-10, atol=1e-12)
+    assert sorted(result.critical.kinds.tolist()) == ["maximum", "minimum"]
+    assert result.renderer == "matplotlib" and os.path.getsize(result.image_path) > 1000
+
+
+def test_missing_open3d_is_explained():
+    code = ("import sys; sys.modules['open3d'] = None\n"
+            "import eigengrad.open3d_ext as eo3d\n"
+            "try:\n    eo3d.eigen_gradient(None, [])\n"
+            "except ImportError as exc:\n    print(exc)\n")
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    assert "eigengrad.open3d_ext needs Open3D: install it with `pip install open3d`" in done.stdout

@@ -59,25 +59,33 @@ def bunny_path() -> str:
 def load_cloud(path: str | None = None, n_points: int = 3000):
     """A tensor point cloud of at most ``n_points`` points, thinned by farthest-point sampling.
 
-    ``path`` is a point cloud or mesh file Open3D reads (a mesh contributes its vertices);
-    None loads PyMeshLab's bunny.
+    ``path`` is a point cloud Open3D reads (its point attributes are kept, so one of them can
+    be the function) or an OBJ/OFF/STL mesh, whose vertices are used; None loads PyMeshLab's
+    bunny.
     """
     import open3d as o3d
 
     path = bunny_path() if path is None else path
     if not os.path.isfile(path):
         raise ValueError(f"no such file: {path!r}")
-    mesh = o3d.io.read_triangle_mesh(path) if path.lower().endswith((".obj", ".off", ".stl")) else None
-    if mesh is not None and len(mesh.vertices):
-        cloud = o3d.geometry.PointCloud(mesh.vertices)
+    if path.lower().endswith((".obj", ".off", ".stl")):
+        mesh = o3d.io.read_triangle_mesh(path)
+        cloud = o3d.t.geometry.PointCloud.from_legacy(o3d.geometry.PointCloud(mesh.vertices), o3d.core.float64)
     else:
-        cloud = o3d.io.read_point_cloud(path)
-    if len(cloud.points) == 0:
+        cloud = o3d.t.io.read_point_cloud(path)
+    if cloud.is_empty():
         raise ValueError(f"{path!r} holds no points Open3D can read")
-    cloud = cloud.remove_duplicated_points()
-    if len(cloud.points) > n_points:
-        cloud = cloud.farthest_point_down_sample(n_points)
-    return o3d.t.geometry.PointCloud.from_legacy(cloud, o3d.core.float64)
+    # Thinned with the legacy cloud's fast sampler; the picked rows of the tensor cloud keep
+    # every point attribute.
+    positions = cloud.point.positions.numpy()
+    thinned = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(positions.astype(np.float64)))
+    thinned = thinned.remove_duplicated_points()
+    if len(thinned.points) > n_points:
+        thinned = thinned.farthest_point_down_sample(n_points)
+    from scipy.spatial import cKDTree
+
+    rows = np.sort(cKDTree(positions).query(np.asarray(thinned.points))[1])
+    return cloud.select_by_index(o3d.core.Tensor(rows.astype(np.int64)))
 
 
 def run(path: str | None = None, output: str = "bunny_critical_points.png", n_points: int = 3000,
@@ -229,8 +237,12 @@ def main(argv=None) -> int:
     if args.render_open3d:
         _render_open3d_child(*args.render_open3d)
         return 0
-    result = run(args.path, args.output, args.points, args.n_eigs, args.n_function, args.function,
-                 args.renderer, args.ply_output)
+    try:
+        result = run(args.path, args.output, args.points, args.n_eigs, args.n_function, args.function,
+                     args.renderer, args.ply_output)
+    except (ValueError, OSError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
     kinds, counts = np.unique(np.asarray(result.critical.kinds), return_counts=True)
     summary = ", ".join(f"{c} {k}" for k, c in zip(kinds, counts)) or "none"
     print(f"{result.cloud.point.positions.shape[0]} points; critical points: {summary}; "
