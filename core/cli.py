@@ -322,7 +322,7 @@ def _prepare_outputs(args, cache_option: bool = True) -> None:
     if getattr(args, "png", None):
         _check_output(args.png, ".png", "--png")
     if cache_option and getattr(args, "basis", None) and not os.path.exists(args.basis):
-        _check_output(args.basis, None, "--basis")
+        _check_output(args.basis, ".npz", "--basis")
 
 
 def _gradient_properties(gradient: np.ndarray, magnitude: np.ndarray) -> dict:
@@ -406,7 +406,7 @@ def _cmd_jacobi(args) -> int:
 
 
 def _cmd_basis(args) -> int:
-    _check_output(args.output, None, "-o/--output")
+    _check_output(args.output, ".npz", "-o/--output")
     run = _Run(args.quiet)
     geometry = _read(run, args.input)
     from .pipeline import build_basis

@@ -5,8 +5,9 @@ Files are read and written by well-kept libraries, imported only when needed:
 - PyMeshLab reads PLY, OBJ, OFF, STL, XYZ and PTS (triangulating polygons and, for STL,
   merging the copies of each vertex), and writes PLY with custom per-vertex properties.
 - Open3D reads PCD, and the extra per-vertex properties of PLY and PCD files (PyMeshLab keeps
-  only the ``quality`` one). Without PyMeshLab, Open3D reads every format and writes point
-  clouds.
+  only the ``quality`` one). Without PyMeshLab, Open3D reads PLY, XYZ, PTS and PCD and writes
+  point clouds; OBJ, OFF and STL then need PyMeshLab (Open3D reorders or duplicates their
+  vertices, or rejects MeshLab's OFF variants).
 
 Results go into the PLY as double properties named in :data:`RESULT_PROPERTIES`; the command's
 main result is also written as the vertex ``quality``, the one scalar MeshLab shows (Render >
@@ -36,7 +37,7 @@ __all__ = [
 #: File extensions :func:`read_geometry` understands.
 READ_FORMATS = ("ply", "obj", "off", "stl", "xyz", "pts", "pcd")
 _MESHLAB_FORMATS = ("ply", "obj", "off", "stl", "xyz", "pts")
-_OPEN3D_POINT_FORMATS = ("ply", "xyz", "pts", "pcd")
+_OPEN3D_FORMATS = ("ply", "xyz", "pts", "pcd")
 #: Per-vertex properties written by the command line and the front ends.
 RESULT_PROPERTIES = (
     "eigengrad_gradient_x",
@@ -131,10 +132,12 @@ def read_geometry(path) -> Geometry:
         geometry = _read_pymeshlab(pymeshlab, path)
         if ext in ("ply",) and open3d is not None:
             _add_open3d_scalars(open3d, path, geometry)
-    elif open3d is not None:
+    elif open3d is not None and ext in _OPEN3D_FORMATS:
         geometry = _read_open3d(open3d, path, ext)
     else:
-        needed = "Open3D (pip install open3d)" if ext == "pcd" else "PyMeshLab (pip install pymeshlab) or Open3D"
+        needed = {"pcd": "Open3D (pip install open3d)",
+                  "obj": "PyMeshLab (pip install pymeshlab)", "off": "PyMeshLab (pip install pymeshlab)",
+                  "stl": "PyMeshLab (pip install pymeshlab)"}.get(ext, "PyMeshLab (pip install pymeshlab) or Open3D")
         raise ImportError(f"reading .{ext} files needs {needed}")
     if geometry.n_points == 0:
         raise ValueError(f"cannot read {path!r}: it holds no points")
@@ -207,21 +210,12 @@ def _add_open3d_scalars(open3d, path: str, geometry: Geometry) -> None:
 
 
 def _read_open3d(open3d, path: str, ext: str) -> Geometry:
-    scalars: dict[str, np.ndarray] = {}
     faces = None
-    if ext in ("obj", "off", "stl") or ext == "ply":
+    if ext == "ply":
         with _quiet(open3d):
             mesh = open3d.io.read_triangle_mesh(path)
         if len(mesh.triangles) > 0:
-            points = np.asarray(mesh.vertices, dtype=np.float64)
             faces = np.asarray(mesh.triangles, dtype=np.int64)
-            if ext == "ply":
-                cloud_points, scalars = _read_open3d_points(open3d, path)
-                if cloud_points.shape != points.shape:
-                    scalars = {}
-            return Geometry(np.ascontiguousarray(points), faces, scalars, path)
-        if ext != "ply":
-            raise ValueError(f"cannot read {path!r}: no triangles found (is the file corrupt?)")
     points, scalars = _read_open3d_points(open3d, path)
     if points.shape[0] == 0:
         raise ValueError(f"cannot read {path!r}: no points found (is the file corrupt?)")

@@ -55,8 +55,11 @@ def _sphere_truth(points, ambient):
     return ambient - (normals @ ambient)[:, None] * normals
 
 
-def _relative_errors(got, truth):
-    return np.linalg.norm(got - truth, axis=1) / np.linalg.norm(truth, axis=1)
+def _median_error(got, truth, floor=0.1):
+    """Median relative error over the points where the exact gradient is not nearly zero."""
+    size = np.linalg.norm(truth, axis=1)
+    keep = size > floor
+    return float(np.median(np.linalg.norm(got - truth, axis=1)[keep] / size[keep]))
 
 
 def _one_line_error(err):
@@ -75,8 +78,7 @@ def test_gradient_of_a_coordinate_on_spheres(files, tmp_path, which):
     result = meshio.read_geometry(out)
     grad = _gradient(result)
     truth = _sphere_truth(result.points, np.array([0.0, 0.0, 1.0]))
-    away_from_poles = np.linalg.norm(truth, axis=1) > 0.1
-    assert np.median(_relative_errors(grad, truth)[away_from_poles]) < 0.01
+    assert _median_error(grad, truth) < 0.01
     np.testing.assert_allclose(result.scalars["eigengrad_magnitude"], np.linalg.norm(grad, axis=1))
     # The command computes exactly what the library computes.
     source = meshio.read_geometry(files[which])
@@ -90,7 +92,7 @@ def test_gradient_of_a_file_property(files, tmp_path):
                "-q") == 0
     result = meshio.read_geometry(out)
     truth = _sphere_truth(result.points, np.array([1.0, 0.0, 2.0]))
-    assert np.median(_relative_errors(_gradient(result), truth)) < 0.01
+    assert _median_error(_gradient(result), truth) < 0.01
 
 
 @pytest.mark.parametrize("which", ["sphere", "cloud"])
@@ -130,6 +132,11 @@ def test_real_scan_outputs_read_back_in_two_libraries(files, tmp_path):
     out, picture = tmp_path / "bunny_grad.ply", tmp_path / "bunny_grad.png"
     assert run("gradient", files["bunny"], "-o", out, "--png", picture, "--n-eigs", N_EIGS, "-q") == 0
     assert picture.read_bytes()[:8] == PNG_SIGNATURE
+    import matplotlib.image
+
+    image = matplotlib.image.imread(str(picture))
+    assert image.shape[0] > 300 and image.shape[1] > 300
+    assert image[..., :3].std(axis=(0, 1)).min() > 0.05  # a picture, not a blank canvas
     source = meshio.read_geometry(files["bunny"])
     expected = eigen_gradient(build_basis(source.points, source.faces, n_eigs=int(N_EIGS)), source.points[:, 2])
     magnitude = np.linalg.norm(expected, axis=1)
@@ -159,6 +166,33 @@ def test_critical_and_jacobi_on_a_real_scan(files, tmp_path):
                "--n-eigs", N_EIGS, "-q") == 0
     result = meshio.read_geometry(tmp_path / "j.ply")
     assert set(np.unique(result.scalars["eigengrad_jacobi"])) == {0.0, 1.0}
+
+
+@pytest.mark.parametrize("ext", ["obj", "off", "stl"])
+def test_mesh_formats_give_the_ply_result(files, tmp_path, ext):
+    source = meshio.read_geometry(files["sphere"])
+    converted = str(tmp_path / f"sphere.{ext}")
+    ms = pymeshlab.MeshSet()
+    ms.add_mesh(pymeshlab.Mesh(vertex_matrix=source.points, face_matrix=source.faces.astype(np.int32)))
+    ms.save_current_mesh(converted)
+    assert run("gradient", converted, "-o", tmp_path / "g.ply", "--n-eigs", N_EIGS, "-q") == 0
+    result = meshio.read_geometry(tmp_path / "g.ply")
+    assert result.faces.shape == source.faces.shape
+    truth = _sphere_truth(result.points, np.array([0.0, 0.0, 1.0]))
+    assert _median_error(_gradient(result), truth) < 0.01
+
+
+@pytest.mark.parametrize("ext", ["pts", "pcd"])
+def test_point_cloud_formats(files, tmp_path, ext):
+    points = meshio.read_geometry(files["cloud"]).points
+    converted = str(tmp_path / f"cloud.{ext}")
+    assert o3d.io.write_point_cloud(converted, o3d.geometry.PointCloud(o3d.utility.Vector3dVector(points)))
+    assert run("critical", converted, "-o", tmp_path / "c.ply", "--n-eigs", N_EIGS, "-q") == 0
+    result = meshio.read_geometry(tmp_path / "c.ply")
+    assert result.faces is None
+    labels = result.scalars["eigengrad_critical"]
+    z = result.points[:, 2]
+    assert np.flatnonzero(labels).tolist() == sorted([int(np.argmin(z)), int(np.argmax(z))])
 
 
 # -- the basis cache ---------------------------------------------------------------------------
@@ -273,6 +307,7 @@ def corrupt_ply(tmp_path):
     ("too many eigenpairs", 1, "n_eigs"),
     ("output folder missing", 1, "does not exist"),
     ("output not ply", 2, ".ply"),
+    ("cache not npz", 2, ".npz"),
     ("picture not png", 2, ".png"),
     ("output option missing", 2, "-o/--output"),
     ("not a number", 2, "--n-eigs"),
@@ -292,6 +327,7 @@ def test_errors_are_one_line_with_an_exit_status(files, tmp_path, tiny_cloud, co
         "too many eigenpairs": ["gradient", sphere, "-o", out, "--n-eigs", "5000"],
         "output folder missing": ["gradient", sphere, "-o", tmp_path / "no" / "out.ply"],
         "output not ply": ["gradient", sphere, "-o", tmp_path / "out.obj"],
+        "cache not npz": ["basis", sphere, "-o", tmp_path / "out.ply"],
         "picture not png": ["gradient", sphere, "-o", out, "--png", tmp_path / "out.jpg"],
         "output option missing": ["gradient", sphere],
         "not a number": ["gradient", sphere, "-o", out, "--n-eigs", "many"],

@@ -240,3 +240,45 @@ def test_failed_write_keeps_the_previous_file(tmp_path, sphere, monkeypatch):
         meshio.write_ply(path, v, f, _properties(v))
     assert path.read_bytes() == before
     assert os.listdir(tmp_path) == ["out.ply"]
+
+
+# -- without PyMeshLab: Open3D reads everything and writes point clouds -------------------------
+
+@pytest.fixture
+def without_pymeshlab(monkeypatch):
+    monkeypatch.setattr(meshio, "_import_pymeshlab", lambda: None)
+
+
+def test_open3d_reads_ply_without_pymeshlab(tmp_path, sphere, without_pymeshlab):
+    v, f = sphere
+    path = tmp_path / "sphere.ply"
+    _save_pymeshlab(path, v, f, quality=v[:, 1])
+    g = meshio.read_geometry(path)
+    np.testing.assert_array_equal(g.points, v)
+    np.testing.assert_array_equal(g.faces, f)
+    np.testing.assert_array_equal(meshio.source_function(g, "quality"), v[:, 1])
+
+
+@pytest.mark.parametrize("ext", ["obj", "off", "stl"])
+def test_other_mesh_formats_need_pymeshlab(tmp_path, sphere, ext, without_pymeshlab):
+    v, f = sphere
+    path = tmp_path / f"sphere.{ext}"
+    _save_pymeshlab(path, v, f)
+    with pytest.raises(ImportError, match="PyMeshLab"):
+        meshio.read_geometry(path)
+
+
+def test_open3d_writes_point_clouds_without_pymeshlab(tmp_path, sphere, without_pymeshlab):
+    v, f = sphere
+    props = _properties(v)
+    path = tmp_path / "cloud.ply"
+    meshio.write_ply(path, v, None, props, quality="eigengrad_magnitude")
+    g = meshio.read_geometry(path)
+    assert g.faces is None
+    np.testing.assert_array_equal(g.points, v)
+    for name, values in props.items():
+        np.testing.assert_array_equal(g.scalars[name], values)
+    np.testing.assert_array_equal(g.scalars["quality"], props["eigengrad_magnitude"])
+    with pytest.raises(ImportError, match="PyMeshLab"):
+        meshio.write_ply(tmp_path / "mesh.ply", v, f, props)
+    assert sorted(os.listdir(tmp_path)) == ["cloud.ply"]
