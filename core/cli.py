@@ -87,12 +87,6 @@ def _positive(text: str) -> float:
     return value
 
 
-def _kernel_width(text: str):
-    if text == "adaptive":
-        return text
-    return _positive(text)
-
-
 # -- the parser ---------------------------------------------------------------------------
 
 def _add_input(parser, output_help: str) -> None:
@@ -111,9 +105,9 @@ def _add_basis_options(parser) -> None:
                        action=_StoreExplicit,
                        help="operator: mesh-Laplace for triangles, Voronoi-Laplace for points; "
                             "auto picks mesh-Laplace when the input has triangles")
-    group.add_argument("--h", type=_kernel_width, default=None, action=_StoreExplicit, metavar="H",
-                       help="Gaussian kernel width, a number or 'adaptive' (per point); "
-                            "None uses 2 d0^2, d0 the mean distance to the 10 nearest neighbours")
+    group.add_argument("--h", type=_positive, default=None, action=_StoreExplicit, metavar="H",
+                       help="Gaussian kernel width, in squared units of the coordinates; None uses "
+                            "2 d0^2, d0 the mean distance to the 10 nearest neighbours")
 
 
 def _add_analysis_options(parser, embed: bool) -> None:
@@ -274,10 +268,13 @@ def _check_cache(basis, geometry, args, cache: str) -> None:
     if "laplacian" in explicit and args.laplacian != "auto" and args.laplacian != basis.kind:
         raise ValueError(f"basis cache {cache!r} holds a {_kind_name(basis.kind)} basis, --laplacian "
                          f"asks for {args.laplacian}; {rebuild} --laplacian {args.laplacian}")
-    if "h" in explicit and not (np.ndim(basis.h) == 0 and args.h != "adaptive"
-                                and np.isclose(float(basis.h), float(args.h), rtol=1e-9, atol=0.0)):
+    if "h" in explicit and not _same_kernel_width(basis.h, args.h):
         raise ValueError(f"basis cache {cache!r} was built with another kernel width than --h {args.h}; "
                          f"{rebuild} --h {args.h}")
+
+
+def _same_kernel_width(cached, asked: float) -> bool:
+    return np.ndim(cached) == 0 and bool(np.isclose(float(cached), asked, rtol=1e-9, atol=0.0))
 
 
 def _basis(run: _Run, geometry, args):
@@ -317,11 +314,11 @@ def _write_results(run: _Run, args, geometry, properties: dict, quality: str, pi
     run.done()
 
 
-def _prepare_outputs(args, cache_option: bool = True) -> None:
+def _prepare_outputs(args) -> None:
     _check_output(args.output, ".ply", "-o/--output")
     if getattr(args, "png", None):
         _check_output(args.png, ".png", "--png")
-    if cache_option and getattr(args, "basis", None) and not os.path.exists(args.basis):
+    if getattr(args, "basis", None) and not os.path.exists(args.basis):
         _check_output(args.basis, ".npz", "--basis")
 
 

@@ -245,6 +245,14 @@ def test_cache_built_with_other_options_is_refused(files, tmp_path, capsys, opti
     assert not (tmp_path / "out.ply").exists()
 
 
+def test_cache_built_with_the_same_options_is_accepted(files, tmp_path):
+    cache = tmp_path / "sphere.npz"
+    options = ["--n-eigs", N_EIGS, "--laplacian", "mesh", "--h", "0.03"]
+    assert run("basis", files["sphere"], "-o", cache, "-q", *options) == 0
+    assert run("gradient", files["sphere"], "-o", tmp_path / "out.ply", "--basis", cache, "-q", *options) == 0
+    assert (tmp_path / "out.ply").exists()
+
+
 def test_corrupt_cache_is_an_error(files, tmp_path, capsys):
     cache = tmp_path / "broken.npz"
     cache.write_bytes(b"PK\x03\x04 not really a zip")
