@@ -121,7 +121,8 @@ def read_geometry(geometry, name: str = "geometry") -> Host:
 
 def read_values(host: Host, values, name: str = "values") -> np.ndarray:
     """One value per point: an array of length n, an Open3D tensor, or (tensor geometry) the
-    name of a point attribute; ``"x"``, ``"y"``, ``"z"`` name a coordinate on any geometry.
+    name of a point attribute; ``"x"``, ``"y"``, ``"z"`` name a coordinate on any geometry (an
+    attribute of the same name takes precedence).
 
     Returns
     -------
