@@ -1,0 +1,494 @@
+"""eigengrad.meshlab_filter: the filters on a PyMeshLab MeshSet, PLY round trips, the
+eigengrad-meshlab command and its error paths, and the examples (run as scripts)."""
+
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+pymeshlab = pytest.importorskip("pymeshlab")
+
+import eigengrad as eg  # noqa: E402
+from eigengrad import critical as core_critical  # noqa: E402
+from eigengrad import jacobi as core_jacobi  # noqa: E402
+from eigengrad import meshlab_filter as egm  # noqa: E402
+from eigengrad import shapes  # noqa: E402
+from eigengrad.meshlab_filter import cli, plyio  # noqa: E402
+from eigengrad.pipeline import BasisCache  # noqa: E402
+
+EXAMPLES = os.path.join(os.path.dirname(egm.__file__), "examples")
+N_EIGS = 40
+
+
+def meshset(vertices, faces=None, quality=None, label="test"):
+    """A MeshSet holding one mesh (or point cloud) made from arrays."""
+    kwargs = {"vertex_matrix": np.ascontiguousarray(vertices, dtype=np.float64)}
+    if faces is not None:
+        kwargs["face_matrix"] = np.ascontiguousarray(faces, dtype=np.int32)
+    if quality is not None:
+        kwargs["v_scalar_array"] = np.ascontiguousarray(quality, dtype=np.float64)
+    ms = pymeshlab.MeshSet()
+    ms.add_mesh(pymeshlab.Mesh(**kwargs), label)
+    return ms
+
+
+@pytest.fixture(scope="module")
+def bunny():
+    """PyMeshLab's bunny simplified to about 2500 vertices and cleaned: (vertices, faces)."""
+    ms = pymeshlab.MeshSet()
+    egm.load_mesh(ms, egm.sample_mesh_path("bunny.obj"))
+    ms.meshing_decimation_quadric_edge_collapse(targetfacenum=5000)
+    egm.clean_mesh(ms)
+    return egm.mesh_arrays(ms)
+
+
+@pytest.fixture(scope="module")
+def cache():
+    return BasisCache(max_entries=8)
+
+
+@pytest.fixture(scope="module")
+def sphere_xyz(small_icosphere):
+    """642-vertex icosphere with f = xyz as quality: 4 minima, 6 saddles, 4 maxima."""
+    vertices, faces = small_icosphere
+    return vertices, faces, shapes.FUNCTIONS["xyz"].value(vertices)
+
+
+def test_gradient_attributes_shapes_and_equality_with_core(bunny, cache):
+    vertices, faces = bunny
+    ms = meshset(vertices, faces)
+    measures = egm.eigen_gradient(ms, source="y", n_eigs=N_EIGS, cache=cache)
+    mesh = ms.current_mesh()
+    n = vertices.shape[0]
+    gradient = mesh.vertex_custom_point_attribute_matrix(egm.GRADIENT_ATTRIBUTE)
+    magnitude = mesh.vertex_custom_scalar_attribute_array(egm.MAGNITUDE_ATTRIBUTE)
+    assert gradient.shape == (n, 3) and magnitude.shape == (n,)
+    for column, name in enumerate(egm.GRADIENT_COMPONENT_ATTRIBUTES):
+        np.testing.assert_array_equal(mesh.vertex_custom_scalar_attribute_array(name), gradient[:, column])
+    # Same arrays into the core, with a basis built independently of the adapter.
+    basis = eg.SpectralBasis.from_mesh(vertices, faces, n_eigs=N_EIGS)
+    np.testing.assert_allclose(gradient, eg.eigen_gradient(basis, vertices[:, 1]), rtol=0, atol=1e-12)
+    np.testing.assert_allclose(magnitude, np.linalg.norm(gradient, axis=1), rtol=1e-15, atol=0)
+    np.testing.assert_array_equal(mesh.vertex_scalar_array(), magnitude)  # quality = magnitude
+    assert measures["laplacian"] == "mesh" and measures["n_eigs"] == N_EIGS
+    assert measures["vertex_number"] == n and not measures["basis_reused"]
+    assert measures["magnitude_max"] == pytest.approx(magnitude.max())
+    assert measures["magnitude_min"] == pytest.approx(magnitude.min())
+
+
+def test_second_call_reuses_basis_and_replaces_attributes(bunny):
+    vertices, faces = bunny
+    ms = meshset(vertices, faces)
+    cache = BasisCache()
+    egm.eigen_gradient(ms, source="x", n_eigs=N_EIGS, cache=cache)
+    second = egm.eigen_gradient(ms, source="z", n_eigs=N_EIGS, n_function=20, cache=cache, colorize=True)
+    assert second["basis_reused"] and cache.misses == 1 and cache.hits == 1
+    basis = cache.get(vertices, faces, N_EIGS)
+    expected = eg.eigen_gradient(basis, vertices[:, 2], n_function=20)
+    mesh = ms.current_mesh()
+    np.testing.assert_array_equal(mesh.vertex_custom_point_attribute_matrix(egm.GRADIENT_ATTRIBUTE), expected)
+    np.testing.assert_array_equal(mesh.vertex_custom_scalar_attribute_array(egm.MAGNITUDE_ATTRIBUTE),
+                                  np.linalg.norm(expected, axis=1))
+    np.testing.assert_array_equal(mesh.vertex_custom_scalar_attribute_array(egm.GRADIENT_COMPONENT_ATTRIBUTES[2]),
+                                  expected[:, 2])
+    assert mesh.has_vertex_color()
+    colors = mesh.vertex_color_matrix()
+    assert not np.allclose(colors, colors[0])  # coloured by magnitude, not uniform
+
+
+def test_sources_quality_attribute_array_and_coordinates(bunny, cache):
+    vertices, faces = bunny
+    values = np.sin(3 * vertices[:, 0]) + vertices[:, 1] ** 2
+    ms = meshset(vertices, faces, quality=values)
+    np.testing.assert_array_equal(egm.vertex_function(ms, "quality"), values)
+    np.testing.assert_array_equal(egm.vertex_function(ms, "Z"), vertices[:, 2])
+    egm.set_vertex_scalar_attribute(ms, "my_function", 2 * values)
+    np.testing.assert_array_equal(egm.vertex_function(ms, "my_function"), 2 * values)
+    np.testing.assert_array_equal(egm.vertex_function(ms, values), values)
+    basis = cache.get(vertices, faces, N_EIGS)
+    egm.eigen_gradient(ms, source="my_function", n_eigs=N_EIGS, cache=cache)
+    np.testing.assert_array_equal(ms.current_mesh().vertex_custom_point_attribute_matrix(egm.GRADIENT_ATTRIBUTE),
+                                  eg.eigen_gradient(basis, 2 * values))
+
+
+@pytest.mark.parametrize("source, message", [
+    ("quality", "no vertex quality"),
+    ("missing_attribute", "'missing_attribute'"),
+    (np.zeros(7), "got array of shape (7"),
+])
+def test_bad_sources_name_the_problem(source, message):
+    ms = pymeshlab.MeshSet()
+    ms.create_sphere(subdiv=3)  # a generated mesh has no vertex quality (one built from arrays has)
+    with pytest.raises(ValueError) as info:
+        egm.eigen_gradient(ms, source=source, n_eigs=N_EIGS)
+    assert message in str(info.value)
+    mesh = ms.current_mesh()
+    assert not mesh.has_vertex_scalar()  # nothing written
+    with pytest.raises(pymeshlab.PyMeshLabException):
+        mesh.vertex_custom_scalar_attribute_array(egm.MAGNITUDE_ATTRIBUTE)
+
+
+def test_empty_meshset_and_wrong_object():
+    with pytest.raises(ValueError, match="holds no mesh"):
+        egm.eigen_gradient(pymeshlab.MeshSet(), source="x")
+    with pytest.raises(ValueError, match="pymeshlab.MeshSet, got ndarray"):
+        egm.eigen_gradient(np.zeros((4, 3)), source="x")
+
+
+def test_point_cloud_without_faces_uses_point_operator(rng):
+    points = shapes.sample_sphere(1500, seed=3)
+    ms = meshset(points)
+    assert ms.current_mesh().face_number() == 0
+    cache = BasisCache()
+    measures = egm.eigen_gradient(ms, source="x", n_eigs=30, cache=cache)
+    assert measures["laplacian"] == "points"
+    gradient = ms.current_mesh().vertex_custom_point_attribute_matrix(egm.GRADIENT_ATTRIBUTE)
+    basis = cache.get(points, None, 30)
+    assert cache.misses == 1 and basis.kind == "points" and basis.faces is None
+    np.testing.assert_array_equal(basis.points, points)
+    np.testing.assert_array_equal(gradient, eg.eigen_gradient(basis, points[:, 0]))
+    exact = shapes.surface_gradient(shapes.FUNCTIONS["x"], points)
+    # x is a degree-1 harmonic, inside the first 30 eigenpairs: 0.17% was measured here.
+    assert np.linalg.norm(gradient - exact) / np.linalg.norm(exact) < 0.01
+
+
+def test_mesh_with_points_operator_on_request(sphere_xyz):
+    vertices, faces, f = sphere_xyz
+    ms = meshset(vertices, faces, quality=f)
+    cache = BasisCache()
+    measures = egm.eigen_gradient(ms, n_eigs=30, laplacian="points", cache=cache)
+    assert measures["laplacian"] == "points"
+    basis = cache.get(vertices, faces, 30, "points")
+    assert cache.misses == 1 and basis.kind == "points"
+    np.testing.assert_array_equal(ms.current_mesh().vertex_custom_point_attribute_matrix(egm.GRADIENT_ATTRIBUTE),
+                                  eg.eigen_gradient(basis, f))
+
+
+def test_critical_points_on_sphere_known_counts(sphere_xyz):
+    vertices, faces, f = sphere_xyz
+    ms = meshset(vertices, faces, quality=f)
+    original_id = ms.current_mesh_id()
+    cache = BasisCache()
+    found = egm.critical_points(ms, n_eigs=30, new_mesh=True, cache=cache)
+    assert (found["minimum_number"], found["saddle_number"], found["maximum_number"]) == (4, 6, 4)
+    assert found["critical_number"] == 14
+    core = core_critical.critical_points(cache.get(vertices, faces, 30), f)
+    mesh = ms.current_mesh()
+    assert ms.current_mesh_id() == original_id
+    labels = mesh.vertex_custom_scalar_attribute_array(egm.CRITICAL_ATTRIBUTE)
+    np.testing.assert_array_equal(labels, core.labels)
+    np.testing.assert_array_equal(mesh.vertex_selection_array(), core.labels > 0)
+    points = ms.mesh(found["new_mesh_id"])
+    assert points.vertex_number() == 14 and points.face_number() == 0
+    np.testing.assert_array_equal(points.vertex_matrix(), core.positions)
+    np.testing.assert_array_equal(points.vertex_scalar_array(), core.codes)
+    np.testing.assert_array_equal(points.vertex_custom_scalar_attribute_array(egm.CRITICAL_ATTRIBUTE), core.codes)
+
+
+def test_jacobi_set_of_x_and_y_is_the_equator(icosphere):
+    # kappa = <grad x x grad y, n> = n_z = z on the unit sphere: the set is the equator.
+    vertices, faces = icosphere
+    ms = meshset(vertices, faces)
+    cache = BasisCache()
+    found = egm.jacobi_set(ms, source="x", second_source="y", n_eigs=30, new_mesh=True, cache=cache)
+    core = core_jacobi.jacobi_set(cache.get(vertices, faces, 30), vertices[:, 0], vertices[:, 1])
+    mesh = ms.current_mesh()
+    on_set = mesh.vertex_custom_scalar_attribute_array(egm.JACOBI_ATTRIBUTE) > 0
+    np.testing.assert_array_equal(on_set, core.mask)
+    np.testing.assert_array_equal(mesh.vertex_custom_scalar_attribute_array(egm.KAPPA_ATTRIBUTE), core.kappa)
+    np.testing.assert_array_equal(mesh.vertex_selection_array(), core.mask)
+    assert found["jacobi_number"] == on_set.sum() > 0
+    spacing = np.mean(np.linalg.norm(vertices[faces[:, 0]] - vertices[faces[:, 1]], axis=1))
+    assert np.abs(vertices[on_set, 2]).max() < spacing
+    # Every vertex within a third of a spacing of the equator is on the set.
+    assert on_set[np.abs(vertices[:, 2]) < spacing / 3].all()
+    lines = ms.mesh(found["new_mesh_id"])
+    assert found["polyline_number"] == len(core.polylines) > 0
+    assert lines.vertex_number() == on_set.sum()
+    assert lines.edge_number() == sum(len(line) - 1 for line in core.polylines)
+    segments = lines.vertex_matrix()[lines.edge_matrix()]
+    ends = {tuple(np.round(p, 12)) for line in core.polylines for p in vertices[line]}
+    assert all(tuple(np.round(p, 12)) in ends for p in segments.reshape(-1, 3))
+
+
+def test_set_attribute_checks_length(bunny):
+    vertices, faces = bunny
+    ms = meshset(vertices, faces)
+    with pytest.raises(ValueError, match=f"needs {vertices.shape[0]} values, got 3"):
+        egm.set_vertex_scalar_attribute(ms, "a", [1.0, 2.0, 3.0])
+    with pytest.raises(ValueError, match=r"needs shape"):
+        egm.set_vertex_point_attribute(ms, "b", np.zeros((vertices.shape[0], 2)))
+    with pytest.raises(ValueError, match="no such custom scalar attribute"):
+        egm.select_vertices(ms, "not_there")
+
+
+@pytest.mark.parametrize("binary", [True, False])
+def test_ply_round_trip_keeps_attributes_quality_and_selection(sphere_xyz, tmp_path, binary):
+    vertices, faces, f = sphere_xyz
+    ms = meshset(vertices, faces, quality=f)
+    egm.eigen_gradient(ms, source=f, n_eigs=30)
+    egm.critical_points(ms, source=f, n_eigs=30)
+    mesh = ms.current_mesh()
+    path = tmp_path / "sphere.ply"
+    written = egm.save_mesh(ms, path, binary=binary)
+    assert set(written["attributes"]) == {egm.GRADIENT_ATTRIBUTE, egm.MAGNITUDE_ATTRIBUTE, egm.CRITICAL_ATTRIBUTE,
+                                          *egm.GRADIENT_COMPONENT_ATTRIBUTES}
+    assert os.listdir(tmp_path) == ["sphere.ply"]  # no temporary file left
+    again = pymeshlab.MeshSet()
+    loaded = egm.load_mesh(again, path)
+    reread = again.current_mesh()
+    assert set(loaded["attributes"]) == set(written["attributes"])
+    np.testing.assert_allclose(reread.vertex_matrix(), vertices, rtol=0, atol=1e-6 if not binary else 0)
+    np.testing.assert_array_equal(reread.face_matrix(), faces)
+    # Binary PLY holds the doubles; ASCII PLY prints 6 significant digits.
+    digits = 0.0 if binary else 1e-6
+
+    def assert_kept(again, before):
+        np.testing.assert_allclose(again, before, rtol=digits, atol=digits * np.abs(before).max())
+
+    for name in written["attributes"]:
+        if name == egm.GRADIENT_ATTRIBUTE:
+            assert_kept(reread.vertex_custom_point_attribute_matrix(name), mesh.vertex_custom_point_attribute_matrix(name))
+        else:
+            assert_kept(reread.vertex_custom_scalar_attribute_array(name), mesh.vertex_custom_scalar_attribute_array(name))
+    assert_kept(reread.vertex_scalar_array(), mesh.vertex_scalar_array())
+    np.testing.assert_array_equal(reread.vertex_selection_array(), mesh.vertex_selection_array())
+    assert reread.selected_vertex_number() == 14
+
+
+def test_ply_vertex_properties_match_pymeshlab_reader(tmp_path):
+    """The PLY reader agrees with PyMeshLab on a real scan whose vertices follow a camera element."""
+    path = egm.sample_mesh_path("rangemaps/face000.ply")
+    properties = plyio.read_vertex_properties(path)
+    ms = pymeshlab.MeshSet()
+    ms.load_new_mesh(path)
+    mesh = ms.current_mesh()
+    np.testing.assert_array_equal(np.c_[properties["x"], properties["y"], properties["z"]], mesh.vertex_matrix())
+    np.testing.assert_array_equal(properties["quality"], mesh.vertex_scalar_array())
+
+
+def test_ply_reader_rejects_non_ply(tmp_path):
+    path = tmp_path / "not.ply"
+    path.write_bytes(b"solid nothing\n")
+    with pytest.raises(ValueError, match="not a PLY file"):
+        plyio.read_vertex_properties(path)
+
+
+def test_open3d_reads_the_gradient_components(sphere_xyz, tmp_path):
+    open3d = pytest.importorskip("open3d")
+    vertices, faces, f = sphere_xyz
+    ms = meshset(vertices, faces)
+    egm.eigen_gradient(ms, source=f, n_eigs=30)
+    path = str(tmp_path / "sphere.ply")
+    egm.save_mesh(ms, path)
+    cloud = open3d.t.io.read_point_cloud(path)
+    gradient = ms.current_mesh().vertex_custom_point_attribute_matrix(egm.GRADIENT_ATTRIBUTE)
+    for column, name in enumerate(egm.GRADIENT_COMPONENT_ATTRIBUTES):
+        np.testing.assert_array_equal(cloud.point[name].numpy()[:, 0], gradient[:, column])
+
+
+def test_save_other_formats_and_failures_leave_nothing(sphere_xyz, tmp_path):
+    vertices, faces, f = sphere_xyz
+    ms = meshset(vertices, faces, quality=f)
+    assert egm.save_mesh(ms, tmp_path / "sphere.off")["attributes"] == []
+    again = pymeshlab.MeshSet()
+    egm.load_mesh(again, tmp_path / "sphere.off")
+    np.testing.assert_allclose(again.current_mesh().vertex_matrix(), vertices, atol=1e-6)
+    with pytest.raises(ValueError, match="PLY only"):
+        egm.save_mesh(ms, tmp_path / "sphere.obj", scalar_attributes=["eigengrad_magnitude"])
+    with pytest.raises(ValueError, match="no such custom attribute"):
+        egm.save_mesh(ms, tmp_path / "named.ply", scalar_attributes=["not_there"])
+    with pytest.raises(ValueError, match="does not exist"):
+        egm.save_mesh(ms, tmp_path / "missing" / "sphere.ply")
+    with pytest.raises(ValueError, match="cannot write"):
+        egm.save_mesh(ms, tmp_path / "sphere.unknownformat")
+    assert sorted(os.listdir(tmp_path)) == ["sphere.off"]
+
+
+def test_load_mesh_errors(tmp_path):
+    with pytest.raises(ValueError, match="does not exist"):
+        egm.load_mesh(pymeshlab.MeshSet(), tmp_path / "none.ply")
+    bad = tmp_path / "bad.ply"
+    bad.write_text("this is not a mesh\n")
+    with pytest.raises(ValueError, match="cannot read"):
+        egm.load_mesh(pymeshlab.MeshSet(), bad)
+
+
+def test_sample_mesh_path_lists_what_exists():
+    assert os.path.isfile(egm.sample_mesh_path("cow.obj"))
+    with pytest.raises(ValueError, match="bunny.obj"):
+        egm.sample_mesh_path("no_such_mesh.ply")
+
+
+# -- the command ----------------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def range_map(tmp_path_factory):
+    """PyMeshLab's range map (a real scan, 260 units across, with quality) simplified to about
+    2000 vertices and cleaned, as a PLY file."""
+    ms = pymeshlab.MeshSet()
+    egm.load_mesh(ms, egm.sample_mesh_path("rangemaps/face000.ply"))
+    ms.meshing_decimation_quadric_edge_collapse(targetfacenum=4000, preserveboundary=True)
+    egm.clean_mesh(ms)
+    path = str(tmp_path_factory.mktemp("input") / "face.ply")
+    ms.save_current_mesh(path)
+    return path
+
+
+def run_command(*args):
+    return subprocess.run([sys.executable, "-m", "eigengrad.meshlab_filter.cli", *map(str, args)],
+                          capture_output=True, text=True, timeout=300)
+
+
+def assert_one_line_error(stderr: str, expected: str):
+    last = stderr.strip().splitlines()[-1]
+    assert last.startswith("eigengrad-meshlab: error: ") and expected in last, stderr
+    assert "Traceback" not in stderr
+
+
+def test_command_writes_ply_meshlab_shows(range_map, tmp_path):
+    output = tmp_path / "face_out.ply"
+    result = run_command(range_map, output, "--source", "quality", "--n-eigs", 30, "--critical", "--colorize")
+    assert result.returncode == 0, result.stderr
+    assert "Traceback" not in result.stderr
+    assert result.stdout.startswith(f"wrote {output}:") and "mesh Laplacian" in result.stdout
+    assert os.listdir(tmp_path) == ["face_out.ply"]
+    source = pymeshlab.MeshSet()
+    source.load_new_mesh(range_map)
+    f = source.current_mesh().vertex_scalar_array()
+    ms = pymeshlab.MeshSet()
+    egm.load_mesh(ms, output)
+    mesh = ms.current_mesh()
+    vertices, faces = egm.mesh_arrays(ms)
+    basis = eg.SpectralBasis.from_mesh(vertices, faces, n_eigs=30)
+    expected = eg.eigen_gradient(basis, f)
+    np.testing.assert_allclose(mesh.vertex_custom_point_attribute_matrix(egm.GRADIENT_ATTRIBUTE), expected,
+                               rtol=0, atol=1e-9 * np.abs(expected).max())
+    np.testing.assert_array_equal(mesh.vertex_scalar_array(),
+                                  mesh.vertex_custom_scalar_attribute_array(egm.MAGNITUDE_ATTRIBUTE))
+    labels = mesh.vertex_custom_scalar_attribute_array(egm.CRITICAL_ATTRIBUTE)
+    np.testing.assert_array_equal(labels, core_critical.critical_points(basis, f).labels)
+    np.testing.assert_array_equal(mesh.vertex_selection_array(), labels > 0)
+    assert mesh.has_vertex_color()
+    assert f"{int(np.count_nonzero(labels))} critical points" in result.stdout
+
+
+def test_command_point_cloud_xyz_with_jacobi(tmp_path):
+    points = shapes.sample_sphere(600, seed=5)
+    source = tmp_path / "cloud.xyz"
+    np.savetxt(source, points)
+    output = tmp_path / "cloud.ply"
+    status = cli.main([str(source), str(output), "--source", "x", "--jacobi", "y", "--n-eigs", "30", "-q"])
+    assert status == 0
+    ms = pymeshlab.MeshSet()
+    egm.load_mesh(ms, output)
+    mesh = ms.current_mesh()
+    assert mesh.face_number() == 0 and mesh.vertex_number() == 600
+    on_set = mesh.vertex_custom_scalar_attribute_array(egm.JACOBI_ATTRIBUTE) > 0
+    np.testing.assert_array_equal(mesh.vertex_selection_array(), on_set)
+    basis = eg.SpectralBasis.from_points(egm.mesh_arrays(ms)[0], n_eigs=30)
+    core = core_jacobi.jacobi_set(basis, mesh.vertex_matrix()[:, 0], mesh.vertex_matrix()[:, 1])
+    np.testing.assert_array_equal(on_set, core.mask)
+
+
+def test_command_other_output_format_notes_what_is_lost(range_map, tmp_path, capsys):
+    output = tmp_path / "face.obj"
+    assert cli.main([range_map, str(output), "--source", "z", "--n-eigs", "20", "-q"]) == 0
+    captured = capsys.readouterr()
+    assert "cannot hold custom attributes" in captured.err and output.exists()
+
+
+@pytest.mark.parametrize("case", ["missing_input", "unreadable_input", "missing_attribute", "no_quality",
+                                  "missing_folder", "no_extension", "unknown_format", "mesh_operator_on_cloud"])
+def test_command_errors_are_one_line_and_leave_no_output(range_map, tmp_path, capsys, case):
+    cloud = tmp_path / "cloud.xyz"
+    np.savetxt(cloud, shapes.sample_sphere(300, seed=1))
+    garbage = tmp_path / "garbage.ply"
+    garbage.write_text("ply\nformat nonsense\n")
+    output = tmp_path / "out" / "result.ply"
+    output.parent.mkdir()
+    args, expected = {
+        "missing_input": ([tmp_path / "nothing.ply", output, "--source", "x"], "does not exist"),
+        "unreadable_input": ([garbage, output, "--source", "x"], "cannot read"),
+        "missing_attribute": ([range_map, output, "--source", "temperature"], "'temperature'"),
+        "no_quality": ([cloud, output], "no vertex quality"),
+        "missing_folder": ([range_map, tmp_path / "absent" / "r.ply", "--source", "x"], "does not exist"),
+        "no_extension": ([range_map, tmp_path / "out" / "result", "--source", "x"], "no extension"),
+        "unknown_format": ([range_map, tmp_path / "out" / "result.unknownformat", "--source", "x",
+                            "--n-eigs", "10"], "cannot write"),
+        "mesh_operator_on_cloud": ([cloud, output, "--source", "x", "--laplacian", "mesh"], "needs triangles"),
+    }[case]
+    assert cli.main([str(a) for a in args] + ["-q"]) == 1
+    captured = capsys.readouterr()
+    assert_one_line_error(captured.err, expected)
+    assert len(captured.err.strip().splitlines()) == 1
+    assert os.listdir(output.parent) == []
+
+
+@pytest.mark.skipif(hasattr(os, "geteuid") and os.geteuid() == 0, reason="root may write anywhere")
+def test_command_unwritable_folder(range_map, tmp_path, capsys):
+    locked = tmp_path / "locked"
+    locked.mkdir()
+    locked.chmod(0o500)
+    try:
+        assert cli.main([range_map, str(locked / "r.ply"), "--source", "x", "-q"]) == 1
+        assert_one_line_error(capsys.readouterr().err, "not writable")
+    finally:
+        locked.chmod(0o700)
+
+
+def test_command_entry_point_runs_without_traceback(tmp_path):
+    result = run_command(tmp_path / "absent.obj", tmp_path / "out.ply")
+    assert result.returncode == 1
+    assert_one_line_error(result.stderr, "does not exist")
+    assert result.stdout == ""
+
+
+# -- the examples, run as scripts -------------------------------------------------------------
+
+
+def run_example(name, *args, cwd):
+    result = subprocess.run([sys.executable, os.path.join(EXAMPLES, name), *map(str, args)],
+                            capture_output=True, text=True, timeout=300, cwd=cwd)
+    assert result.returncode == 0, result.stderr
+    return result.stdout
+
+
+def test_example_sphere_critical_points(tmp_path):
+    out = run_example("sphere_critical_points.py", "--subdivisions", 3, "--n-eigs", 30,
+                      "--output", tmp_path / "sphere.ply", cwd=tmp_path)
+    assert "4 minima, 6 saddles, 4 maxima; minima - saddles + maxima = 2" in out
+    ms = pymeshlab.MeshSet()
+    egm.load_mesh(ms, tmp_path / "sphere_critical_points.ply")
+    assert ms.current_mesh().vertex_number() == 14
+    np.testing.assert_array_equal(np.sort(ms.current_mesh().vertex_scalar_array()), [1] * 4 + [2] * 6 + [3] * 4)
+
+
+def test_example_bunny_height_gradient(tmp_path):
+    out = run_example("bunny_height_gradient.py", "--vertices", 2000, "--n-eigs", 40,
+                      "--output", tmp_path / "bunny.ply", cwd=tmp_path)
+    assert "eigen-gradient" in out and "piecewise-linear" in out
+    ms = pymeshlab.MeshSet()
+    loaded = egm.load_mesh(ms, tmp_path / "bunny.ply")
+    assert {egm.GRADIENT_ATTRIBUTE, egm.MAGNITUDE_ATTRIBUTE, egm.CRITICAL_ATTRIBUTE} <= set(loaded["attributes"])
+    mesh = ms.current_mesh()
+    assert mesh.vertex_custom_point_attribute_matrix(egm.GRADIENT_ATTRIBUTE).shape == (mesh.vertex_number(), 3)
+    assert mesh.selected_vertex_number() == np.count_nonzero(
+        mesh.vertex_custom_scalar_attribute_array(egm.CRITICAL_ATTRIBUTE))
+
+
+def test_example_cow_point_cloud_jacobi(tmp_path):
+    out = run_example("cow_point_cloud_jacobi.py", "--points", 1500, "--n-eigs", 30,
+                      "--output", tmp_path / "cow.ply", cwd=tmp_path)
+    assert "points Laplacian" in out
+    ms = pymeshlab.MeshSet()
+    egm.load_mesh(ms, tmp_path / "cow.ply")
+    mesh = ms.current_mesh()
+    assert mesh.face_number() == 0
+    on_set = mesh.vertex_custom_scalar_attribute_array(egm.JACOBI_ATTRIBUTE) > 0
+    assert 0 < on_set.sum() < mesh.vertex_number()
+    egm.load_mesh(ms, tmp_path / "cow_jacobi_set.ply")
+    assert ms.current_mesh().vertex_number() == on_set.sum()
