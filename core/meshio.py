@@ -63,12 +63,14 @@ class Geometry:
     scalars : per-vertex functions found in the file, name -> (n,) float64 (PLY and PCD
         properties, and the vertex ``quality``).
     path : the file it was read from.
+    notes : why some of the file's properties could not be read, for error messages.
     """
 
     points: np.ndarray
     faces: np.ndarray | None = None
     scalars: dict[str, np.ndarray] = field(default_factory=dict)
     path: str = ""
+    notes: list[str] = field(default_factory=list)
 
     @property
     def n_points(self) -> int:
@@ -196,15 +198,21 @@ def _read_open3d_points(open3d, path: str):
 
 
 def _add_open3d_scalars(open3d, path: str, geometry: Geometry) -> None:
-    """Add the PLY vertex properties that PyMeshLab does not keep, read by Open3D."""
+    """Add the PLY vertex properties that PyMeshLab does not keep, read by Open3D.
+
+    They are used only when Open3D reads the same vertices; otherwise the geometry keeps
+    PyMeshLab's reading and a note says why the other properties are missing."""
     points, scalars = _read_open3d_points(open3d, path)
     if points.shape != geometry.points.shape:
-        raise ValueError(f"cannot read {path!r}: PyMeshLab found {geometry.n_points} vertices "
-                         f"and Open3D {points.shape[0]}; the file is inconsistent")
-    extent = float(np.ptp(geometry.points, axis=0).max()) if geometry.n_points else 0.0
-    # Open3D may read float32 coordinates without widening them exactly as PyMeshLab does.
+        geometry.notes.append(f"Open3D read {points.shape[0]} vertices where PyMeshLab read "
+                              f"{geometry.n_points}, so only 'quality' was taken from the file")
+        return
+    extent = float(np.ptp(geometry.points, axis=0).max())
+    # Open3D may keep float32 coordinates as they are; PyMeshLab widens them.
     if np.abs(points - geometry.points).max(initial=0.0) > 1e-6 * max(extent, 1e-300):
-        raise ValueError(f"cannot read {path!r}: PyMeshLab and Open3D read different vertex positions")
+        geometry.notes.append("Open3D and PyMeshLab read different vertex positions, so only "
+                              "'quality' was taken from the file")
+        return
     for name, values in scalars.items():
         geometry.scalars.setdefault(name, values)
 
@@ -241,8 +249,11 @@ def source_function(geometry: Geometry, name: str) -> np.ndarray:
         return geometry.scalars[matches[0]].copy()
     coordinates = ", ".join(k for k in COORDINATE_NAMES if len(k) == 1)
     found = ", ".join(sorted(geometry.scalars)) or "none"
+    notes = "".join(f"; {note}" for note in geometry.notes)
+    if _import_open3d() is None and _extension(geometry.path) == "ply":
+        notes += "; PLY properties other than quality need Open3D (pip install open3d)"
     raise ValueError(f"unknown source {name!r} for {geometry.path or 'the input'}: choose a coordinate "
-                     f"({coordinates}) or a per-vertex scalar of the file (found: {found})")
+                     f"({coordinates}) or a per-vertex scalar of the file (found: {found}){notes}")
 
 
 def write_ply(path, points, faces=None, properties=None, quality: str | None = None) -> None:

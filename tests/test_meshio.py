@@ -118,6 +118,18 @@ def test_unknown_source_names_the_choices(tmp_path, sphere):
         meshio.source_function(g, "pressure")
 
 
+def test_disagreeing_readers_keep_the_geometry_and_say_why(tmp_path, sphere, monkeypatch):
+    v, f = sphere
+    path = tmp_path / "quality.ply"
+    _save_pymeshlab(path, v, f, quality=v[:, 0])
+    monkeypatch.setattr(meshio, "_read_open3d_points", lambda open3d, p: (v[:10], {"temp": v[:10, 0]}))
+    g = meshio.read_geometry(path)
+    np.testing.assert_array_equal(g.points, v)
+    assert sorted(g.scalars) == ["quality"]
+    with pytest.raises(ValueError, match="Open3D read 10 vertices where PyMeshLab read 162"):
+        meshio.source_function(g, "temp")
+
+
 def test_read_errors(tmp_path):
     with pytest.raises(ValueError, match="not found"):
         meshio.read_geometry(tmp_path / "missing.ply")
