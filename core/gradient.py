@@ -25,7 +25,7 @@ import numpy as np
 
 from . import validation
 from .laplacian import PointGeometry, point_geometry
-from .neighbors import knn, mean_spacing, project_to_frames, quadratic_gradient
+from .neighbors import knn, mean_spacing, project_to_frames, quadratic_gradient, tangent_frames
 
 __all__ = ["eigen_gradient", "eigen_gradient_magnitude", "DEFAULT_METHOD", "METHODS", "DEFAULT_T_FACTOR"]
 
@@ -36,8 +36,13 @@ DEFAULT_T_FACTOR = 30.0
 _CHUNK = 16384
 
 
-def _neighbourhoods(basis, k: int, points) -> tuple[PointGeometry, np.ndarray]:
-    """Geometry of the pose to work on (the basis' own or a deformed one) and its k-NN."""
+def _neighbourhoods(basis, k: int, points, smooth_geometry: bool, k2: int) -> tuple[PointGeometry, np.ndarray]:
+    """Geometry of the pose to work on (the basis' own or a deformed one) and its k-NN.
+
+    With ``smooth_geometry`` the tangent planes are fitted to the pose's low-pass
+    reconstruction from the first K2 eigenvectors (the paper's projection of M onto its K2
+    lowest modes), while the neighbours stay those of the pose itself.
+    """
     if points is None:
         geom = basis.geometry
     else:
@@ -47,9 +52,12 @@ def _neighbourhoods(basis, k: int, points) -> tuple[PointGeometry, np.ndarray]:
                 f"points (a deformed pose) must have the basis' shape {basis.points.shape}, got {p.shape}")
         geom = point_geometry(p)
     k = validation.check_k(k, geom.points.shape[0])
-    if k == geom.knn_idx.shape[1]:
-        return geom, geom.knn_idx
-    return geom, knn(geom.points, k, geom.tree)[1]
+    idx = geom.knn_idx if k == geom.knn_idx.shape[1] else knn(geom.points, k, geom.tree)[1]
+    if smooth_geometry:
+        smooth = basis.reconstruct(geom.points, k2)
+        geom = PointGeometry(smooth, geom.tree, geom.knn_dist, geom.knn_idx,
+                             tangent_frames(smooth, idx), geom.d0)
+    return geom, idx
 
 
 def _resolve_t(t, geom: PointGeometry, idx: np.ndarray) -> float:
@@ -59,12 +67,12 @@ def _resolve_t(t, geom: PointGeometry, idx: np.ndarray) -> float:
     return validation.check_positive(t, "t")
 
 
-def _prepare(basis, f, n_function, n_embed, k, points, method):
+def _prepare(basis, f, n_function, n_embed, k, points, method, smooth_geometry=False):
     if method not in METHODS:
         raise ValueError(f"method must be one of {METHODS}, got {method!r}")
     a, single = validation.check_function(f, basis.n_points)
     k1, k2 = validation.check_counts(n_function, n_embed, basis.n_eigs)
-    geom, idx = _neighbourhoods(basis, k, points)
+    geom, idx = _neighbourhoods(basis, k, points, bool(smooth_geometry), k2)
     alpha = basis.eigenvectors[:, :k1].T @ (basis.areas[:, None] * a)  # (K1, m)
     return a, single, k1, k2, geom, idx, alpha
 
@@ -135,7 +143,7 @@ def _paper(basis, geom, idx, alpha, k1, k2, t, magnitude_only):
 
 
 def eigen_gradient(basis, f, n_function=None, n_embed=None, t=None, k: int = 10, points=None,
-                   method: str = DEFAULT_METHOD):
+                   method: str = DEFAULT_METHOD, smooth_geometry: bool = False):
     """Eigen-gradient of ``f`` at every point.
 
     Parameters
@@ -149,12 +157,15 @@ def eigen_gradient(basis, f, n_function=None, n_embed=None, t=None, k: int = 10,
     points : (n, 3) positions of a deformed (isometric) pose of the same shape; the spectral
         part is reused and the tangent planes come from the pose.
     method : ``"chain"`` or ``"paper"`` (see the module docstring).
+    smooth_geometry : fit the tangent planes to the low-pass reconstruction of the positions
+        from K2 eigenvectors instead of the raw positions; robust to noise in the surface.
 
     Returns
     -------
-    grad : (n, 3) for one function, (n, m, 3) for m functions; tangent to the surface.
+    grad : (n, 3) for one function, (n, m, 3) for m functions; tangent to the (smoothed) surface.
     """
-    a, single, k1, k2, geom, idx, alpha = _prepare(basis, f, n_function, n_embed, k, points, method)
+    a, single, k1, k2, geom, idx, alpha = _prepare(basis, f, n_function, n_embed, k, points, method,
+                                                   smooth_geometry)
     if method == "chain":
         g = _chain(basis, geom, idx, alpha, k1)
     else:
@@ -163,11 +174,12 @@ def eigen_gradient(basis, f, n_function=None, n_embed=None, t=None, k: int = 10,
 
 
 def eigen_gradient_magnitude(basis, f, n_function=None, n_embed=None, t=None, k: int = 10,
-                             points=None, method: str = DEFAULT_METHOD):
+                             points=None, method: str = DEFAULT_METHOD, smooth_geometry: bool = False):
     """``|grad f|`` at every point: (n,) or (n, m). With ``method="paper"`` the pull-back is skipped."""
     if method == "paper":
-        a, single, k1, k2, geom, idx, alpha = _prepare(basis, f, n_function, n_embed, k, points, method)
+        a, single, k1, k2, geom, idx, alpha = _prepare(basis, f, n_function, n_embed, k, points, method,
+                                                       smooth_geometry)
         mag = _paper(basis, geom, idx, alpha, k1, k2, _resolve_t(t, geom, idx), True)
         return mag[:, 0] if single else mag
-    g = eigen_gradient(basis, f, n_function, n_embed, t, k, points, method)
+    g = eigen_gradient(basis, f, n_function, n_embed, t, k, points, method, smooth_geometry)
     return np.linalg.norm(g, axis=-1)

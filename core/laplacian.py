@@ -35,10 +35,13 @@ __all__ = [
     "DEFAULT_TRUNCATION",
 ]
 
-#: Default kernel width ``h = DEFAULT_H_FACTOR * d0^2`` (see benchmarks/RESULTS.md).
-DEFAULT_H_FACTOR = 2.0
+#: Default kernel width ``h = DEFAULT_H_FACTOR * s90^2``, with s90 the 90th percentile over the
+#: points of their mean distance to their 10 nearest neighbours: about d0^2 on evenly sampled
+#: data, and wide enough for the sparse parts of unevenly sampled data (benchmarks/RESULTS.md).
+DEFAULT_H_FACTOR = 0.8
+DEFAULT_H_PERCENTILE = 90.0
 #: The Gaussian is cut where ``exp(-r^2 / 4h)`` falls below this fraction of its peak.
-DEFAULT_TRUNCATION = 1e-3
+DEFAULT_TRUNCATION = 1e-4
 #: Neighbours for spacing, tangent planes and the eigen-gradient.
 K_SPACING = 10
 
@@ -70,14 +73,21 @@ def point_geometry(points, name: str = "points") -> PointGeometry:
     return PointGeometry(p, tree, dist, idx, frames, mean_spacing(dist))
 
 
+def default_h(geometry: PointGeometry) -> float:
+    """``DEFAULT_H_FACTOR * s90^2`` (see the constant's note)."""
+    return float(DEFAULT_H_FACTOR * np.percentile(geometry.local_spacing, DEFAULT_H_PERCENTILE) ** 2)
+
+
 def resolve_h(h, geometry: PointGeometry) -> np.ndarray | float:
-    """``h`` as given (scalar or per point), or the default ``DEFAULT_H_FACTOR * d0^2``."""
+    """``h`` as given (a number, or an (n,) array for a per-point width), or :func:`default_h`.
+
+    A per-point width must vary smoothly on the kernel's scale: the pairwise widths
+    ``(h_i + h_j) / 2`` only cancel the first-order error when they do.
+    """
     if h is None:
-        return DEFAULT_H_FACTOR * geometry.d0**2
+        return default_h(geometry)
     if isinstance(h, str):
-        if h != "adaptive":
-            raise ValueError(f"h must be a positive number, an (n,) array, 'adaptive' or None, got {h!r}")
-        return DEFAULT_H_FACTOR * geometry.local_spacing**2
+        raise ValueError(f"h must be a positive number, an (n,) array or None, got {h!r}")
     arr = np.asarray(h, dtype=np.float64)
     if arr.ndim == 0:
         return validation.check_positive(h, "h")
@@ -143,9 +153,8 @@ def voronoi_laplacian(points, h=None, truncation: float = DEFAULT_TRUNCATION):
     Parameters
     ----------
     points : (n, 3) float array.
-    h : kernel width (units of length squared); a number, an (n,) array, ``"adaptive"``
-        (``DEFAULT_H_FACTOR`` times each point's own squared spacing) or None for
-        ``DEFAULT_H_FACTOR * d0^2``.
+    h : kernel width (units of length squared); a number, an (n,) array, or None for
+        :func:`default_h`.
     truncation : the kernel is dropped where it falls below this fraction of its peak.
 
     Returns

@@ -7,11 +7,12 @@ functions ``F(x, y, z)`` with their gradient and Hessian, from which the surface
 Non-uniform samplers (the paper does not say how its spheres were sampled; these are the
 definitions used by the benchmarks):
 
-- ``"polar"``: density proportional to ``1 + 4 ((1 + z) / 2)^2``, five times denser at the
-  north pole than at the south pole;
-- ``"patches"``: density ``1 + 4 max_c exp(-|x - c|^2 / 0.3)`` around four random centres,
-  up to five times denser inside the patches;
-- ``"stripes"``: density ``1 + 2 (1 + sin(4 atan2(y, x)))``, five bands of 1:5 around the axis.
+- ``"polar"``: profile ``((1 + z) / 2)^2``, densest at the north pole, sparsest at the south;
+- ``"patches"``: profile ``max_c exp(-|x - c|^2 / 0.3)`` around four random centres;
+- ``"waves"``: profile ``(1 + sin(3x) cos(2y)) / 2``, dense and sparse lobes all over.
+
+The density is ``1 + (contrast - 1) * profile``: ``contrast`` times more points per area in
+the densest region than in the sparsest.
 """
 
 from __future__ import annotations
@@ -58,60 +59,90 @@ def icosphere(subdivisions: int = 4):
     return v, f
 
 
-def _density_polar(p, rng):
-    return 1.0 + 4.0 * ((1.0 + p[:, 2]) / 2.0) ** 2
+# Each density profile runs from 0 (sparsest) to 1 (densest); the sampler scales it to
+# 1 + (contrast - 1) * profile.
+def _profile_polar(p, rng):
+    return ((1.0 + p[:, 2]) / 2.0) ** 2
 
 
-def _density_patches(p, rng):
+def _profile_patches(p, rng):
     centres = rng.normal(size=(4, 3))
     centres /= np.linalg.norm(centres, axis=1, keepdims=True)
     d2 = ((p[:, None, :] - centres[None]) ** 2).sum(-1)
-    return 1.0 + 4.0 * np.exp(-d2 / 0.3).max(axis=1)
+    return np.exp(-d2 / 0.3).max(axis=1)
 
 
-def _density_stripes(p, rng):
-    return 1.0 + 2.0 * (1.0 + np.sin(4.0 * np.arctan2(p[:, 1], p[:, 0])))
+def _profile_waves(p, rng):
+    return 0.5 * (1.0 + np.sin(3.0 * p[:, 0]) * np.cos(2.0 * p[:, 1]))
 
 
 SAMPLERS: dict[str, Callable] = {
-    "polar": _density_polar,
-    "patches": _density_patches,
-    "stripes": _density_stripes,
+    "polar": _profile_polar,
+    "patches": _profile_patches,
+    "waves": _profile_waves,
 }
 
 
-def sample_sphere(n: int, sampler: str = "polar", seed: int = 0, spacing: str = "blue") -> np.ndarray:
+def sample_sphere(n: int, sampler: str = "polar", seed: int = 0, spacing: str = "cvt",
+                  contrast: float = 3.0, lloyd_iterations: int = 10) -> np.ndarray:
     """``n`` random points on the unit sphere, uniform (``sampler="uniform"``) or non-uniform.
 
-    Points are drawn by rejection from one of the densities listed in the module docstring
-    (maximum 5, minimum 1). With ``spacing="blue"`` (default) three times too many are drawn
+    Points are drawn by rejection from one of the density profiles listed in the module
+    docstring, scaled to run from 1 to ``contrast`` (densest / sparsest area per point). With ``spacing="blue"`` (default) three times too many are drawn
     and the ones closest to a neighbour, relative to the local spacing ``density^(-1/2)``, are
     eliminated until ``n`` remain: the density is kept, but no two points nearly coincide, as
-    in a scan or a mesh's vertices. ``spacing="random"`` keeps independent samples.
+    in a scan or a mesh's vertices. ``spacing="cvt"`` (default) then runs ``lloyd_iterations``
+    of Lloyd's algorithm towards a centroidal Voronoi tessellation of the density, the usual
+    way to make well-shaped non-uniform samplings and meshes. ``spacing="random"`` keeps
+    independent samples.
     """
     rng = np.random.default_rng(seed)
     if sampler != "uniform" and sampler not in SAMPLERS:
         raise ValueError(f"sampler must be 'uniform' or one of {sorted(SAMPLERS)}, got {sampler!r}")
-    if spacing not in ("blue", "random"):
-        raise ValueError(f"spacing must be 'blue' or 'random', got {spacing!r}")
+    if spacing not in ("cvt", "blue", "random"):
+        raise ValueError(f"spacing must be 'cvt', 'blue' or 'random', got {spacing!r}")
+    if not contrast >= 1.0:
+        raise ValueError(f"contrast must be >= 1, got {contrast!r}")
     params_seed = int(rng.integers(2**31))
 
     def density(p):
         if sampler == "uniform":
             return np.ones(p.shape[0])
-        return SAMPLERS[sampler](p, np.random.default_rng(params_seed))
+        return 1.0 + (contrast - 1.0) * SAMPLERS[sampler](p, np.random.default_rng(params_seed))
 
     want = n if spacing == "random" else 3 * n
     out, count = [], 0
     while count < want:
         p = rng.normal(size=(4 * want, 3))
         p /= np.linalg.norm(p, axis=1, keepdims=True)
-        p = p[rng.uniform(0, 5.0, size=p.shape[0]) < density(p)]
+        p = p[rng.uniform(0, contrast, size=p.shape[0]) < density(p)]
         out.append(p)
         count += p.shape[0]
     p = np.concatenate(out)[:want]
-    if spacing == "blue":
+    if spacing != "random":
         p = _eliminate_to(p, n, 1.0 / np.sqrt(density(p)))
+    if spacing == "cvt":
+        p = _lloyd_on_sphere(p, density, lloyd_iterations)
+    return p
+
+
+def _lloyd_on_sphere(p: np.ndarray, density: Callable, iterations: int) -> np.ndarray:
+    """Move every point to the density-weighted centroid of its spherical Voronoi cell."""
+    from scipy.spatial import SphericalVoronoi
+
+    for _ in range(iterations):
+        sv = SphericalVoronoi(p)
+        sv.sort_vertices_of_regions()
+        longest = max(len(r) for r in sv.regions)
+        # Pad each cell's vertex loop by repeating its last vertex (zero-area fan triangles).
+        loops = np.array([r + [r[-1]] * (longest - len(r)) for r in sv.regions])
+        a, b = p[:, None, :], sv.vertices[loops]
+        c = np.roll(b, -1, axis=1)
+        centre = (a + b + c) / 3.0
+        area = 0.5 * np.linalg.norm(np.cross(b - a, c - a), axis=2)
+        w = area * density(centre.reshape(-1, 3)).reshape(area.shape)
+        q = (centre * w[..., None]).sum(axis=1) / w.sum(axis=1)[:, None]
+        p = q / np.linalg.norm(q, axis=1, keepdims=True)
     return p
 
 

@@ -29,8 +29,10 @@ __all__ = ["SpectralBasis", "solve_spectrum", "FORMAT_VERSION"]
 
 FORMAT_NAME = "eigengrad.SpectralBasis"
 FORMAT_VERSION = 1
-#: Below this many points the dense symmetric solver is faster and exact.
+#: Below this many points the dense symmetric solver is faster and exact; it is also used up
+#: to DENSE_MANY_LIMIT points when more than a tenth of the spectrum is asked for.
 DENSE_LIMIT = 1500
+DENSE_MANY_LIMIT = 4000
 
 
 def points_hash(points: np.ndarray) -> str:
@@ -66,7 +68,8 @@ def solve_spectrum(W: sp.spmatrix, areas: np.ndarray, n_eigs: int, solver: str =
     # area a is about 8 pi / a. The shift is a small fraction of that, so it is unit-free.
     shift = 1e-3 * 8.0 * np.pi / areas.sum()
     if solver == "auto":
-        solver = "dense" if n <= DENSE_LIMIT else ("cholespy" if _has_cholespy() else "superlu")
+        dense = n <= DENSE_LIMIT or (n <= DENSE_MANY_LIMIT and n_eigs > 0.1 * n)
+        solver = "dense" if dense else ("cholespy" if _has_cholespy() else "superlu")
     prog.start("eigensolve", total=1)
     if solver == "dense":
         import scipy.linalg as sla

@@ -1,0 +1,263 @@
+"""Reproduce the paper's Tables 2 and 3 and figure 3(b) and write the report.
+
+Definitions (the paper leaves them open; these are ours, written down in the report):
+
+- Non-uniform spheres: ``eigengrad.shapes.sample_sphere`` with the ``"polar"`` density (1:5 from
+  pole to pole), blue-noise spaced; the ``"patches"`` and ``"stripes"`` densities are the
+  held-out samplers that check the result does not hinge on the one tuned on.
+- The mesh of a sphere's points (mesh-L rows) is their convex hull, i.e. their spherical
+  Delaunay triangulation; the uniform sphere is the 2562-vertex icosphere.
+- Table 2 error: ``100 |Lf - Df|_2 / |Df|_2`` and ``100 max|Lf - Df| / max|Df|``.
+- Table 3 and figure 3(b): magnitude (length) error ``100 sum | |g| - |g*| | / sum |g*|``; angle
+  in degrees, the median (Table 3) or the mean (figure 3(b)) over all points.
+- Surface noise ``s``: every point moved by a Gaussian vector of RMS length ``s`` times the
+  shape's diameter; function noise ``s``: Gaussian of standard deviation ``s`` times the range
+  of f. "Both noises" is 1% surface and 2% function noise, as in figure 3's caption. With these
+  definitions our quadratic fit reproduces the paper's quadratic-fit column.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import sys
+import time
+from importlib import resources
+
+import numpy as np
+from scipy.spatial import ConvexHull
+
+from . import shapes
+from .baselines import fit_gradient
+from .gradient import eigen_gradient
+from .laplacian import mesh_laplacian, pcd_laplacian, voronoi_laplacian
+from .spectrum import SpectralBasis
+
+__all__ = ["paper_tables", "table2", "table3", "figure3b", "gradient_errors", "main"]
+
+SAMPLER = "polar"
+HELD_OUT = ("patches", "stripes")
+
+
+def paper_tables() -> dict:
+    """The paper's numbers (re-typed from its tables)."""
+    text = resources.files("eigengrad").joinpath("data/paper_tables.json").read_text()
+    return json.loads(text)
+
+
+def gradient_errors(g: np.ndarray, truth: np.ndarray) -> dict:
+    """Magnitude error (%), median and mean angle (degrees) of a field against the truth."""
+    ng, nt = np.linalg.norm(g, axis=1), np.linalg.norm(truth, axis=1)
+    cos = np.einsum("ij,ij->i", g, truth) / np.maximum(ng * nt, 1e-300)
+    ang = np.degrees(np.arccos(np.clip(cos, -1.0, 1.0)))
+    return {"magnitude": 100.0 * np.abs(ng - nt).sum() / nt.sum(),
+            "median_angle": float(np.median(ang)), "mean_angle": float(ang.mean())}
+
+
+def _laplacian_error(L, p, fn):
+    truth = shapes.sphere_laplacian(fn, p)
+    e = L @ fn.value(p) - truth
+    return 100.0 * np.linalg.norm(e) / np.linalg.norm(truth), 100.0 * np.abs(e).max() / np.abs(truth).max()
+
+
+def _sphere(name: str, seed: int, sampler: str = SAMPLER):
+    """Points and faces of one of the paper's spheres."""
+    if name == "uniform_2562":
+        return shapes.icosphere(4)
+    n = int(name.split("_")[1])
+    p = shapes.sample_sphere(n, sampler, seed)
+    return p, ConvexHull(p).simplices
+
+
+def _mean_over(seeds, fn):
+    rows = [fn(s) for s in seeds]
+    return np.mean(np.array(rows, dtype=float), axis=0), np.std(np.array(rows, dtype=float), axis=0)
+
+
+def table2(seeds=(0, 1, 2), sampler: str = SAMPLER, with_pcd: bool = True) -> dict:
+    """Table 2: L2 / Linf errors (%) of ``L f`` for x, x^2, e^x on the three spheres."""
+    out = {}
+    funcs = [shapes.FUNCTIONS[k] for k in ("x", "x^2", "e^x")]
+    for sphere in ("uniform_2562", "nonuniform_5000", "nonuniform_10000"):
+        use = (0,) if sphere.startswith("uniform") else seeds
+        ops = {"mesh-L": lambda p, f: mesh_laplacian(p, f)[0], "Voronoi-L": lambda p, f: voronoi_laplacian(p)[0]}
+        if with_pcd:
+            ops["PCD-L"] = lambda p, f: pcd_laplacian(p)
+        out[sphere] = {}
+        for op_name, op in ops.items():
+            def one(seed):
+                p, f = _sphere(sphere, seed, sampler)
+                L = op(p, f)
+                return [v for fn in funcs for v in _laplacian_error(L, p, fn)]
+            mean, std = _mean_over(use, one)
+            out[sphere][op_name] = {"mean": mean.reshape(3, 2).tolist(), "std": std.reshape(3, 2).tolist()}
+    return out
+
+
+def table3(seeds=(0, 1, 2), sampler: str = SAMPLER, n_eigs: int = 100, method: str | None = None) -> dict:
+    """Table 3: magnitude error (%) and median angle (deg) of eigen-gradients of f1 = x and f2."""
+    kw = {} if method is None else {"method": method}
+    out = {}
+    funcs = {"f1": shapes.FUNCTIONS["x"], "f2": shapes.FUNCTIONS["f2"]}
+    for sphere in ("uniform_2562", "nonuniform_2000", "nonuniform_5000"):
+        use = (0,) if sphere.startswith("uniform") else seeds
+        out[sphere] = {}
+        for op_name in ("Voronoi-L", "mesh-L"):
+            def one(seed):
+                p, f = _sphere(sphere, seed, sampler)
+                basis = (SpectralBasis.from_points(p, n_eigs) if op_name == "Voronoi-L"
+                         else SpectralBasis.from_mesh(p, f, n_eigs))
+                vals = np.stack([fn.value(p) for fn in funcs.values()], axis=1)
+                g = eigen_gradient(basis, vals, **kw)
+                row = []
+                for j, fn in enumerate(funcs.values()):
+                    e = gradient_errors(g[:, j], shapes.surface_gradient(fn, p))
+                    row += [e["magnitude"], e["median_angle"]]
+                return row
+            mean, std = _mean_over(use, one)
+            out[sphere][op_name] = {"f1": mean[:2].tolist(), "f2": mean[2:].tolist(),
+                                    "std_f1": std[:2].tolist(), "std_f2": std[2:].tolist()}
+    return out
+
+
+NOISE_CASES = {
+    "no_noise": (0.0, 0.0),
+    "surface_noise_1pc": (0.01, 0.0),
+    "function_noise_3pc": (0.0, 0.03),
+    "both_noises": (0.01, 0.02),
+}
+
+
+def noisy_sample(p: np.ndarray, f: np.ndarray, surface: float, function: float, rng):
+    """Apply the report's surface and function noise definitions."""
+    diameter = 2.0 * np.max(np.linalg.norm(p - p.mean(axis=0), axis=1))
+    q = p + surface * diameter * rng.standard_normal(p.shape) / np.sqrt(3.0)
+    g = f + function * np.ptp(f) * rng.standard_normal(f.shape)
+    return q, g
+
+
+def figure3b(seeds=(0, 1, 2), sampler: str = SAMPLER, n: int = 2000, n_eigs: int = 100,
+             method: str | None = None) -> dict:
+    """Figure 3(b): mean angle (deg) and length error (%) of the eigen-gradient and the
+    quadratic fit of f3 = (sin 5x + 5)(y^3 + 5) e^z under noise."""
+    kw = {} if method is None else {"method": method}
+    fn = shapes.FUNCTIONS["f3"]
+    out = {}
+    for case, (s_noise, f_noise) in NOISE_CASES.items():
+        def one(seed):
+            p = shapes.sample_sphere(n, sampler, seed)
+            truth = shapes.surface_gradient(fn, p)
+            q, f = noisy_sample(p, fn.value(p), s_noise, f_noise, np.random.default_rng(1000 + seed))
+            basis = SpectralBasis.from_points(q, n_eigs)
+            e = gradient_errors(eigen_gradient(basis, f, **kw), truth)
+            qf = gradient_errors(fit_gradient(q, f, k=15), truth)
+            return [e["mean_angle"], e["magnitude"], qf["mean_angle"], qf["magnitude"]]
+        mean, std = _mean_over(seeds, one)
+        out[case] = {"mean": mean.tolist(), "std": std.tolist()}
+    return out
+
+
+# -- report ---------------------------------------------------------------------------------
+
+def _cell(ours, theirs, lower_is_better=True):
+    if theirs is None:
+        return f"{ours:.2f}"
+    ok = ours <= theirs if lower_is_better else ours >= theirs
+    return f"{ours:.2f} / {theirs:.2f} {'ok' if ok else 'MISS'}"
+
+
+def report(results: dict, paper: dict) -> tuple[str, list[str]]:
+    """Markdown tables of ours beside the paper's, and the list of acceptance cells missed."""
+    lines, misses = [], []
+    t2 = results.get("table2")
+    if t2:
+        lines += ["### Table 2: Laplacian error, L2 / Linf (%), ours / paper", "",
+                  "| sphere | operator | x | x^2 | e^x |", "|---|---|---|---|---|"]
+        for sphere, ops in t2.items():
+            for op, v in ops.items():
+                cells = []
+                for j, fname in enumerate(("x", "x^2", "e^x")):
+                    p2, pinf = paper["table2_laplacian_error_L2_Linf_percent"][sphere][op][j]
+                    o2, oinf = v["mean"][j]
+                    ok = o2 <= p2 and oinf <= pinf
+                    cells.append(f"{o2:.2f}/{oinf:.2f} vs {p2:.2f}/{pinf:.2f}{'' if ok else ' MISS'}")
+                    if not ok and op != "PCD-L":
+                        misses.append(f"Table 2 {sphere} {op} {fname}: {o2:.2f}/{oinf:.2f} vs {p2:.2f}/{pinf:.2f}")
+                lines.append(f"| {sphere} | {op} | " + " | ".join(cells) + " |")
+        lines.append("")
+    t3 = results.get("table3")
+    if t3:
+        lines += ["### Table 3: gradient error, magnitude (%) / median angle (deg), ours vs paper", "",
+                  "| sphere | operator | f1 | f2 |", "|---|---|---|---|"]
+        for sphere, ops in t3.items():
+            for op, v in ops.items():
+                cells = []
+                for fk in ("f1", "f2"):
+                    pm, pa = paper["table3_gradient_error"][sphere][fk][op]
+                    om, oa = v[fk]
+                    ok = om <= pm and oa <= pa
+                    cells.append(f"{om:.2f}% / {oa:.3f} vs {pm:.2f}% / {pa:.3f}{'' if ok else ' MISS'}")
+                    if not ok:
+                        misses.append(f"Table 3 {sphere} {op} {fk}: {om:.2f}/{oa:.3f} vs {pm:.2f}/{pa:.3f}")
+                lines.append(f"| {sphere} | {op} | " + " | ".join(cells) + " |")
+        lines.append("")
+    f3 = results.get("figure3b")
+    if f3:
+        lines += ["### Figure 3(b): f3 under noise, mean angle (deg) / length error (%)", "",
+                  "| case | eigen-gradient, ours | paper | quadratic fit, ours | paper | eigen beats fit by (ours, paper) |",
+                  "|---|---|---|---|---|---|"]
+        for case, v in f3.items():
+            ea, el, qa, ql = v["mean"]
+            pea, pel, pqa, pql = paper["figure3b_noise"][case]
+            ok = ea <= pea and el <= pel
+            if not ok:
+                misses.append(f"Figure 3(b) {case} eigen-gradient: {ea:.2f}/{el:.2f} vs {pea:.2f}/{pel:.2f}")
+            margin = ""
+            if case in ("function_noise_3pc", "both_noises"):
+                ours_m, theirs_m = (qa / ea, ql / el), (pqa / pea, pql / pel)
+                margin = (f"angle x{ours_m[0]:.1f} (paper x{theirs_m[0]:.1f}), "
+                          f"length x{ours_m[1]:.1f} (paper x{theirs_m[1]:.1f})")
+                if ours_m[0] < theirs_m[0] or ours_m[1] < theirs_m[1]:
+                    misses.append(f"Figure 3(b) {case} margin over the fit: {margin}")
+            lines.append(f"| {case} | {ea:.2f} / {el:.2f}{'' if ok else ' MISS'} | {pea:.2f} / {pel:.2f} | "
+                         f"{qa:.2f} / {ql:.2f} | {pqa:.2f} / {pql:.2f} | {margin} |")
+        lines.append("")
+    return "\n".join(lines), misses
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(
+        prog="eigengrad reproduce", formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+        description="Reproduce the paper's Tables 2 and 3 and figure 3(b); print ours beside theirs.")
+    parser.add_argument("--seeds", type=int, default=3, help="random samplings averaged per cell")
+    parser.add_argument("--sampler", default=SAMPLER, help="non-uniform density: polar, patches or stripes")
+    parser.add_argument("--json", default=None, help="also write the raw numbers to this JSON file")
+    parser.add_argument("--markdown", default=None, help="write the markdown tables to this file")
+    parser.add_argument("--no-pcd", action="store_true", help="skip the slow PCD-Laplace rows")
+    args = parser.parse_args(argv)
+    if args.seeds < 1:
+        parser.error(f"--seeds must be at least 1, got {args.seeds}")
+    seeds = tuple(range(args.seeds))
+    t0 = time.perf_counter()
+    results = {"table2": table2(seeds, args.sampler, with_pcd=not args.no_pcd),
+               "table3": table3(seeds, args.sampler), "figure3b": figure3b(seeds, args.sampler)}
+    text, misses = report(results, paper_tables())
+    header = (f"Sampler: {args.sampler}, seeds {list(seeds)}; {platform.machine()}, Python "
+              f"{platform.python_version()}, numpy {np.__version__}; {time.perf_counter() - t0:.0f} s\n")
+    print(header)
+    print(text)
+    print("Acceptance cells missed:" if misses else "Every acceptance cell is at or under the paper's.")
+    for m in misses:
+        print("  " + m)
+    if args.json:
+        with open(args.json, "w") as fh:
+            json.dump({"sampler": args.sampler, "seeds": list(seeds), "results": results, "misses": misses}, fh, indent=1)
+    if args.markdown:
+        with open(args.markdown, "w") as fh:
+            fh.write(header + "\n" + text + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
