@@ -66,6 +66,11 @@ def _tensor_numpy(tensor) -> np.ndarray:
     return tensor.cpu().numpy()
 
 
+def _copy(array, dtype) -> np.ndarray:
+    # numpy views of Open3D data share its memory: a basis must not change when the geometry does.
+    return np.array(array, dtype=dtype, copy=True, order="C")
+
+
 def read_geometry(geometry, name: str = "geometry") -> Host:
     """Read positions, triangles and normals of an Open3D geometry.
 
@@ -108,11 +113,11 @@ def read_geometry(geometry, name: str = "geometry") -> Host:
                          f"{type(geometry).__name__}")
     if np.size(points) == 0:
         raise ValueError(f"{name} is empty: the {type(geometry).__name__} has no points")
-    points = validation.check_points(points, name=f"{name} positions")
+    points = validation.check_points(_copy(points, np.float64), name=f"{name} positions")
     if faces is not None:
-        faces = np.ascontiguousarray(faces, dtype=np.int64)
+        faces = _copy(faces, np.int64)
     if normals is not None:
-        normals = np.asarray(normals, dtype=np.float64)
+        normals = _copy(normals, np.float64)
         if normals.shape != points.shape:
             raise ValueError(f"{name} normals have shape {normals.shape}, but the geometry has "
                              f"{points.shape[0]} points")
@@ -147,7 +152,7 @@ def read_values(host: Host, values, name: str = "values") -> np.ndarray:
     else:
         array = values
     try:
-        array = np.asarray(array, dtype=np.float64)
+        array = _copy(array, np.float64)
     except (TypeError, ValueError) as exc:
         raise ValueError(f"{name} must be numbers, one per point, got {type(values).__name__}: {exc}") from None
     if array.ndim == 2 and array.shape[1] == 1:

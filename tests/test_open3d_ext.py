@@ -470,3 +470,17 @@ def test_missing_open3d_is_explained():
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert done.returncode == 0, done.stderr
     assert "eigengrad.open3d_ext needs Open3D: install it with `pip install open3d`" in done.stdout
+
+
+def test_results_do_not_share_memory_with_the_geometry(sphere):
+    v, _ = sphere
+    cloud = legacy_cloud(v.copy())
+    tensor = tensor_cloud(v)
+    eo3d.clear_cache()
+    basis = eo3d.spectral_basis(cloud, N_EIGS)
+    assert eo3d.spectral_basis(tensor, N_EIGS) is basis
+    # Moving the geometry afterwards leaves the basis as it was built.
+    np.asarray(cloud.points)[0] += 1.0
+    tensor.point.positions.numpy()[0] += 1.0
+    np.testing.assert_array_equal(basis.points, v)
+    assert eo3d.spectral_basis(cloud, N_EIGS) is not basis
