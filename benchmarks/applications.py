@@ -1,0 +1,485 @@
+"""The paper's applications (section 4, figures 5 to 8), measured.
+
+- Figure 7: critical points of ``sin(theta) sin(6 theta) sin(2 phi)`` on the 2562-point unit
+  sphere with 250 eigenvectors, against the piecewise-linear (Banchoff) critical points of the
+  icosphere mesh.
+- The "near zero" rule and the classifier, chosen by these numbers.
+- Simplification: counts against the number of eigenvectors on noisy functions.
+- Jacobi set of x and y on the unit sphere (the great circle z = 0): distance, coverage, the
+  Edelsbrunner-Harer mesh reference, and fewer eigenvectors.
+- Isometric reuse: a flat sheet's basis on rolled poses (gradients and contours).
+- Time of both functions against the eigensolve they reuse.
+
+Run: ``python benchmarks/applications.py`` (about three minutes on two shared cores, half of it the
+10,000-point eigensolve of the timing table). Writes
+``benchmarks/results_applications.md`` and PNGs under ``benchmarks/figures/``.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+import time
+
+import numpy as np
+from scipy.spatial import cKDTree
+from scipy.spatial.transform import Rotation
+
+import eigengrad as eg
+from eigengrad import critical, shapes
+from eigengrad.critical import classify_points, local_quadratic
+from eigengrad.fileio import atomic_output
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+FIGURES = os.path.join(HERE, "figures")
+RESULTS = os.path.join(HERE, "results_applications.md")
+COLOURS = {1: "tab:blue", 2: "tab:green", 3: "tab:red"}
+out_lines: list[str] = []
+
+
+def emit(line: str = "") -> None:
+    print(line)
+    out_lines.append(line)
+
+
+def table(header, rows):
+    emit("| " + " | ".join(header) + " |")
+    emit("|" + "---|" * len(header))
+    for r in rows:
+        emit("| " + " | ".join(str(x) for x in r) + " |")
+    emit()
+
+
+def timed(fn, *args, repeat=3, **kw):
+    best, out = np.inf, None
+    for _ in range(repeat):
+        t = time.perf_counter()
+        out = fn(*args, **kw)
+        best = min(best, time.perf_counter() - t)
+    return out, best
+
+
+def _plt():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def sphere_axes(fig, pos, title):
+    ax = fig.add_subplot(*pos, projection="3d")
+    ax.set_title(title, fontsize=9)
+    ax.set_box_aspect((1, 1, 1))
+    ax.set_axis_off()
+    return ax
+
+
+def draw_critical(ax, points, cp, front=None):
+    front = np.ones(points.shape[0], bool) if front is None else front
+    ax.scatter(*points[front].T, s=1, c="0.8", depthshade=False)
+    for code, colour in COLOURS.items():
+        sel = cp.indices[(cp.codes == code) & front[cp.indices]]
+        ax.scatter(*points[sel].T, s=18, c=colour, depthshade=False,
+                   label=f"{critical.KINDS[code]} ({int(np.sum(cp.codes == code))})")
+
+
+def counts(cp):
+    return f"{cp.count('maximum')}/{cp.count('saddle')}/{cp.count('minimum')}"
+
+
+def match(cp_positions, ref_positions, radius):
+    """(missed reference points, spurious computed points, max shift of the matched)."""
+    if len(cp_positions) == 0:
+        return len(ref_positions), 0, float("nan")
+    d_ref, _ = cKDTree(cp_positions).query(ref_positions)
+    d_cp, _ = cKDTree(ref_positions).query(cp_positions)
+    shift = float(d_ref[d_ref <= radius].max()) if np.any(d_ref <= radius) else float("nan")
+    return int(np.sum(d_ref > radius)), int(np.sum(d_cp > radius)), shift
+
+
+# -- figure 7 --------------------------------------------------------------------------------
+
+def figure7(v, faces, basis):
+    emit("## Figure 7: critical points on the unit sphere")
+    emit()
+    emit("Icosphere vertices (2562) as a point cloud, Voronoi-Laplace basis with 250 eigenpairs, "
+         "`f = sin(theta) sin(6 theta) sin(2 phi)`. Reference: the piecewise-linear critical points of the "
+         "icosphere mesh (`mesh_critical_points`). Counts are max/saddle/min; a point is recovered when a "
+         "computed point of the same kind lies within 0.14 (the paper's bound).")
+    emit()
+    f, _ = shapes.spherical_function_fig7(v)
+    ref = eg.mesh_critical_points(v, faces, f)
+    rows = []
+    for k1 in (250, 150, 100, 64):
+        cp = eg.critical_points(basis, f, n_function=k1)
+        missed, spurious, shift = match(cp.positions, ref.positions, 0.14)
+        d, j = cKDTree(cp.positions).query(ref.positions)
+        same_kind = int(np.sum(cp.codes[j] == ref.codes))
+        rows.append([k1, counts(cp), cp.euler_characteristic, counts(ref), missed, spurious,
+                     f"{shift:.3f}", f"{same_kind}/{len(ref)}"])
+    table(["eigenvectors K1", "computed", "Euler", "mesh", "missed", "spurious", "max shift", "same kind"], rows)
+    cp = eg.critical_points(basis, f)
+    plt = _plt()
+    fig = plt.figure(figsize=(9, 4.5))
+    for i, (elev, azim) in enumerate([(20, 45), (-60, 200)]):
+        ax = sphere_axes(fig, (1, 2, i + 1), f"K1 = 250, view {i + 1}")
+        view = np.array([np.cos(np.radians(elev)) * np.cos(np.radians(azim)),
+                         np.cos(np.radians(elev)) * np.sin(np.radians(azim)), np.sin(np.radians(elev))])
+        front = v @ view > -0.1
+        draw_critical(ax, v, cp, front)
+        ref_front = ref.positions[ref.positions @ view > -0.1]
+        ax.scatter(*ref_front.T, s=40, facecolors="none", edgecolors="k", linewidths=0.6, depthshade=False)
+        ax.view_init(elev, azim)
+    fig.legend(*fig.axes[0].get_legend_handles_labels(), loc="lower center", ncol=3, fontsize=8)
+    fig.suptitle("Critical points (filled) and the mesh reference (circles)", fontsize=10)
+    save(fig, "critical_points_fig7.png")
+    return f, ref
+
+
+def save(fig, name):
+    os.makedirs(FIGURES, exist_ok=True)
+    path = os.path.join(FIGURES, name)
+    with atomic_output(path) as tmp:
+        fig.savefig(tmp, dpi=110)
+    _plt().close(fig)
+    emit(f"![{name}](figures/{name})")
+    emit()
+
+
+# -- the rule and the classifier -----------------------------------------------------------------
+
+def candidates_study(basis, f, ref):
+    """Local minima of the magnitude: Newton step and median ratio at true and other candidates."""
+    geom = basis.geometry
+    idx = geom.knn_idx
+    recon = basis.reconstruct(f)
+    mag = np.linalg.norm(eg.eigen_gradient(basis, f), axis=1)
+    n = mag.size
+    rows = np.arange(n)[:, None]
+    lowest = np.all((mag[:, None] < mag[idx]) | ((mag[:, None] == mag[idx]) & (rows < idx)), axis=1)
+    cand = np.flatnonzero(lowest)
+    _, g2, hess = local_quadratic(geom.points, geom.frames, idx, recon, cand)
+    spacing = np.linalg.norm(geom.points[idx[cand]] - geom.points[cand][:, None], axis=2).mean(1)
+    step = np.linalg.norm(np.linalg.solve(hess, g2[..., None])[..., 0], axis=1) / spacing
+    ratio = mag[cand] / np.median(mag)
+    d, j = cKDTree(ref.positions).query(geom.points[cand])
+    # The candidate nearest to each reference point is its true counterpart; other candidates
+    # within 0.14 of one are duplicates, the rest are not critical at all.
+    true = np.zeros(cand.size, bool)
+    for r in range(len(ref)):
+        mine = np.flatnonzero((j == r) & (d <= 0.14))
+        if mine.size:
+            true[mine[np.argmin(d[mine])]] = True
+    duplicate = ~true & (d <= 0.14)
+    return cand, step, ratio, true, duplicate
+
+
+def rule_and_classifier(basis, f, ref):
+    emit("## The near-zero rule and the classifier")
+    emit()
+    cand, step, ratio, true, duplicate = candidates_study(basis, f, ref)
+    other = ~true & ~duplicate
+    emit("Local minima of the eigen-gradient magnitude among 10 neighbours (figure 7's function, K1 = 250): "
+         f"{cand.size} candidates, {int(true.sum())} of them the counterparts of the {len(ref)} mesh critical "
+         "points (the nearest within 0.14 of each), the others duplicates beside a true point or local "
+         "minima of `|grad F|` that are not critical.")
+    emit()
+
+    def lo(x):
+        return f"{x.min():.2f}" if x.size else "-"
+
+    table(["measure", f"true ({int(true.sum())}): max", f"duplicates ({int(duplicate.sum())}): min",
+           f"not critical ({int(other.sum())}): min"], [
+        ["Newton step to the fitted critical point / spacing", f"{step[true].max():.2f}", lo(step[duplicate]),
+         lo(step[other])],
+        ["magnitude / median magnitude", f"{ratio[true].max():.2f}", lo(ratio[duplicate]), lo(ratio[other])],
+    ])
+    emit(f"`critical_points` keeps candidates with a Newton step <= {critical.NEWTON_RADIUS} spacings, and of "
+         "two candidates of one kind whose fitted critical points lie within a spacing of each other (the "
+         "duplicates: two samples beside one critical point) keeps the one with the shorter step. Against the "
+         "points that are not critical the step leaves a margin of "
+         f"{lo(step[other])} / {step[true].max():.2f} = "
+         f"{(step[other].min() / step[true].max()) if other.any() else float('nan'):.1f}x, the magnitude ratio "
+         f"{(ratio[other].min() / ratio[true].max()) if other.any() else float('nan'):.1f}x; the step also needs "
+         "no global scale, so flat regions elsewhere do not move the threshold.")
+    emit()
+    emit("Classifier accuracy. Rows: figure 7 (kinds of the computed points against the mesh reference "
+         "at K1 = 250), `xyz` on a non-uniform 1500-point sphere (against the 14 analytic points), and "
+         "64 noisy cases (`xyz + s N(0,1)`, s = 0.05 and 0.1, 4 seeds, K1 in 60, 49, 36, 25, 16, 9, 4, 2): "
+         "how many keep `#max - #saddle + #min = 2`.")
+    emit()
+    p = shapes.sample_sphere(1500, "polar", seed=1)
+    polar = eg.SpectralBasis.from_points(p, n_eigs=60)
+    xyz = p[:, 0] * p[:, 1] * p[:, 2]
+    s = np.array([[a, b, c] for a in (-1, 1) for b in (-1, 1) for c in (-1, 1)], float)
+    truth = np.vstack([s / np.sqrt(3), np.eye(3), -np.eye(3)])
+    truth_codes = np.concatenate([np.where(s.prod(1) > 0, 3, 1), np.full(6, 2)])
+    rows = []
+    original = critical.CLASSIFY
+    try:
+        for method in ("hessian", "ring", "plain"):
+            critical.CLASSIFY = method
+            cp = eg.critical_points(basis, f)
+            d, j = cKDTree(cp.positions).query(ref.positions)
+            fig7_ok = int(np.sum((cp.codes[j] == ref.codes) & (d <= 0.14)))
+            cp2 = eg.critical_points(polar, xyz)
+            d2, j2 = cKDTree(cp2.positions).query(truth)
+            xyz_ok = int(np.sum((cp2.codes[j2] == truth_codes) & (d2 < 0.14)))
+            euler_ok = 0
+            for amp in (0.05, 0.1):
+                for seed in range(4):
+                    noisy = xyz + amp * np.random.default_rng(seed).normal(size=p.shape[0])
+                    for k1 in (60, 49, 36, 25, 16, 9, 4, 2):
+                        euler_ok += eg.critical_points(polar, noisy, n_function=k1).euler_characteristic == 2
+            rows.append([method + (" (default)" if method == original else ""), f"{fig7_ok}/{len(ref)}",
+                         f"{xyz_ok}/14", f"{euler_ok}/64"])
+    finally:
+        critical.CLASSIFY = original
+    table(["classifier", "figure 7 right kind", "xyz right kind and place", "noisy cases with Euler 2"], rows)
+    return polar, p
+
+
+# -- simplification ----------------------------------------------------------------------------
+
+def simplification(v, basis, f7, polar, p):
+    emit("## Simplification by the number of eigenvectors")
+    emit()
+    emit("Counts max/saddle/min and `#max - #saddle + #min` (2 on a sphere) against K1. Left: figure 7's "
+         "function plus Gaussian noise of standard deviation 0.1 (its amplitude is about 0.9) on the "
+         "2562-point sphere. Right: `xyz + 0.1 N(0,1)` on the non-uniform 1500-point sphere, four seeds.")
+    emit()
+    rng = np.random.default_rng(0)
+    noisy7 = f7 + 0.1 * rng.normal(size=f7.size)
+    xyz = p[:, 0] * p[:, 1] * p[:, 2]
+    noisy_xyz = [xyz + 0.1 * np.random.default_rng(s).normal(size=p.shape[0]) for s in range(4)]
+    rows = []
+    sizes = []
+    for k1 in (250, 200, 150, 100, 64, 49, 36, 25, 16, 9, 4, 2):
+        cp = eg.critical_points(basis, noisy7, n_function=k1)
+        sizes.append(len(cp))
+        right = "-"
+        if k1 <= polar.n_eigs:
+            cps = [eg.critical_points(polar, g, n_function=k1) for g in noisy_xyz]
+            right = ", ".join(f"{counts(c)} ({c.euler_characteristic})" for c in cps)
+        rows.append([k1, counts(cp), cp.euler_characteristic, right])
+    table(["K1", "fig. 7 + noise", "Euler", "xyz + noise, seeds 0-3 (Euler)"], rows)
+    ks = (250, 200, 150, 100, 64, 49, 36, 25, 16, 9, 4, 2)
+    grows = [f"K1 {ka} -> {kb}: {a} -> {b}" for ka, kb, a, b in zip(ks, ks[1:], sizes, sizes[1:]) if b > a]
+    off = [str(r[0]) for r in rows if r[2] != 2]
+    emit("Figure 7 + noise: the count " + ("never grows as K1 decreases" if not grows else
+         f"grows at {'; '.join(grows)}") + "; the Euler sum is " +
+         ("2 at every K1." if not off else f"off at K1 = {', '.join(off)}: there noise splits a critical point "
+          "into a pair closer than the 10-neighbour local-minimum test can separate, and one of the pair is "
+          "lost (the paper's rule has that resolution limit)."))
+    emit()
+    plt = _plt()
+    fig = plt.figure(figsize=(12, 3.6))
+    for i, k1 in enumerate((250, 64, 25, 4)):
+        ax = sphere_axes(fig, (1, 4, i + 1), f"K1 = {k1}")
+        cp = eg.critical_points(basis, noisy7, n_function=k1)
+        front = v @ np.array([0.6, 0.6, 0.5]) > -0.1
+        draw_critical(ax, v, cp, front)
+        ax.view_init(30, 45)
+    fig.suptitle("Figure 7's function + noise: fewer eigenvectors, fewer critical points "
+                 "(blue minimum, green saddle, red maximum)", fontsize=10)
+    save(fig, "critical_points_simplification.png")
+
+
+# -- Jacobi sets -------------------------------------------------------------------------------
+
+def jacobi(v_rot, faces):
+    emit("## Jacobi set of x and y on the unit sphere")
+    emit()
+    emit("The truth is the great circle z = 0. Icosphere (2562 vertices) under a generic rotation, so "
+         "that no vertex lies exactly on z = 0 or on a meridian plane (ties the combinatorial algorithm "
+         "would have to break); point-cloud basis with 100 eigenpairs. Distance: `|z|` of the set's points "
+         "(mean / max); coverage: the fraction of 720 samples of the circle with a set point within half "
+         "a mean spacing (d0/2) and within d0.")
+    emit()
+    circle_t = np.linspace(0, 2 * np.pi, 720, endpoint=False)
+    circle = np.stack([np.cos(circle_t), np.sin(circle_t), 0 * circle_t], 1)
+    basis, t_eig = timed(eg.SpectralBasis.from_points, v_rot, n_eigs=100, repeat=1)
+    d0 = basis.geometry.local_spacing.mean()
+    x, y = v_rot[:, 0], v_rot[:, 1]
+
+    def stats(name, pos, extra=""):
+        z = np.abs(pos[:, 2])
+        dc, _ = cKDTree(pos).query(circle)
+        return [name, len(pos), f"{z.mean():.4f} / {z.max():.4f}", f"{np.mean(dc <= d0 / 2):.3f}",
+                f"{np.mean(dc <= d0):.3f}", extra]
+
+    js = eg.jacobi_set(basis, x, y)
+    both_sides = np.any((np.sign(js.kappa)[:, None] * np.sign(js.kappa)[basis.geometry.knn_idx]) < 0, axis=1)
+    ref = eg.mesh_jacobi_set(v_rot, faces, x, y)
+    mesh_basis = eg.SpectralBasis.from_mesh(v_rot, faces, n_eigs=100)
+    js_mesh = eg.jacobi_set(mesh_basis, x, y)
+    rows = [
+        stats("point cloud, `jacobi_set`", js.positions, f"{len(js.polylines)} polyline(s), closed: "
+              f"{bool(js.polylines and js.polylines[0][0] == js.polylines[0][-1])}"),
+        stats("point cloud, both sides of each sign change", v_rot[both_sides], "rule without the nearer-to-zero test"),
+        stats("mesh basis (face normals), `jacobi_set`", js_mesh.positions, f"{len(js_mesh.polylines)} polyline(s)"),
+        stats("mesh reference, vertices of the edges", ref.positions,
+              f"{ref.edges.shape[0]} edges, {len(ref.polylines)} cycle(s)"),
+    ]
+    table(["set", "points", "mean / max distance", f"coverage d0/2 (d0 = {d0:.3f})", "coverage d0", "notes"], rows)
+    d_cloud_ref = cKDTree(ref.positions).query(js.positions)[0]
+    emit(f"Point-cloud set against the mesh reference: every point within {d_cloud_ref.max():.3f} of a reference "
+         f"vertex (mean {d_cloud_ref.mean():.3f}).")
+    emit()
+    emit("Fewer eigenvectors (figure 5): `f = x + 0.3 sin(6y)`, `g = y + 0.3 cos(5z)` on the same cloud.")
+    emit()
+    f = x + 0.3 * np.sin(6 * y)
+    g = y + 0.3 * np.cos(5 * v_rot[:, 2])
+    rows = []
+    for k1 in (100, 49, 25, 16, 9, 4):
+        j = eg.jacobi_set(basis, f, g, n_function=k1)
+        rows.append([k1, len(j), len([line for line in j.polylines if line.size > 5])])
+    table(["K1", "points in the set", "polylines (> 5 points)"], rows)
+    plt = _plt()
+    fig = plt.figure(figsize=(12, 4))
+    panels = [("x, y: point cloud", js, v_rot), ("x, y: mesh reference", ref, v_rot)]
+    for i, (title, jset, pts) in enumerate(panels):
+        ax = sphere_axes(fig, (1, 4, i + 1), title)
+        ax.scatter(*pts.T, s=0.5, c="0.85", depthshade=False)
+        for line in jset.polylines:
+            ax.plot(*pts[line].T, c="tab:red", lw=1.2)
+        ax.view_init(25, 30)
+    for i, k1 in enumerate((100, 9)):
+        j = eg.jacobi_set(basis, f, g, n_function=k1)
+        ax = sphere_axes(fig, (1, 4, 3 + i), f"perturbed f, g: K1 = {k1}")
+        ax.scatter(*v_rot.T, s=0.5, c="0.85", depthshade=False)
+        ax.scatter(*j.positions.T, s=3, c="tab:red", depthshade=False)
+        ax.view_init(25, 30)
+    save(fig, "jacobi_sets.png")
+    return basis, t_eig
+
+
+# -- isometric reuse ---------------------------------------------------------------------------
+
+def isometric():
+    emit("## Isometric reuse (figure 6)")
+    emit()
+    emit("A jittered 48 x 32 grid on [-pi/2, pi/2] x [0, 2] (1536 points) and its basis (60 eigenpairs), "
+         "reused on the sheet rolled around the y axis with radius R (an exact isometry). "
+         "`f = sin(2u) cos(2v)`, analytic gradient by the chain rule; error: mean |grad - truth| / max |truth| "
+         "over points 4 grid steps from the border.")
+    emit()
+    rng = np.random.default_rng(0)
+    nu, nv = 48, 32
+    u, w = np.meshgrid(np.linspace(-np.pi / 2, np.pi / 2, nu), np.linspace(0, 2.0, nv), indexing="ij")
+    step = np.pi / (nu - 1)
+    u = u.ravel() + rng.uniform(-0.2, 0.2, nu * nv) * step
+    w = w.ravel() + rng.uniform(-0.2, 0.2, nu * nv) * step
+    flat = np.stack([u, w, 0 * u], 1)
+    sheet = eg.SpectralBasis.from_points(flat, n_eigs=60)
+    f = np.sin(2 * u) * np.cos(2 * w)
+    fu, fv = 2 * np.cos(2 * u) * np.cos(2 * w), -2 * np.sin(2 * u) * np.sin(2 * w)
+    inside = (np.abs(u) < np.pi / 2 - 4 * step) & (w > 4 * step) & (w < 2 - 4 * step)
+
+    def roll(radius):
+        if radius is None:
+            return flat
+        return np.stack([radius * np.sin(u / radius), w, radius - radius * np.cos(u / radius)], 1)
+
+    def truth(radius):
+        if radius is None:
+            return np.stack([fu, fv, 0 * fu], 1)
+        e_u = np.stack([np.cos(u / radius), 0 * u, np.sin(u / radius)], 1)
+        return fu[:, None] * e_u + fv[:, None] * np.array([0.0, 1.0, 0.0])
+
+    def err(g, t):
+        return np.linalg.norm(g - t, axis=1)[inside].mean() / np.linalg.norm(t, axis=1).max()
+
+    rows = []
+    poses = (None, 1.0, 0.8, 0.6)
+    cps_flat = eg.critical_points(sheet, f)
+    for radius in poses:
+        pose = roll(radius)
+        t = truth(radius)
+        reused = eg.eigen_gradient(sheet, f, points=pose)
+        own = eg.eigen_gradient(eg.SpectralBasis.from_points(pose, n_eigs=60), f)
+        fit = eg.fit_gradient(pose, f)
+        cp = eg.critical_points(sheet, f, points=pose)
+        same = np.array_equal(np.sort(cp.indices), np.sort(cps_flat.indices))
+        js = eg.jacobi_set(sheet, pose[:, 0], pose[:, 1], points=pose)
+        if radius is not None and len(js):
+            off = np.abs(np.abs(u[js.indices]) - radius * np.pi / 2).max()
+            contour = f"{len(js)} points, max ||u| - R pi/2| = {off:.3f}"
+        else:
+            contour = f"{len(js)} points"
+        rows.append(["flat" if radius is None else f"R = {radius}", f"{100 * err(reused, t):.2f}%",
+                     f"{100 * err(own, t):.2f}%", f"{100 * err(fit, t):.2f}%",
+                     "same" if same else "differ", contour])
+    table(["pose", "sheet's basis", "pose's own basis", "quadratic fit (k=15)", "critical points vs flat",
+           "contour (Jacobi set of x, y), grid step 0.067"], rows)
+    emit("The flat sheet's basis does as well on every rolled pose as a basis rebuilt on that pose: the error "
+         "is the spectral truncation's, which an isometry does not change. For R = 1 the contour would be the "
+         "sheet's border (u / R = +-pi/2 exactly there), so the set is (nearly) empty; for R < 1 it is the two "
+         "lines |u| = R pi / 2.")
+    emit()
+    plt = _plt()
+    fig = plt.figure(figsize=(12, 4))
+    for i, radius in enumerate((1.0, 0.8, 0.6)):
+        pose = roll(radius)
+        js = eg.jacobi_set(sheet, pose[:, 0], pose[:, 1], points=pose)
+        ax = fig.add_subplot(1, 3, i + 1, projection="3d")
+        ax.scatter(*pose.T, s=0.5, c=f, cmap="coolwarm", depthshade=False)
+        for line in js.polylines:
+            ax.plot(*pose[line].T, c="k", lw=2.5)
+        ax.set_title(f"R = {radius}: contour from the flat sheet's basis", fontsize=9)
+        ax.set_box_aspect(tuple(np.ptp(pose, axis=0) + 0.2))
+        ax.view_init(25, -70)
+        ax.set_axis_off()
+    save(fig, "isometric_contours.png")
+
+
+# -- timing ------------------------------------------------------------------------------------
+
+def timing(basis_2562, t_eig_2562):
+    emit("## Time against the eigensolve")
+    emit()
+    emit("Best of three, on this machine's shared cores; the eigensolve is timed once (`SpectralBasis.from_points`, "
+         "which includes neighbours, areas and the operator).")
+    emit()
+    rows = []
+    cases = [("rotated icosphere", basis_2562, t_eig_2562)]
+    p = shapes.sample_sphere(10000, "polar", seed=3)
+    basis, t_eig = timed(eg.SpectralBasis.from_points, p, n_eigs=100, repeat=1)
+    cases.append(("non-uniform sphere", basis, t_eig))
+    for name, b, t_e in cases:
+        q = b.points
+        f = q[:, 0] * q[:, 1] * q[:, 2] + 0.3 * np.sin(4 * q[:, 0])
+        _, t_cp = timed(eg.critical_points, b, f)
+        _, t_js = timed(eg.jacobi_set, b, q[:, 0], q[:, 1])
+        rows.append([name, b.n_points, b.n_eigs, f"{t_e:.2f}", f"{t_cp:.3f}", f"{t_js:.3f}",
+                     f"{t_cp / t_e:.3f}", f"{t_js / t_e:.3f}"])
+    table(["cloud", "points", "N", "eigensolve (s)", "critical_points (s)", "jacobi_set (s)",
+           "ratio crit / eig", "ratio jacobi / eig"], rows)
+
+
+def main():
+    emit("# Applications: critical points, Jacobi sets, isometric reuse")
+    emit()
+    emit("Produced by `python benchmarks/applications.py`; every number below is recomputed by it.")
+    emit()
+    t0 = time.perf_counter()
+    v, faces = shapes.icosphere(4)
+    basis250 = eg.SpectralBasis.from_points(v, n_eigs=250)
+    f7, ref = figure7(v, faces, basis250)
+    polar, p = rule_and_classifier(basis250, f7, ref)
+    simplification(v, basis250, f7, polar, p)
+    v_rot = v @ Rotation.random(random_state=3).as_matrix().T
+    basis_rot, t_eig = jacobi(v_rot, faces)
+    isometric()
+    timing(basis_rot, t_eig)
+    emit(f"Total run time: {time.perf_counter() - t0:.0f} s.")
+    with atomic_output(RESULTS) as tmp:
+        with open(tmp, "w") as fh:
+            fh.write("\n".join(out_lines) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
