@@ -181,7 +181,10 @@ def write_point_attribute(obj, name: str, data_type: str, values: np.ndarray) ->
     attr = data.attributes.new(name, data_type, "POINT")
     dtype = {"FLOAT": np.float32, "FLOAT_VECTOR": np.float32, "INT": np.int32, "BOOLEAN": bool}[data_type]
     attr.data.foreach_set(_FOREACH_KEY[data_type], np.ascontiguousarray(values, dtype=dtype).ravel())
-    data.update()
+    if isinstance(data, bpy.types.Mesh):
+        data.update()
+    else:
+        data.update_tag()
 
 
 def _material(name: str, colour) -> bpy.types.Material:

@@ -217,6 +217,28 @@ def test_loose_vertices_use_the_point_cloud_laplacian(small_icosphere):
         bpy.ops.eigengrad.gradient(source="POSITION_X", n_eigs=N_EIGS, laplacian="MESH")
 
 
+def test_point_cloud_object():
+    """A Blender point cloud: the Voronoi-Laplace basis of its points, normals left to the core."""
+    bpy.ops.object.pointcloud_random_add()
+    obj = bpy.context.active_object
+    assert obj.type == "POINTCLOUD"
+    n = len(obj.data.points)
+    obj.data.attributes["position"].data.foreach_set(
+        "vector", shapes.sample_sphere(n, "uniform", seed=0).astype(np.float32).ravel())
+    points = bh.attribute(obj.data, "position")
+    assert bpy.ops.eigengrad.gradient(source="POSITION_Z", n_eigs=30) == {"FINISHED"}
+    basis = _core_basis(points, None, n_eigs=30)
+    assert basis.kind == "points"
+    _float32_close(bh.attribute(obj.data, "eigengrad_gradient"), eigengrad.eigen_gradient(basis, points[:, 2]))
+    assert bpy.ops.eigengrad.jacobi_set(source="POSITION_X", second_source="POSITION_Y", n_eigs=30) == {"FINISHED"}
+    expected = jacobi_set(basis, points[:, 0], points[:, 1])
+    np.testing.assert_array_equal(bh.attribute(obj.data, "eigengrad_jacobi"), expected.mask)
+    assert bpy.ops.eigengrad.critical_points(source="POSITION_Z", n_eigs=30) == {"FINISHED"}
+    np.testing.assert_array_equal(bh.attribute(obj.data, "eigengrad_critical"),
+                                  critical_points(basis, points[:, 2]).labels)
+    assert {"PointCloud_gradient", "PointCloud_critical", "PointCloud_jacobi"} <= set(bpy.data.objects.keys())
+
+
 def test_points_laplacian_on_a_mesh(sphere):
     obj, points, faces = sphere
     bpy.ops.eigengrad.gradient(source="POSITION_X", n_eigs=N_EIGS, laplacian="POINTS", as_curves=False)
@@ -428,7 +450,7 @@ def test_failed_rerun_keeps_the_previous_results(sphere):
 def test_too_few_vertices_cancel():
     obj = bh.mesh_object("tri", [[0, 0, 0], [1, 0, 0], [0, 1, 0]], [[0, 1, 2]])
     before = _snapshot(obj)
-    with pytest.raises(RuntimeError, match="3"):
+    with pytest.raises(RuntimeError, match="need at least .* got 3"):
         bpy.ops.eigengrad.gradient(source="POSITION_X", n_eigs=2)
     _assert_unchanged(before, _snapshot(obj))
 
@@ -441,6 +463,47 @@ def test_unsupported_or_missing_object_is_refused():
         with pytest.raises(RuntimeError, match="poll"):
             operator()
     assert sorted(bpy.data.objects.keys()) == ["Camera"]
+
+
+class _RecordingLayout:
+    """Stands in for a panel's UILayout and records what the panel draws."""
+
+    def __init__(self, log=None):
+        self.log = [] if log is None else log
+        self.enabled = True
+
+    def _child(self, *args, **kwargs):
+        return _RecordingLayout(self.log)
+
+    column = row = box = _child
+
+    def label(self, text="", **kwargs):
+        self.log.append(("label", text))
+
+    def prop(self, data, name, **kwargs):
+        assert name in data.bl_rna.properties.keys(), name
+        self.log.append(("prop", name))
+
+    def operator(self, idname, **kwargs):
+        self.log.append(("operator", idname))
+
+
+def test_panel_draws_the_controls_and_the_last_run(sphere):
+    obj, _, _ = sphere
+    panel_class = bpy.types.VIEW3D_PT_eigengrad
+    layout = _RecordingLayout()
+    panel_class.draw(type("PanelStandIn", (), {"layout": layout})(), bpy.context)
+    drawn = layout.log
+    assert [name for kind, name in drawn if kind == "operator"] == [
+        "eigengrad.gradient", "eigengrad.critical_points", "eigengrad.jacobi_set"]
+    assert {"source", "second_source", "n_eigs", "n_function", "n_embed", "k", "laplacian",
+            "use_deformed", "reuse_rest_basis", "as_curves", "length_scale"} <= {n for k, n in drawn if k == "prop"}
+    bpy.ops.eigengrad.gradient(source="POSITION_X", n_eigs=N_EIGS)
+    layout = _RecordingLayout()
+    panel_class.draw(type("PanelStandIn", (), {"layout": layout})(), bpy.context)
+    labels = [name for kind, name in layout.log if kind == "label"]
+    assert any(text.startswith("Eigen-Gradient:") and "basis computed" in text for text in labels)
+    assert "gradient of POSITION_X at 642 points" in labels
 
 
 # -- packaging ---------------------------------------------------------------------------------
