@@ -145,7 +145,8 @@ def vertex_function(ms, source) -> np.ndarray:
     Parameters
     ----------
     source : ``"quality"`` (the vertex quality), the name of a custom per-vertex scalar
-        attribute, ``"x"`` / ``"y"`` / ``"z"``, or an array of shape (n,) of values.
+        attribute, ``"x"`` / ``"y"`` / ``"z"`` (any case; an attribute of that name comes
+        first), or an array of shape (n,) of values.
 
     Returns
     -------
@@ -190,7 +191,9 @@ def set_vertex_scalar_attribute(ms, name: str, values) -> None:
     mesh, replacing it when it exists.
 
     PyMeshLab can add an attribute but not overwrite or remove one, so a replacement goes
-    through a fresh scratch attribute copied over by MeshLab's own attribute filter.
+    through a fresh scratch attribute (``eigengrad_scratch_<i>``, left on the mesh and never
+    saved by :func:`eigengrad.meshlab_filter.save_mesh`) copied over by MeshLab's own
+    attribute filter.
     """
     mesh = _current_mesh(ms)
     values = np.ascontiguousarray(values, dtype=np.float64).reshape(-1)
@@ -303,9 +306,13 @@ def eigen_gradient(ms, source="quality", n_eigs: int = 100, n_function=None, n_e
     laplacian : ``"auto"`` (mesh-Laplace with faces, Voronoi-Laplace without), ``"mesh"`` or ``"points"``.
     h : kernel width of the operator (default: the core's).
     set_quality : copy the magnitude into the vertex quality, so that MeshLab's quality filters
-        (colorize by quality, histogram, select by quality) apply next.
+        (colorize by quality, histogram, select by quality) apply next. The previous quality is
+        then gone: to reuse a function kept in the quality, read it first with
+        :func:`vertex_function` and pass the values as ``source``.
     colorize : colour the vertices by the magnitude (MeshLab's colorize-by-quality filter).
-    basis : a :class:`eigengrad.SpectralBasis` of these vertices to use instead of the cache.
+    basis : a :class:`eigengrad.SpectralBasis` to use instead of the cache: one of these
+        vertices, or of another pose of the same shape (same vertex count, e.g. an isometric
+        deformation), whose spectrum is then reused with the mesh's own positions.
     cache : a :class:`eigengrad.pipeline.BasisCache` (default: the module's).
     progress : None, a callable ``progress(stage, done, total)`` or an :class:`eigengrad.Progress`.
 

@@ -98,6 +98,24 @@ def test_second_call_reuses_basis_and_replaces_attributes(bunny):
     assert not np.allclose(colors, colors[0])  # coloured by magnitude, not uniform
 
 
+def test_given_basis_of_another_pose_is_reused(small_icosphere):
+    """A rotated sphere is an isometric pose: the spectrum of the first is reused with the
+    rotated positions, as eigengrad.eigen_gradient(points=...) does."""
+    vertices, faces = small_icosphere
+    basis = eg.SpectralBasis.from_mesh(vertices, faces, n_eigs=30)
+    angle = 0.7
+    rotation = np.array([[np.cos(angle), -np.sin(angle), 0], [np.sin(angle), np.cos(angle), 0], [0, 0, 1]])
+    pose = vertices @ rotation.T
+    f = shapes.FUNCTIONS["xyz"].value(vertices)
+    ms = meshset(pose, faces, quality=f)
+    measures = egm.eigen_gradient(ms, n_eigs=30, basis=basis)
+    assert measures["basis_reused"] is False and measures["n_eigs"] == 30
+    np.testing.assert_array_equal(ms.current_mesh().vertex_custom_point_attribute_matrix(egm.GRADIENT_ATTRIBUTE),
+                                  eg.eigen_gradient(basis, f, points=pose))
+    with pytest.raises(ValueError, match="built on 642 points"):
+        egm.eigen_gradient(meshset(*shapes.icosphere(2)), source="x", basis=basis)
+
+
 def test_sources_quality_attribute_array_and_coordinates(bunny, cache):
     vertices, faces = bunny
     values = np.sin(3 * vertices[:, 0]) + vertices[:, 1] ** 2
