@@ -13,6 +13,7 @@ import numpy as np
 
 import eigengrad as eg
 from eigengrad import pipeline
+from eigengrad.figures import MARKERS
 from eigengrad.spectrum import SpectralBasis
 
 from .convert import Host, open3d, read_geometry, read_values, to_tensor
@@ -36,8 +37,9 @@ __all__ = [
 GRADIENT_ATTRIBUTE = "eigengrad_gradient"
 #: Tensor point attribute holding the ``(n, 1)`` gradient magnitude.
 MAGNITUDE_ATTRIBUTE = "eigengrad_magnitude"
-#: RGB of each kind of critical point.
-KIND_COLORS = {"minimum": (0.12, 0.35, 1.0), "saddle": (0.1, 0.75, 0.2), "maximum": (1.0, 0.15, 0.1)}
+#: RGB of each kind of critical point, the colours of eigengrad's own pictures.
+KIND_COLORS = {kind: tuple(int(colour[i:i + 2], 16) / 255.0 for i in (1, 3, 5))
+               for kind, (_, colour) in MARKERS.items()}
 #: RGB of the Jacobi set's points and lines.
 JACOBI_COLOR = (0.85, 0.1, 0.75)
 

@@ -122,7 +122,7 @@ def run(path: str | None = None, output: str = "bunny_critical_points.png", n_po
         elif renderer == "open3d":
             raise RuntimeError("Open3D's offscreen renderer does not work on this machine")
     if used is None:
-        render_matplotlib(cloud, critical, lineset, output)
+        render_matplotlib(cloud, critical, output)
         used = "matplotlib"
     return ExampleResult(cloud, basis, gradient, critical, lineset, output, used, ply_output)
 
@@ -187,39 +187,14 @@ def _render_open3d_child(folder: str, output: str) -> None:
         raise OSError(f"could not write {output}")
 
 
-def render_matplotlib(cloud, critical, lineset, output: str) -> None:
-    """Draw the cloud coloured by gradient magnitude, its gradient segments and its critical
-    points (blue minima, green saddles, red maxima) with matplotlib, viewed along -z."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    from matplotlib.collections import LineCollection
+def render_matplotlib(cloud, critical, output: str) -> None:
+    """Draw the cloud coloured by gradient magnitude, gradient arrows and the critical points
+    with eigengrad's own matplotlib picture."""
+    from eigengrad.figures import render_result
 
     points = cloud.point.positions.numpy().astype(np.float64)
-    magnitude = cloud.point[eo3d.MAGNITUDE_ATTRIBUTE].numpy().reshape(-1)
-    ends = np.asarray(lineset.points)
-    pairs = np.asarray(lineset.lines)
-    figure, axes = plt.subplots(figsize=(IMAGE_SIZE[0] / 100, IMAGE_SIZE[1] / 100), dpi=100)
-    order = np.argsort(points[:, 2])  # farther points first
-    axes.scatter(points[order, 0], points[order, 1], c=eo3d.magnitude_colors(magnitude[order]), s=4,
-                 linewidths=0)
-    axes.add_collection(LineCollection(ends[pairs][:, :, :2], colors=np.asarray(lineset.colors) * 0.6,
-                                       linewidths=0.6))
-    for kind, color in eo3d.KIND_COLORS.items():
-        chosen = critical.indices[np.asarray(critical.kinds) == kind]
-        axes.scatter(points[chosen, 0], points[chosen, 1], color=color, s=60, edgecolors="black",
-                     linewidths=0.8, label=f"{kind} ({chosen.size})", zorder=3)
-    axes.set_aspect("equal")
-    axes.set_axis_off()
-    axes.legend(loc="lower right", fontsize=8)
-    axes.set_title("eigen-gradient magnitude and critical points")
-    figure.tight_layout()
-    from eigengrad.fileio import atomic_output
-
-    with atomic_output(output) as partial:
-        figure.savefig(partial)
-    plt.close(figure)
+    render_result(output, points, gradient=eo3d.stored_gradient(cloud), critical=critical,
+                  title="eigen-gradient magnitude and critical points", size_px=IMAGE_SIZE)
 
 
 def main(argv=None) -> int:
