@@ -25,6 +25,14 @@ MARKERS = {
     "maximum": ("^", "#d62728"),
 }
 _JACOBI_STYLE = ("o", "black")
+#: Camera angles (degrees) in the frame of :func:`view_frame`.
+ELEVATION, AZIMUTH = 35.0, -60.0
+
+
+def _towards_camera() -> np.ndarray:
+    """Unit vector from the scene towards matplotlib's camera at ELEVATION, AZIMUTH."""
+    e, a = np.radians(ELEVATION), np.radians(AZIMUTH)
+    return np.array([np.cos(e) * np.cos(a), np.cos(e) * np.sin(a), np.sin(e)])
 
 
 def _import_pyplot():
@@ -58,7 +66,7 @@ def view_frame(points) -> tuple[np.ndarray, np.ndarray]:
 
 def render_result(path, points, values=None, gradient=None, critical=None, jacobi=None, faces=None,
                   value_label: str = "gradient magnitude", title: str | None = None,
-                  n_arrows: int = 400, size_px: tuple[int, int] = (1000, 800),
+                  n_arrows: int = 200, size_px: tuple[int, int] = (1000, 800),
                   signed: bool = False) -> None:
     """Write a PNG of a result, atomically.
 
@@ -119,7 +127,8 @@ def render_result(path, points, values=None, gradient=None, critical=None, jacob
             fig.colorbar(mappable, ax=ax, shrink=0.6, pad=0.02, label=value_label,
                          extend=_extend(values, norm, signed))
         if gradient is not None and n_arrows > 0:
-            _draw_arrows(ax, p, gradient, n_arrows, to_view)
+            depth = q @ _towards_camera()
+            _draw_arrows(ax, p, gradient, n_arrows, to_view, front=depth >= np.median(depth))
         if critical is not None and len(critical.positions):
             kinds = np.asarray(critical.kinds)
             c = to_view(critical.positions)
@@ -142,7 +151,7 @@ def render_result(path, points, values=None, gradient=None, critical=None, jacob
         ax.set_xlim(low[0], high[0])
         ax.set_ylim(low[1], high[1])
         ax.set_zlim(low[2], high[2])
-        ax.view_init(elev=35, azim=-60)
+        ax.view_init(elev=ELEVATION, azim=AZIMUTH)
         ax.set_axis_off()
         if title:
             ax.set_title(title)
@@ -196,15 +205,20 @@ def _draw_surface(ax, q, faces, colours, values) -> None:
     ax.add_collection3d(Poly3DCollection(triangles, facecolors=base, edgecolors="none", linewidths=0))
 
 
-def _draw_arrows(ax, points, gradient, n_arrows, to_view) -> None:
-    n = points.shape[0]
+def _draw_arrows(ax, points, gradient, n_arrows, to_view, front) -> None:
+    candidates = np.flatnonzero(front)
     # A fixed-seed random subsample: file order is often spatial (scan lines), a stride is not.
-    chosen = np.arange(n) if n <= n_arrows else np.sort(
-        np.random.default_rng(0).choice(n, size=n_arrows, replace=False))
+    chosen = candidates if candidates.size <= n_arrows else np.sort(
+        np.random.default_rng(0).choice(candidates, size=n_arrows, replace=False))
     starts, ends, _ = gradient_segments(points, gradient)
     # Segments are sized for every point; spread over the subsample, they may be longer.
-    stretch = np.sqrt(n / chosen.size)
+    stretch = np.sqrt(0.5 * points.shape[0] / max(chosen.size, 1))
     s = to_view(starts[chosen])
     d = (to_view(ends[chosen]) - s) * stretch
+    # Size arrows by the 95th percentile, not by a single peak, and cap the few longer ones.
+    length = np.linalg.norm(d, axis=1)
+    longest, typical = length.max(initial=0.0), np.percentile(length, 95) if length.size else 0.0
+    if typical > 0:
+        d *= np.minimum(longest / typical, longest / np.maximum(length, 1e-300))[:, None]
     ax.quiver(s[:, 0], s[:, 1], s[:, 2], d[:, 0], d[:, 1], d[:, 2], color="black", linewidth=0.6,
               arrow_length_ratio=0.3)

@@ -195,6 +195,25 @@ def test_point_cloud_formats(files, tmp_path, ext):
     assert np.flatnonzero(labels).tolist() == sorted([int(np.argmin(z)), int(np.argmax(z))])
 
 
+def test_picture_checks_its_inputs(tmp_path):
+    from eigengrad.figures import render_result, view_frame
+
+    v, f = shapes.icosphere(2)
+    with pytest.raises(ValueError, match=r"\.png"):
+        render_result(tmp_path / "x.jpg", v)
+    with pytest.raises(ValueError, match=r"gradient must have shape \(162, 3\)"):
+        render_result(tmp_path / "x.png", v, gradient=v[:10])
+    with pytest.raises(ValueError, match="does not exist"):
+        render_result(tmp_path / "no" / "x.png", v, values=v[:, 0], faces=f)
+    assert os.listdir(tmp_path) == []
+    # The view frame is a rotation whose last axis is the thinnest direction.
+    flat = np.column_stack([v[:, 0] * 3.0, v[:, 1] * 2.0, v[:, 2] * 0.5])
+    rotation, centre = view_frame(flat)
+    np.testing.assert_allclose(rotation.T @ rotation, np.eye(3), atol=1e-12)
+    assert np.linalg.det(rotation) == pytest.approx(1.0)
+    np.testing.assert_allclose(np.abs(rotation[:, 2]), [0.0, 0.0, 1.0], atol=1e-9)
+
+
 # -- the basis cache ---------------------------------------------------------------------------
 
 def test_basis_reuse_gives_the_same_numbers(files, tmp_path, capsys):
