@@ -2,8 +2,8 @@
 
 Loads a point cloud (a PLY given on the command line, or the Stanford bunny that ships with
 PyMeshLab's tests), thins it to a few thousand points, computes the eigen-gradient of a
-function (the height by default) and its critical points, saves the cloud with its gradient
-attributes to PLY and renders a picture: with Open3D's offscreen renderer when this machine
+function (the height by default) and its critical points, optionally saves the cloud with
+its gradient attributes to PLY, and renders a picture: with Open3D's offscreen renderer when this machine
 has one (tried in a separate process, since a missing GPU driver can hang or crash it),
 otherwise with matplotlib.
 
