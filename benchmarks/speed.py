@@ -1,0 +1,112 @@
+"""Speed of the whole pipeline against a sparse peer, on points of a real shape.
+
+For each size: eigengrad (neighbours, areas, operator, 100 eigenpairs, one eigen-gradient, ten
+at once) and the peer, ``robust_laplacian.point_cloud_laplacian`` + ``scipy.sparse.linalg.eigsh``
+(100 pairs, shift-invert), in the same run; the points are a Poisson-disk sampling of
+PyMeshLab's bunny. Prints a markdown table and appends it to the given file.
+
+    python benchmarks/speed.py --points 10000 --markdown benchmarks/results_speed.md
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import resource
+import sys
+import time
+
+import numpy as np
+
+
+def bunny_points(n: int, seed: int = 0) -> np.ndarray:
+    import pymeshlab
+
+    folder = os.path.join(os.path.dirname(pymeshlab.__file__), "tests", "sample_meshes")
+    ms = pymeshlab.MeshSet()
+    ms.load_new_mesh(os.path.join(folder, "bunny.obj"))
+    # Ask for a few more samples than needed, then keep a random subset of exactly n.
+    ms.generate_sampling_poisson_disk(samplenum=int(n * 1.15), exactnumflag=False)
+    p = ms.current_mesh().vertex_matrix().astype(np.float64)
+    if p.shape[0] < n:
+        ms.set_current_mesh(0)
+        ms.generate_sampling_montecarlo(samplenum=n)
+        p = ms.current_mesh().vertex_matrix().astype(np.float64)
+    rng = np.random.default_rng(seed)
+    return p[rng.choice(p.shape[0], n, replace=False)]
+
+
+def run_eigengrad(p: np.ndarray, n_eigs: int, solver: str = "auto") -> dict:
+    import eigengrad as eg
+    from eigengrad.progress import Progress
+
+    prog = Progress()
+    t0 = time.perf_counter()
+    basis = eg.SpectralBasis.from_points(p, n_eigs=n_eigs, solver=solver, progress=prog)
+    t_basis = time.perf_counter() - t0
+    f = p[:, 2] - p[:, 2].mean()
+    t0 = time.perf_counter()
+    eg.eigen_gradient(basis, f)
+    t_grad = time.perf_counter() - t0
+    F = np.stack([np.sin((i + 1) * p[:, i % 3] / np.ptp(p[:, i % 3])) for i in range(10)], axis=1)
+    t0 = time.perf_counter()
+    eg.eigen_gradient(basis, F)
+    t_grad10 = time.perf_counter() - t0
+    out = {k: v for k, v in prog.timings.items()}
+    out.update(total=t_basis + t_grad, gradient=t_grad, gradient_x10=t_grad10)
+    return out
+
+
+def run_peer(p: np.ndarray, n_eigs: int) -> dict:
+    import robust_laplacian
+    import scipy.sparse.linalg as sla
+
+    t0 = time.perf_counter()
+    L, M = robust_laplacian.point_cloud_laplacian(p)
+    t_op = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    shift = 1e-8 * abs(L).max()
+    sla.eigsh(L, k=n_eigs, M=M, sigma=-shift, which="LM")
+    t_eig = time.perf_counter() - t0
+    return {"operator": t_op, "eigensolve": t_eig, "total": t_op + t_eig, "nnz_per_row": L.nnz / L.shape[0]}
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(formatter_class=argparse.ArgumentDefaultsHelpFormatter, description=__doc__.splitlines()[0])
+    ap.add_argument("--points", type=int, nargs="+", default=[10000])
+    ap.add_argument("--n-eigs", type=int, default=100)
+    ap.add_argument("--solvers", nargs="+", default=["auto"], help="eigengrad solvers to time (auto, cholespy, superlu)")
+    ap.add_argument("--markdown", default=None, help="append the table to this file")
+    args = ap.parse_args(argv)
+    rows = []
+    for n in args.points:
+        p = bunny_points(n)
+        peer = run_peer(p, args.n_eigs)
+        for solver in args.solvers:
+            ours = run_eigengrad(p, args.n_eigs, solver)
+            rows.append((n, solver, ours, peer))
+            print(f"{n} points, solver {solver}: eigengrad {ours['total']:.1f} s, peer {peer['total']:.1f} s, "
+                  f"ratio {ours['total'] / peer['total']:.2f}", flush=True)
+    peak_gb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024**2
+    lines = [
+        f"Machine: {platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}; "
+        f"command: `python benchmarks/speed.py --points {' '.join(map(str, args.points))} --solvers {' '.join(args.solvers)}`; "
+        f"peak memory of the run {peak_gb:.1f} GB", "",
+        "| points | solver | neighbours | areas | operator | eigensolve | 1 gradient | 10 gradients | eigengrad total | peer operator | peer eigensolve | peer total | ratio |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    for n, solver, o, q in rows:
+        lines.append(
+            f"| {n} | {solver} | {o.get('neighbours', 0):.2f} | {o.get('areas', 0):.2f} | {o.get('operator', 0):.2f} | "
+            f"{o.get('eigensolve', 0):.1f} | {o['gradient']:.2f} | {o['gradient_x10']:.2f} | {o['total']:.1f} | "
+            f"{q['operator']:.2f} | {q['eigensolve']:.1f} | {q['total']:.1f} | {o['total'] / q['total']:.2f} |")
+    text = "\n".join(lines) + "\n"
+    print(text)
+    if args.markdown:
+        with open(args.markdown, "a") as fh:
+            fh.write(text + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
