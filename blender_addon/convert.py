@@ -5,6 +5,7 @@ Nothing here computes; the operators pass these arrays to eigengrad and write ba
 
 from __future__ import annotations
 
+from contextlib import contextmanager
 from dataclasses import dataclass
 
 import bpy
@@ -185,6 +186,24 @@ def write_point_attribute(obj, name: str, data_type: str, values: np.ndarray) ->
         data.update()
     else:
         data.update_tag()
+
+
+@contextmanager
+def all_or_nothing(obj):
+    """Undo what a block added (attributes of ``obj``'s data, objects, meshes, curves) when it
+    fails, so that an error while writing results leaves no partial output behind."""
+    attributes = {a.name for a in obj.data.attributes}
+    collections = (bpy.data.objects, bpy.data.meshes, bpy.data.hair_curves)
+    before = [set(c.keys()) for c in collections]
+    try:
+        yield
+    except Exception:
+        for name in [a.name for a in obj.data.attributes if a.name not in attributes]:
+            obj.data.attributes.remove(obj.data.attributes[name])
+        for collection, names in zip(collections, before):
+            for item in [item for item in collection if item.name not in names]:
+                collection.remove(item)
+        raise
 
 
 def _material(name: str, colour) -> bpy.types.Material:

@@ -122,7 +122,8 @@ class _EigengradOperator:
         finally:
             progress.close()
             wm.progress_end()
-        summary = self.write(context, obj, geometry, result)
+        with convert.all_or_nothing(obj):
+            summary = self.write(context, obj, geometry, result)
         seconds = time.perf_counter() - started
         settings = obj.eigengrad
         settings.last_operation = self.bl_label
@@ -191,7 +192,7 @@ class EIGENGRAD_OT_critical_points(_EigengradOperator, bpy.types.Operator):
                                description="Size of the markers (0: the mean point spacing)")
 
     def compute(self, obj, geometry, progress):
-        from eigengrad.critical import critical_points
+        from eigengrad import critical_points
 
         f = convert.read_source(obj, geometry.shown, self.source)
         basis, pose = self._basis(obj, geometry, progress)
@@ -222,7 +223,7 @@ class EIGENGRAD_OT_jacobi_set(_EigengradOperator, bpy.types.Operator):
     _object_settings = ("source", "second_source")
 
     def compute(self, obj, geometry, progress):
-        from eigengrad.jacobi import jacobi_set
+        from eigengrad import jacobi_set
 
         f = convert.read_source(obj, geometry.shown, self.source)
         g = convert.read_source(obj, geometry.shown, self.second_source)

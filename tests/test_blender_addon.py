@@ -14,9 +14,7 @@ import pytest
 bpy = pytest.importorskip("bpy")
 
 import eigengrad  # noqa: E402
-from eigengrad import pipeline, shapes  # noqa: E402
-from eigengrad.critical import critical_points  # noqa: E402
-from eigengrad.jacobi import jacobi_set  # noqa: E402
+from eigengrad import critical_points, jacobi_set, pipeline, shapes  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
@@ -311,6 +309,17 @@ def test_deformed_pose_reuses_the_rest_basis(sphere):
     _float32_close(bh.attribute(obj.data, "eigengrad_gradient"), _core_gradient(pose, faces, pose[:, 0]))
 
 
+def test_deformed_shape_with_more_points_is_refused(sphere):
+    obj, _, _ = sphere
+    obj.modifiers.new("subdivide", "SUBSURF")
+    before = _snapshot(obj)
+    with pytest.raises(RuntimeError, match="has 3842 points but its data has 642"):
+        bpy.ops.eigengrad.gradient(source="POSITION_X", n_eigs=N_EIGS, use_deformed=True)
+    _assert_unchanged(before, _snapshot(obj))
+    # The rest positions remain usable.
+    assert bpy.ops.eigengrad.gradient(source="POSITION_X", n_eigs=N_EIGS, use_deformed=False) == {"FINISHED"}
+
+
 def test_properties_not_given_take_the_panel_settings(sphere):
     obj, points, faces = sphere
     context = bpy.context
@@ -445,6 +454,20 @@ def test_failed_rerun_keeps_the_previous_results(sphere):
             operator(n_eigs=kwargs.pop("n_eigs", N_EIGS), **kwargs)
     _assert_unchanged(before, _snapshot(obj))
     np.testing.assert_array_equal(bh.curve_positions(bpy.data.objects["sphere_gradient"])[0], before_curve)
+
+
+def test_a_failure_while_writing_leaves_nothing_behind(sphere, monkeypatch):
+    obj, _, _ = sphere
+    from blender_addon import convert
+
+    def broken(*args, **kwargs):
+        raise OSError("disk full")
+
+    monkeypatch.setattr(convert, "make_curves", broken)
+    before = _snapshot(obj)
+    with pytest.raises(RuntimeError, match="disk full"):
+        bpy.ops.eigengrad.gradient(source="POSITION_X", n_eigs=N_EIGS, as_curves=True)
+    _assert_unchanged(before, _snapshot(obj))
 
 
 def test_too_few_vertices_cancel():
