@@ -44,6 +44,9 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--critical", action="store_true", help="find the critical points (selected in the output)")
     parser.add_argument("--jacobi", metavar="G", default=None,
                         help="find the Jacobi set with the second function G (named like --source; selected)")
+    parser.add_argument("--save-points", action="store_true",
+                        help="also write the critical points (OUTPUT_critical_points.EXT, codes as quality) and "
+                             "the Jacobi set (OUTPUT_jacobi_set.obj: OBJ keeps its polylines as edges) beside OUTPUT")
     parser.add_argument("--clean", action="store_true",
                         help="first remove unreferenced and duplicated vertices and zero-area faces (PyMeshLab filters)")
     parser.add_argument("--colorize", action="store_true", help="colour the vertices by the gradient magnitude")
@@ -109,24 +112,37 @@ def run(args, state=None) -> str:
                                       colorize=args.colorize, **common)
     parts = [f"{loaded['vertex_number']} vertices ({measures['laplacian']} Laplacian, N={measures['n_eigs']})",
              f"|grad| {measures['magnitude_min']:.4g}..{measures['magnitude_max']:.4g}"]
-    selected = []
+    selected, point_meshes, also = [], [], []
+    stem, extension = os.path.splitext(args.output)
     if args.critical:
-        found = filters.critical_points(ms, source=f, select=False, **common)
+        found = filters.critical_points(ms, source=f, select=False, new_mesh=args.save_points, **common)
+        point_meshes.append((found["new_mesh_id"], f"{stem}_critical_points{extension}"))
         selected.append(filters.CRITICAL_ATTRIBUTE)
         parts.append(f"{found['critical_number']} critical points ({found['minimum_number']} minima, "
                      f"{found['saddle_number']} saddles, {found['maximum_number']} maxima)")
     if g is not None:
-        found = filters.jacobi_set(ms, source=f, second_source=g, select=False, **common)
+        found = filters.jacobi_set(ms, source=f, second_source=g, select=False, new_mesh=args.save_points, **common)
+        # PyMeshLab writes edges to OBJ, not to PLY.
+        point_meshes.append((found["new_mesh_id"], f"{stem}_jacobi_set.obj"))
         selected.append(filters.JACOBI_ATTRIBUTE)
         parts.append(f"{found['jacobi_number']} Jacobi points")
     if selected:
         filters.select_vertices(ms, *selected)
     written = files.save_mesh(ms, args.output, binary=not args.ascii)
+    if args.save_points:
+        main_id = ms.current_mesh_id()
+        for mesh_id, path in point_meshes:
+            if mesh_id is None:  # an empty set has no mesh to write
+                continue
+            ms.set_current_mesh(mesh_id)
+            files.save_mesh(ms, path, binary=not args.ascii)
+            also.append(path)
+        ms.set_current_mesh(main_id)
     if written["format"] != "ply":
         print(f"{PROG}: note: .{written['format']} files cannot hold custom attributes; the magnitude is "
               "kept only where the format stores vertex quality (use .ply to keep everything)",
               file=sys.stderr)
-    return f"wrote {args.output}: " + ", ".join(parts)
+    return f"wrote {args.output}: " + ", ".join(parts) + (f"; also wrote {', '.join(also)}" if also else "")
 
 
 def main(argv=None) -> int:

@@ -399,8 +399,10 @@ def test_command_point_cloud_xyz_with_jacobi(tmp_path):
     source = tmp_path / "cloud.xyz"
     np.savetxt(source, points)
     output = tmp_path / "cloud.ply"
-    status = cli.main([str(source), str(output), "--source", "x", "--jacobi", "y", "--n-eigs", "30", "-q"])
+    status = cli.main([str(source), str(output), "--source", "x", "--jacobi", "y", "--n-eigs", "30",
+                       "--save-points", "-q"])
     assert status == 0
+    assert sorted(os.listdir(tmp_path)) == ["cloud.ply", "cloud.xyz", "cloud_jacobi_set.obj"]
     ms = pymeshlab.MeshSet()
     egm.load_mesh(ms, output)
     mesh = ms.current_mesh()
@@ -410,6 +412,10 @@ def test_command_point_cloud_xyz_with_jacobi(tmp_path):
     basis = eg.SpectralBasis.from_points(egm.mesh_arrays(ms)[0], n_eigs=30)
     core = core_jacobi.jacobi_set(basis, mesh.vertex_matrix()[:, 0], mesh.vertex_matrix()[:, 1])
     np.testing.assert_array_equal(on_set, core.mask)
+    egm.load_mesh(ms, tmp_path / "cloud_jacobi_set.obj")
+    lines = ms.current_mesh()
+    assert lines.vertex_number() == core.mask.sum()
+    assert lines.edge_number() == sum(len(line) - 1 for line in core.polylines)
 
 
 def test_command_other_output_format_notes_what_is_lost(range_map, tmp_path, capsys):
@@ -508,5 +514,7 @@ def test_example_cow_point_cloud_jacobi(tmp_path):
     assert mesh.face_number() == 0
     on_set = mesh.vertex_custom_scalar_attribute_array(egm.JACOBI_ATTRIBUTE) > 0
     assert 0 < on_set.sum() < mesh.vertex_number()
-    egm.load_mesh(ms, tmp_path / "cow_jacobi_set.ply")
-    assert ms.current_mesh().vertex_number() == on_set.sum()
+    egm.load_mesh(ms, tmp_path / "cow_jacobi_set.obj")
+    lines = ms.current_mesh()
+    assert lines.vertex_number() == on_set.sum() and lines.edge_number() > 0
+    assert "polylines" in out

@@ -6,8 +6,8 @@ eigen-gradient of the height y is compared with the exact surface gradient (norm
 cow's mesh), and the Jacobi set of the coordinates y and z is found. For those two functions
 ``kappa = <grad y x grad z, n> = n_x``: the Jacobi set is the contour generator seen from the
 side, along x (where the normal is perpendicular to x), which the example checks through the
-normals at the Jacobi points. The cloud is saved as a PLY with
-the Jacobi points selected and a second PLY holding the set as polylines.
+normals at the Jacobi points. The cloud is saved as a PLY with the Jacobi points selected, and
+the set as polylines in an OBJ (PyMeshLab writes edges to OBJ, not to PLY).
 
     python cow_point_cloud_jacobi.py --points 3000 --n-eigs 60 --output cow_points.ply
 """
@@ -50,7 +50,7 @@ def main(argv=None):
     on_set = ms.current_mesh().vertex_custom_scalar_attribute_array(egm.JACOBI_ATTRIBUTE) > 0
     written = egm.save_mesh(ms, args.output)
     ms.set_current_mesh(jacobi["new_mesh_id"])
-    lines_path = os.path.splitext(args.output)[0] + "_jacobi_set.ply"
+    lines_path = os.path.splitext(args.output)[0] + "_jacobi_set.obj"
     egm.save_mesh(ms, lines_path)
 
     print(f"cow point cloud: {measures['vertex_number']} points, {measures['laplacian']} Laplacian, "
