@@ -65,10 +65,10 @@ def _fail(message, status: int = 1, state=None) -> int:
 def _check_output(path: str) -> None:
     """Fail before the long computation when the output cannot be written."""
     folder = os.path.dirname(os.path.abspath(path))
-    if not os.path.splitext(path)[1]:
-        raise ValueError(f"output {path!r} has no extension to choose a format from (e.g. .ply)")
     if os.path.isdir(path):
         raise ValueError(f"output {path!r} is a folder")
+    if not os.path.splitext(path)[1]:
+        raise ValueError(f"output {path!r} has no extension to choose a format from (e.g. .ply)")
     if not os.path.isdir(folder):
         raise ValueError(f"cannot write {path!r}: folder {folder!r} does not exist")
     if not os.access(folder, os.W_OK):

@@ -372,6 +372,7 @@ def test_command_writes_ply_meshlab_shows(range_map, tmp_path):
     result = run_command(range_map, output, "--source", "quality", "--n-eigs", 30, "--critical", "--colorize")
     assert result.returncode == 0, result.stderr
     assert "Traceback" not in result.stderr
+    assert "eigensolve" in result.stderr  # progress bars go to stderr
     assert result.stdout.startswith(f"wrote {output}:") and "mesh Laplacian" in result.stdout
     assert os.listdir(tmp_path) == ["face_out.ply"]
     source = pymeshlab.MeshSet()
@@ -426,12 +427,14 @@ def test_command_other_output_format_notes_what_is_lost(range_map, tmp_path, cap
 
 
 @pytest.mark.parametrize("case", ["missing_input", "unreadable_input", "missing_attribute", "no_quality",
-                                  "missing_folder", "no_extension", "unknown_format", "mesh_operator_on_cloud"])
+                                  "missing_folder", "output_is_folder", "no_extension", "unknown_format",
+                                  "mesh_operator_on_cloud", "too_many_eigenpairs"])
 def test_command_errors_are_one_line_and_leave_no_output(range_map, tmp_path, capsys, case):
     cloud = tmp_path / "cloud.xyz"
     np.savetxt(cloud, shapes.sample_sphere(300, seed=1))
     garbage = tmp_path / "garbage.ply"
     garbage.write_text("ply\nformat nonsense\n")
+    (tmp_path / "folder.ply").mkdir()
     output = tmp_path / "out" / "result.ply"
     output.parent.mkdir()
     args, expected = {
@@ -440,6 +443,8 @@ def test_command_errors_are_one_line_and_leave_no_output(range_map, tmp_path, ca
         "missing_attribute": ([range_map, output, "--source", "temperature"], "'temperature'"),
         "no_quality": ([cloud, output], "no vertex quality"),
         "missing_folder": ([range_map, tmp_path / "absent" / "r.ply", "--source", "x"], "does not exist"),
+        "output_is_folder": ([range_map, tmp_path / "folder.ply", "--source", "x"], "is a folder"),
+        "too_many_eigenpairs": ([cloud, output, "--source", "x", "--n-eigs", "5000"], "5000"),
         "no_extension": ([range_map, tmp_path / "out" / "result", "--source", "x"], "no extension"),
         "unknown_format": ([range_map, tmp_path / "out" / "result.unknownformat", "--source", "x",
                             "--n-eigs", "10"], "cannot write"),
