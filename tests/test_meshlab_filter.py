@@ -523,3 +523,19 @@ def test_example_cow_point_cloud_jacobi(tmp_path):
     lines = ms.current_mesh()
     assert lines.vertex_number() == on_set.sum() and lines.edge_number() > 0
     assert "polylines" in out
+
+
+def test_attribute_names_match_the_other_front_ends():
+    from eigengrad.meshio import RESULT_PROPERTIES
+
+    names = {*egm.GRADIENT_COMPONENT_ATTRIBUTES, egm.MAGNITUDE_ATTRIBUTE, egm.CRITICAL_ATTRIBUTE,
+             egm.JACOBI_ATTRIBUTE, egm.KAPPA_ATTRIBUTE}
+    assert names == set(RESULT_PROPERTIES)
+
+
+def test_missing_pymeshlab_is_a_helpful_import_error(monkeypatch, tmp_path, capsys):
+    monkeypatch.setitem(sys.modules, "pymeshlab", None)  # makes "import pymeshlab" fail
+    with pytest.raises(ImportError, match=r"pip install 'eigengrad\[meshlab\]'"):
+        egm.load_mesh(object(), tmp_path / "x.ply")
+    assert cli.main([str(tmp_path / "x.ply"), str(tmp_path / "y.ply"), "-q"]) == 1
+    assert_one_line_error(capsys.readouterr().err, "needs PyMeshLab")
