@@ -1,0 +1,170 @@
+"""The Gaussian Laplace operators against the Laplace-Beltrami operator of the unit sphere, the
+kernel formula ``L_ij = G_h(i, j) A_j``, and the structure ``L = G D``."""
+
+import numpy as np
+import pytest
+import scipy.sparse as sp
+from scipy.spatial import cKDTree
+from scipy.spatial.transform import Rotation
+
+import eigengrad as eg
+from eigengrad import shapes
+from eigengrad.laplacian import DEFAULT_TRUNCATION, default_h, point_geometry
+
+
+@pytest.fixture(scope="module")
+def operators(icosphere):
+    v, f = icosphere
+    return {"Voronoi-L": eg.voronoi_laplacian(v), "mesh-L": eg.mesh_laplacian(v, f)}
+
+
+def relative_errors(L, points, fn):
+    truth = shapes.sphere_laplacian(fn, points)
+    e = L @ fn.value(points) - truth
+    return np.linalg.norm(e) / np.linalg.norm(truth), np.abs(e).max() / np.abs(truth).max()
+
+
+# Measured on the 2562-vertex icosphere with the default h (L2 / Linf relative error):
+#   Voronoi-L: x 1.87% / 3.13%, x^2 2.20% / 2.20%;  mesh-L: x 2.29% / 3.09%, x^2 2.29% / 2.64%.
+LAPLACIAN_BOUNDS = {
+    ("Voronoi-L", "x"): (0.0195, 0.0325), ("Voronoi-L", "x^2"): (0.023, 0.023),
+    ("mesh-L", "x"): (0.0235, 0.032), ("mesh-L", "x^2"): (0.0235, 0.0275),
+}
+
+
+@pytest.mark.parametrize("op, fname", sorted(LAPLACIAN_BOUNDS))
+def test_laplacian_of_x_and_x_squared_on_the_sphere(icosphere, operators, op, fname):
+    v = icosphere[0]
+    L, _ = operators[op]
+    l2, linf = relative_errors(L, v, shapes.FUNCTIONS[fname])
+    b2, binf = LAPLACIAN_BOUNDS[(op, fname)]
+    assert l2 <= b2 and linf <= binf, f"{op} {fname}: L2 {100 * l2:.2f}%, Linf {100 * linf:.2f}%"
+
+
+def test_laplacian_of_x_is_minus_two_x(icosphere, operators):
+    """Directly against -2x, not through the shapes module."""
+    v = icosphere[0]
+    for L, _ in operators.values():
+        lx = L @ v[:, 0]
+        assert np.linalg.norm(lx + 2 * v[:, 0]) <= 0.0235 * np.linalg.norm(2 * v[:, 0])
+
+
+@pytest.mark.parametrize("op", ["Voronoi-L", "mesh-L"])
+def test_rows_sum_to_zero(operators, op):
+    L, _ = operators[op]
+    assert np.abs(L @ np.ones(L.shape[0])).max() <= 1e-12 * np.abs(L.diagonal()).max()
+    assert np.all(L.diagonal() < 0)
+    off = L - sp.diags(L.diagonal())
+    assert off.min() >= 0
+
+
+@pytest.mark.parametrize("op", ["Voronoi-L", "mesh-L"])
+def test_structure_l_equals_g_d(operators, op):
+    """G = L D^-1 is symmetric, hence D^{1/2} L D^{-1/2} = D^{1/2} G D^{1/2} is too."""
+    L, areas = operators[op]
+    G = (L @ sp.diags(1.0 / areas)).tocsr()
+    assert abs(G - G.T).max() <= 1e-12 * abs(G).max()
+    S = (sp.diags(np.sqrt(areas)) @ L @ sp.diags(1.0 / np.sqrt(areas))).tocsr()
+    assert abs(S - S.T).max() <= 1e-12 * abs(S).max()
+
+
+def test_entries_are_the_gaussian_kernel_times_the_areas(small_icosphere):
+    """``L_ij = exp(-|p_i - p_j|^2 / 4h) / (4 pi h^2) A_j`` exactly where the kernel is above its
+    truncation, zero elsewhere (checked against all pairs)."""
+    v = small_icosphere[0]
+    h = 0.02
+    L, areas = eg.voronoi_laplacian(v, h=h)
+    d2 = ((v[:, None, :] - v[None, :, :]) ** 2).sum(-1)
+    kernel = np.exp(-d2 / (4 * h)) / (4 * np.pi * h * h)
+    inside = (d2 < 4 * np.log(1 / DEFAULT_TRUNCATION) * h) & ~np.eye(len(v), dtype=bool)
+    expected = np.where(inside, kernel * areas[None, :], 0.0)
+    dense = L.toarray()
+    off = ~np.eye(len(v), dtype=bool)
+    np.testing.assert_allclose(dense[off], expected[off], rtol=1e-12, atol=0)
+    np.testing.assert_allclose(np.diag(dense), -expected.sum(axis=1), rtol=1e-12)
+
+
+def test_scalar_and_constant_per_point_h_agree(small_icosphere):
+    v = small_icosphere[0]
+    a, _ = eg.voronoi_laplacian(v, h=0.015)
+    b, _ = eg.voronoi_laplacian(v, h=np.full(len(v), 0.015))
+    assert abs(a - b).max() <= 1e-12 * abs(a).max()
+
+
+def test_per_point_h_is_symmetric_in_g(small_icosphere):
+    v = small_icosphere[0]
+    h = 0.01 * (1.5 + v[:, 2])  # smooth, positive
+    L, areas = eg.voronoi_laplacian(v, h=h)
+    G = L @ sp.diags(1.0 / areas)
+    assert abs(G - G.T).max() <= 1e-12 * abs(G).max()
+    assert np.abs(L @ np.ones(len(v))).max() <= 1e-12 * np.abs(L.diagonal()).max()
+
+
+def test_default_h(icosphere):
+    """0.8 times the square of the 90th percentile of each point's mean distance to its 10
+    nearest neighbours."""
+    v = icosphere[0]
+    d, _ = cKDTree(v).query(v, k=11)
+    expected = 0.8 * np.percentile(d[:, 1:].mean(axis=1), 90) ** 2
+    assert default_h(point_geometry(v)) == pytest.approx(expected, rel=1e-12)
+    basis = eg.SpectralBasis.from_points(v, n_eigs=4)
+    assert basis.h == pytest.approx(expected, rel=1e-12)
+    L_default, _ = eg.voronoi_laplacian(v)
+    L_given, _ = eg.voronoi_laplacian(v, h=expected)
+    assert abs(L_default - L_given).max() <= 1e-12 * abs(L_given).max()
+
+
+ROTATION = Rotation.from_euler("xyz", [1.0, 0.2, -0.6]).as_matrix()
+
+
+@pytest.mark.parametrize("op", ["Voronoi-L", "mesh-L"])
+def test_rigid_motions_and_units(small_icosphere, op):
+    """A rigid motion leaves L unchanged; coordinates times s scale it by 1/s^2 (default h)."""
+    v, f = small_icosphere
+    if op == "Voronoi-L":
+        # A random cloud: the icosphere's equal neighbour distances would let round-off pick
+        # a different 10th neighbour (and tangent plane) after the motion.
+        v = shapes.sample_sphere(600, "polar", seed=8, spacing="blue")
+    v = v * [1.0, 0.8, 0.7]
+
+    def build(p):
+        return eg.voronoi_laplacian(p)[0] if op == "Voronoi-L" else eg.mesh_laplacian(p, f)[0]
+
+    ref = build(v)
+    tol = 1e-10 * abs(ref).max()
+    assert abs(build(v @ ROTATION.T + [2.0, -3.0, 1.0]) - ref).max() <= tol
+    for s in (1e3, 1e-3):
+        assert abs(build(v * s) * s**2 - ref).max() <= tol
+
+
+# PCD-Laplace is a comparison operator; measured on the 2562-vertex icosphere, default h,
+# L2 / Linf: x 4.38% / 4.88%, x^2 5.51% / 5.38% (the paper's Table 2: 5.03/6.97, 4.84/5.42).
+def test_pcd_laplacian(icosphere):
+    v = icosphere[0]
+    L = eg.pcd_laplacian(v)
+    assert L.shape == (2562, 2562)
+    assert np.abs(L @ np.ones(2562)).max() <= 1e-12 * np.abs(L.diagonal()).max()
+    for fname, bound in (("x", (0.046, 0.051)), ("x^2", (0.057, 0.056))):
+        l2, linf = relative_errors(L, v, shapes.FUNCTIONS[fname])
+        assert l2 <= bound[0] and linf <= bound[1], f"{fname}: {100 * l2:.2f}% / {100 * linf:.2f}%"
+
+
+# -- the paper's Table 2 as a regression bound -----------------------------------------------
+
+TABLE2_MISSES = {("Voronoi-L", "x^2"), ("mesh-L", "x^2")}
+
+
+@pytest.mark.parametrize("op, fname", [
+    pytest.param(op, fname, marks=pytest.mark.xfail(
+        strict=True, reason="with the default h (0.8 s90^2) the L2 error of the Laplacian of x^2 on "
+        "uniform_2562 is 2.20% (Voronoi-L) / 2.29% (mesh-L), above the paper's 1.81% / 2.03%"))
+    if (op, fname) in TABLE2_MISSES else (op, fname)
+    for op in ("Voronoi-L", "mesh-L") for fname in ("x", "x^2", "e^x")])
+def test_table2_uniform_sphere_at_or_under_the_paper(icosphere, operators, op, fname):
+    from eigengrad.reproduce import paper_tables
+
+    table = paper_tables()["table2_laplacian_error_L2_Linf_percent"]
+    paper_l2, paper_linf = table["uniform_2562"][op][table["functions"].index(fname)]
+    l2, linf = relative_errors(operators[op][0], icosphere[0], shapes.FUNCTIONS[fname])
+    assert 100 * l2 <= paper_l2 and 100 * linf <= paper_linf, (
+        f"{op} {fname}: ours {100 * l2:.2f}/{100 * linf:.2f}, paper {paper_l2}/{paper_linf}")
