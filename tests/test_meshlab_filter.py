@@ -231,6 +231,22 @@ def test_jacobi_set_of_x_and_y_is_the_equator(icosphere):
     assert all(tuple(np.round(p, 12)) in ends for p in segments.reshape(-1, 3))
 
 
+def test_replacing_attributes_covers_every_vertex_whatever_the_selection(rng):
+    ms = pymeshlab.MeshSet()
+    ms.create_sphere(subdiv=3)
+    n = ms.current_mesh().vertex_number()
+    egm.set_vertex_scalar_attribute(ms, "a", np.zeros(n))
+    egm.set_vertex_point_attribute(ms, "p", np.zeros((n, 3)))
+    ms.compute_selection_by_condition_per_vertex(condselect="(x > 0.5)")
+    assert 0 < ms.current_mesh().selected_vertex_number() < n
+    values, vectors = rng.normal(size=n), rng.normal(size=(n, 3))
+    egm.set_vertex_scalar_attribute(ms, "a", values)
+    egm.set_vertex_point_attribute(ms, "p", vectors)
+    mesh = ms.current_mesh()
+    np.testing.assert_array_equal(mesh.vertex_custom_scalar_attribute_array("a"), values)
+    np.testing.assert_array_equal(mesh.vertex_custom_point_attribute_matrix("p"), vectors)
+
+
 def test_set_attribute_checks_length(bunny):
     vertices, faces = bunny
     ms = meshset(vertices, faces)
