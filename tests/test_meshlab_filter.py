@@ -435,6 +435,25 @@ def test_command_point_cloud_xyz_with_jacobi(tmp_path):
     assert lines.edge_number() == sum(len(line) - 1 for line in core.polylines)
 
 
+def test_command_bone_needs_clean(tmp_path, capsys):
+    """PyMeshLab's bone.ply has vertices in no triangle: the mesh operator refuses them with one
+    line, and --clean removes them first with MeshLab's filters."""
+    bone = egm.sample_mesh_path("bone.ply")
+    output = tmp_path / "bone.ply"
+    assert cli.main([bone, str(output), "--source", "z", "--n-eigs", "20", "-q"]) == 1
+    assert_one_line_error(capsys.readouterr().err, "belong to no triangle")
+    assert not output.exists()
+    assert cli.main([bone, str(output), "--source", "z", "--n-eigs", "20", "--clean", "-q"]) == 0
+    ms = pymeshlab.MeshSet()
+    egm.load_mesh(ms, bone)
+    removed = egm.clean_mesh(ms)
+    assert removed["removed_vertex_number"] > 0
+    written = pymeshlab.MeshSet()
+    egm.load_mesh(written, output)
+    assert written.current_mesh().vertex_number() == removed["vertex_number"]
+    assert f"wrote {output}: {removed['vertex_number']} vertices" in capsys.readouterr().out
+
+
 def test_command_other_output_format_notes_what_is_lost(range_map, tmp_path, capsys):
     output = tmp_path / "face.obj"
     assert cli.main([range_map, str(output), "--source", "z", "--n-eigs", "20", "-q"]) == 0
