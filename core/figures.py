@@ -75,7 +75,8 @@ def render_result(path, points, values=None, gradient=None, critical=None, jacob
     path : destination ``.png``.
     points : (n, 3) positions.
     values : (n,) per-point values for the colours; default the gradient magnitude, else none.
-    gradient : (n, 3) vectors, drawn as arrows at ``n_arrows`` evenly chosen points.
+    gradient : (n, 3) vectors, drawn as arrows at ``n_arrows`` points chosen at random (fixed
+        seed) on the half of the shape nearer the camera.
     critical : an object with ``positions`` (c, 3) and ``kinds`` (c,) (e.g. ``CriticalPoints``).
     jacobi : (j, 3) positions of Jacobi points.
     faces : (m, 3) triangles: the surface is drawn shaded instead of the points.
@@ -114,7 +115,7 @@ def render_result(path, points, values=None, gradient=None, critical=None, jacob
         ax.computed_zorder = False
         colours, norm, cmap = _colour_scale(values, signed, plt)
         if faces is not None:
-            _draw_surface(ax, q, faces, colours, values)
+            _draw_surface(ax, q, faces, colours)
         else:
             point_size = float(np.clip(12000.0 / n, 0.5, 20.0))
             ax.scatter(q[:, 0], q[:, 1], q[:, 2], color=colours if values is not None else "0.6",
@@ -187,7 +188,7 @@ def _extend(values, norm, signed) -> str:
     return "both" if over and under else "max" if over else "min" if under else "neither"
 
 
-def _draw_surface(ax, q, faces, colours, values) -> None:
+def _draw_surface(ax, q, faces, colours) -> None:
     from mpl_toolkits.mplot3d.art3d import Poly3DCollection
 
     triangles = q[faces]
