@@ -243,7 +243,20 @@ def rule_and_classifier(basis, f, ref):
 
 # -- simplification ----------------------------------------------------------------------------
 
-def simplification(v, basis, f7, polar, p):
+def nearest_candidate_step(basis, f, k1, position):
+    """Newton step (in spacings) of the local minimum of the magnitude nearest to ``position``."""
+    geom = basis.geometry
+    idx = geom.knn_idx
+    mag = np.linalg.norm(eg.eigen_gradient(basis, f, n_function=k1), axis=1)
+    rows = np.arange(mag.size)[:, None]
+    lowest = np.flatnonzero(np.all((mag[:, None] < mag[idx]) | ((mag[:, None] == mag[idx]) & (rows < idx)), axis=1))
+    c = lowest[np.argmin(np.linalg.norm(geom.points[lowest] - position, axis=1))]
+    _, g2, hess = local_quadratic(geom.points, geom.frames, idx, basis.reconstruct(f, k1), np.array([c]))
+    spacing = np.linalg.norm(geom.points[idx[c]] - geom.points[c], axis=1).mean()
+    return float(np.linalg.norm(np.linalg.solve(hess[0], g2[0])) / spacing)
+
+
+def simplification(v, basis, f7, ref, polar, p):
     emit("## Simplification by the number of eigenvectors")
     emit()
     emit("Counts max/saddle/min and `#max - #saddle + #min` (2 on a sphere) against K1. Left: figure 7's "
@@ -256,7 +269,7 @@ def simplification(v, basis, f7, polar, p):
     noisy_xyz = [xyz + 0.1 * np.random.default_rng(s).normal(size=p.shape[0]) for s in range(4)]
     rows = []
     sizes = []
-    for k1 in (250, 200, 150, 100, 64, 49, 36, 25, 16, 9, 4, 2):
+    for k1 in (250, 200, 150, 100, 64, 60, 49, 36, 25, 16, 9, 4, 2):
         cp = eg.critical_points(basis, noisy7, n_function=k1)
         sizes.append(len(cp))
         right = "-"
@@ -265,14 +278,23 @@ def simplification(v, basis, f7, polar, p):
             right = ", ".join(f"{counts(c)} ({c.euler_characteristic})" for c in cps)
         rows.append([k1, counts(cp), cp.euler_characteristic, right])
     table(["K1", "fig. 7 + noise", "Euler", "xyz + noise, seeds 0-3 (Euler)"], rows)
-    ks = (250, 200, 150, 100, 64, 49, 36, 25, 16, 9, 4, 2)
+    ks = (250, 200, 150, 100, 64, 60, 49, 36, 25, 16, 9, 4, 2)
     grows = [f"K1 {ka} -> {kb}: {a} -> {b}" for ka, kb, a, b in zip(ks, ks[1:], sizes, sizes[1:]) if b > a]
-    off = [str(r[0]) for r in rows if r[2] != 2]
+    off = [r[0] for r in rows if r[2] != 2]
     emit("Figure 7 + noise: the count " + ("never grows as K1 decreases" if not grows else
          f"grows at {'; '.join(grows)}") + "; the Euler sum is " +
-         ("2 at every K1." if not off else f"off at K1 = {', '.join(off)}: there noise splits a critical point "
-          "into a pair closer than the 10-neighbour local-minimum test can separate, and one of the pair is "
-          "lost (the paper's rule has that resolution limit)."))
+         ("2 at every K1." if not off else f"off at K1 = {', '.join(map(str, off))}."))
+    emit()
+    for k1 in off:
+        if k1 < 64:  # below 64 terms the reconstruction is no longer figure 7's function
+            continue
+        cp = eg.critical_points(basis, noisy7, n_function=k1)
+        d, _ = cKDTree(cp.positions).query(ref.positions) if len(cp) else (np.full(len(ref), np.inf), None)
+        for r in np.flatnonzero(d > 0.14):
+            steps = nearest_candidate_step(basis, noisy7, k1, ref.positions[r])
+            emit(f"- K1 = {k1}: the {ref.kinds[r]} at {np.round(ref.positions[r], 3).tolist()} is missed; the "
+                 f"nearest local minimum of the magnitude has a Newton step of {steps:.2f} spacings "
+                 f"(limit {critical.NEWTON_RADIUS}): noise tilted the local fit there.")
     emit()
     plt = _plt()
     fig = plt.figure(figsize=(12, 3.6))
@@ -469,7 +491,7 @@ def main():
     basis250 = eg.SpectralBasis.from_points(v, n_eigs=250)
     f7, ref = figure7(v, faces, basis250)
     polar, p = rule_and_classifier(basis250, f7, ref)
-    simplification(v, basis250, f7, polar, p)
+    simplification(v, basis250, f7, ref, polar, p)
     v_rot = v @ Rotation.random(random_state=3).as_matrix().T
     basis_rot, t_eig = jacobi(v_rot, faces)
     isometric()

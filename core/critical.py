@@ -82,7 +82,8 @@ class CriticalPoints:
             self.multiplicity = np.ones(self.indices.shape[0], dtype=np.int64)
 
     @classmethod
-    def empty(cls, magnitude: np.ndarray, points: np.ndarray | None = None) -> "CriticalPoints":
+    def empty(cls, magnitude: np.ndarray) -> "CriticalPoints":
+        """No critical points; ``magnitude`` (n,) is kept."""
         n = magnitude.shape[0]
         return cls(np.zeros(0, np.int64), np.zeros((0, 3)), KINDS[np.zeros(0, np.int64)],
                    np.zeros(0, np.int64), magnitude, np.zeros(n, np.int64), np.zeros(0, np.int64))
@@ -252,7 +253,7 @@ def critical_points(basis, f, n_function=None, k: int = 10, points=None) -> Crit
     k1, _ = validation.check_counts(n_function, None, basis.n_eigs)
     geom, idx = _pose_neighbours(basis, k, points)
     recon = basis.reconstruct(values, k1)
-    grad = eigen_gradient(basis, values, n_function=k1, k=k, points=geom.points)
+    grad = eigen_gradient(basis, values, n_function=k1, k=k, points=points)
     magnitude = np.linalg.norm(grad, axis=1)
     spread = np.ptp(values)
     # Constant input, or a reconstruction flat to rounding (K1 = 1 keeps only the mean).

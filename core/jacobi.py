@@ -176,7 +176,8 @@ def order_polylines(points: np.ndarray, members: np.ndarray, link_radius: float)
     return lines
 
 
-def _resolve_normals(basis, geom_points, normals, points_given: bool):
+def _resolve_normals(basis, geom_points, normals):
+    """Given normals (normalised), a mesh basis' face normals on the pose, or None."""
     n = basis.n_points
     if normals is not None:
         nrm = np.asarray(normals, dtype=np.float64)
@@ -217,8 +218,8 @@ def jacobi_set(basis, f, g, n_function=None, k: int = 10, points=None, normals=N
     from .critical import _pose_neighbours
 
     geom, idx = _pose_neighbours(basis, k, points)
-    grads = eigen_gradient(basis, np.concatenate([fa, ga], axis=1), n_function=k1, k=k, points=geom.points)
-    nrm = _resolve_normals(basis, geom.points, normals, points is not None)
+    grads = eigen_gradient(basis, np.concatenate([fa, ga], axis=1), n_function=k1, k=k, points=points)
+    nrm = _resolve_normals(basis, geom.points, normals)
     if nrm is None:
         nrm = orient_normals(geom.points, geom.frames[:, :, 2], neighbor_idx=geom.knn_idx)
     kappa = np.einsum("ij,ij->i", np.cross(grads[:, 0], grads[:, 1]), nrm)
