@@ -1,0 +1,332 @@
+"""Eigen-gradients against analytic surface gradients, and their identities: linearity, batch
+equals loop, K1 / K2 semantics, rigid-motion and unit equivariance, deformed poses."""
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+import eigengrad as eg
+from eigengrad import shapes
+from eigengrad.gradient import DEFAULT_METHOD
+from eigengrad.reproduce import gradient_errors, noisy_sample
+
+METHODS = ("chain", "paper")
+ROTATION = Rotation.from_euler("xyz", [0.3, -1.1, 2.0]).as_matrix()
+
+
+@pytest.fixture(scope="module")
+def sphere_basis(icosphere):
+    return eg.SpectralBasis.from_points(icosphere[0], n_eigs=60)
+
+
+@pytest.fixture(scope="module")
+def sphere_mesh_basis(icosphere):
+    return eg.SpectralBasis.from_mesh(*icosphere, n_eigs=60)
+
+
+@pytest.fixture(scope="module")
+def ellipsoid():
+    return shapes.sample_sphere(600, "polar", seed=3, spacing="blue") * [1.0, 0.8, 0.6]
+
+
+@pytest.fixture(scope="module")
+def ellipsoid_basis(ellipsoid):
+    return eg.SpectralBasis.from_points(ellipsoid, n_eigs=30)
+
+
+@pytest.fixture(scope="module")
+def ellipsoid_functions(ellipsoid):
+    p = ellipsoid
+    return np.c_[np.sin(2 * p[:, 0]) + p[:, 1] * p[:, 2], np.exp(p[:, 1]), p[:, 2] ** 2]
+
+
+def angles_deg(g, truth):
+    cos = np.einsum("ij,ij->i", g, truth) / (np.linalg.norm(g, axis=1) * np.linalg.norm(truth, axis=1))
+    return np.degrees(np.arccos(np.clip(cos, -1.0, 1.0)))
+
+
+# -- the unit sphere -------------------------------------------------------------------------
+
+# Measured on the 2562-vertex icosphere, 60 eigenpairs, default h and t
+# (magnitude error %, median angle, mean angle in degrees):
+#   chain, Voronoi-L: x 0.233 / 0.0665 / 0.152, f2 0.905 / 0.196 / 0.379
+#   chain, mesh-L:    x 0.299 / 0.0903 / 0.169, f2 0.973 / 0.254 / 0.704
+#   paper, Voronoi-L: x 3.41 / 0.397 / 1.14,    f2 4.83 / 0.894 / 2.16
+SPHERE_BOUNDS = {
+    ("chain", "points", "x"): (0.25, 0.072, 0.165), ("chain", "points", "f2"): (0.95, 0.21, 0.40),
+    ("chain", "mesh", "x"): (0.32, 0.097, 0.18), ("chain", "mesh", "f2"): (1.02, 0.27, 0.74),
+    ("paper", "points", "x"): (3.6, 0.42, 1.2), ("paper", "points", "f2"): (5.1, 0.95, 2.3),
+}
+
+
+@pytest.mark.parametrize("method, kind, fname", sorted(SPHERE_BOUNDS))
+def test_sphere_gradient_against_the_surface_gradient(icosphere, sphere_basis, sphere_mesh_basis,
+                                                      method, kind, fname):
+    v = icosphere[0]
+    basis = sphere_basis if kind == "points" else sphere_mesh_basis
+    fn = shapes.FUNCTIONS[fname]
+    e = gradient_errors(eg.eigen_gradient(basis, fn.value(v), method=method), shapes.surface_gradient(fn, v))
+    bound = SPHERE_BOUNDS[(method, kind, fname)]
+    got = (e["magnitude"], e["median_angle"], e["mean_angle"])
+    assert all(g <= b for g, b in zip(got, bound)), f"{method} {kind} {fname}: {got}"
+
+
+def test_sphere_gradient_of_x_pointwise(icosphere, sphere_basis):
+    """Every point, not only on average: measured max angle 0.319 deg, max relative magnitude
+    error 1.1%, normal component 1.56e-4 of the largest gradient (the fitted tangent planes
+    tilt that much from the exact normals)."""
+    v = icosphere[0]
+    g = eg.eigen_gradient(sphere_basis, v[:, 0])
+    truth = shapes.surface_gradient(shapes.FUNCTIONS["x"], v)
+    at_poles = np.linalg.norm(truth, axis=1) < 0.05  # x = +-1: the gradient vanishes
+    assert angles_deg(g, truth)[~at_poles].max() <= 0.35
+    assert np.abs(np.linalg.norm(g, axis=1) - np.linalg.norm(truth, axis=1)).max() <= 0.013
+    assert np.abs(np.einsum("ij,ij->i", g, v)).max() <= 2e-4 * np.linalg.norm(g, axis=1).max()
+
+
+@pytest.mark.parametrize("method", METHODS)
+def test_gradient_lies_in_the_fitted_tangent_planes(sphere_basis, method):
+    g = eg.eigen_gradient(sphere_basis, shapes.FUNCTIONS["f2"].value(sphere_basis.points), method=method)
+    normals = sphere_basis.geometry.frames[:, :, 2]
+    assert np.abs(np.einsum("ij,ij->i", g, normals)).max() <= 1e-12 * np.abs(g).max()
+
+
+def test_the_default_method_is_the_more_accurate(icosphere, sphere_basis):
+    v = icosphere[0]
+    for fname in ("x", "f2"):
+        fn = shapes.FUNCTIONS[fname]
+        truth = shapes.surface_gradient(fn, v)
+        e = {m: gradient_errors(eg.eigen_gradient(sphere_basis, fn.value(v), method=m), truth) for m in METHODS}
+        other = [m for m in METHODS if m != DEFAULT_METHOD][0]
+        assert e[DEFAULT_METHOD]["magnitude"] < e[other]["magnitude"]
+        assert e[DEFAULT_METHOD]["median_angle"] < e[other]["median_angle"]
+    g = eg.eigen_gradient(sphere_basis, v[:, 0])
+    np.testing.assert_array_equal(g, eg.eigen_gradient(sphere_basis, v[:, 0], method=DEFAULT_METHOD))
+
+
+# -- a flat patch ----------------------------------------------------------------------------
+
+@pytest.fixture(scope="module")
+def plane():
+    """A jittered 20 x 20 grid on z = 0 and its nearly full basis (N = n - 1)."""
+    rng = np.random.default_rng(1)
+    g = np.linspace(-1.0, 1.0, 20)
+    uv = np.stack(np.meshgrid(g, g), -1).reshape(-1, 2)
+    uv += rng.uniform(-0.2, 0.2, uv.shape) * (g[1] - g[0])
+    points = np.c_[uv, np.zeros(len(uv))]
+    return points, eg.SpectralBasis.from_points(points, n_eigs=len(points) - 1)
+
+
+def test_linear_function_on_a_plane(plane):
+    """f = a x + b y: the gradient is (a, b, 0). With N = n - 1 eigenpairs the reconstruction is
+    nearly exact; measured interior error 2.1e-5 (relative), and decreasing with N: 7.5e-2
+    at N = 60, 2.5e-2 at N = 200 (truncated Neumann modes of a non-periodic function)."""
+    points, basis = plane
+    a, b = 0.7, -1.3
+    f = a * points[:, 0] + b * points[:, 1] + 2.0
+    interior = np.abs(points[:, :2]).max(axis=1) < 0.5
+    errors = []
+    for n_function in (60, 200, None):
+        g = eg.eigen_gradient(basis, f, n_function=n_function)
+        assert np.abs(g[:, 2]).max() <= 1e-12
+        errors.append(np.linalg.norm(g[interior] - [a, b, 0.0], axis=1).max() / np.hypot(a, b))
+    assert errors[2] <= 5e-5
+    assert errors[0] > errors[1] > errors[2]
+
+
+def test_gradient_stays_in_a_tilted_plane(plane):
+    points, basis = plane
+    moved = points @ ROTATION.T + [1.0, 2.0, -3.0]
+    normal = ROTATION[:, 2]
+    f = np.sin(points[:, 0]) * points[:, 1]
+    for method in METHODS:
+        g = eg.eigen_gradient(basis, f, points=moved, method=method)
+        assert np.abs(g @ normal).max() <= 1e-12 * np.abs(g).max()
+
+
+# -- linearity -------------------------------------------------------------------------------
+
+def test_chain_gradient_is_linear_in_f(ellipsoid_basis, ellipsoid_functions):
+    F = ellipsoid_functions
+    g = eg.eigen_gradient(ellipsoid_basis, F)
+    combo = eg.eigen_gradient(ellipsoid_basis, 2.5 * F[:, 0] - 4.0 * F[:, 1] + 7.0)
+    np.testing.assert_allclose(combo, 2.5 * g[:, 0] - 4.0 * g[:, 1], atol=1e-10 * np.abs(combo).max())
+
+
+@pytest.mark.parametrize("method", METHODS)
+def test_scaling_and_shifting_f(ellipsoid_basis, ellipsoid_functions, method):
+    f = ellipsoid_functions[:, 0]
+    g = eg.eigen_gradient(ellipsoid_basis, f, method=method)
+    tol = 1e-10 * np.abs(g).max()
+    np.testing.assert_allclose(eg.eigen_gradient(ellipsoid_basis, -3.0 * f, method=method), -3.0 * g, atol=3 * tol)
+    np.testing.assert_allclose(eg.eigen_gradient(ellipsoid_basis, f + 1e3, method=method), g, atol=1e3 * tol)
+    np.testing.assert_allclose(eg.eigen_gradient(ellipsoid_basis, 1e-6 * f, method=method), 1e-6 * g, atol=1e-6 * tol)
+
+
+@pytest.mark.parametrize("method", METHODS)
+def test_constant_function_has_zero_gradient(ellipsoid_basis, method):
+    c = np.full(ellipsoid_basis.n_points, 4.2)
+    # Relative to the scale of a gradient, |f| / spacing; measured 1.2e-11 (chain: the ridge
+    # term of the quadratic fits), 0 (paper).
+    tol = 1e-10 * 4.2 / ellipsoid_basis.d0
+    g = eg.eigen_gradient(ellipsoid_basis, c, method=method)
+    assert np.abs(g).max() <= tol
+    assert np.abs(eg.eigen_gradient_magnitude(ellipsoid_basis, c, method=method)).max() <= tol
+
+
+# -- batch equals loop -----------------------------------------------------------------------
+
+@pytest.mark.parametrize("method", METHODS)
+@pytest.mark.parametrize("kw", [{}, {"n_function": 12}, {"n_function": 8, "n_embed": 20}, {"k": 14},
+                                {"t": 0.05}, {"smooth_geometry": True}, {"pose": True}])
+def test_batch_equals_loop(ellipsoid, ellipsoid_basis, ellipsoid_functions, method, kw):
+    kw = dict(kw)
+    if kw.pop("pose", False):
+        kw["points"] = ellipsoid @ ROTATION.T
+    F = ellipsoid_functions
+    batch = eg.eigen_gradient(ellipsoid_basis, F, method=method, **kw)
+    assert batch.shape == (600, 3, 3)
+    loop = np.stack([eg.eigen_gradient(ellipsoid_basis, F[:, j], method=method, **kw) for j in range(3)], axis=1)
+    np.testing.assert_allclose(batch, loop, rtol=0, atol=1e-12 * np.abs(loop).max())
+    mag = eg.eigen_gradient_magnitude(ellipsoid_basis, F, method=method, **kw)
+    assert mag.shape == (600, 3)
+    mag_loop = np.stack([eg.eigen_gradient_magnitude(ellipsoid_basis, F[:, j], method=method, **kw)
+                         for j in range(3)], axis=1)
+    np.testing.assert_allclose(mag, mag_loop, rtol=0, atol=1e-12 * mag_loop.max())
+
+
+@pytest.mark.parametrize("method", METHODS)
+def test_magnitude_is_the_norm_of_the_gradient(ellipsoid_basis, ellipsoid_functions, method):
+    F = ellipsoid_functions
+    for kw in ({}, {"n_function": 10, "n_embed": 25}):
+        g = eg.eigen_gradient(ellipsoid_basis, F, method=method, **kw)
+        mag = eg.eigen_gradient_magnitude(ellipsoid_basis, F, method=method, **kw)
+        np.testing.assert_allclose(mag, np.linalg.norm(g, axis=-1), rtol=1e-10, atol=1e-12 * mag.max())
+
+
+def test_one_column_matrix_gives_a_matrix(ellipsoid_basis, ellipsoid_functions):
+    f = ellipsoid_functions[:, :1]
+    g = eg.eigen_gradient(ellipsoid_basis, f)
+    assert g.shape == (600, 1, 3)
+    np.testing.assert_array_equal(g[:, 0], eg.eigen_gradient(ellipsoid_basis, f[:, 0]))
+
+
+# -- K1 and K2 -------------------------------------------------------------------------------
+
+def test_n_function_is_the_gradient_of_the_reconstruction(ellipsoid_basis, ellipsoid_functions):
+    """Chain rule: the gradient with K1 eigenvectors is the full-basis gradient of the K1
+    low-pass reconstruction."""
+    f = ellipsoid_functions[:, 0]
+    for k1 in (1, 5, 17):
+        low = ellipsoid_basis.reconstruct(f, n_function=k1)
+        np.testing.assert_allclose(eg.eigen_gradient(ellipsoid_basis, f, n_function=k1),
+                                   eg.eigen_gradient(ellipsoid_basis, low), atol=1e-10)
+    # K1 = 1 keeps only the constant: no gradient.
+    assert np.abs(eg.eigen_gradient(ellipsoid_basis, f, n_function=1)).max() <= 1e-10
+
+
+def test_n_embed(ellipsoid_basis, ellipsoid_functions):
+    """The chain rule does not use the embedding (K2); the paper's pull-back does."""
+    f = ellipsoid_functions[:, 0]
+    chain = [eg.eigen_gradient(ellipsoid_basis, f, n_function=8, n_embed=k2) for k2 in (8, 20, 30)]
+    for g in chain[1:]:
+        np.testing.assert_array_equal(g, chain[0])
+    paper = [eg.eigen_gradient(ellipsoid_basis, f, n_function=8, n_embed=k2, method="paper") for k2 in (8, 30)]
+    assert np.abs(paper[0] - paper[1]).max() > 1e-6 * np.abs(paper[1]).max()
+    # Defaults: K2 = N, K1 = K2.
+    np.testing.assert_array_equal(eg.eigen_gradient(ellipsoid_basis, f, method="paper"),
+                                  eg.eigen_gradient(ellipsoid_basis, f, n_function=30, n_embed=30, method="paper"))
+    np.testing.assert_array_equal(eg.eigen_gradient(ellipsoid_basis, f, n_embed=12, method="paper"),
+                                  eg.eigen_gradient(ellipsoid_basis, f, n_function=12, n_embed=12, method="paper"))
+
+
+def test_fewer_eigenvectors_give_a_smoother_field(icosphere, sphere_basis):
+    """f3 with 3% function noise: measured smoothness 0.982 (K1 = 10), 0.962 (20), 0.951 (60);
+    the quadratic fit of the noisy values 0.797."""
+    v = icosphere[0]
+    fn = shapes.FUNCTIONS["f3"]
+    f = fn.value(v)
+    f = f + 0.03 * np.ptp(f) * np.random.default_rng(0).standard_normal(len(v))
+    rho = [eg.smoothness(v, eg.eigen_gradient(sphere_basis, f, n_function=k1)) for k1 in (10, 20, 60)]
+    assert rho[0] > rho[1] > rho[2] > eg.smoothness(v, eg.fit_gradient(v, f))
+
+
+# -- equivariance ----------------------------------------------------------------------------
+
+@pytest.mark.parametrize("method", METHODS)
+@pytest.mark.parametrize("name, move, vector_map", [
+    ("rotated", lambda p: p @ ROTATION.T, lambda g: g @ ROTATION.T),
+    ("translated", lambda p: p + [3.0, -2.0, 5.0], lambda g: g),
+    ("in thousands", lambda p: p * 1000.0, lambda g: g / 1000.0),
+    ("in thousandths", lambda p: p * 1e-3, lambda g: g * 1000.0),
+])
+def test_rigid_motions_and_units(ellipsoid, ellipsoid_basis, ellipsoid_functions, method, name, move, vector_map):
+    """The same function on moved points: rotated / same / 1/s-scaled gradient, whatever the
+    units (measured differences below 1.2e-14 relative)."""
+    F = ellipsoid_functions
+    ref = eg.eigen_gradient(ellipsoid_basis, F, method=method)
+    basis = eg.SpectralBasis.from_points(move(ellipsoid), n_eigs=30)
+    expected = vector_map(ref)
+    tol = 1e-10 * np.abs(expected).max()
+    np.testing.assert_allclose(eg.eigen_gradient(basis, F, method=method), expected, rtol=0, atol=tol)
+    np.testing.assert_allclose(eg.eigen_gradient_magnitude(basis, F, method=method),
+                               np.linalg.norm(expected, axis=-1), rtol=0, atol=tol)
+
+
+@pytest.mark.parametrize("method", METHODS)
+def test_deformed_pose_rigidly_moved(ellipsoid, ellipsoid_basis, ellipsoid_functions, method):
+    """``points=`` a rigidly moved copy reuses the basis and gives the rotated gradient."""
+    F = ellipsoid_functions
+    ref = eg.eigen_gradient(ellipsoid_basis, F, method=method)
+    pose = ellipsoid @ ROTATION.T + [0.5, 0.0, -2.0]
+    g = eg.eigen_gradient(ellipsoid_basis, F, points=pose, method=method)
+    np.testing.assert_allclose(g, ref @ ROTATION.T, rtol=0, atol=1e-10 * np.abs(ref).max())
+    same = eg.eigen_gradient(ellipsoid_basis, F, points=ellipsoid, method=method)
+    np.testing.assert_allclose(same, ref, rtol=0, atol=1e-12 * np.abs(ref).max())
+
+
+def test_deformed_pose_gives_fields_tangent_to_the_pose(ellipsoid, ellipsoid_basis, ellipsoid_functions):
+    from eigengrad.laplacian import point_geometry
+
+    pose = ellipsoid * [1.0, 1.3, 0.9] + 0.1 * np.sin(3 * ellipsoid[:, [1, 2, 0]])
+    normals = point_geometry(pose).frames[:, :, 2]
+    for method in METHODS:
+        g = eg.eigen_gradient(ellipsoid_basis, ellipsoid_functions[:, 0], points=pose, method=method)
+        assert np.abs(np.einsum("ij,ij->i", g, normals)).max() <= 1e-12 * np.abs(g).max()
+
+
+# -- smoothing the geometry ------------------------------------------------------------------
+
+def test_smooth_geometry_under_surface_noise():
+    """1% surface noise, 2000 polar points, 60 eigenpairs: measured median angle of f3's
+    gradient 5.33 deg on the raw positions, 3.09 deg with ``smooth_geometry``."""
+    fn = shapes.FUNCTIONS["f3"]
+    p = shapes.sample_sphere(2000, "polar", seed=0)
+    q, f = noisy_sample(p, fn.value(p), 0.01, 0.0, np.random.default_rng(5))
+    basis = eg.SpectralBasis.from_points(q, n_eigs=60)
+    truth = shapes.surface_gradient(fn, p)
+    raw = gradient_errors(eg.eigen_gradient(basis, f), truth)
+    smooth = gradient_errors(eg.eigen_gradient(basis, f, smooth_geometry=True), truth)
+    assert smooth["median_angle"] <= 3.3 and raw["median_angle"] > 1.5 * smooth["median_angle"]
+    assert smooth["magnitude"] <= raw["magnitude"] * 1.01
+
+
+# -- the paper's Table 3 as a regression bound -----------------------------------------------
+
+@pytest.mark.parametrize("kind", ["Voronoi-L", pytest.param("mesh-L", marks=pytest.mark.slow)])
+def test_table3_uniform_sphere_at_or_under_the_paper(icosphere, kind):
+    """uniform_2562, 100 eigenpairs. Measured: Voronoi-L f1 0.163% / 0.053 deg, f2 0.791% / 0.199
+    deg; mesh-L f1 0.217% / 0.072 deg, f2 0.800% / 0.212 deg (paper: 0.31/0.324, 1.77/0.524;
+    0.26/0.316, 1.70/0.519)."""
+    from eigengrad.reproduce import paper_tables
+
+    v, f = icosphere
+    basis = (eg.SpectralBasis.from_points(v, n_eigs=100) if kind == "Voronoi-L"
+             else eg.SpectralBasis.from_mesh(v, f, n_eigs=100))
+    paper = paper_tables()["table3_gradient_error"]["uniform_2562"]
+    funcs = {"f1": shapes.FUNCTIONS["x"], "f2": shapes.FUNCTIONS["f2"]}
+    g = eg.eigen_gradient(basis, np.stack([fn.value(v) for fn in funcs.values()], axis=1))
+    for j, (key, fn) in enumerate(funcs.items()):
+        e = gradient_errors(g[:, j], shapes.surface_gradient(fn, v))
+        magnitude, angle = paper[key][kind]
+        assert e["magnitude"] <= magnitude and e["median_angle"] <= angle, (key, e)
