@@ -18,7 +18,7 @@ from eigengrad import shapes  # noqa: E402
 from eigengrad.meshlab_filter import cli, plyio  # noqa: E402
 from eigengrad.pipeline import BasisCache  # noqa: E402
 
-EXAMPLES = os.path.join(os.path.dirname(egm.__file__), "examples")
+EXAMPLES = os.path.join(os.path.dirname(os.path.abspath(__file__)), os.pardir, "meshlab_filter", "examples")
 N_EIGS = 40
 
 
