@@ -128,8 +128,7 @@ def render_result(path, points, values=None, gradient=None, critical=None, jacob
             fig.colorbar(mappable, ax=ax, shrink=0.6, pad=0.02, label=value_label,
                          extend=_extend(values, norm, signed))
         if gradient is not None and n_arrows > 0:
-            depth = q @ _towards_camera()
-            _draw_arrows(ax, p, gradient, n_arrows, to_view, front=depth >= np.median(depth))
+            _draw_arrows(ax, p, gradient, n_arrows, to_view, front=_visible(q))
         if critical is not None and len(critical.positions):
             kinds = np.asarray(critical.kinds)
             c = to_view(critical.positions)
@@ -160,6 +159,27 @@ def render_result(path, points, values=None, gradient=None, critical=None, jacob
             fig.savefig(tmp, format="png", dpi=dpi, bbox_inches="tight")
     finally:
         plt.close(fig)
+
+
+def _visible(q: np.ndarray, cells: int = 48) -> np.ndarray:
+    """(n,) bool: points not hidden behind others, by a coarse depth buffer seen from the camera
+    (orthographic), so arrows are drawn where the surface faces the viewer."""
+    towards = _towards_camera()
+    depth = q @ towards
+    # Two screen axes perpendicular to the viewing direction.
+    u = np.cross(towards, [0.0, 0.0, 1.0])
+    u = u / np.linalg.norm(u) if np.linalg.norm(u) > 1e-9 else np.array([1.0, 0.0, 0.0])
+    v = np.cross(towards, u)
+    screen = np.column_stack([q @ u, q @ v])
+    low, size = screen.min(axis=0), np.ptp(screen, axis=0).max()
+    if size <= 0:
+        return np.ones(q.shape[0], dtype=bool)
+    cell = np.minimum(((screen - low) / size * cells).astype(np.int64), cells - 1)
+    key = cell[:, 0] * cells + cell[:, 1]
+    nearest = np.full(cells * cells, -np.inf)
+    np.maximum.at(nearest, key, depth)
+    tolerance = 0.02 * float(np.ptp(depth)) + 1e-300
+    return depth >= nearest[key] - tolerance
 
 
 def _colour_scale(values, signed, plt):

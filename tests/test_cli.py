@@ -38,7 +38,12 @@ def files(tmp_path_factory):
     ms.meshing_remove_unreferenced_vertices()
     bunny = str(folder / "bunny.ply")
     ms.save_current_mesh(bunny, save_vertex_color=False)
-    return {"sphere": sphere, "cloud": cloud, "bunny": bunny}
+    ms = pymeshlab.MeshSet()
+    ms.load_new_mesh(os.path.join(os.path.dirname(sample), "bone.ply"))
+    ms.meshing_remove_unreferenced_vertices()
+    bone = str(folder / "bone.ply")
+    ms.save_current_mesh(bone, save_vertex_color=False)
+    return {"sphere": sphere, "cloud": cloud, "bunny": bunny, "bone": bone}
 
 
 def run(*argv):
@@ -154,6 +159,19 @@ def test_real_scan_outputs_read_back_in_two_libraries(files, tmp_path):
                                    rtol=1e-9, atol=1e-12)
     np.testing.assert_allclose(cloud.point["eigengrad_magnitude"].numpy().ravel(), magnitude, rtol=1e-9,
                                atol=1e-12)
+
+
+def test_critical_points_on_a_closed_scan_obey_morse_theory(files, tmp_path):
+    source = meshio.read_geometry(files["bone"])
+    v, f = source.points.shape[0], source.faces.shape[0]
+    edges = np.unique(np.sort(source.faces[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2), axis=1), axis=0)
+    assert 3 * f == 2 * edges.shape[0] and v - edges.shape[0] + f == 2  # closed, a topological sphere
+    out = tmp_path / "bone.ply"
+    assert run("critical", files["bone"], "-o", out, "--n-eigs", N_EIGS, "-q") == 0
+    labels = meshio.read_geometry(out).scalars["eigengrad_critical"]
+    minima, saddles, maxima = (int(np.count_nonzero(labels == code)) for code in (1, 2, 3))
+    assert minima >= 1 and maxima >= 1
+    assert maxima - saddles + minima == 2  # Euler characteristic of the sphere
 
 
 def test_critical_and_jacobi_on_a_real_scan(files, tmp_path):
