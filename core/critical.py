@@ -12,10 +12,12 @@ is, one Newton step ``-H^{-1} grad F`` away; the point qualifies when that step 
 its neighbourhood. This is unit-free (scaling coordinates or values changes nothing) and adapts
 to the local frequency of the function and the local density of the points. It was chosen by
 measurement (``benchmarks/applications.py``, figure 7's function on the 2562-point sphere): at
-true critical points the step was at most 1.03 spacings, at the other local minima of the
-magnitude (along ridges of ``|grad F|``) at least 2.9; a threshold on the magnitude relative to
-its median separated them less well (0.33 against 0.53) and depends on how much of the surface
-is flat. Two candidates of one kind whose fitted critical points lie within a spacing of each
+true critical points the step was at most 1.04 spacings, at the local minima of the magnitude
+that are not critical (along valleys of ``|grad F|``) at least 2.86, a margin of 2.7x; the
+magnitude relative to its median over the cloud, the other candidate, left 2.1x (0.25 against
+0.53) and moves with how much of the surface is flat. With noise the step of a true critical
+point can grow (1.77 spacings for one minimum of the noisy figure-7 function at K1 = 150, which
+is then missed), so the limit is a compromise between misses and spurious points. Two candidates of one kind whose fitted critical points lie within a spacing of each
 other are one critical point seen from two samples; the one nearer to it is kept.
 
 Type, which the paper does not give: the signs of the determinant and trace of the fit's Hessian
@@ -244,7 +246,8 @@ def critical_points(basis, f, n_function=None, k: int = 10, points=None) -> Crit
        p's mean neighbour spacing (unit-free, see the module docstring);
 
     and of two candidates of one kind whose fitted critical points lie within a spacing of each
-    other, only the one nearer to it is kept. Kinds: the ring rule of the module docstring.
+    other, only the one nearer to it is kept. Kinds: the Hessian rule of the module docstring
+    (the ring rule at degenerate points).
     """
     a, single = validation.check_function(f, basis.n_points)
     if not single:
