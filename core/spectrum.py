@@ -33,6 +33,8 @@ FORMAT_VERSION = 1
 #: to DENSE_MANY_LIMIT points when more than a tenth of the spectrum is asked for.
 DENSE_LIMIT = 1500
 DENSE_MANY_LIMIT = 4000
+#: From this many points on, ``solver="auto"`` uses the two-level solver (eigengrad.multilevel).
+MULTILEVEL_LIMIT = 30000
 
 
 def points_hash(points: np.ndarray) -> str:
@@ -168,7 +170,10 @@ class SpectralBasis:
         points : (n, 3)
         n_eigs : number of eigenpairs N (the paper uses 100), 2 <= N < n.
         h, truncation : kernel width and cut-off, see :func:`eigengrad.voronoi_laplacian`.
-        solver : see :func:`solve_spectrum`.
+        solver : ``"auto"``, ``"dense"``, ``"cholespy"``, ``"superlu"`` (see :func:`solve_spectrum`)
+            or ``"multilevel"`` (see :mod:`eigengrad.multilevel`); ``"auto"`` picks the dense
+            solver for small clouds, shift-invert up to ``MULTILEVEL_LIMIT`` points, and the
+            two-level solver beyond.
         progress : a callable ``progress(stage, done, total)`` or a :class:`Progress`.
         """
         prog = Progress.wrap(progress)
@@ -195,10 +200,16 @@ class SpectralBasis:
     @classmethod
     def _build(cls, geom, areas, faces, kind, n_eigs, h, truncation, solver, prog):
         h_value = resolve_h(h, geom)
-        prog.start("operator", total=1)
-        W = gaussian_weights(geom, h_value, truncation)
-        prog.update(1)
-        vals, vecs = solve_spectrum(W, areas, n_eigs, solver, prog)
+        n = geom.points.shape[0]
+        if solver == "multilevel" or (solver == "auto" and n >= MULTILEVEL_LIMIT and np.ndim(h_value) == 0):
+            from .multilevel import multilevel_spectrum
+
+            vals, vecs = multilevel_spectrum(geom, areas, h_value, truncation, n_eigs, progress=prog)
+        else:
+            prog.start("operator", total=1)
+            W = gaussian_weights(geom, h_value, truncation)
+            prog.update(1)
+            vals, vecs = solve_spectrum(W, areas, n_eigs, solver, prog)
         return cls(geom.points, areas, vals, vecs, faces, h_value, kind, geom.d0, geom)
 
     # -- helpers ------------------------------------------------------------------------

@@ -92,10 +92,10 @@ def check_function(f, n: int, name: str = "f") -> tuple[np.ndarray, bool]:
     except (TypeError, ValueError) as exc:
         raise ValueError(f"{name} must be an array of numbers, got {type(f).__name__}: {exc}") from None
     single = a.ndim == 1
+    if a.ndim not in (1, 2) or a.shape[0] != n:
+        raise ValueError(f"{name} must have shape ({n},) or ({n}, m) to match the {n} points, got {_describe(a)}")
     if single:
         a = a[:, None]
-    if a.ndim != 2 or a.shape[0] != n:
-        raise ValueError(f"{name} must have shape ({n},) or ({n}, m) to match the {n} points, got {_describe(a)}")
     if a.shape[1] == 0:
         raise ValueError(f"{name}: got zero functions, shape {a.shape}")
     bad = ~np.isfinite(a)

@@ -1,0 +1,158 @@
+"""Two-level eigensolver for large clouds: solve on a subsample, prolongate, refine.
+
+The first eigenfunctions of the Laplacian are smooth, so a well-spread subsample of the points
+resolves them. The subsample's eigenpairs are computed exactly (shift-invert), extended to every
+point by the Nystrom formula of the Gaussian operator,
+
+    phi(x) = sum_j G_c(x, p_j) A_j phi(p_j) / (sum_j G_c(x, p_j) A_j - lambda),
+
+which is ``(L phi)(x) = -lambda phi(x)`` solved for ``phi(x)``, and then refined by a
+Rayleigh-Ritz step with the full operator on all points (the generalized problem
+``K y = lambda M y`` with ``K = D (-G) D``, ``M = D`` restricted to the extended vectors). The
+result is an exact D-orthonormal eigenbasis of the full operator restricted to that subspace;
+the full operator is applied in row blocks and never stored.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.linalg as sla
+import scipy.sparse as sp
+from scipy.spatial import cKDTree
+
+from .areas import voronoi_areas
+from .laplacian import PointGeometry, default_h, point_geometry
+from .progress import Progress
+
+__all__ = ["multilevel_spectrum", "spread_subsample", "kernel_row_blocks", "COARSE_POINTS"]
+
+#: Subsample size: this many points per eigenpair asked for, within the bounds below.
+COARSE_PER_EIG = 100
+COARSE_MIN, COARSE_MAX = 8000, 20000
+#: Extra coarse eigenpairs kept in the subspace, as a fraction of those asked for.
+OVERSAMPLE = 0.6
+COARSE_POINTS = (COARSE_MIN, COARSE_MAX)
+_ROWS = 32768
+
+
+def spread_subsample(points: np.ndarray, m: int) -> np.ndarray:
+    """Indices of about ``m`` well-spread points: one per occupied voxel, the one nearest its
+    voxel's centre, with the voxel size chosen so that about ``m`` voxels are occupied."""
+    n = points.shape[0]
+    if m >= n:
+        return np.arange(n)
+    lo = points.min(axis=0)
+    extent = float(np.ptp(points, axis=0).max())
+    # Occupied voxels grow like size^-2 on a surface: bisect the size on a log scale.
+    a, b = extent / np.sqrt(50.0 * m), extent / np.sqrt(m / 50.0)
+    best = None
+    for _ in range(30):
+        size = np.sqrt(a * b)
+        keys = np.floor((points - lo) / size).astype(np.int64)
+        _, inverse, counts = np.unique(keys, axis=0, return_inverse=True, return_counts=True)
+        occupied = counts.size
+        best = (size, keys, inverse.ravel())
+        if abs(occupied - m) <= 0.02 * m:
+            break
+        if occupied > m:
+            a = size
+        else:
+            b = size
+    size, keys, inverse = best
+    centre = (keys + 0.5) * size + lo
+    d2 = np.einsum("ij,ij->i", points - centre, points - centre)
+    order = np.lexsort((d2, inverse))
+    first = np.ones(n, bool)
+    first[1:] = inverse[order][1:] != inverse[order][:-1]
+    return np.sort(order[first])
+
+
+def kernel_row_blocks(tree: cKDTree, rows_points: np.ndarray, h: float, truncation: float,
+                      exclude_self_offset: int | None = None):
+    """Gaussian kernel ``exp(-r^2 / 4h) / (4 pi h^2)`` between ``rows_points`` and the tree's
+    points within the truncation radius, as a sparse (len(rows_points), tree.n) matrix.
+
+    ``exclude_self_offset``: when the rows are the tree's own points starting at that index,
+    drop the diagonal.
+    """
+    cut = 4.0 * np.log(1.0 / truncation)
+    radius = float(np.sqrt(cut * h))
+    counts = tree.query_ball_point(rows_points, radius, return_length=True, workers=-1)
+    kmax = max(1, int(counts.max()))
+    dist, idx = tree.query(rows_points, k=kmax, distance_upper_bound=radius, workers=-1)
+    dist, idx = dist.reshape(len(rows_points), -1), idx.reshape(len(rows_points), -1)
+    rows = np.broadcast_to(np.arange(len(rows_points))[:, None], idx.shape)
+    keep = idx < tree.n
+    if exclude_self_offset is not None:
+        keep &= idx != rows + exclude_self_offset
+    r, c, d = rows[keep], idx[keep], dist[keep]
+    w = np.exp(-(d * d) / (4.0 * h)) / (4.0 * np.pi * h * h)
+    return sp.csr_matrix((w, (r, c)), shape=(len(rows_points), tree.n))
+
+
+def _apply_stiffness(geom: PointGeometry, areas: np.ndarray, h: float, truncation: float, Q: np.ndarray):
+    """``K Q`` with ``K = D (-G) D``, applying the Gaussian weights block by block."""
+    n = geom.points.shape[0]
+    AQ = areas[:, None] * Q
+    out = np.empty_like(Q)
+    for lo in range(0, n, _ROWS):
+        hi = min(n, lo + _ROWS)
+        W = kernel_row_blocks(geom.tree, geom.points[lo:hi], h, truncation, exclude_self_offset=lo)
+        rowsum = W @ areas
+        out[lo:hi] = areas[lo:hi, None] * (rowsum[:, None] * Q[lo:hi] - W @ AQ)
+    return out
+
+
+def multilevel_spectrum(geom: PointGeometry, areas: np.ndarray, h: float, truncation: float,
+                        n_eigs: int, coarse_points: int | None = None, progress=None):
+    """Eigenpairs of the Voronoi-Laplace operator of ``geom`` by the two-level scheme.
+
+    Returns
+    -------
+    eigenvalues : (n_eigs,) ascending, >= 0; eigenvectors : (n, n_eigs) D-orthonormal.
+    """
+    from .laplacian import gaussian_weights
+    from .spectrum import _fix_signs, solve_spectrum
+
+    prog = Progress.wrap(progress)
+    n = geom.points.shape[0]
+    if np.ndim(h) != 0:
+        raise ValueError("the multilevel solver needs a single kernel width h, got a per-point array")
+    m = coarse_points or int(np.clip(COARSE_PER_EIG * n_eigs, COARSE_MIN, COARSE_MAX))
+    prog.start("subsample", total=1)
+    sub = spread_subsample(geom.points, m)
+    coarse = point_geometry(geom.points[sub])
+    coarse_areas = voronoi_areas(coarse.points, coarse.tree, coarse.frames)
+    # The same kernel width relative to the subsample's own spacing as on the full cloud.
+    h_c = float(h) * default_h(coarse) / default_h(geom)
+    W_c = gaussian_weights(coarse, h_c, truncation)
+    prog.update(1)
+    k_c = min(coarse.points.shape[0] - 1, n_eigs + max(10, int(OVERSAMPLE * n_eigs)))
+    vals_c, phi_c = solve_spectrum(W_c, coarse_areas, k_c, "auto", prog)
+
+    prog.start("prolongate", total=1)
+    num = np.empty((n, k_c))
+    den = np.empty(n)
+    weighted = coarse_areas[:, None] * phi_c
+    for lo in range(0, n, _ROWS):
+        hi = min(n, lo + _ROWS)
+        E = kernel_row_blocks(coarse.tree, geom.points[lo:hi], h_c, truncation)
+        num[lo:hi] = E @ weighted
+        den[lo:hi] = E @ coarse_areas
+    gap = den[:, None] - vals_c[None, :]
+    if np.any(gap <= 0):
+        raise ValueError("the subsample is too coarse for the eigenpairs asked for; "
+                         "use fewer eigenpairs or solver='cholespy'")
+    Q = num / gap
+    prog.update(1)
+
+    prog.start("refine", total=1)
+    KQ = _apply_stiffness(geom, areas, float(h), truncation, Q)
+    Kr = Q.T @ KQ
+    Mr = Q.T @ (areas[:, None] * Q)
+    Kr, Mr = 0.5 * (Kr + Kr.T), 0.5 * (Mr + Mr.T)
+    vals, Y = sla.eigh(Kr, Mr, subset_by_index=[0, n_eigs - 1])
+    phi = Q @ Y
+    prog.update(1)
+    prog.close()
+    return np.maximum(vals, 0.0), _fix_signs(phi, areas)
