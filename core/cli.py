@@ -374,7 +374,8 @@ def _cmd_critical(args) -> int:
     counts = ", ".join(f"{found.count(kind)} {kind if found.count(kind) == 1 else plural}"
                        for kind, plural in (("minimum", "minima"), ("saddle", "saddles"),
                                             ("maximum", "maxima")))
-    run.summary(f"critical points of {args.source}: {len(found)} ({counts}); {geometry.n_points} points, "
+    run.summary(f"critical points of {args.source}: {len(found)} ({counts}; Euler characteristic "
+                f"{found.euler_characteristic}); {geometry.n_points} points, "
                 f"{basis.n_eigs} eigenpairs ({_kind_name(basis.kind)}) -> {args.output}")
     return EXIT_OK
 

@@ -161,13 +161,14 @@ def test_real_scan_outputs_read_back_in_two_libraries(files, tmp_path):
                                atol=1e-12)
 
 
-def test_critical_points_on_a_closed_scan_obey_morse_theory(files, tmp_path):
+def test_critical_points_on_a_closed_scan_obey_morse_theory(files, tmp_path, capsys):
     source = meshio.read_geometry(files["bone"])
     v, f = source.points.shape[0], source.faces.shape[0]
     edges = np.unique(np.sort(source.faces[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2), axis=1), axis=0)
     assert 3 * f == 2 * edges.shape[0] and v - edges.shape[0] + f == 2  # closed, a topological sphere
     out = tmp_path / "bone.ply"
-    assert run("critical", files["bone"], "-o", out, "--n-eigs", N_EIGS, "-q") == 0
+    assert run("critical", files["bone"], "-o", out, "--n-eigs", N_EIGS) == 0
+    assert "Euler characteristic 2" in capsys.readouterr().out
     labels = meshio.read_geometry(out).scalars["eigengrad_critical"]
     minima, saddles, maxima = (int(np.count_nonzero(labels == code)) for code in (1, 2, 3))
     assert minima >= 1 and maxima >= 1
