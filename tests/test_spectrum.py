@@ -345,3 +345,20 @@ def test_tampered_or_incomplete_files(tmp_path, ellipsoid_basis):
     areas[0] = -1.0
     with pytest.raises(ValueError, match="non-finite eigenpairs or non-positive areas"):
         eg.SpectralBasis.load(write("neg.npz", areas=areas))
+
+
+@pytest.mark.xfail(strict=True, reason="SpectralBasis.save into a missing folder raises "
+                   "FileNotFoundError about its temporary file, not a ValueError naming the folder")
+def test_save_into_a_missing_folder(tmp_path, mesh_basis):
+    with pytest.raises(ValueError, match="does not exist"):
+        mesh_basis.save(tmp_path / "absent" / "basis.npz")
+
+
+@pytest.mark.xfail(strict=True, reason="SpectralBasis.save leaves the file with mkstemp's private "
+                   "mode 0600 instead of the permissions open() gives (0644 under umask 022)")
+def test_saved_file_has_ordinary_permissions(tmp_path, mesh_basis):
+    umask = os.umask(0)
+    os.umask(umask)
+    path = tmp_path / "basis.npz"
+    mesh_basis.save(path)
+    assert oct(path.stat().st_mode & 0o777) == oct(0o666 & ~umask)
