@@ -379,3 +379,33 @@ def test_check_counts_defaults():
     assert validation.check_counts(None, 12, 30) == (12, 12)
     assert validation.check_counts(5, None, 30) == (5, 30)
     assert validation.check_counts(np.int64(4), np.int32(9), 30) == (4, 9)
+
+
+# -- input types -----------------------------------------------------------------------------
+
+def test_empty_inputs(sphere):
+    with pytest.raises(ValueError, match="need at least 12 points, got 0"):
+        eg.SpectralBasis.from_points(np.zeros((0, 3)), n_eigs=5)
+    with pytest.raises(ValueError, match="need at least 4 points, got 0"):
+        eg.fit_gradient(np.zeros((0, 3)), [])
+
+
+def test_other_number_types_are_converted(sphere, basis, x):
+    v = sphere[0]
+    v32 = v.astype(np.float32)
+    a = eg.SpectralBasis.from_points(v32, n_eigs=5)
+    b = eg.SpectralBasis.from_points(v32.astype(np.float64).tolist(), n_eigs=5)
+    np.testing.assert_array_equal(a.eigenvectors, b.eigenvectors)
+    steps = np.round(10 * x).astype(np.int32)
+    np.testing.assert_array_equal(eg.eigen_gradient(basis, steps), eg.eigen_gradient(basis, steps.astype(float)))
+    np.testing.assert_array_equal(eg.eigen_gradient(basis, list(x)), eg.eigen_gradient(basis, x))
+
+
+@pytest.mark.xfail(strict=True, reason="complex points or function values are cast to real with only "
+                   "a ComplexWarning: the imaginary part is dropped silently")
+def test_complex_input(sphere, basis, x):
+    v = sphere[0]
+    with pytest.raises(ValueError, match="complex"):
+        eg.eigen_gradient(basis, x + 1j * v[:, 1])
+    with pytest.raises(ValueError, match="complex"):
+        eg.SpectralBasis.from_points(v + 1j * v, n_eigs=5)
