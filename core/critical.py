@@ -255,6 +255,8 @@ def critical_points(basis, f, n_function=None, k: int = 10, points=None) -> Crit
     values = a[:, 0]
     k1, _ = validation.check_counts(n_function, None, basis.n_eigs)
     geom, idx = _pose_neighbours(basis, k, points)
+    if idx.shape[1] < 5:
+        raise ValueError(f"k must be at least 5 (a local quadratic needs six samples), got {k}")
     recon = basis.reconstruct(values, k1)
     grad = eigen_gradient(basis, values, n_function=k1, k=k, points=points)
     magnitude = np.linalg.norm(grad, axis=1)

@@ -16,6 +16,12 @@ Jacobi set: an edge ``ab`` belongs to it when it is critical for the one combina
 ``g`` that is level along it, ``h = (g_b - g_a) f - (f_b - f_a) g`` (``h(a) = h(b)``): its link,
 the two opposite vertices ``c`` and ``d``, then lies on one side, ``h(c)`` and ``h(d)`` both above or
 both below ``h(a)``. Edges on the boundary have one opposite vertex and are not tested.
+The algorithm assumes generic input: where a link vertex has exactly the edge's value of ``h``
+(e.g. ``f = x``, ``g = y`` on a mesh with vertices on common meridian planes) the tie is broken
+by vertex index, which is consistent but may add short spurious edges; rotating the mesh
+slightly, or perturbing the functions, removes them.
+
+Every vertex must belong to a triangle of positive area (as for :func:`eigengrad.mesh_gradient`).
 """
 
 from __future__ import annotations

@@ -78,23 +78,22 @@ def orient_normals(points, normals, k: int = 10, neighbor_idx=None) -> np.ndarra
     hops = sp.csr_matrix((np.ones(tr.row.size), (tr.row, tr.col)), shape=(n, n))
     cost = sp.csr_matrix((1.0 + flip, (tr.row, tr.col)), shape=(n, n))
     n_pieces, piece = csgraph.connected_components(hops, directed=False)
-    out = nrm.copy()
-    for c in range(n_pieces):
-        members = np.flatnonzero(piece == c)
-        if members.size == 1:
-            sign = np.ones(1)
-        else:
-            root = members[0]
-            depth = csgraph.dijkstra(hops, indices=root, unweighted=True)[members]
-            length = csgraph.dijkstra(cost, indices=root)[members]
-            flips = np.rint(length - depth).astype(np.int64)
-            sign = np.where(flips % 2 == 0, 1.0, -1.0)
-        piece_normals = out[members] * sign[:, None]
-        centre = p[members].mean(axis=0)
-        far = np.argmax(np.linalg.norm(p[members] - centre, axis=1))
-        roots_sign = 1.0 if np.dot(piece_normals[far], p[members][far] - centre) >= 0 else -1.0
-        out[members] = piece_normals * roots_sign
-    return out
+    # One root per connected piece; distances to the nearest root are those to the own root.
+    roots = np.unique(piece, return_index=True)[1]
+    depth = csgraph.dijkstra(hops, indices=roots, unweighted=True, min_only=True)
+    length = csgraph.dijkstra(cost, indices=roots, min_only=True)
+    flips = np.rint(length - depth).astype(np.int64)
+    out = nrm * np.where(flips % 2 == 0, 1.0, -1.0)[:, None]
+    # Outwards: at the point of each piece farthest from the piece's centroid.
+    count = np.bincount(piece, minlength=n_pieces).astype(np.float64)
+    centre = np.stack([np.bincount(piece, weights=p[:, d], minlength=n_pieces) for d in range(3)], 1) / count[:, None]
+    radial = p - centre[piece]
+    dist = np.linalg.norm(radial, axis=1)
+    order = np.lexsort((dist, piece))  # by piece, then distance: the last of each piece is farthest
+    last = np.flatnonzero(np.r_[piece[order][1:] != piece[order][:-1], True])
+    far = order[last]  # (n_pieces,), one per piece in piece order
+    sign = np.where(np.einsum("ij,ij->i", out[far], radial[far]) >= 0, 1.0, -1.0)
+    return out * sign[piece][:, None]
 
 
 def mesh_vertex_normals(vertices, faces) -> np.ndarray:

@@ -139,6 +139,8 @@ def test_bad_input(ico_basis):
         eg.critical_points(ico_basis, f, n_function=0)
     with pytest.raises(ValueError, match="k"):
         eg.critical_points(ico_basis, f, k=0)
+    with pytest.raises(ValueError, match="at least 5"):
+        eg.critical_points(ico_basis, f, k=4)
     with pytest.raises(ValueError, match="shape"):
         eg.critical_points(ico_basis, f, points=ico_basis.points[:-1])
 

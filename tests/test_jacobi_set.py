@@ -54,6 +54,16 @@ def test_orient_normals_on_a_torus_and_scaled():
         assert orientation_agreement(oriented, outward) == 1.0
 
 
+def test_orient_normals_on_separate_pieces():
+    a = shapes.sample_sphere(800, "uniform", seed=1)
+    b = 0.5 * shapes.sample_sphere(800, "polar", seed=2) + np.array([5.0, 0, 0])
+    p = np.vstack([a, b])
+    outward = np.vstack([a, (b - [5.0, 0, 0]) / 0.5])
+    flips = np.random.default_rng(3).choice([-1.0, 1.0], size=(p.shape[0], 1))
+    oriented = eg.orient_normals(p, outward * flips)
+    assert orientation_agreement(oriented, outward) == 1.0
+
+
 def test_mesh_vertex_normals_point_outward_for_either_winding(small_icosphere):
     v, f = small_icosphere
     for faces in (f, f[:, ::-1]):
