@@ -191,7 +191,7 @@ def test_function_of_the_wrong_length_or_with_nan(sphere, basis, x, call):
         "fit_gradient": lambda g: eg.fit_gradient(v, g),
         "mesh_gradient": lambda g: eg.mesh_gradient(v, f, g),
     }
-    with pytest.raises(ValueError, match=r"shape \(162,\) or \(162, m\).*got array of shape \(161, 1\)"):
+    with pytest.raises(ValueError, match=r"shape \(162,\) or \(162, m\).*got array of shape \(161,\)"):
         calls[call](x[:-1])
     with pytest.raises(ValueError, match=r"shape \(162,\) or \(162, m\).*\(162, 1, 1\)"):
         calls[call](x[:, None, None])
