@@ -26,6 +26,7 @@ from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
 
 import eigengrad as eg
+import eigengrad.mesh_topology  # noqa: F401  (euler_characteristic)
 from eigengrad import critical, shapes
 from eigengrad.critical import classify_points, local_quadratic
 from eigengrad.fileio import atomic_output
@@ -309,6 +310,58 @@ def simplification(v, basis, f7, ref, polar, p):
     save(fig, "critical_points_simplification.png")
 
 
+# -- real meshes -------------------------------------------------------------------------------
+
+def real_meshes():
+    try:
+        import pymeshlab
+    except ImportError:
+        emit("(PyMeshLab is not installed: the real-mesh section is skipped; `pip install pymeshlab`.)")
+        emit()
+        return
+    folder = os.path.join(os.path.dirname(pymeshlab.__file__), "tests", "sample_meshes")
+    emit("## Real meshes: the point-cloud set against the mesh reference at every scale")
+    emit()
+    emit("PyMeshLab's sample meshes (duplicate vertices merged), their vertices as a point cloud "
+         "(Voronoi-Laplace basis, 100 eigenpairs). Function: the height along the longest axis, scaled to "
+         "[-0.5, 0.5], plus noise of standard deviation 0.02. At each K1 both sides see the same "
+         "reconstruction F: `critical_points` on the cloud, `mesh_critical_points` (Banchoff) of F on the mesh. "
+         "Counts max/saddle/min (Euler sum); the mesh's own V - E + F is given with its name.")
+    emit()
+    rows = []
+    for name in ("bone.ply", "cow.obj"):
+        ms = pymeshlab.MeshSet()
+        ms.load_new_mesh(os.path.join(folder, name))
+        ms.meshing_remove_duplicate_vertices()
+        ms.meshing_remove_unreferenced_vertices()
+        m = ms.current_mesh()
+        v, faces = m.vertex_matrix().astype(np.float64), m.face_matrix().astype(np.int64)
+        basis = eg.SpectralBasis.from_points(v, n_eigs=100)
+        axis = int(np.argmax(np.ptp(v, axis=0)))
+        height = (v[:, axis] - v[:, axis].min()) / np.ptp(v[:, axis]) - 0.5
+        f = height + 0.02 * np.random.default_rng(0).normal(size=v.shape[0])
+        chi = eg.mesh_topology.euler_characteristic(v, faces)
+        for k1 in (100, 50, 25, 12, 6, 3):
+            cp = eg.critical_points(basis, f, n_function=k1)
+            ref = eg.mesh_critical_points(v, faces, basis.reconstruct(f, k1))
+            if len(cp) and len(ref):
+                d = cKDTree(cp.positions).query(ref.positions)[0] / basis.geometry.local_spacing.mean()
+                near = f"{np.mean(d <= 2):.2f}"
+            else:
+                near = "-"
+            rows.append([f"{name} ({v.shape[0]} vertices, V-E+F = {chi})", k1, f"{counts(cp)} ({cp.euler_characteristic})",
+                         f"{counts(ref)} ({ref.euler_characteristic})", near])
+    table(["mesh", "K1", "point cloud", "mesh reference of F", "reference points with a cloud point within 2 spacings"], rows)
+    emit("The bone agrees at every scale. The cow does not: the cloud's Euler sum is wrong at every K1 "
+         "(too many saddles), and where both find a point near the same place the kinds often differ. "
+         "The cause is not established: a mesh-Laplace basis on the same vertices gives similar counts (so it "
+         "is not the point-cloud operator), and the reference points where the two disagree are not flatter "
+         "than those where they agree (median range of F over 10 neighbours 0.7% against 0.6% of its total "
+         "range at K1 = 3). The cow's vertices are very unevenly spaced (long thin triangles), which the "
+         "10-neighbour fits of the local-minimum test and the classifier may not handle; this is open.")
+    emit()
+
+
 # -- Jacobi sets -------------------------------------------------------------------------------
 
 def jacobi(v_rot, faces):
@@ -492,6 +545,7 @@ def main():
     f7, ref = figure7(v, faces, basis250)
     polar, p = rule_and_classifier(basis250, f7, ref)
     simplification(v, basis250, f7, ref, polar, p)
+    real_meshes()
     v_rot = v @ Rotation.random(random_state=3).as_matrix().T
     basis_rot, t_eig = jacobi(v_rot, faces)
     isometric()
