@@ -330,3 +330,53 @@ def test_table3_uniform_sphere_at_or_under_the_paper(icosphere, kind):
         e = gradient_errors(g[:, j], shapes.surface_gradient(fn, v))
         magnitude, angle = paper[key][kind]
         assert e["magnitude"] <= magnitude and e["median_angle"] <= angle, (key, e)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("sampler, seed", [("polar", 0), ("waves", 7)])
+@pytest.mark.parametrize("kind", ["Voronoi-L", "mesh-L"])
+def test_table3_nonuniform_sphere_at_or_under_the_paper(sampler, seed, kind):
+    """nonuniform_2000, 100 eigenpairs, the tuned sampler and a held-out one. Measured: f1
+    0.05-0.12% / 0.022-0.036 deg, f2 0.88-0.91% / 0.20-0.22 deg (paper: 3.38/0.874, 5.28/1.337
+    Voronoi-L; 3.39/0.81, 5.30/1.329 mesh-L)."""
+    from scipy.spatial import ConvexHull
+
+    from eigengrad.reproduce import paper_tables
+
+    p = shapes.sample_sphere(2000, sampler, seed)
+    basis = (eg.SpectralBasis.from_points(p, n_eigs=100) if kind == "Voronoi-L"
+             else eg.SpectralBasis.from_mesh(p, ConvexHull(p).simplices, n_eigs=100))
+    paper = paper_tables()["table3_gradient_error"]["nonuniform_2000"]
+    funcs = {"f1": shapes.FUNCTIONS["x"], "f2": shapes.FUNCTIONS["f2"]}
+    g = eg.eigen_gradient(basis, np.stack([fn.value(p) for fn in funcs.values()], axis=1))
+    for j, (key, fn) in enumerate(funcs.items()):
+        e = gradient_errors(g[:, j], shapes.surface_gradient(fn, p))
+        magnitude, angle = paper[key][kind]
+        assert e["magnitude"] <= magnitude and e["median_angle"] <= angle, (key, e)
+
+
+@pytest.fixture(scope="module")
+def figure3_sphere():
+    p = shapes.sample_sphere(2000, "polar", 0)
+    return p, eg.SpectralBasis.from_points(p, n_eigs=100)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("case", [
+    "no_noise",
+    pytest.param("function_noise_3pc", marks=pytest.mark.xfail(
+        strict=True, reason="f3 with 3% function noise, 2000 polar points, 100 eigenpairs: mean angle "
+        "6.11 deg against the paper's 3.51 (length 6.12% against 6.26%)")),
+])
+def test_figure3b_eigen_gradient_at_or_under_the_paper(figure3_sphere, case):
+    """Measured without noise: mean angle 1.01 deg, length error 1.46% (paper 2.72, 4.6)."""
+    from eigengrad.reproduce import NOISE_CASES, paper_tables
+
+    p, basis = figure3_sphere
+    fn = shapes.FUNCTIONS["f3"]
+    surface, function = NOISE_CASES[case]
+    assert surface == 0.0
+    _, f = noisy_sample(p, fn.value(p), surface, function, np.random.default_rng(1000))
+    e = gradient_errors(eg.eigen_gradient(basis, f), shapes.surface_gradient(fn, p))
+    paper_angle, paper_length = paper_tables()["figure3b_noise"][case][:2]
+    assert e["mean_angle"] <= paper_angle and e["magnitude"] <= paper_length, e
