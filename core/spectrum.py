@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import hashlib
 import os
-import tempfile
 import zipfile
 from dataclasses import dataclass, field
 
@@ -246,11 +245,9 @@ class SpectralBasis:
     # -- persistence --------------------------------------------------------------------
     def save(self, path) -> None:
         """Write the basis to ``path`` (a versioned ``.npz``), atomically."""
-        path = os.fspath(path)
-        folder = os.path.dirname(os.path.abspath(path))
-        fd, tmp = tempfile.mkstemp(suffix=".npz", dir=folder)
-        os.close(fd)
-        try:
+        from .fileio import atomic_output
+
+        with atomic_output(os.fspath(path)) as tmp:
             with open(tmp, "wb") as fh:
                 np.savez(
                     fh, format=np.array(FORMAT_NAME), version=np.array(FORMAT_VERSION),
@@ -259,11 +256,6 @@ class SpectralBasis:
                     faces=self.faces if self.faces is not None else np.zeros((0, 3), np.int64),
                     h=np.asarray(self.h, dtype=np.float64), kind=np.array(self.kind),
                     d0=np.array(self.d0), fingerprint=np.array(self.fingerprint()))
-            os.replace(tmp, path)
-        except BaseException:
-            if os.path.exists(tmp):
-                os.unlink(tmp)
-            raise
 
     @classmethod
     def load(cls, path) -> "SpectralBasis":
