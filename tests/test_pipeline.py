@@ -191,3 +191,20 @@ def test_atomic_output(tmp_path):
     with pytest.raises(ValueError, match="does not exist"):
         with atomic_output(tmp_path / "absent" / "x.ply"):
             pass
+
+
+@pytest.mark.xfail(strict=True, reason="BasisCache keys h by repr(h), which numpy shortens with '...' "
+                   "for arrays over 1000 entries: two per-point h arrays that differ inside collide, and "
+                   "the cache returns the basis built with the other h")
+def test_cache_tells_per_point_widths_apart():
+    from eigengrad import shapes
+
+    p = shapes.sample_sphere(1100, "uniform", seed=1, spacing="blue")
+    h1 = np.full(len(p), 0.01)
+    h2 = h1.copy()
+    h2[500] = 0.02
+    cache = pipeline.BasisCache()
+    cache.get(p, None, n_eigs=6, h=h1)
+    b = cache.get(p, None, n_eigs=6, h=h2)
+    assert cache.misses == 2
+    np.testing.assert_array_equal(b.h, h2)

@@ -362,3 +362,14 @@ def test_saved_file_has_ordinary_permissions(tmp_path, mesh_basis):
     path = tmp_path / "basis.npz"
     mesh_basis.save(path)
     assert oct(path.stat().st_mode & 0o777) == oct(0o666 & ~umask)
+
+
+def test_save_load_round_trip_with_a_per_point_h(tmp_path, small_icosphere):
+    v = small_icosphere[0]
+    h = 0.01 * (1.5 + v[:, 2])
+    b = eg.SpectralBasis.from_points(v, n_eigs=8, h=h)
+    np.testing.assert_array_equal(b.h, h)
+    b.save(tmp_path / "b.npz")
+    c = eg.SpectralBasis.load(tmp_path / "b.npz")
+    np.testing.assert_array_equal(c.h, h)
+    np.testing.assert_array_equal(c.eigenvectors, b.eigenvectors)
