@@ -328,7 +328,7 @@ def real_meshes():
          "reconstruction F: `critical_points` on the cloud, `mesh_critical_points` (Banchoff) of F on the mesh. "
          "Counts max/saddle/min (Euler sum); the mesh's own V - E + F is given with its name.")
     emit()
-    rows = []
+    rows, diagnostics = [], []
     for name in ("bone.ply", "cow.obj"):
         ms = pymeshlab.MeshSet()
         ms.load_new_mesh(os.path.join(folder, name))
@@ -341,24 +341,44 @@ def real_meshes():
         height = (v[:, axis] - v[:, axis].min()) / np.ptp(v[:, axis]) - 0.5
         f = height + 0.02 * np.random.default_rng(0).normal(size=v.shape[0])
         chi = eg.mesh_topology.euler_characteristic(v, faces)
+        spacing = basis.geometry.local_spacing.mean()
         for k1 in (100, 50, 25, 12, 6, 3):
             cp = eg.critical_points(basis, f, n_function=k1)
-            ref = eg.mesh_critical_points(v, faces, basis.reconstruct(f, k1))
+            recon = basis.reconstruct(f, k1)
+            ref = eg.mesh_critical_points(v, faces, recon)
             if len(cp) and len(ref):
-                d = cKDTree(cp.positions).query(ref.positions)[0] / basis.geometry.local_spacing.mean()
-                near = f"{np.mean(d <= 2):.2f}"
+                d, j = cKDTree(cp.positions).query(ref.positions)
+                near = f"{np.mean(d <= 2 * spacing):.2f}"
+                agree = (d <= 2 * spacing) & (cp.codes[j] == ref.codes)
+                kinds = f"{np.mean(agree):.2f}"
             else:
-                near = "-"
+                near = kinds = "-"
+                agree = np.zeros(len(ref), bool)
             rows.append([f"{name} ({v.shape[0]} vertices, V-E+F = {chi})", k1, f"{counts(cp)} ({cp.euler_characteristic})",
-                         f"{counts(ref)} ({ref.euler_characteristic})", near])
-    table(["mesh", "K1", "point cloud", "mesh reference of F", "reference points with a cloud point within 2 spacings"], rows)
+                         f"{counts(ref)} ({ref.euler_characteristic})", near, kinds])
+        k1 = 3
+        mesh_basis = eg.SpectralBasis.from_mesh(v, faces, n_eigs=100)
+        cpm = eg.critical_points(mesh_basis, f, n_function=k1)
+        local_range = np.ptp(recon[basis.geometry.knn_idx[ref.indices]], axis=1) / np.ptp(recon)
+        diagnostics.append(f"- {name}, K1 = 3: a mesh-Laplace basis on the same vertices finds {counts(cpm)} "
+                           f"(Euler {cpm.euler_characteristic}); median range of F over the 10 neighbours of the "
+                           f"reference points, relative to its total range: {100 * np.median(local_range[agree]):.2f}% "
+                           f"where the cloud agrees (same kind within 2 spacings), "
+                           f"{100 * np.median(local_range[~agree]) if (~agree).any() else float('nan'):.2f}% where not; "
+                           f"the mean distance to the 10 nearest neighbours varies "
+                           f"{np.percentile(basis.geometry.local_spacing, 95) / np.percentile(basis.geometry.local_spacing, 5):.1f}"
+                           f" times between its 5th and 95th percentiles.")
+    table(["mesh", "K1", "point cloud", "mesh reference of F", "reference points with a cloud point within 2 spacings",
+           "... of the same kind"], rows)
+    for line in diagnostics:
+        emit(line)
+    emit()
     emit("The bone agrees at every scale. The cow does not: the cloud's Euler sum is wrong at every K1 "
-         "(too many saddles), and where both find a point near the same place the kinds often differ. "
-         "The cause is not established: a mesh-Laplace basis on the same vertices gives similar counts (so it "
-         "is not the point-cloud operator), and the reference points where the two disagree are not flatter "
-         "than those where they agree (median range of F over 10 neighbours 0.7% against 0.6% of its total "
-         "range at K1 = 3). The cow's vertices are very unevenly spaced (long thin triangles), which the "
-         "10-neighbour fits of the local-minimum test and the classifier may not handle; this is open.")
+         "(too many saddles), and where both find a point near the same place the kinds often differ. The "
+         "cause is not established: the mesh-Laplace basis line above tells whether the operator is to blame, "
+         "the local ranges whether the disagreements sit where F is flat, the spacing ratio how uneven the "
+         "sampling is (uneven sampling makes the 10-neighbour fits of the local-minimum test and of the "
+         "classifier one-sided). Finding the cause is open.")
     emit()
 
 
