@@ -380,3 +380,18 @@ def test_figure3b_eigen_gradient_at_or_under_the_paper(figure3_sphere, case):
     e = gradient_errors(eg.eigen_gradient(basis, f), shapes.surface_gradient(fn, p))
     paper_angle, paper_length = paper_tables()["figure3b_noise"][case][:2]
     assert e["mean_angle"] <= paper_angle and e["magnitude"] <= paper_length, e
+
+
+@pytest.mark.xfail(strict=True, reason="eigen_gradient(points=pose) rebuilds the pose's neighbourhoods "
+                   "with the point-cloud duplicate check, so a mesh with coincident (seam) vertices cannot "
+                   "be given a deformed pose although its own basis works")
+def test_deformed_pose_of_a_mesh_with_coincident_vertices(small_icosphere):
+    v, f = small_icosphere
+    v2 = np.vstack([v, v[:1]])
+    f2 = f.copy()
+    around = np.flatnonzero((f2 == 0).any(axis=1))[:2]
+    f2[around] = np.where(f2[around] == 0, len(v), f2[around])
+    basis = eg.SpectralBasis.from_mesh(v2, f2, n_eigs=10)
+    ref = eg.eigen_gradient(basis, v2[:, 0])
+    g = eg.eigen_gradient(basis, v2[:, 0], points=v2 @ ROTATION.T)
+    np.testing.assert_allclose(g, ref @ ROTATION.T, atol=1e-10 * np.abs(ref).max())

@@ -373,3 +373,28 @@ def test_save_load_round_trip_with_a_per_point_h(tmp_path, small_icosphere):
     c = eg.SpectralBasis.load(tmp_path / "b.npz")
     np.testing.assert_array_equal(c.h, h)
     np.testing.assert_array_equal(c.eigenvectors, b.eigenvectors)
+
+
+@pytest.fixture(scope="module")
+def unwelded_mesh(small_icosphere):
+    """The icosphere with vertex 0 split in two coincident copies (a seam, as in meshes with
+    texture seams): a valid mesh whose vertex positions repeat."""
+    v, f = small_icosphere
+    v2 = np.vstack([v, v[:1]])
+    f2 = f.copy()
+    around = np.flatnonzero((f2 == 0).any(axis=1))[:2]
+    f2[around] = np.where(f2[around] == 0, len(v), f2[around])
+    return v2, f2
+
+
+@pytest.mark.xfail(strict=True, reason="a mesh basis with coincident vertices works until it is saved: "
+                   "after load, basis.geometry is rebuilt with the point-cloud check and eigen_gradient "
+                   "raises 'duplicated points ... merge duplicates before building a point-cloud operator'")
+def test_mesh_basis_with_coincident_vertices_survives_save_and_load(tmp_path, unwelded_mesh):
+    v, f = unwelded_mesh
+    b = eg.SpectralBasis.from_mesh(v, f, n_eigs=10)
+    g = eg.eigen_gradient(b, v[:, 0])
+    assert np.isfinite(g).all()
+    b.save(tmp_path / "seam.npz")
+    c = eg.SpectralBasis.load(tmp_path / "seam.npz")
+    np.testing.assert_array_equal(eg.eigen_gradient(c, v[:, 0]), g)
