@@ -398,3 +398,34 @@ def test_mesh_basis_with_coincident_vertices_survives_save_and_load(tmp_path, un
     b.save(tmp_path / "seam.npz")
     c = eg.SpectralBasis.load(tmp_path / "seam.npz")
     np.testing.assert_array_equal(eg.eigen_gradient(c, v[:, 0]), g)
+
+
+@pytest.mark.xfail(strict=True, reason="SpectralBasis keeps the caller's points and faces arrays (no "
+                   "copy): moving a vertex in place afterwards changes basis.points, its fingerprint and "
+                   "what save() writes, while the eigenpairs and cached neighbourhoods stay the old ones")
+def test_basis_does_not_alias_the_callers_arrays(small_icosphere):
+    v, f = small_icosphere
+    points, faces = v.copy(), f.copy()
+    b = eg.SpectralBasis.from_mesh(points, faces, n_eigs=5)
+    fingerprint = b.fingerprint()
+    points[0] += 1.0
+    faces[0] = faces[1]
+    np.testing.assert_array_equal(b.points, v)
+    np.testing.assert_array_equal(b.faces, f)
+    assert b.fingerprint() == fingerprint
+
+
+def test_inputs_are_not_modified(small_icosphere):
+    v, f = small_icosphere
+    points, faces = v.copy(), f.copy()
+    F = np.c_[v[:, 0], v[:, 1] ** 2]
+    F0 = F.copy()
+    b = eg.SpectralBasis.from_mesh(points, faces, n_eigs=8)
+    for call in (lambda: eg.eigen_gradient(b, F), lambda: eg.eigen_gradient(b, F, method="paper"),
+                 lambda: eg.eigen_gradient(b, F, points=points, smooth_geometry=True),
+                 lambda: eg.fit_gradient(points, F), lambda: eg.mesh_gradient(points, faces, F),
+                 lambda: eg.laplace_smoothing(points, F), lambda: b.reconstruct(F, 4)):
+        call()
+        np.testing.assert_array_equal(F, F0)
+        np.testing.assert_array_equal(points, v)
+        np.testing.assert_array_equal(faces, f)
