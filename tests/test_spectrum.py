@@ -429,3 +429,25 @@ def test_inputs_are_not_modified(small_icosphere):
         np.testing.assert_array_equal(F, F0)
         np.testing.assert_array_equal(points, v)
         np.testing.assert_array_equal(faces, f)
+
+
+@pytest.mark.xfail(strict=True, reason="SpectralBasis.load checks shapes, the points' fingerprint and "
+                   "finiteness only: it accepts faces out of range or of floats, an unknown kind, a "
+                   "negative h and negative or unsorted eigenvalues")
+@pytest.mark.parametrize("field", ["faces_out_of_range", "faces_float", "kind", "h", "negative_eigenvalues",
+                                   "unsorted_eigenvalues"])
+def test_load_checks_every_field(tmp_path, mesh_basis, field):
+    data = saved_fields(mesh_basis, tmp_path)
+    lam = data["eigenvalues"]
+    data.update({
+        "faces_out_of_range": {"faces": data["faces"] + 10_000},
+        "faces_float": {"faces": data["faces"] + 0.5},
+        "kind": {"kind": np.array("banana")},
+        "h": {"h": np.array(-1.0)},
+        "negative_eigenvalues": {"eigenvalues": -lam},
+        "unsorted_eigenvalues": {"eigenvalues": lam[::-1].copy()},
+    }[field])
+    path = tmp_path / f"{field}.npz"
+    np.savez(path, **data)
+    with pytest.raises(ValueError, match="corrupt|faces|kind|h|eigenvalues"):
+        eg.SpectralBasis.load(path)
