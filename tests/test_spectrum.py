@@ -434,10 +434,13 @@ def test_inputs_are_not_modified(small_icosphere):
 @pytest.mark.xfail(strict=True, reason="SpectralBasis.load checks shapes, the points' fingerprint and "
                    "finiteness only: it accepts faces out of range or of floats, an unknown kind, a "
                    "negative h and negative or unsorted eigenvalues")
-@pytest.mark.parametrize("field", ["faces_out_of_range", "faces_float", "kind", "h", "negative_eigenvalues",
-                                   "unsorted_eigenvalues"])
-def test_load_checks_every_field(tmp_path, mesh_basis, field):
-    data = saved_fields(mesh_basis, tmp_path)
+@pytest.mark.parametrize("field, word", [("faces_out_of_range", "faces"), ("faces_float", "faces"),
+                                         ("kind", "kind"), ("h", r"\bh\b"),
+                                         ("negative_eigenvalues", "eigenvalues"),
+                                         ("unsorted_eigenvalues", "eigenvalues")])
+def test_load_checks_every_field(tmp_path_factory, mesh_basis, field, word):
+    folder = tmp_path_factory.mktemp("basis")  # a neutral path: the message echoes it
+    data = saved_fields(mesh_basis, folder)
     lam = data["eigenvalues"]
     data.update({
         "faces_out_of_range": {"faces": data["faces"] + 10_000},
@@ -447,7 +450,7 @@ def test_load_checks_every_field(tmp_path, mesh_basis, field):
         "negative_eigenvalues": {"eigenvalues": -lam},
         "unsorted_eigenvalues": {"eigenvalues": lam[::-1].copy()},
     }[field])
-    path = tmp_path / f"{field}.npz"
+    path = folder / "tampered.npz"
     np.savez(path, **data)
-    with pytest.raises(ValueError, match="corrupt|faces|kind|h|eigenvalues"):
+    with pytest.raises(ValueError, match=word):
         eg.SpectralBasis.load(path)
