@@ -409,3 +409,11 @@ def test_complex_input(sphere, basis, x):
         eg.eigen_gradient(basis, x + 1j * v[:, 1])
     with pytest.raises(ValueError, match="complex"):
         eg.SpectralBasis.from_points(v + 1j * v, n_eigs=5)
+
+
+@pytest.mark.xfail(strict=True, reason="method='paper' with t so large that exp(t lambda / 2) overflows "
+                   "(t=1e4 on the 162-vertex sphere) gives an overflow warning and LinAlgError "
+                   "'Singular matrix', not a ValueError naming t")
+def test_diffusion_time_that_overflows(basis, x):
+    with pytest.raises(ValueError, match=r"\bt\b"):
+        eg.eigen_gradient(basis, x, t=1e4, method="paper")
