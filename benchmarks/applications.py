@@ -360,6 +360,14 @@ def real_meshes():
         mesh_basis = eg.SpectralBasis.from_mesh(v, faces, n_eigs=100)
         cpm = eg.critical_points(mesh_basis, f, n_function=k1)
         local_range = np.ptp(recon[basis.geometry.knn_idx[ref.indices]], axis=1) / np.ptp(recon)
+        # How far each 10-neighbourhood is from a plane: smallest over largest spread (0: flat).
+        offsets = v[basis.geometry.knn_idx] - v[:, None, :]
+        spread = np.linalg.eigvalsh(np.einsum("nki,nkj->nij", offsets, offsets))
+        bent = spread[:, 0] / spread[:, 2]
+
+        def med(x):
+            return f"{np.median(x):.3f}" if x.size else "-"
+
         diagnostics.append(f"- {name}, K1 = 3: a mesh-Laplace basis on the same vertices finds {counts(cpm)} "
                            f"(Euler {cpm.euler_characteristic}); median range of F over the 10 neighbours of the "
                            f"reference points, relative to its total range: {100 * np.median(local_range[agree]):.2f}% "
@@ -367,7 +375,9 @@ def real_meshes():
                            f"{100 * np.median(local_range[~agree]) if (~agree).any() else float('nan'):.2f}% where not; "
                            f"the mean distance to the 10 nearest neighbours varies "
                            f"{np.percentile(basis.geometry.local_spacing, 95) / np.percentile(basis.geometry.local_spacing, 5):.1f}"
-                           f" times between its 5th and 95th percentiles.")
+                           f" times between its 5th and 95th percentiles; non-planarity of the 10-neighbourhoods "
+                           f"(smallest / largest spread): {med(bent[ref.indices[agree]])} where the cloud agrees, "
+                           f"{med(bent[ref.indices[~agree]])} where not, {med(bent)} over all points.")
     table(["mesh", "K1", "point cloud", "mesh reference of F", "reference points with a cloud point within 2 spacings",
            "... of the same kind"], rows)
     for line in diagnostics:
@@ -375,10 +385,13 @@ def real_meshes():
     emit()
     emit("The bone agrees at every scale. The cow does not: the cloud's Euler sum is wrong at every K1 "
          "(too many saddles), and where both find a point near the same place the kinds often differ. The "
-         "cause is not established: the mesh-Laplace basis line above tells whether the operator is to blame, "
-         "the local ranges whether the disagreements sit where F is flat, the spacing ratio how uneven the "
-         "sampling is (uneven sampling makes the 10-neighbour fits of the local-minimum test and of the "
-         "classifier one-sided). Finding the cause is open.")
+         "lines above test three explanations. The operator: a mesh-Laplace basis does no better. Flat F: "
+         "the local ranges where the two agree and where they do not are alike. The sampling: the cow's "
+         "reference critical points sit at tips and creases where the 10-neighbourhoods are several times "
+         "less planar than the cow's average and than at the bone's critical points, so the tangent-plane "
+         "quadratic fits behind the near-zero test and the classifier describe the surface poorly there; "
+         "agreeing and disagreeing points differ less in this respect, so this is consistent with the "
+         "failure but does not prove it. The cause remains open, and no remedy is implemented.")
     emit()
 
 
