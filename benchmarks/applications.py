@@ -28,7 +28,7 @@ from scipy.spatial.transform import Rotation
 import eigengrad as eg
 import eigengrad.mesh_topology  # noqa: F401  (euler_characteristic)
 from eigengrad import critical, shapes
-from eigengrad.critical import classify_points, local_quadratic
+from eigengrad.critical import local_quadratic
 from eigengrad.fileio import atomic_output
 
 HERE = os.path.dirname(os.path.abspath(__file__))
