@@ -397,3 +397,52 @@ def test_deformed_pose_of_a_mesh_with_coincident_vertices(small_icosphere):
     # neighbour choice depend on round-off).
     g = eg.eigen_gradient(basis, v2[:, 0], points=v2.copy())
     np.testing.assert_allclose(g, ref, atol=1e-12 * np.abs(ref).max())
+
+
+# -- a real shape ----------------------------------------------------------------------------
+
+@pytest.fixture(scope="module")
+def bunny():
+    """PyMeshLab's 5051-vertex bunny (open: holes at the base) and an ambient test function
+    with its exact surface gradient (tangential part, area-weighted vertex normals)."""
+    pymeshlab = pytest.importorskip("pymeshlab")
+    import os
+
+    path = os.path.join(os.path.dirname(pymeshlab.__file__), "tests", "sample_meshes", "bunny10k_textured.obj")
+    ms = pymeshlab.MeshSet()
+    ms.load_new_mesh(path)
+    v, f = ms.current_mesh().vertex_matrix().astype(float), ms.current_mesh().face_matrix().astype(np.int64)
+    face_normals = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
+    normals = np.zeros_like(v)
+    for c in range(3):
+        np.add.at(normals, f[:, c], face_normals)
+    normals /= np.linalg.norm(normals, axis=1, keepdims=True)
+    size = np.ptp(v, axis=0).max()
+    q = (v - v.mean(axis=0)) / size
+    values = np.sin(3 * q[:, 0]) * np.cos(2 * q[:, 1]) + q[:, 2]
+    ambient = np.c_[3 * np.cos(3 * q[:, 0]) * np.cos(2 * q[:, 1]),
+                    -2 * np.sin(3 * q[:, 0]) * np.sin(2 * q[:, 1]), np.ones(len(v))] / size
+    truth = ambient - np.einsum("ij,ij->i", ambient, normals)[:, None] * normals
+    return v, f, values, truth
+
+
+# Measured (magnitude %, median angle deg), 100 eigenpairs: mesh-L 15.05 / 7.45, Voronoi-L
+# 14.82 / 7.22; the PL gradient of the 100-term reconstruction itself is 15.3 / 5.8, so the
+# spectral truncation dominates. Baselines: mesh_gradient 2.25 / 1.09, fit_gradient 5.99 / 4.80.
+@pytest.mark.slow
+@pytest.mark.parametrize("which, bound", [
+    ("mesh-L", (15.5, 7.7)), ("Voronoi-L", (15.3, 7.5)), ("mesh_gradient", (2.4, 1.15)),
+    ("fit_gradient", (6.3, 5.0)),
+])
+def test_real_shape_against_its_exact_surface_gradient(bunny, which, bound):
+    v, f, values, truth = bunny
+    if which == "mesh-L":
+        g = eg.eigen_gradient(eg.SpectralBasis.from_mesh(v, f, n_eigs=100), values)
+    elif which == "Voronoi-L":
+        g = eg.eigen_gradient(eg.SpectralBasis.from_points(v, n_eigs=100), values)
+    elif which == "mesh_gradient":
+        g = eg.mesh_gradient(v, f, values)
+    else:
+        g = eg.fit_gradient(v, values)
+    e = gradient_errors(g, truth)
+    assert e["magnitude"] <= bound[0] and e["median_angle"] <= bound[1], e

@@ -240,6 +240,23 @@ def test_progress_reports_every_stage(small_icosphere):
 
 # -- save / load -----------------------------------------------------------------------------
 
+@pytest.mark.parametrize("kind", ["points", "mesh"])
+def test_default_solver_returns_eigenpairs_of_the_operator(icosphere, kind):
+    """Above the dense solver's size too: ``-L phi = lambda phi`` for the operator that
+    ``voronoi_laplacian`` / ``mesh_laplacian`` return with the basis' h (measured residual with
+    shift-invert: 2.4e-14 relative)."""
+    v, f = icosphere
+    if kind == "points":
+        basis = eg.SpectralBasis.from_points(v, n_eigs=30)
+        L, _ = eg.voronoi_laplacian(v, h=basis.h)
+    else:
+        basis = eg.SpectralBasis.from_mesh(v, f, n_eigs=30)
+        L, _ = eg.mesh_laplacian(v, f, h=basis.h)
+    phi, lam = basis.eigenvectors, basis.eigenvalues
+    residual = -(L @ phi) - phi * lam
+    assert np.abs(residual).max() <= 1e-8 * lam[-1] * np.abs(phi).max()
+
+
 @pytest.fixture(scope="module")
 def mesh_basis(small_icosphere):
     return eg.SpectralBasis.from_mesh(*small_icosphere, n_eigs=12)
@@ -347,15 +364,11 @@ def test_tampered_or_incomplete_files(tmp_path, ellipsoid_basis):
         eg.SpectralBasis.load(write("neg.npz", areas=areas))
 
 
-@pytest.mark.xfail(strict=True, reason="SpectralBasis.save into a missing folder raises "
-                   "FileNotFoundError about its temporary file, not a ValueError naming the folder")
 def test_save_into_a_missing_folder(tmp_path, mesh_basis):
     with pytest.raises(ValueError, match="does not exist"):
         mesh_basis.save(tmp_path / "absent" / "basis.npz")
 
 
-@pytest.mark.xfail(strict=True, reason="SpectralBasis.save leaves the file with mkstemp's private "
-                   "mode 0600 instead of the permissions open() gives (0644 under umask 022)")
 def test_saved_file_has_ordinary_permissions(tmp_path, mesh_basis):
     umask = os.umask(0)
     os.umask(umask)
