@@ -13,12 +13,13 @@ its neighbourhood. This is unit-free (scaling coordinates or values changes noth
 to the local frequency of the function and the local density of the points. It was chosen by
 measurement (``benchmarks/applications.py``, figure 7's function on the 2562-point sphere): at
 true critical points the step was at most 1.04 spacings, at the local minima of the magnitude
-that are not critical (along valleys of ``|grad F|``) at least 2.86 to 2.87, a margin of 2.7x; the
+that are not critical (along valleys of ``|grad F|``) at least 2.86, a margin of 2.7x; the
 magnitude relative to its median over the cloud, the other candidate, left 2.1x (0.25 against
 0.53) and moves with how much of the surface is flat. With noise the step of a true critical
-point can grow (about 1.8 spacings for one minimum of the noisy figure-7 function at K1 = 150, which
-is then missed), so the limit is a compromise between misses and spurious points. Two candidates of one kind whose fitted critical points lie within a spacing of each
-other are one critical point seen from two samples; the one nearer to it is kept.
+point can grow (about 1.8 spacings for one minimum of the noisy figure-7 function at K1 = 150,
+which is then missed), so the limit is a compromise between misses and spurious points. Two
+candidates of one kind whose fitted critical points lie within a spacing of each other are one
+critical point seen from two samples; the one nearer to it is kept.
 
 Type, which the paper does not give: the signs of the determinant and trace of the fit's Hessian
 (saddle when negative, else minimum or maximum by the trace). At a degenerate Hessian (a monkey
