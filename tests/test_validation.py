@@ -25,9 +25,15 @@ def x(sphere):
 
 
 def with_value(a, row, col, value):
+    """A float copy of ``a`` with one entry replaced (``col`` ignored for 1-D arrays)."""
     out = np.array(a, dtype=float)
     out[(row,) if out.ndim == 1 else (row, col)] = value
     return out
+
+
+def shape_pattern(shape):
+    """A regex for a shape tuple as Python prints it: ``(162,)``, ``(162, 2)``."""
+    return r"\(" + r",\s*".join(str(s) for s in shape) + (r",\)" if len(shape) == 1 else r"\)")
 
 
 # -- points ----------------------------------------------------------------------------------
@@ -35,12 +41,8 @@ def with_value(a, row, col, value):
 @pytest.mark.parametrize("shape", [(162,), (162, 2), (162, 4), (162, 3, 1)])
 def test_points_of_the_wrong_shape(sphere, shape):
     bad = np.resize(sphere[0], shape)
-    with pytest.raises(ValueError, match=r"shape \(n, 3\).*" + re_shape(shape)):
+    with pytest.raises(ValueError, match=r"shape \(n, 3\).*" + shape_pattern(shape)):
         eg.SpectralBasis.from_points(bad, n_eigs=5)
-
-
-def re_shape(shape):
-    return r"\(" + r",\s*".join(str(s) for s in shape) + (r",\)" if len(shape) == 1 else r"\)")
 
 
 def test_points_that_are_not_numbers():
