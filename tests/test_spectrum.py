@@ -179,7 +179,8 @@ def test_rigid_motions_and_units(ellipsoid, ellipsoid_basis, name, move, scale):
     b = eg.SpectralBasis.from_points(move(ellipsoid), n_eigs=30)
     np.testing.assert_allclose(b.eigenvalues * scale**2, ref.eigenvalues, rtol=1e-10, atol=1e-12 * ref.eigenvalues[-1])
     np.testing.assert_allclose(b.areas / scale**2, ref.areas, rtol=1e-10)
-    np.testing.assert_allclose(b.eigenvectors * scale, ref.eigenvectors, rtol=0, atol=1e-10 * np.abs(ref.eigenvectors).max())
+    np.testing.assert_allclose(b.eigenvectors * scale, ref.eigenvectors, rtol=0,
+                               atol=1e-10 * np.abs(ref.eigenvectors).max())
     np.testing.assert_allclose(d_gram(b), np.eye(30), atol=1e-8)
     assert b.h / scale**2 == pytest.approx(ref.h, rel=1e-12)
 
