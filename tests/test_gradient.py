@@ -166,8 +166,8 @@ def test_scaling_and_shifting_f(ellipsoid_basis, ellipsoid_functions, method):
 @pytest.mark.parametrize("method", METHODS)
 def test_constant_function_has_zero_gradient(ellipsoid_basis, method):
     c = np.full(ellipsoid_basis.n_points, 4.2)
-    # Relative to the scale of a gradient, |f| / spacing; measured 1.2e-11 (chain: the ridge
-    # term of the quadratic fits), 0 (paper).
+    # Relative to the scale of a gradient, |f| / spacing; measured 1.8e-11 (chain: the ridge
+    # term of the quadratic fits), 3.8e-15 (paper).
     tol = 1e-10 * 4.2 / ellipsoid_basis.d0
     g = eg.eigen_gradient(ellipsoid_basis, c, method=method)
     assert np.abs(g).max() <= tol
