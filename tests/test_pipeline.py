@@ -167,11 +167,16 @@ def test_progress_wraps_callbacks_and_objects():
 
 def test_tqdm_progress_callback(capsys):
     pytest.importorskip("tqdm")
-    callback = tqdm_progress(disable=True)
-    assert callable(callback)
+    callback = tqdm_progress()
     for stage in ("neighbours", "eigensolve"):
         callback(stage, 0, 2)
         callback(stage, 2, 2)
+    err = capsys.readouterr().err
+    assert "neighbours" in err and "eigensolve" in err and "100%" in err
+    quiet = tqdm_progress(disable=True)
+    quiet("areas", 0, 1)
+    quiet("areas", 1, 1)
+    assert "areas" not in capsys.readouterr().err
 
 
 def test_atomic_output(tmp_path):
