@@ -12,10 +12,11 @@ vertices until none is left, which keeps the whole computation vectorised.
 from __future__ import annotations
 
 import numpy as np
+import scipy.sparse as sp
 
 from .neighbors import project_to_frames
 
-__all__ = ["voronoi_areas", "mesh_vertex_areas", "triangle_areas"]
+__all__ = ["voronoi_areas", "voronoi_cells", "mesh_vertex_areas", "triangle_areas", "cotan_weights"]
 
 # Cells are closed by a regular polygon with this many sides (see voronoi_areas).
 _BOX_DIRECTIONS = 8
@@ -41,13 +42,33 @@ def voronoi_areas(points: np.ndarray, tree, frames: np.ndarray, k: int = 16,
     -------
     areas : (n,) float64, positive.
     """
+    return voronoi_cells(points, tree, frames, k, chunk)[0]
+
+
+def voronoi_cells(points: np.ndarray, tree, frames: np.ndarray, k: int = 16, chunk: int = 65536):
+    """Tangent-plane Voronoi cells: their areas and the finite-volume weights of their edges.
+
+    Returns
+    -------
+    areas : (n,) cell areas.
+    weights : (n, n) symmetric scipy.sparse.csr_matrix, ``w_ij = l_ij / |q_ij|`` (edge length
+        over the distance in the plane) averaged over the cells of i and j; the graph
+        Laplacian of these weights over ``diag(areas)`` is the classic sparse Voronoi
+        Laplacian, which the eigensolvers use as a cheap companion of the Gaussian operator.
+    """
     n = points.shape[0]
     k = min(k, n - 1)
     areas = np.empty(n)
+    parts = []
     for lo in range(0, n, chunk):
         rows = np.arange(lo, min(n, lo + chunk))
-        areas[rows] = _cells_with_security_check(points, tree, frames, rows, k)
-    return areas
+        areas[rows], edges = _cells_with_security_check(points, tree, frames, rows, k)
+        parts.append(edges)
+    r = np.concatenate([e[0] for e in parts])
+    c = np.concatenate([e[1] for e in parts])
+    w = np.concatenate([e[2] for e in parts])
+    W = sp.coo_matrix((w, (r, c)), shape=(n, n)).tocsr()
+    return areas, (0.5 * (W + W.T)).tocsr()
 
 
 def _cells_with_security_check(points, tree, frames, rows, k):
@@ -55,28 +76,38 @@ def _cells_with_security_check(points, tree, frames, rows, k):
     dist, idx = tree.query(points[rows], k=k + 1, workers=-1)
     dist, idx = dist[:, 1:], idx[:, 1:]
     local_spacing = dist[:, : min(10, k)].mean(axis=1)
-    area, reach = _cells(points, frames, rows, idx, dist, 2.0 * dist[:, -1])
+    area, reach, edges = _cells(points, frames, rows, idx, dist, 2.0 * dist[:, -1])
     unsure = reach > 0.5 * dist[:, -1]
     if unsure.any() and k < n - 1:
         r2 = rows[unsure]
         k2 = min(4 * k, n - 1)
         d2, i2 = tree.query(points[r2], k=k2 + 1, workers=-1)
         d2, i2 = d2[:, 1:], i2[:, 1:]
-        a2, reach2 = _cells(points, frames, r2, i2, d2, 2.0 * d2[:, -1])
+        a2, reach2, edges2 = _cells(points, frames, r2, i2, d2, 2.0 * d2[:, -1])
         still_open = reach2 > 0.5 * d2[:, -1]
+        parts = [edges2]
         if still_open.any():
             sub = np.flatnonzero(still_open)
-            a2[sub], _ = _cells(points, frames, r2[sub], i2[sub], d2[sub], local_spacing[unsure][sub])
+            a2[sub], _, edges3 = _cells(points, frames, r2[sub], i2[sub], d2[sub], local_spacing[unsure][sub])
+            open_rows = r2[sub]
+            parts = [_drop_rows(edges2, open_rows), edges3]
         area[unsure] = a2
-    return area
+        edges = [np.concatenate(x) for x in zip(_drop_rows(edges, r2), *parts)]
+    return area, edges
+
+
+def _drop_rows(edges, rows):
+    keep = ~np.isin(edges[0], rows)
+    return [e[keep] for e in edges]
 
 
 def _cells(points, frames, rows, idx, dist, box_radius):
     """Tangent-plane Voronoi cells of ``rows`` among ``idx``, closed by a box of ``box_radius``.
 
-    Returns the areas and the distance of each cell's farthest vertex from its point.
+    Returns the areas, the distance of each cell's farthest vertex from its point, and the
+    cell edges shared with real neighbours as (rows, neighbours, l_ij / |q_ij|).
     """
-    m = rows.shape[0]
+    m, k = idx.shape
     q = project_to_frames(points[idx] - points[rows][:, None, :], frames[rows])  # (m, k, 2)
     q2 = np.einsum("nkj,nkj->nk", q, q)
     # A neighbour straight above the plane projects onto the point: it bounds nothing.
@@ -86,10 +117,10 @@ def _cells(points, frames, rows, idx, dist, box_radius):
     ang = 2 * np.pi * np.arange(_BOX_DIRECTIONS) / _BOX_DIRECTIONS
     box = np.stack([np.cos(ang), np.sin(ang)], axis=1) / np.cos(np.pi / _BOX_DIRECTIONS)
     a_box = box[None, :, :] / box_radius[:, None, None]
-    a = np.concatenate([a, a_box.repeat(1, axis=0).reshape(m, _BOX_DIRECTIONS, 2)], axis=1)
+    a = np.concatenate([a, a_box.reshape(m, _BOX_DIRECTIONS, 2)], axis=1)
     valid = np.concatenate([~tiny, np.ones((m, _BOX_DIRECTIONS), bool)], axis=1)
 
-    hull = _convex_hull_around_origin(a, valid)  # (m, h, 2) counter-clockwise, padded by repeats
+    hull, source = _convex_hull_around_origin(a, valid)  # (m, h, 2) counter-clockwise, padded
     # Cell vertex of hull edge (a_p, a_q): x . a_p = 1 and x . a_q = 1.
     ap, aq = hull, np.roll(hull, -1, axis=1)
     det = ap[..., 0] * aq[..., 1] - ap[..., 1] * aq[..., 0]
@@ -100,14 +131,22 @@ def _cells(points, frames, rows, idx, dist, box_radius):
     x, y = verts[..., 0], verts[..., 1]
     area = 0.5 * np.abs(np.sum(x * np.roll(y, -1, axis=1) - np.roll(x, -1, axis=1) * y, axis=1))
     reach = np.sqrt((x * x + y * y).max(axis=1))
-    return area, reach
+    # The edge of hull point e runs between the vertices of hull edges (e-1, e) and (e, e+1).
+    length = np.linalg.norm(verts - np.roll(verts, 1, axis=1), axis=-1)
+    real = (source < k) & (length > 0)
+    r_local, e = np.nonzero(real)
+    col = source[r_local, e]
+    nbr = idx[r_local, col]
+    weight = length[r_local, e] * 0.5 * np.linalg.norm(a[r_local, col], axis=-1)  # |a| = 2 / |q|
+    return area, reach, (rows[r_local], nbr, weight)
 
 
-def _convex_hull_around_origin(a: np.ndarray, valid: np.ndarray) -> np.ndarray:
+def _convex_hull_around_origin(a: np.ndarray, valid: np.ndarray):
     """Convex hull of each row of 2-D points that surround the origin, in angular order.
 
-    Returns an (n, m, 2) array whose rows list the hull vertices counter-clockwise; rows with
-    fewer than m vertices repeat their last vertex (zero-length edges).
+    Returns an (n, m, 2) array whose rows list the hull vertices counter-clockwise (rows with
+    fewer than m vertices repeat their first vertex: zero-length edges), and (n, m) the column
+    of ``a`` each hull vertex came from (m for the repeats).
     """
     n, m, _ = a.shape
     theta = np.arctan2(a[..., 1], a[..., 0])
@@ -115,8 +154,9 @@ def _convex_hull_around_origin(a: np.ndarray, valid: np.ndarray) -> np.ndarray:
     order = np.argsort(theta, axis=1, kind="stable")
     pts = np.take_along_axis(a, order[..., None], axis=1)
     alive = np.take_along_axis(valid, order, axis=1)
+    src = order
     for _ in range(m):
-        pts, alive = _compact(pts, alive)
+        pts, alive, src = _compact(pts, alive, src)
         count = alive.sum(axis=1)
         pos = np.arange(m)[None, :]
         # Cyclic neighbours among the alive prefix of each row.
@@ -137,16 +177,17 @@ def _convex_hull_around_origin(a: np.ndarray, valid: np.ndarray) -> np.ndarray:
         if not drop.any():
             break
         alive = alive & ~drop
-    pts, alive = _compact(pts, alive)
-    count = alive.sum(axis=1)
-    last = np.take_along_axis(pts, (count - 1)[:, None, None].repeat(2, axis=2), axis=1)
-    return np.where(alive[..., None], pts, last)
+    pts, alive, src = _compact(pts, alive, src)
+    # Pad with the first vertex: the closing edge (last, first) then sits right after the last
+    # vertex, and every padded edge has zero length.
+    return np.where(alive[..., None], pts, pts[:, :1, :]), np.where(alive, src, m)
 
 
-def _compact(pts: np.ndarray, alive: np.ndarray):
+def _compact(pts: np.ndarray, alive: np.ndarray, src: np.ndarray):
     """Move each row's alive entries to the front, keeping their order."""
     order = np.argsort(~alive, axis=1, kind="stable")
-    return np.take_along_axis(pts, order[..., None], axis=1), np.take_along_axis(alive, order, axis=1)
+    return (np.take_along_axis(pts, order[..., None], axis=1), np.take_along_axis(alive, order, axis=1),
+            np.take_along_axis(src, order, axis=1))
 
 
 def _fill_degenerate(verts: np.ndarray, same: np.ndarray) -> np.ndarray:
@@ -170,3 +211,18 @@ def mesh_vertex_areas(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
     """One third of the one-ring area of every vertex (Belkin-Sun-Wang 2008): (n,)."""
     tri = triangle_areas(vertices, faces)
     return np.bincount(faces.ravel(), weights=np.repeat(tri / 3.0, 3), minlength=vertices.shape[0])
+
+
+def cotan_weights(vertices: np.ndarray, faces: np.ndarray) -> sp.csr_matrix:
+    """Symmetric cotangent weights ``(cot a_ij + cot b_ij) / 2`` of a triangle mesh: (n, n)."""
+    n = vertices.shape[0]
+    rows, cols, vals = [], [], []
+    for c in range(3):
+        i, j, o = faces[:, (c + 1) % 3], faces[:, (c + 2) % 3], faces[:, c]
+        u, v = vertices[i] - vertices[o], vertices[j] - vertices[o]
+        cot = np.einsum("ij,ij->i", u, v) / np.maximum(np.linalg.norm(np.cross(u, v), axis=1), 1e-300)
+        rows += [i, j]
+        cols += [j, i]
+        vals += [0.5 * cot, 0.5 * cot]
+    W = sp.coo_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(n, n))
+    return W.tocsr()

@@ -73,8 +73,13 @@ def laplace_smoothing(points, values, iterations: int = 15, k: int = 10, step: f
     k = validation.check_k(k, p.shape[0])
     if isinstance(iterations, bool) or not isinstance(iterations, (int, np.integer)) or iterations < 0:
         raise ValueError(f"iterations must be a non-negative integer, got {iterations!r}")
-    if not 0 < float(step) <= 1:
+    try:
+        step_value = float(step)
+    except (TypeError, ValueError):
+        raise ValueError(f"step must be a number in (0, 1], got {step!r}") from None
+    if not 0 < step_value <= 1:
         raise ValueError(f"step must be in (0, 1], got {step!r}")
+    step = step_value
     a, single = validation.check_function(values, p.shape[0], "values")
     _, idx = knn(p, k)
     for _ in range(int(iterations)):

@@ -34,9 +34,13 @@ DEFAULT_METHOD = "chain"
 #: The paper's diffusion time ``t = 30 d0^2``.
 DEFAULT_T_FACTOR = 30.0
 _CHUNK = 16384
+#: Fewest neighbours for the tangent-plane fits of each method.
+MIN_K = {"chain": 5, "paper": 3}
+_MIN_K_WHY = {"chain": "a quadratic through the point has 5 more unknowns",
+              "paper": "the 2 x 2 map D Phi needs more than 2 offsets"}
 
 
-def _neighbourhoods(basis, k: int, points, smooth_geometry: bool, k2: int) -> tuple[PointGeometry, np.ndarray]:
+def _neighbourhoods(basis, k: int, points, smooth_geometry: bool, k2: int, method: str) -> tuple[PointGeometry, np.ndarray]:
     """Geometry of the pose to work on (the basis' own or a deformed one) and its k-NN.
 
     With ``smooth_geometry`` the tangent planes are fitted to the pose's low-pass
@@ -50,8 +54,10 @@ def _neighbourhoods(basis, k: int, points, smooth_geometry: bool, k2: int) -> tu
         if p.shape != basis.points.shape:
             raise ValueError(
                 f"points (a deformed pose) must have the basis' shape {basis.points.shape}, got {p.shape}")
-        geom = point_geometry(p)
+        geom = point_geometry(p, allow_duplicates=basis.faces is not None)
     k = validation.check_k(k, geom.points.shape[0])
+    if k < MIN_K[method]:
+        raise ValueError(f"k must be at least {MIN_K[method]} for method={method!r} ({_MIN_K_WHY[method]}), got {k}")
     idx = geom.knn_idx if k == geom.knn_idx.shape[1] else knn(geom.points, k, geom.tree)[1]
     if smooth_geometry:
         smooth = basis.reconstruct(geom.points, k2)
@@ -60,11 +66,16 @@ def _neighbourhoods(basis, k: int, points, smooth_geometry: bool, k2: int) -> tu
     return geom, idx
 
 
-def _resolve_t(t, geom: PointGeometry, idx: np.ndarray) -> float:
+def _resolve_t(t, geom: PointGeometry, idx: np.ndarray, lam_max: float) -> float:
     if t is None:
         d = np.linalg.norm(geom.points[idx] - geom.points[:, None, :], axis=2)
-        return DEFAULT_T_FACTOR * mean_spacing(d) ** 2
-    return validation.check_positive(t, "t")
+        t = DEFAULT_T_FACTOR * mean_spacing(d) ** 2
+    t = validation.check_positive(t, "t")
+    # V holds e^{t lambda / 2}; past about e^700 it overflows float64.
+    if 0.5 * t * lam_max > 700.0:
+        raise ValueError(f"t={t:.3g} is too large for these eigenvalues (t * lambda_max / 2 = "
+                         f"{0.5 * t * lam_max:.3g} overflows); use a smaller t or fewer eigenvectors")
+    return t
 
 
 def _prepare(basis, f, n_function, n_embed, k, points, method, smooth_geometry=False):
@@ -72,7 +83,7 @@ def _prepare(basis, f, n_function, n_embed, k, points, method, smooth_geometry=F
         raise ValueError(f"method must be one of {METHODS}, got {method!r}")
     a, single = validation.check_function(f, basis.n_points)
     k1, k2 = validation.check_counts(n_function, n_embed, basis.n_eigs)
-    geom, idx = _neighbourhoods(basis, k, points, bool(smooth_geometry), k2)
+    geom, idx = _neighbourhoods(basis, k, points, bool(smooth_geometry), k2, method)
     alpha = basis.eigenvectors[:, :k1].T @ (basis.areas[:, None] * a)  # (K1, m)
     return a, single, k1, k2, geom, idx, alpha
 
@@ -169,7 +180,7 @@ def eigen_gradient(basis, f, n_function=None, n_embed=None, t=None, k: int = 10,
     if method == "chain":
         g = _chain(basis, geom, idx, alpha, k1)
     else:
-        g = _paper(basis, geom, idx, alpha, k1, k2, _resolve_t(t, geom, idx), False)
+        g = _paper(basis, geom, idx, alpha, k1, k2, _resolve_t(t, geom, idx, basis.eigenvalues[k2 - 1]), False)
     return g[:, 0, :] if single else g
 
 
@@ -179,7 +190,7 @@ def eigen_gradient_magnitude(basis, f, n_function=None, n_embed=None, t=None, k:
     if method == "paper":
         a, single, k1, k2, geom, idx, alpha = _prepare(basis, f, n_function, n_embed, k, points, method,
                                                        smooth_geometry)
-        mag = _paper(basis, geom, idx, alpha, k1, k2, _resolve_t(t, geom, idx), True)
+        mag = _paper(basis, geom, idx, alpha, k1, k2, _resolve_t(t, geom, idx, basis.eigenvalues[k2 - 1]), True)
         return mag[:, 0] if single else mag
     g = eigen_gradient(basis, f, n_function, n_embed, t, k, points, method, smooth_geometry)
     return np.linalg.norm(g, axis=-1)

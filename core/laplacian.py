@@ -63,12 +63,16 @@ class PointGeometry:
         return self.knn_dist.mean(axis=1)
 
 
-def point_geometry(points, name: str = "points") -> PointGeometry:
-    """Validate ``points`` and compute neighbours, spacing and tangent frames."""
+def point_geometry(points, name: str = "points", allow_duplicates: bool = False) -> PointGeometry:
+    """Validate ``points`` and compute neighbours, spacing and tangent frames.
+
+    ``allow_duplicates`` admits coincident points (a mesh's seam vertices); a point cloud's
+    Voronoi cells need distinct points."""
     p = validation.check_points(points, name, min_points=K_SPACING + 2)
     tree = cKDTree(p)
     dist, idx = knn(p, K_SPACING, tree)
-    validation.check_distinct(p, dist[:, 0], name)
+    if not allow_duplicates:
+        validation.check_distinct(p, dist[:, 0], name)
     frames = tangent_frames(p, idx)
     return PointGeometry(p, tree, dist, idx, frames, mean_spacing(dist))
 

@@ -16,11 +16,10 @@ the full operator is applied in row blocks and never stored.
 from __future__ import annotations
 
 import numpy as np
-import scipy.linalg as sla
 import scipy.sparse as sp
 from scipy.spatial import cKDTree
 
-from .areas import voronoi_areas
+from .areas import voronoi_cells
 from .laplacian import PointGeometry, default_h, point_geometry
 from .progress import Progress
 
@@ -112,7 +111,7 @@ def multilevel_spectrum(geom: PointGeometry, areas: np.ndarray, h: float, trunca
     eigenvalues : (n_eigs,) ascending, >= 0; eigenvectors : (n, n_eigs) D-orthonormal.
     """
     from .laplacian import gaussian_weights
-    from .spectrum import _fix_signs, solve_spectrum
+    from .spectrum import _fix_signs, rayleigh_ritz, solve_spectrum
 
     prog = Progress.wrap(progress)
     n = geom.points.shape[0]
@@ -122,13 +121,13 @@ def multilevel_spectrum(geom: PointGeometry, areas: np.ndarray, h: float, trunca
     prog.start("subsample", total=1)
     sub = spread_subsample(geom.points, m)
     coarse = point_geometry(geom.points[sub])
-    coarse_areas = voronoi_areas(coarse.points, coarse.tree, coarse.frames)
+    coarse_areas, companion = voronoi_cells(coarse.points, coarse.tree, coarse.frames)
     # The same kernel width relative to the subsample's own spacing as on the full cloud.
     h_c = float(h) * default_h(coarse) / default_h(geom)
     W_c = gaussian_weights(coarse, h_c, truncation)
     prog.update(1)
     k_c = min(coarse.points.shape[0] - 1, n_eigs + max(10, int(OVERSAMPLE * n_eigs)))
-    vals_c, phi_c = solve_spectrum(W_c, coarse_areas, k_c, "auto", prog)
+    vals_c, phi_c = solve_spectrum(W_c, coarse_areas, k_c, "auto", prog, companion)
 
     prog.start("prolongate", total=1)
     num = np.empty((n, k_c))
@@ -147,12 +146,7 @@ def multilevel_spectrum(geom: PointGeometry, areas: np.ndarray, h: float, trunca
     prog.update(1)
 
     prog.start("refine", total=1)
-    KQ = _apply_stiffness(geom, areas, float(h), truncation, Q)
-    Kr = Q.T @ KQ
-    Mr = Q.T @ (areas[:, None] * Q)
-    Kr, Mr = 0.5 * (Kr + Kr.T), 0.5 * (Mr + Mr.T)
-    vals, Y = sla.eigh(Kr, Mr, subset_by_index=[0, n_eigs - 1])
-    phi = Q @ Y
+    vals, phi = rayleigh_ritz(Q, areas, n_eigs, lambda X: _apply_stiffness(geom, areas, float(h), truncation, X))
     prog.update(1)
     prog.close()
     return np.maximum(vals, 0.0), _fix_signs(phi, areas)

@@ -51,7 +51,8 @@ def build_basis(points, faces=None, n_eigs: int = 100, laplacian: str = "auto", 
 
 def _geometry_key(points, faces, n_eigs, laplacian, h) -> str:
     p = np.ascontiguousarray(points, dtype=np.float64)
-    parts = [points_hash(p), str(p.shape), str(int(n_eigs)), _resolve_laplacian(laplacian, faces), repr(h)]
+    h_key = "default" if h is None else hashlib.sha1(np.ascontiguousarray(h, dtype=np.float64).tobytes()).hexdigest()[:16]
+    parts = [points_hash(p), str(p.shape), str(int(n_eigs)), _resolve_laplacian(laplacian, faces), h_key]
     if faces is not None and np.asarray(faces).size:
         parts.append(hashlib.sha1(np.ascontiguousarray(faces, dtype=np.int64).tobytes()).hexdigest()[:16])
     return "|".join(parts)
@@ -62,6 +63,8 @@ class BasisCache:
     operator), so that changing the source or K1/K2 never repeats the eigensolve."""
 
     def __init__(self, max_entries: int = 4):
+        if isinstance(max_entries, bool) or not isinstance(max_entries, (int, np.integer)) or max_entries < 1:
+            raise ValueError(f"max_entries must be a positive integer, got {max_entries!r}")
         self.max_entries = int(max_entries)
         self._entries: OrderedDict[str, SpectralBasis] = OrderedDict()
         self.hits = 0
@@ -93,7 +96,7 @@ def coordinate_source(points, name: str) -> np.ndarray | None:
     axis = COORDINATE_NAMES.get(str(name).lower())
     if axis is None:
         return None
-    return np.asarray(points, dtype=np.float64)[:, axis].copy()
+    return validation.check_points(points)[:, axis].copy()
 
 
 def gradient_segments(points, gradient, scale: float | None = None):

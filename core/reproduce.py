@@ -2,9 +2,12 @@
 
 Definitions (the paper leaves them open; these are ours, written down in the report):
 
-- Non-uniform spheres: ``eigengrad.shapes.sample_sphere`` with the ``"polar"`` density (1:5 from
-  pole to pole), blue-noise spaced; the ``"patches"`` and ``"stripes"`` densities are the
-  held-out samplers that check the result does not hinge on the one tuned on.
+- Non-uniform spheres: ``eigengrad.shapes.sample_sphere`` with the ``"polar"`` density, three
+  times denser at one pole than at the other, spaced as a centroidal Voronoi tessellation of
+  that density (Lloyd's algorithm), the usual way non-uniform samplings and meshes are made;
+  the paper's non-uniform errors fall with the number of points, which independent random
+  samples do not allow at these kernel widths. The ``"patches"`` and ``"waves"`` densities,
+  contrast 5 and independent random samples are the held-out cases.
 - The mesh of a sphere's points (mesh-L rows) is their convex hull, i.e. their spherical
   Delaunay triangulation; the uniform sphere is the 2562-vertex icosphere.
 - Table 2 error: ``100 |Lf - Df|_2 / |Df|_2`` and ``100 max|Lf - Df| / max|Df|``.
@@ -37,7 +40,8 @@ from .spectrum import SpectralBasis
 __all__ = ["paper_tables", "table2", "table3", "figure3b", "gradient_errors", "main"]
 
 SAMPLER = "polar"
-HELD_OUT = ("patches", "stripes")
+HELD_OUT = ("patches", "waves")
+CONTRAST = 3.0
 
 
 def paper_tables() -> dict:
@@ -61,12 +65,12 @@ def _laplacian_error(L, p, fn):
     return 100.0 * np.linalg.norm(e) / np.linalg.norm(truth), 100.0 * np.abs(e).max() / np.abs(truth).max()
 
 
-def _sphere(name: str, seed: int, sampler: str = SAMPLER):
+def _sphere(name: str, seed: int, sampler: str = SAMPLER, contrast: float = CONTRAST, spacing: str = "cvt"):
     """Points and faces of one of the paper's spheres."""
     if name == "uniform_2562":
         return shapes.icosphere(4)
     n = int(name.split("_")[1])
-    p = shapes.sample_sphere(n, sampler, seed)
+    p = shapes.sample_sphere(n, sampler, seed, spacing=spacing, contrast=contrast)
     return p, ConvexHull(p).simplices
 
 
@@ -75,7 +79,8 @@ def _mean_over(seeds, fn):
     return np.mean(np.array(rows, dtype=float), axis=0), np.std(np.array(rows, dtype=float), axis=0)
 
 
-def table2(seeds=(0, 1, 2), sampler: str = SAMPLER, with_pcd: bool = True) -> dict:
+def table2(seeds=(0, 1, 2), sampler: str = SAMPLER, with_pcd: bool = True, contrast: float = CONTRAST,
+           spacing: str = "cvt") -> dict:
     """Table 2: L2 / Linf errors (%) of ``L f`` for x, x^2, e^x on the three spheres."""
     out = {}
     funcs = [shapes.FUNCTIONS[k] for k in ("x", "x^2", "e^x")]
@@ -87,7 +92,7 @@ def table2(seeds=(0, 1, 2), sampler: str = SAMPLER, with_pcd: bool = True) -> di
         out[sphere] = {}
         for op_name, op in ops.items():
             def one(seed):
-                p, f = _sphere(sphere, seed, sampler)
+                p, f = _sphere(sphere, seed, sampler, contrast, spacing)
                 L = op(p, f)
                 return [v for fn in funcs for v in _laplacian_error(L, p, fn)]
             mean, std = _mean_over(use, one)
@@ -95,7 +100,8 @@ def table2(seeds=(0, 1, 2), sampler: str = SAMPLER, with_pcd: bool = True) -> di
     return out
 
 
-def table3(seeds=(0, 1, 2), sampler: str = SAMPLER, n_eigs: int = 100, method: str | None = None) -> dict:
+def table3(seeds=(0, 1, 2), sampler: str = SAMPLER, n_eigs: int = 100, method: str | None = None,
+           contrast: float = CONTRAST, spacing: str = "cvt") -> dict:
     """Table 3: magnitude error (%) and median angle (deg) of eigen-gradients of f1 = x and f2."""
     kw = {} if method is None else {"method": method}
     out = {}
@@ -105,7 +111,7 @@ def table3(seeds=(0, 1, 2), sampler: str = SAMPLER, n_eigs: int = 100, method: s
         out[sphere] = {}
         for op_name in ("Voronoi-L", "mesh-L"):
             def one(seed):
-                p, f = _sphere(sphere, seed, sampler)
+                p, f = _sphere(sphere, seed, sampler, contrast, spacing)
                 basis = (SpectralBasis.from_points(p, n_eigs) if op_name == "Voronoi-L"
                          else SpectralBasis.from_mesh(p, f, n_eigs))
                 vals = np.stack([fn.value(p) for fn in funcs.values()], axis=1)
@@ -138,15 +144,18 @@ def noisy_sample(p: np.ndarray, f: np.ndarray, surface: float, function: float, 
 
 
 def figure3b(seeds=(0, 1, 2), sampler: str = SAMPLER, n: int = 2000, n_eigs: int = 100,
-             method: str | None = None) -> dict:
+             method: str | None = None, contrast: float = CONTRAST, spacing: str = "cvt",
+             smooth_geometry: bool = False) -> dict:
     """Figure 3(b): mean angle (deg) and length error (%) of the eigen-gradient and the
     quadratic fit of f3 = (sin 5x + 5)(y^3 + 5) e^z under noise."""
     kw = {} if method is None else {"method": method}
+    if smooth_geometry:
+        kw["smooth_geometry"] = True
     fn = shapes.FUNCTIONS["f3"]
     out = {}
     for case, (s_noise, f_noise) in NOISE_CASES.items():
         def one(seed):
-            p = shapes.sample_sphere(n, sampler, seed)
+            p = shapes.sample_sphere(n, sampler, seed, spacing=spacing, contrast=contrast)
             truth = shapes.surface_gradient(fn, p)
             q, f = noisy_sample(p, fn.value(p), s_noise, f_noise, np.random.default_rng(1000 + seed))
             basis = SpectralBasis.from_points(q, n_eigs)
@@ -155,6 +164,49 @@ def figure3b(seeds=(0, 1, 2), sampler: str = SAMPLER, n: int = 2000, n_eigs: int
             return [e["mean_angle"], e["magnitude"], qf["mean_angle"], qf["magnitude"]]
         mean, std = _mean_over(seeds, one)
         out[case] = {"mean": mean.tolist(), "std": std.tolist()}
+    return out
+
+
+def real_shape_check(n_eigs=(100, 300), mesh_file: str = "bunny10k_textured.obj") -> dict:
+    """Gradient errors on PyMeshLab's bunny for ambient functions, exact from the mesh normals.
+
+    The coordinates are mapped to [-1, 1] for the functions only; the operators see the raw
+    coordinates. Needs pymeshlab (for the file and its normals).
+    """
+    try:
+        import pymeshlab
+    except ImportError:
+        raise ValueError("the real-shape check reads PyMeshLab's sample bunny: pip install pymeshlab") from None
+    import os
+
+    folder = os.path.join(os.path.dirname(pymeshlab.__file__), "tests", "sample_meshes")
+    ms = pymeshlab.MeshSet()
+    ms.load_new_mesh(os.path.join(folder, mesh_file))
+    ms.meshing_remove_duplicate_vertices()
+    ms.meshing_remove_unreferenced_vertices()
+    m = ms.current_mesh()
+    v, f = m.vertex_matrix().astype(np.float64), m.face_matrix().astype(np.int64)
+    normals = m.vertex_normal_matrix()
+    normals = normals / np.linalg.norm(normals, axis=1, keepdims=True)
+    centre, size = v.mean(axis=0), np.ptp(v, axis=0).max()
+    u = 2.0 * (v - centre) / size
+    funcs = {"x": shapes.FUNCTIONS["x"], "f2": shapes.FUNCTIONS["f2"]}
+    values = np.stack([fn.value(u) for fn in funcs.values()], axis=1)
+    truths = [shapes.surface_gradient(fn, u, normals) * (2.0 / size) for fn in funcs.values()]
+    out = {"points": int(v.shape[0]), "rows": {}}
+    bases = {"Voronoi-L": SpectralBasis.from_points(v, max(n_eigs)),
+             "mesh-L": SpectralBasis.from_mesh(v, f, max(n_eigs))}
+    for name, basis in bases.items():
+        for k in n_eigs:
+            g = eigen_gradient(basis, values, n_function=k, n_embed=k)
+            out["rows"][f"eigen {name}, {k} eigenvectors"] = [
+                gradient_errors(g[:, j], t) for j, t in enumerate(truths)]
+    fit = fit_gradient(v, values)
+    out["rows"]["quadratic fit, k = 15"] = [gradient_errors(fit[:, j], t) for j, t in enumerate(truths)]
+    from .baselines import mesh_gradient
+
+    pl = mesh_gradient(v, f, values)
+    out["rows"]["piecewise-linear on the mesh"] = [gradient_errors(pl[:, j], t) for j, t in enumerate(truths)]
     return out
 
 
@@ -223,6 +275,15 @@ def report(results: dict, paper: dict) -> tuple[str, list[str]]:
             lines.append(f"| {case} | {ea:.2f} / {el:.2f}{'' if ok else ' MISS'} | {pea:.2f} / {pel:.2f} | "
                          f"{qa:.2f} / {ql:.2f} | {pqa:.2f} / {pql:.2f} | {margin} |")
         lines.append("")
+    rs = results.get("real_shape")
+    if rs:
+        lines += [f"### Real shape: PyMeshLab's bunny ({rs['points']} vertices), ambient functions on [-1, 1]^3", "",
+                  "magnitude error (%) / median angle (deg)", "",
+                  "| estimate | F = x | F = f2 |", "|---|---|---|"]
+        for name, errs in rs["rows"].items():
+            lines.append(f"| {name} | " + " | ".join(
+                f"{e['magnitude']:.2f} / {e['median_angle']:.2f}" for e in errs) + " |")
+        lines.append("")
     return "\n".join(lines), misses
 
 
@@ -235,15 +296,24 @@ def main(argv=None) -> int:
     parser.add_argument("--json", default=None, help="also write the raw numbers to this JSON file")
     parser.add_argument("--markdown", default=None, help="write the markdown tables to this file")
     parser.add_argument("--no-pcd", action="store_true", help="skip the slow PCD-Laplace rows")
+    parser.add_argument("--contrast", type=float, default=CONTRAST, help="density contrast of the non-uniform spheres")
+    parser.add_argument("--spacing", default="cvt", choices=("cvt", "blue", "random"), help="how the non-uniform points are spaced")
+    parser.add_argument("--smooth-geometry", action="store_true", help="figure 3(b) with smooth_geometry=True")
+    parser.add_argument("--no-real-shape", action="store_true", help="skip the bunny check (needs pymeshlab)")
     args = parser.parse_args(argv)
     if args.seeds < 1:
         parser.error(f"--seeds must be at least 1, got {args.seeds}")
     seeds = tuple(range(args.seeds))
     t0 = time.perf_counter()
-    results = {"table2": table2(seeds, args.sampler, with_pcd=not args.no_pcd),
-               "table3": table3(seeds, args.sampler), "figure3b": figure3b(seeds, args.sampler)}
+    results = {"table2": table2(seeds, args.sampler, not args.no_pcd, args.contrast, args.spacing),
+               "table3": table3(seeds, args.sampler, contrast=args.contrast, spacing=args.spacing),
+               "figure3b": figure3b(seeds, args.sampler, contrast=args.contrast, spacing=args.spacing,
+                                    smooth_geometry=args.smooth_geometry)}
+    if not args.no_real_shape:
+        results["real_shape"] = real_shape_check()
     text, misses = report(results, paper_tables())
-    header = (f"Sampler: {args.sampler}, seeds {list(seeds)}; {platform.machine()}, Python "
+    header = (f"Sampler: {args.sampler}, contrast {args.contrast:g}, spacing {args.spacing}, "
+              f"smooth_geometry={args.smooth_geometry}, seeds {list(seeds)}; {platform.machine()}, Python "
               f"{platform.python_version()}, numpy {np.__version__}; {time.perf_counter() - t0:.0f} s\n")
     print(header)
     print(text)

@@ -35,6 +35,8 @@ __all__ = [
 
 def icosphere(subdivisions: int = 4):
     """Unit icosphere: ``10 * 4**s + 2`` vertices (2562 for s = 4). Returns (vertices, faces)."""
+    if isinstance(subdivisions, bool) or not isinstance(subdivisions, (int, np.integer)) or subdivisions < 0:
+        raise ValueError(f"subdivisions must be a non-negative integer, got {subdivisions!r}")
     t = (1.0 + 5**0.5) / 2.0
     v = np.array(
         [[-1, t, 0], [1, t, 0], [-1, -t, 0], [1, -t, 0], [0, -1, t], [0, 1, t],
@@ -96,6 +98,8 @@ def sample_sphere(n: int, sampler: str = "polar", seed: int = 0, spacing: str = 
     way to make well-shaped non-uniform samplings and meshes. ``spacing="random"`` keeps
     independent samples.
     """
+    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
+        raise ValueError(f"n must be a positive integer number of points, got {n!r}")
     rng = np.random.default_rng(seed)
     if sampler != "uniform" and sampler not in SAMPLERS:
         raise ValueError(f"sampler must be 'uniform' or one of {sorted(SAMPLERS)}, got {sampler!r}")

@@ -19,7 +19,7 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
 from . import validation
-from .areas import voronoi_areas
+from .areas import cotan_weights, voronoi_cells
 from .laplacian import (DEFAULT_TRUNCATION, PointGeometry, gaussian_weights, mesh_geometry,
                         point_geometry, resolve_h)
 from .progress import Progress
@@ -33,7 +33,18 @@ FORMAT_VERSION = 1
 DENSE_LIMIT = 1500
 DENSE_MANY_LIMIT = 4000
 #: From this many points on, ``solver="auto"`` uses the two-level solver (eigengrad.multilevel).
-MULTILEVEL_LIMIT = 30000
+MULTILEVEL_LIMIT = 150000
+#: From this many points on, ``solver="auto"`` uses the Rayleigh-Ritz solver ("ritz"), whose
+#: eigenpairs are those of the Gaussian operator restricted to a subspace (residual reported
+#: in ``SpectralBasis.residual``); below it, the exact shift-invert solver.
+RITZ_LIMIT = 5000
+#: Extra pairs asked of Lanczos so that no copy of a repeated eigenvalue is missed.
+EIGSH_MARGIN = 10
+#: Extra eigenpairs of the sparse companion kept for the Rayleigh-Ritz step, as a fraction.
+RITZ_OVERSAMPLE = 0.1
+#: Preconditioned corrections after the first Rayleigh-Ritz step (each costs one product with
+#: the Gaussian operator and one solve with the companion's factor; see benchmarks/RESULTS.md).
+RITZ_CORRECTIONS = 4
 
 
 def points_hash(points: np.ndarray) -> str:
@@ -41,15 +52,84 @@ def points_hash(points: np.ndarray) -> str:
     return hashlib.sha1(np.ascontiguousarray(points, dtype=np.float64).tobytes()).hexdigest()[:16]
 
 
+def _symmetric_form(W: sp.spmatrix, areas: np.ndarray) -> sp.csc_matrix:
+    """``S = D^1/2 (-G) D^1/2``: off-diagonal ``-sqrt(A_i A_j) W_ij``, diagonal ``sum_j W_ij A_j``.
+
+    Also, with ``W`` any symmetric non-negative weights, the symmetric form of their graph
+    Laplacian over ``D``."""
+    sqrt_a = np.sqrt(areas)
+    off = sp.diags(sqrt_a) @ W @ sp.diags(sqrt_a)
+    return (sp.diags(W @ areas) - off).tocsc()
+
+
+def _graph_symmetric_form(W: sp.spmatrix, areas: np.ndarray) -> sp.csc_matrix:
+    """Symmetric form ``D^-1/2 (diag(W 1) - W) D^-1/2`` of the graph Laplacian of ``W`` over ``D``."""
+    inv = 1.0 / np.sqrt(areas)
+    return (sp.diags(np.asarray(W.sum(axis=1)).ravel() / areas) - sp.diags(inv) @ W @ sp.diags(inv)).tocsc()
+
+
+def _eigsh_smallest(S: sp.csc_matrix, k: int, shift: float, solver: str, prog: Progress,
+                    recover: bool = True):
+    """The k smallest eigenpairs of a symmetric positive semi-definite S by shift-invert.
+
+    Returns (values, vectors, the shift-inverted operator or None for the dense solver)."""
+    n = S.shape[0]
+    if solver == "dense":
+        import scipy.linalg as sla
+
+        return (*sla.eigh(S.toarray(), subset_by_index=[0, k - 1]), None)
+    # Lanczos finds the copies of a repeated eigenvalue late (a symmetric sphere has
+    # multiplicities 2l + 1): ask for a margin of extra pairs and keep the k smallest.
+    k_ask = min(n - 1, k + max(EIGSH_MARGIN, k // 2))
+    op = _shift_invert_operator(S, shift, solver, prog, expected_solves=4 * k_ask)
+    v0 = np.random.default_rng(0).standard_normal(n)
+    vals, vecs = spla.eigsh(S, k=k_ask, sigma=-shift, which="LM", OPinv=op, v0=v0, tol=1e-10,
+                            ncv=min(n, max(2 * k_ask + 1, 20)))
+    if recover:
+        vals, vecs = _recover_missed_copies(S, op, vals, vecs)
+    order = np.argsort(vals)[:k]
+    return vals[order], vecs[:, order], op
+
+
+def _recover_missed_copies(S, op, vals, vecs, block: int = 8, steps: int = 40):
+    """Look for eigenvectors that Lanczos missed: inverse iteration on a random block kept
+    orthogonal to the vectors found converges to the smallest eigenpairs not found yet (an
+    exactly repeated eigenvalue's last copies); a Rayleigh-Ritz step merges any below the
+    largest eigenvalue found."""
+    n = S.shape[0]
+    if n - vecs.shape[1] <= block:
+        return vals, vecs
+    R = np.random.default_rng(1).standard_normal((n, block))
+    for _ in range(steps):
+        R -= vecs @ (vecs.T @ R)
+        R, _ = np.linalg.qr(op.solve_many(R))
+    R -= vecs @ (vecs.T @ R)
+    R, _ = np.linalg.qr(R)
+    ritz, Y = np.linalg.eigh(R.T @ (S @ R))
+    new = ritz < vals.max() * (1 - 1e-10)
+    if not new.any():
+        return vals, vecs
+    X = R @ Y[:, new]
+    return np.concatenate([vals, ritz[new]]), np.hstack([vecs, X])
+
+
 def solve_spectrum(W: sp.spmatrix, areas: np.ndarray, n_eigs: int, solver: str = "auto",
-                   progress=None):
+                   progress=None, companion: sp.spmatrix | None = None):
     """The ``n_eigs`` smallest eigenpairs of ``-G D``, with ``G`` from the weights ``W``.
 
     Parameters
     ----------
     W : (n, n) symmetric sparse Gaussian weights (zero diagonal).
     areas : (n,) positive area weights.
-    solver : ``"auto"``, ``"dense"``, ``"cholespy"`` or ``"superlu"`` (shift-invert factorisation).
+    solver : ``"dense"``, ``"cholespy"`` or ``"superlu"`` solve the Gaussian operator itself
+        (shift-invert with that factorisation); ``"ritz"`` solves the sparse ``companion``
+        operator (about 6 non-zeros a row) for a few more eigenpairs than asked and takes the
+        Rayleigh-Ritz eigenpairs of the Gaussian operator in their span; ``"auto"`` picks the
+        dense solver for small problems, else ``"ritz"`` when a companion is given, else
+        cholespy when installed, else SuperLU.
+    companion : (n, n) symmetric weights of a sparse Laplacian on the same points whose graph
+        Laplacian is semi-definite (the Voronoi cells' finite-volume weights, or a mesh's
+        cotangent weights).
 
     Returns
     -------
@@ -60,37 +140,66 @@ def solve_spectrum(W: sp.spmatrix, areas: np.ndarray, n_eigs: int, solver: str =
     if not 2 <= n_eigs < n:
         raise ValueError(f"n_eigs must be between 2 and n - 1 = {n - 1} for {n} points, got {n_eigs}")
     prog = Progress.wrap(progress)
-    sqrt_a = np.sqrt(areas)
-    # S = D^1/2 (-G) D^1/2 : off-diagonal -sqrt(A_i A_j) W_ij, diagonal sum_j W_ij A_j.
-    off = sp.diags(sqrt_a) @ W @ sp.diags(sqrt_a)
-    diag = W @ areas
-    S = (sp.diags(diag) - off).tocsc()
     # Eigenvalues scale like 1 / length^2; the first non-zero one of a closed surface of
     # area a is about 8 pi / a. The shift is a small fraction of that, so it is unit-free.
     shift = 1e-3 * 8.0 * np.pi / areas.sum()
+    factor = "cholespy" if _has_cholespy() else "superlu"
     if solver == "auto":
         dense = n <= DENSE_LIMIT or (n <= DENSE_MANY_LIMIT and n_eigs > 0.1 * n)
-        solver = "dense" if dense else ("cholespy" if _has_cholespy() else "superlu")
-    prog.start("eigensolve", total=1)
-    if solver == "dense":
-        import scipy.linalg as sla
-
-        vals, vecs = sla.eigh(S.toarray(), subset_by_index=[0, n_eigs - 1])
-    elif solver in ("cholespy", "superlu"):
-        op = _shift_invert_operator(S, shift, solver)
-        rng = np.random.default_rng(0)
-        v0 = rng.standard_normal(n)
-        vals, vecs = spla.eigsh(S, k=n_eigs, sigma=-shift, which="LM", OPinv=op, v0=v0,
-                                tol=1e-10)
+        ritz = companion is not None and n >= RITZ_LIMIT
+        solver = "dense" if dense else ("ritz" if ritz else factor)
+    if solver not in ("dense", "cholespy", "superlu", "ritz"):
+        raise ValueError(f"solver must be 'auto', 'dense', 'cholespy', 'superlu' or 'ritz', got {solver!r}")
+    prog.start("eigensolve", total=100)
+    sqrt_a = np.sqrt(areas)
+    if solver == "ritz":
+        if companion is None:
+            raise ValueError("solver='ritz' needs the sparse companion weights")
+        k_s = min(n - 1, n_eigs + max(10, int(RITZ_OVERSAMPLE * n_eigs)))
+        # The Rayleigh-Ritz steps below absorb a missed copy; no recovery pass is needed here.
+        _, psi, op = _eigsh_smallest(_graph_symmetric_form(companion, areas), k_s, shift, factor, prog,
+                                     recover=False)
+        apply_K = lambda Q: stiffness_product(W, areas, Q)  # noqa: E731
+        # Iterate on all k_s pairs (the last few converge slowest) and keep the first n_eigs.
+        vals, phi = rayleigh_ritz(psi / sqrt_a[:, None], areas, k_s, apply_K)
+        # Preconditioned corrections (block Davidson steps): the residuals of the Ritz pairs
+        # for the Gaussian operator, through the companion's factorisation, join the subspace.
+        # They recover what the companion's eigenvectors miss on irregular samplings.
+        for _ in range(RITZ_CORRECTIONS):
+            residual = apply_K(phi) - areas[:, None] * phi * vals[None, :]
+            correction = op.solve_many(residual / sqrt_a[:, None]) / sqrt_a[:, None]
+            vals, phi = rayleigh_ritz(_d_orthonormal(np.hstack([phi, correction]), areas), areas, k_s, apply_K)
+        vals, phi = vals[:n_eigs], phi[:, :n_eigs]
     else:
-        raise ValueError(f"solver must be 'auto', 'dense', 'cholespy' or 'superlu', got {solver!r}")
-    prog.update(1)
+        vals, vecs, _ = _eigsh_smallest(_symmetric_form(W, areas), n_eigs, shift, solver, prog)
+        order = np.argsort(vals)
+        vals, phi = vals[order], vecs[:, order] / sqrt_a[:, None]
+    prog.update(100)
     prog.close()
-    order = np.argsort(vals)
-    vals, vecs = vals[order], vecs[:, order]
-    vals = np.maximum(vals, 0.0)  # round-off below zero on the kernel
-    phi = vecs / sqrt_a[:, None]
-    return vals, _fix_signs(phi, areas)
+    return np.maximum(vals, 0.0), _fix_signs(phi, areas)  # round-off below zero on the kernel
+
+
+def stiffness_product(W: sp.spmatrix, areas: np.ndarray, Q: np.ndarray) -> np.ndarray:
+    """``K Q`` with ``K = D (-G) D = diag(A * (W A)) - D W D`` (the Gaussian operator's stiffness)."""
+    return areas[:, None] * ((W @ areas)[:, None] * Q - W @ (areas[:, None] * Q))
+
+
+def _d_orthonormal(Q: np.ndarray, areas: np.ndarray) -> np.ndarray:
+    """A D-orthonormal basis of the span of Q's columns (QR of D^1/2 Q)."""
+    sqrt_a = np.sqrt(areas)
+    q, _ = np.linalg.qr(sqrt_a[:, None] * Q)
+    return q / sqrt_a[:, None]
+
+
+def rayleigh_ritz(Q: np.ndarray, areas: np.ndarray, n_eigs: int, apply_K):
+    """Ritz pairs of ``K phi = lambda D phi`` in the span of the columns of Q (n, m >= n_eigs)."""
+    import scipy.linalg as sla
+
+    KQ = apply_K(Q)
+    Kr = Q.T @ KQ
+    Mr = Q.T @ (areas[:, None] * Q)
+    vals, Y = sla.eigh(0.5 * (Kr + Kr.T), 0.5 * (Mr + Mr.T), subset_by_index=[0, n_eigs - 1])
+    return vals, Q @ Y
 
 
 def _has_cholespy() -> bool:
@@ -101,7 +210,9 @@ def _has_cholespy() -> bool:
     return True
 
 
-def _shift_invert_operator(S: sp.csc_matrix, shift: float, solver: str) -> spla.LinearOperator:
+def _shift_invert_operator(S: sp.csc_matrix, shift: float, solver: str, prog: Progress | None = None,
+                           expected_solves: int = 400) -> spla.LinearOperator:
+    """``(S + shift I)^-1`` from one factorisation; counts its solves as progress."""
     n = S.shape[0]
     M = (S + shift * sp.identity(n, format="csc")).tocsc()
     if solver == "cholespy":
@@ -110,15 +221,27 @@ def _shift_invert_operator(S: sp.csc_matrix, shift: float, solver: str) -> spla.
         coo = M.tocoo()
         chol = CholeskySolverD(n, coo.row.astype(np.int32), coo.col.astype(np.int32), coo.data, MatrixType.COO)
 
-        def solve(b):
+        def factor_solve(b):
             b = np.ascontiguousarray(b, dtype=np.float64).reshape(n, -1)
             x = np.zeros_like(b)
             chol.solve(b, x)
             return x.reshape(-1) if x.shape[1] == 1 else x
+    elif solver == "superlu":
+        factor_solve = spla.splu(M).solve
     else:
-        lu = spla.splu(M)
-        solve = lu.solve
-    return spla.LinearOperator((n, n), matvec=solve, dtype=np.float64)
+        raise ValueError(f"unknown factorisation {solver!r}")
+    count = [0]
+
+    def solve(b):
+        count[0] += 1
+        if prog is not None and count[0] % 10 == 0:
+            # Lanczos needs a few solves per eigenpair; report up to 99% until it returns.
+            prog.update(max(0, min(99, 100 * count[0] // expected_solves) - prog.done))
+        return factor_solve(b)
+
+    op = spla.LinearOperator((n, n), matvec=solve, dtype=np.float64)
+    op.solve_many = lambda B: factor_solve(np.asfortranarray(B) if solver == "superlu" else B)
+    return op
 
 
 def _fix_signs(phi: np.ndarray, areas: np.ndarray) -> np.ndarray:
@@ -146,6 +269,8 @@ class SpectralBasis:
     faces : (m, 3) triangles for a mesh basis, else None.
     h : kernel width used (scalar or (n,)).
     kind : ``"points"`` (Voronoi-Laplace) or ``"mesh"`` (mesh-Laplace).
+    residual : ``max |-L phi - lambda phi| / (lambda_max max |phi|)`` of the eigenpairs (about
+        1e-14 for the shift-invert and dense solvers; the Rayleigh-Ritz solvers report theirs).
     """
 
     points: np.ndarray
@@ -156,7 +281,14 @@ class SpectralBasis:
     h: float | np.ndarray = 0.0
     kind: str = "points"
     d0: float = 0.0
+    residual: float = float("nan")
     _geometry: PointGeometry | None = field(default=None, repr=False, compare=False)
+
+    def __post_init__(self):
+        # The basis owns its arrays: a caller editing its own points later must not change it.
+        self.points = np.array(self.points, dtype=np.float64)
+        if self.faces is not None:
+            self.faces = np.array(self.faces, dtype=np.int64)
 
     # -- construction -------------------------------------------------------------------
     @classmethod
@@ -181,9 +313,9 @@ class SpectralBasis:
         prog.update(1)
         n_eigs = _check_n_eigs(n_eigs, geom.points.shape[0])
         prog.start("areas", total=1)
-        areas = voronoi_areas(geom.points, geom.tree, geom.frames)
+        areas, companion = voronoi_cells(geom.points, geom.tree, geom.frames)
         prog.update(1)
-        return cls._build(geom, areas, None, "points", n_eigs, h, truncation, solver, prog)
+        return cls._build(geom, areas, None, "points", n_eigs, h, truncation, solver, prog, companion)
 
     @classmethod
     def from_mesh(cls, vertices, faces, n_eigs: int = 100, h=None, truncation: float = DEFAULT_TRUNCATION,
@@ -194,22 +326,30 @@ class SpectralBasis:
         geom, f, areas = mesh_geometry(vertices, faces)
         prog.update(1)
         n_eigs = _check_n_eigs(n_eigs, geom.points.shape[0])
-        return cls._build(geom, areas, f, "mesh", n_eigs, h, truncation, solver, prog)
+        # The cotangent Laplacian (semi-definite even with obtuse triangles, being the P1
+        # stiffness matrix) spans the same smooth functions as the Gaussian operator's eigenvectors.
+        companion = cotan_weights(geom.points, f)
+        return cls._build(geom, areas, f, "mesh", n_eigs, h, truncation, solver, prog, companion)
 
     @classmethod
-    def _build(cls, geom, areas, faces, kind, n_eigs, h, truncation, solver, prog):
+    def _build(cls, geom, areas, faces, kind, n_eigs, h, truncation, solver, prog, companion):
         h_value = resolve_h(h, geom)
         n = geom.points.shape[0]
         if solver == "multilevel" or (solver == "auto" and n >= MULTILEVEL_LIMIT and np.ndim(h_value) == 0):
-            from .multilevel import multilevel_spectrum
+            from .multilevel import _apply_stiffness, multilevel_spectrum
 
             vals, vecs = multilevel_spectrum(geom, areas, h_value, truncation, n_eigs, progress=prog)
+            apply_K = lambda Q: _apply_stiffness(geom, areas, float(h_value), truncation, Q)  # noqa: E731
         else:
             prog.start("operator", total=1)
             W = gaussian_weights(geom, h_value, truncation)
+            _check_connected_kernel(W, geom)
             prog.update(1)
-            vals, vecs = solve_spectrum(W, areas, n_eigs, solver, prog)
-        return cls(geom.points, areas, vals, vecs, faces, h_value, kind, geom.d0, geom)
+            vals, vecs = solve_spectrum(W, areas, n_eigs, solver, prog, companion)
+            apply_K = lambda Q: stiffness_product(W, areas, Q)  # noqa: E731
+        resid = apply_K(vecs) / areas[:, None] - vecs * vals[None, :]
+        residual = float(np.abs(resid).max() / (max(vals[-1], 1e-300) * np.abs(vecs).max()))
+        return cls(geom.points, areas, vals, vecs, faces, h_value, kind, geom.d0, residual, geom)
 
     # -- helpers ------------------------------------------------------------------------
     @property
@@ -224,7 +364,8 @@ class SpectralBasis:
     def geometry(self) -> PointGeometry:
         """Neighbours and tangent frames of ``points`` (rebuilt lazily after ``load``)."""
         if self._geometry is None:
-            self._geometry = point_geometry(self.points)
+            # A mesh may have coincident vertices (seams); only a cloud must not.
+            self._geometry = point_geometry(self.points, allow_duplicates=self.faces is not None)
         return self._geometry
 
     def coefficients(self, f: np.ndarray, n_function: int | None = None) -> np.ndarray:
@@ -255,7 +396,8 @@ class SpectralBasis:
                     eigenvectors=self.eigenvectors,
                     faces=self.faces if self.faces is not None else np.zeros((0, 3), np.int64),
                     h=np.asarray(self.h, dtype=np.float64), kind=np.array(self.kind),
-                    d0=np.array(self.d0), fingerprint=np.array(self.fingerprint()))
+                    d0=np.array(self.d0), residual=np.array(self.residual),
+                    fingerprint=np.array(self.fingerprint()))
 
     @classmethod
     def load(cls, path) -> "SpectralBasis":
@@ -288,10 +430,34 @@ class SpectralBasis:
             raise ValueError(f"{path!r} is corrupt: its points do not match its fingerprint")
         if not (np.isfinite(vecs).all() and np.isfinite(vals).all() and np.all(areas > 0)):
             raise ValueError(f"{path!r} is corrupt: non-finite eigenpairs or non-positive areas")
+        kind, h = str(data["kind"]), data["h"]
+        if kind not in ("points", "mesh"):
+            raise ValueError(f"{path!r} is corrupt: unknown basis kind {kind!r}")
+        if not (np.all(np.isfinite(h)) and np.all(h > 0)) or h.ndim not in (0, 1):
+            raise ValueError(f"{path!r} is corrupt: kernel width h must be positive, got shape {h.shape}")
+        if np.any(vals < 0) or np.any(np.diff(vals) < 0):
+            raise ValueError(f"{path!r} is corrupt: eigenvalues must be ascending and non-negative")
         faces = data["faces"] if data["faces"].size else None
-        h = data["h"]
-        return cls(pts, areas, vals, vecs, faces, float(h) if h.ndim == 0 else h, str(data["kind"]),
-                   float(data["d0"]))
+        if faces is not None:
+            try:
+                faces = validation.check_faces(faces, n, "faces in the basis file")
+            except ValueError as exc:
+                raise ValueError(f"{path!r} is corrupt: {exc}") from None
+        residual = float(data["residual"]) if "residual" in data else float("nan")
+        return cls(pts, areas, vals, vecs, faces, float(h) if h.ndim == 0 else h, kind,
+                   float(data["d0"]), residual)
+
+
+def _check_connected_kernel(W: sp.csr_matrix, geom: PointGeometry) -> None:
+    """A point without a neighbour within the kernel's radius is a component of its own (one
+    more zero eigenvalue), which a stray scan point may be; when more than 1% of the points are
+    alone, h is too small for the sampling."""
+    lonely = np.diff(W.indptr) == 0
+    if lonely.sum() > 0.01 * lonely.size:
+        idx = np.flatnonzero(lonely)
+        raise ValueError(
+            f"h is too small: {idx.size} points have no neighbour within the kernel radius "
+            f"(first: {idx[:5].tolist()}; mean spacing d0 = {geom.d0:.3g}, so h should be about d0^2)")
 
 
 def _check_n_eigs(n_eigs, n: int) -> int:

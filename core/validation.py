@@ -24,8 +24,18 @@ def _describe(a) -> str:
     return f"array of shape {arr.shape} and dtype {arr.dtype}"
 
 
+def _reject_complex(a, name: str) -> None:
+    try:
+        is_complex = np.iscomplexobj(a)
+    except (TypeError, ValueError):  # ragged input: the conversion below says so
+        return
+    if is_complex:
+        raise ValueError(f"{name} must be real numbers, got complex values ({_describe(a)})")
+
+
 def check_points(points, name: str = "points", min_points: int = 4) -> np.ndarray:
     """Return ``points`` as a C-contiguous ``(n, 3)`` float64 array, or raise ``ValueError``."""
+    _reject_complex(points, name)
     try:
         p = np.asarray(points, dtype=np.float64)
     except (TypeError, ValueError) as exc:
@@ -87,6 +97,7 @@ def check_faces(faces, n_vertices: int, name: str = "faces") -> np.ndarray:
 
 def check_function(f, n: int, name: str = "f") -> tuple[np.ndarray, bool]:
     """Return ``f`` as an ``(n, m)`` float64 array and whether the input was one function ``(n,)``."""
+    _reject_complex(f, name)
     try:
         a = np.asarray(f, dtype=np.float64)
     except (TypeError, ValueError) as exc:

@@ -49,11 +49,12 @@ def angles_deg(g, truth):
 
 # Measured on the 2562-vertex icosphere, 60 eigenpairs, default h and t
 # (magnitude error %, median angle, mean angle in degrees):
-#   chain, Voronoi-L: x 0.233 / 0.0665 / 0.152, f2 0.905 / 0.196 / 0.379
+#   chain, Voronoi-L: x 0.233 / 0.0665 / 0.152, f2 0.905 / 0.196 / 0.379 (0.907 / 0.2105 / 0.393
+#   once the solver stopped missing copies of repeated eigenvalues)
 #   chain, mesh-L:    x 0.299 / 0.0903 / 0.169, f2 0.973 / 0.254 / 0.704
 #   paper, Voronoi-L: x 3.41 / 0.397 / 1.14,    f2 4.83 / 0.894 / 2.16
 SPHERE_BOUNDS = {
-    ("chain", "points", "x"): (0.25, 0.072, 0.165), ("chain", "points", "f2"): (0.95, 0.21, 0.40),
+    ("chain", "points", "x"): (0.25, 0.072, 0.165), ("chain", "points", "f2"): (0.95, 0.22, 0.40),
     ("chain", "mesh", "x"): (0.32, 0.097, 0.18), ("chain", "mesh", "f2"): (1.02, 0.27, 0.74),
     ("paper", "points", "x"): (3.6, 0.42, 1.2), ("paper", "points", "f2"): (5.1, 0.95, 2.3),
 }
@@ -382,9 +383,6 @@ def test_figure3b_eigen_gradient_at_or_under_the_paper(figure3_sphere, case):
     assert e["mean_angle"] <= paper_angle and e["magnitude"] <= paper_length, e
 
 
-@pytest.mark.xfail(strict=True, reason="eigen_gradient(points=pose) rebuilds the pose's neighbourhoods "
-                   "with the point-cloud duplicate check, so a mesh with coincident (seam) vertices cannot "
-                   "be given a deformed pose although its own basis works")
 def test_deformed_pose_of_a_mesh_with_coincident_vertices(small_icosphere):
     v, f = small_icosphere
     v2 = np.vstack([v, v[:1]])

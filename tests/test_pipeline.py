@@ -198,9 +198,6 @@ def test_atomic_output(tmp_path):
             pass
 
 
-@pytest.mark.xfail(strict=True, reason="BasisCache keys h by repr(h), which numpy shortens with '...' "
-                   "for arrays over 1000 entries: two per-point h arrays that differ inside collide, and "
-                   "the cache returns the basis built with the other h")
 def test_cache_tells_per_point_widths_apart():
     from eigengrad import shapes
 
@@ -215,15 +212,12 @@ def test_cache_tells_per_point_widths_apart():
     np.testing.assert_array_equal(b.h, h2)
 
 
-@pytest.mark.xfail(strict=True, reason="BasisCache(max_entries=-1).get raises KeyError 'dictionary is "
-                   "empty' (and max_entries='x' an int() message that does not name it)")
 @pytest.mark.parametrize("max_entries", [-1, "x"])
 def test_cache_size_must_be_a_non_negative_integer(max_entries):
     with pytest.raises(ValueError, match="max_entries"):
         pipeline.BasisCache(max_entries=max_entries)
 
 
-@pytest.mark.xfail(strict=True, reason="coordinate_source on (n, 2) points raises IndexError for 'z'")
 def test_coordinate_source_checks_the_points(mesh):
     with pytest.raises(ValueError, match=r"shape \(n, 3\)"):
         pipeline.coordinate_source(mesh[0][:, :2], "z")

@@ -94,8 +94,6 @@ def test_sample_sphere_bad_arguments():
         shapes.sample_sphere(100, "polar", contrast=0.5)
 
 
-@pytest.mark.xfail(strict=True, reason="sample_sphere(0) and (-5) raise 'need at least one array to "
-                   "concatenate', sample_sphere(10.5) a TypeError; icosphere(-1) a numpy shape error")
 @pytest.mark.parametrize("call", [lambda: shapes.sample_sphere(0), lambda: shapes.sample_sphere(-5),
                                   lambda: shapes.sample_sphere(10.5), lambda: shapes.icosphere(-1)])
 def test_counts_that_are_not_positive_integers(call):

@@ -112,9 +112,6 @@ def test_attributes(icosphere, sphere_basis):
     assert b.geometry.knn_idx.shape == (2562, 10) and b.geometry.frames.shape == (2562, 3, 3)
 
 
-@pytest.mark.xfail(strict=True, reason="shift-invert eigsh misses copies of repeated eigenvalues and "
-                   "returns larger ones instead: icosphere(3), solver='superlu' or 'cholespy', n_eigs=10 "
-                   "gives a last eigenvalue 10.13 where the dense solver gives 5.58 (also n_eigs=12, 23)")
 @pytest.mark.parametrize("solver", ["superlu", "cholespy"])
 @pytest.mark.parametrize("n_eigs", [10, 12, 23])
 def test_the_smallest_eigenpairs_even_with_repeated_eigenvalues(small_icosphere, solver, n_eigs):
@@ -401,9 +398,6 @@ def unwelded_mesh(small_icosphere):
     return v2, f2
 
 
-@pytest.mark.xfail(strict=True, reason="a mesh basis with coincident vertices works until it is saved: "
-                   "after load, basis.geometry is rebuilt with the point-cloud check and eigen_gradient "
-                   "raises 'duplicated points ... merge duplicates before building a point-cloud operator'")
 def test_mesh_basis_with_coincident_vertices_survives_save_and_load(tmp_path, unwelded_mesh):
     v, f = unwelded_mesh
     b = eg.SpectralBasis.from_mesh(v, f, n_eigs=10)
@@ -414,9 +408,6 @@ def test_mesh_basis_with_coincident_vertices_survives_save_and_load(tmp_path, un
     np.testing.assert_array_equal(eg.eigen_gradient(c, v[:, 0]), g)
 
 
-@pytest.mark.xfail(strict=True, reason="SpectralBasis keeps the caller's points and faces arrays (no "
-                   "copy): moving a vertex in place afterwards changes basis.points, its fingerprint and "
-                   "what save() writes, while the eigenpairs and cached neighbourhoods stay the old ones")
 def test_basis_does_not_alias_the_callers_arrays(small_icosphere):
     v, f = small_icosphere
     points, faces = v.copy(), f.copy()
@@ -445,9 +436,6 @@ def test_inputs_are_not_modified(small_icosphere):
         np.testing.assert_array_equal(faces, f)
 
 
-@pytest.mark.xfail(strict=True, reason="SpectralBasis.load checks shapes, the points' fingerprint and "
-                   "finiteness only: it accepts faces out of range or of floats, an unknown kind, a "
-                   "negative h and negative or unsorted eigenvalues")
 @pytest.mark.parametrize("field, word", [("faces_out_of_range", "faces"), ("faces_float", "faces"),
                                          ("kind", "kind"), ("h", r"\bh\b"),
                                          ("negative_eigenvalues", "eigenvalues"),

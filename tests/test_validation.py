@@ -253,10 +253,6 @@ def test_quadratic_fit_needs_five_neighbours(sphere, x):
         eg.fit_gradient(sphere[0], x, k=3)
 
 
-@pytest.mark.xfail(strict=True, reason="eigen_gradient accepts k < 5 for the chain method's quadratic "
-                   "fit (underdetermined, ridge-regularised) and returns a wrong field (k=1: 65% "
-                   "magnitude error on the 642-point icosphere); method='paper' with k <= 2 raises "
-                   "LinAlgError 'Singular matrix', which does not name k")
 @pytest.mark.parametrize("method, k", [("chain", 1), ("chain", 2), ("chain", 4), ("paper", 1), ("paper", 2)])
 def test_too_few_neighbours_for_the_tangent_fits(basis, x, method, k):
     """A quadratic through a point and k < 5 neighbours is underdetermined (the chain rule
@@ -292,8 +288,6 @@ def test_bad_per_point_h(sphere):
         eg.voronoi_laplacian(v, h=with_value(np.full(162, 0.01), 5, None, -1.0))
 
 
-@pytest.mark.xfail(strict=True, reason="an h so small that no two points are within the kernel's "
-                   "radius gives an all-zero operator and a basis of zero eigenvalues, silently")
 def test_h_too_small_for_any_neighbour(sphere):
     v = sphere[0]
     try:
@@ -353,8 +347,6 @@ def test_smoothness_and_smoothing_inputs(sphere, x):
         eg.laplace_smoothing(v, x[:-1])
 
 
-@pytest.mark.xfail(strict=True, reason="laplace_smoothing(step='a') raises \"could not convert string "
-                   "to float: 'a'\", a message that does not name the step")
 def test_smoothing_step_that_is_not_a_number(sphere, x):
     with pytest.raises(ValueError, match="step"):
         eg.laplace_smoothing(sphere[0], x, step="a")
@@ -403,8 +395,6 @@ def test_other_number_types_are_converted(sphere, basis, x):
     np.testing.assert_array_equal(eg.eigen_gradient(basis, list(x)), eg.eigen_gradient(basis, x))
 
 
-@pytest.mark.xfail(strict=True, reason="complex points or function values are cast to real with only "
-                   "a ComplexWarning: the imaginary part is dropped silently")
 def test_complex_input(sphere, basis, x):
     v = sphere[0]
     with pytest.raises(ValueError, match="complex"):
@@ -413,9 +403,6 @@ def test_complex_input(sphere, basis, x):
         eg.SpectralBasis.from_points(v + 1j * v, n_eigs=5)
 
 
-@pytest.mark.xfail(strict=True, reason="method='paper' with t so large that exp(t lambda / 2) overflows "
-                   "(t=1e4 on the 162-vertex sphere) gives an overflow warning and LinAlgError "
-                   "'Singular matrix', not a ValueError naming t")
 def test_diffusion_time_that_overflows(basis, x):
     with pytest.raises(ValueError, match=r"\bt\b"):
         eg.eigen_gradient(basis, x, t=1e4, method="paper")
