@@ -72,34 +72,70 @@ def run_peer(p: np.ndarray, n_eigs: int) -> dict:
     return {"operator": t_op, "eigensolve": t_eig, "total": t_op + t_eig, "nnz_per_row": L.nnz / L.shape[0]}
 
 
+def _child(kind: str, n: int, n_eigs: int, solver: str) -> None:
+    """Run one side in this process and print its timings and peak memory as JSON."""
+    import json
+
+    p = bunny_points(n)
+    out = run_peer(p, n_eigs) if kind == "peer" else run_eigengrad(p, n_eigs, solver)
+    out["peak_gb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024**2
+    print("RESULT " + json.dumps(out), flush=True)
+
+
+def _run_child(kind: str, n: int, n_eigs: int, solver: str, timeout: float) -> dict | None:
+    import json
+    import subprocess
+
+    cmd = [sys.executable, __file__, "--child", kind, "--points", str(n), "--n-eigs", str(n_eigs),
+           "--solvers", solver]
+    try:
+        proc = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout)
+    except subprocess.TimeoutExpired:
+        return None
+    for line in proc.stdout.splitlines():
+        if line.startswith("RESULT "):
+            return json.loads(line[7:])
+    sys.stderr.write(proc.stderr[-2000:])
+    return None
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(formatter_class=argparse.ArgumentDefaultsHelpFormatter, description=__doc__.splitlines()[0])
     ap.add_argument("--points", type=int, nargs="+", default=[10000])
     ap.add_argument("--n-eigs", type=int, default=100)
-    ap.add_argument("--solvers", nargs="+", default=["auto"], help="eigengrad solvers to time (auto, cholespy, superlu)")
+    ap.add_argument("--solvers", nargs="+", default=["auto"], help="eigengrad solvers to time (auto, ritz, multilevel, cholespy, superlu)")
+    ap.add_argument("--timeout", type=float, default=1800, help="seconds allowed to each side at each size")
     ap.add_argument("--markdown", default=None, help="append the table to this file")
+    ap.add_argument("--child", choices=("ours", "peer"), default=None, help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
+    if args.child:
+        _child(args.child, args.points[0], args.n_eigs, args.solvers[0])
+        return 0
     rows = []
     for n in args.points:
-        p = bunny_points(n)
-        peer = run_peer(p, args.n_eigs)
+        peer = _run_child("peer", n, args.n_eigs, "auto", args.timeout)
         for solver in args.solvers:
-            ours = run_eigengrad(p, args.n_eigs, solver)
+            ours = _run_child("ours", n, args.n_eigs, solver, args.timeout)
             rows.append((n, solver, ours, peer))
-            print(f"{n} points, solver {solver}: eigengrad {ours['total']:.1f} s, peer {peer['total']:.1f} s, "
-                  f"ratio {ours['total'] / peer['total']:.2f}", flush=True)
-    peak_gb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024**2
+            if ours and peer:
+                print(f"{n} points, solver {solver}: eigengrad {ours['total']:.1f} s ({ours['peak_gb']:.2f} GB), "
+                      f"peer {peer['total']:.1f} s ({peer['peak_gb']:.2f} GB), ratio {ours['total'] / peer['total']:.2f}",
+                      flush=True)
     lines = [
         f"Machine: {platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}; "
         f"command: `python benchmarks/speed.py --points {' '.join(map(str, args.points))} --solvers {' '.join(args.solvers)}`; "
-        f"peak memory of the run {peak_gb:.1f} GB", "",
-        "| points | solver | neighbours | areas | operator | eigensolve | 1 gradient | 10 gradients | eigengrad total | peer operator | peer eigensolve | peer total | ratio |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+        "each side runs in its own process (peak memory is that process's).", "",
+        "| points | solver | neighbours | areas | operator | eigensolve | subsample | prolongate | refine | 1 gradient | 10 gradients | eigengrad total | peak GB | peer operator | peer eigensolve | peer total | peer peak GB | ratio |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for n, solver, o, q in rows:
+        if not o or not q:
+            lines.append(f"| {n} | {solver} | did not finish within {args.timeout:.0f} s: {'eigengrad' if not o else ''} {'peer' if not q else ''} |")
+            continue
         lines.append(
             f"| {n} | {solver} | {o.get('neighbours', 0):.2f} | {o.get('areas', 0):.2f} | {o.get('operator', 0):.2f} | "
-            f"{o.get('eigensolve', 0):.1f} | {o['gradient']:.2f} | {o['gradient_x10']:.2f} | {o['total']:.1f} | "
-            f"{q['operator']:.2f} | {q['eigensolve']:.1f} | {q['total']:.1f} | {o['total'] / q['total']:.2f} |")
+            f"{o.get('eigensolve', 0):.1f} | {o.get('subsample', 0):.1f} | {o.get('prolongate', 0):.1f} | {o.get('refine', 0):.1f} | "
+            f"{o['gradient']:.2f} | {o['gradient_x10']:.2f} | {o['total']:.1f} | {o['peak_gb']:.2f} | "
+            f"{q['operator']:.2f} | {q['eigensolve']:.1f} | {q['total']:.1f} | {q['peak_gb']:.2f} | {o['total'] / q['total']:.2f} |")
     text = "\n".join(lines) + "\n"
     print(text)
     if args.markdown:

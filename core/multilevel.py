@@ -146,7 +146,7 @@ def multilevel_spectrum(geom: PointGeometry, areas: np.ndarray, h: float, trunca
     prog.update(1)
 
     prog.start("refine", total=1)
-    vals, phi = rayleigh_ritz(Q, areas, n_eigs, lambda X: _apply_stiffness(geom, areas, float(h), truncation, X))
+    vals, phi, _ = rayleigh_ritz(Q, areas, n_eigs, _apply_stiffness(geom, areas, float(h), truncation, Q))
     prog.update(1)
     prog.close()
     return np.maximum(vals, 0.0), _fix_signs(phi, areas)

@@ -161,14 +161,19 @@ def solve_spectrum(W: sp.spmatrix, areas: np.ndarray, n_eigs: int, solver: str =
                                      recover=False)
         apply_K = lambda Q: stiffness_product(W, areas, Q)  # noqa: E731
         # Iterate on all k_s pairs (the last few converge slowest) and keep the first n_eigs.
-        vals, phi = rayleigh_ritz(psi / sqrt_a[:, None], areas, k_s, apply_K)
+        Q = psi / sqrt_a[:, None]
+        vals, phi, Kphi = rayleigh_ritz(Q, areas, k_s, apply_K(Q))
         # Preconditioned corrections (block Davidson steps): the residuals of the Ritz pairs
         # for the Gaussian operator, through the companion's factorisation, join the subspace.
-        # They recover what the companion's eigenvectors miss on irregular samplings.
+        # They recover what the companion's eigenvectors miss on irregular samplings. K is
+        # applied once per step, to the corrections only.
         for _ in range(RITZ_CORRECTIONS):
-            residual = apply_K(phi) - areas[:, None] * phi * vals[None, :]
+            residual = Kphi - areas[:, None] * phi * vals[None, :]
             correction = op.solve_many(residual / sqrt_a[:, None]) / sqrt_a[:, None]
-            vals, phi = rayleigh_ritz(_d_orthonormal(np.hstack([phi, correction]), areas), areas, k_s, apply_K)
+            block = np.hstack([phi, correction])
+            Q, R = _d_orthonormal(block, areas)
+            KQ = _solve_right_triangular(np.hstack([Kphi, apply_K(correction)]), R)
+            vals, phi, Kphi = rayleigh_ritz(Q, areas, k_s, KQ)
         vals, phi = vals[:n_eigs], phi[:, :n_eigs]
     else:
         vals, vecs, _ = _eigsh_smallest(_symmetric_form(W, areas), n_eigs, shift, solver, prog)
@@ -184,22 +189,29 @@ def stiffness_product(W: sp.spmatrix, areas: np.ndarray, Q: np.ndarray) -> np.nd
     return areas[:, None] * ((W @ areas)[:, None] * Q - W @ (areas[:, None] * Q))
 
 
-def _d_orthonormal(Q: np.ndarray, areas: np.ndarray) -> np.ndarray:
-    """A D-orthonormal basis of the span of Q's columns (QR of D^1/2 Q)."""
+def _d_orthonormal(X: np.ndarray, areas: np.ndarray):
+    """``X = Q R`` with Q D-orthonormal (QR of D^1/2 X); returns Q and R."""
     sqrt_a = np.sqrt(areas)
-    q, _ = np.linalg.qr(sqrt_a[:, None] * Q)
-    return q / sqrt_a[:, None]
+    q, r = np.linalg.qr(sqrt_a[:, None] * X)
+    return q / sqrt_a[:, None], r
 
 
-def rayleigh_ritz(Q: np.ndarray, areas: np.ndarray, n_eigs: int, apply_K):
-    """Ritz pairs of ``K phi = lambda D phi`` in the span of the columns of Q (n, m >= n_eigs)."""
+def _solve_right_triangular(B: np.ndarray, R: np.ndarray) -> np.ndarray:
+    """``B R^-1`` for an upper-triangular R."""
     import scipy.linalg as sla
 
-    KQ = apply_K(Q)
+    return sla.solve_triangular(R, B.T, trans="T", lower=False).T
+
+
+def rayleigh_ritz(Q: np.ndarray, areas: np.ndarray, n_eigs: int, KQ: np.ndarray):
+    """Ritz pairs of ``K phi = lambda D phi`` in the span of the columns of Q (n, m >= n_eigs),
+    given ``KQ = K @ Q``; returns the values, the vectors and K times the vectors."""
+    import scipy.linalg as sla
+
     Kr = Q.T @ KQ
     Mr = Q.T @ (areas[:, None] * Q)
     vals, Y = sla.eigh(0.5 * (Kr + Kr.T), 0.5 * (Mr + Mr.T), subset_by_index=[0, n_eigs - 1])
-    return vals, Q @ Y
+    return vals, Q @ Y, KQ @ Y
 
 
 def _has_cholespy() -> bool:
