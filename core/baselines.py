@@ -7,7 +7,6 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from . import validation
-from .areas import triangle_areas
 from .neighbors import knn, project_to_frames, quadratic_gradient, tangent_frames
 
 __all__ = ["fit_gradient", "mesh_gradient", "laplace_smoothing", "smoothness"]

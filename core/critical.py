@@ -39,8 +39,8 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from . import validation
-from .gradient import eigen_gradient
-from .neighbors import knn, project_to_frames, quadratic_design
+from .gradient import eigen_gradient, pose_neighbourhoods
+from .neighbors import project_to_frames, quadratic_design
 
 __all__ = ["CriticalPoints", "critical_points", "classify_points", "KINDS", "CODES", "NEWTON_RADIUS", "local_quadratic"]
 
@@ -105,23 +105,6 @@ class CriticalPoints:
 
     def __len__(self) -> int:
         return int(self.indices.shape[0])
-
-
-def _pose_neighbours(basis, k, points):
-    """Positions, k-NN and tangent frames of the pose (the basis' own when ``points`` is None)."""
-    if points is None:
-        geom = basis.geometry
-    else:
-        from .laplacian import point_geometry
-
-        p = validation.check_points(points, "points")
-        if p.shape != basis.points.shape:
-            raise ValueError(
-                f"points (a deformed pose) must have the basis' shape {basis.points.shape}, got {p.shape}")
-        geom = point_geometry(p)
-    k = validation.check_k(k, geom.points.shape[0])
-    idx = geom.knn_idx if k == geom.knn_idx.shape[1] else knn(geom.points, k, geom.tree)[1]
-    return geom, idx
 
 
 def _above(values_a, values_b, a, b):
@@ -255,7 +238,7 @@ def critical_points(basis, f, n_function=None, k: int = 10, points=None) -> Crit
         raise ValueError(f"f must be one function of shape ({basis.n_points},), got shape {np.shape(f)}")
     values = a[:, 0]
     k1, _ = validation.check_counts(n_function, None, basis.n_eigs)
-    geom, idx = _pose_neighbours(basis, k, points)
+    geom, idx = pose_neighbourhoods(basis, k, points)
     if idx.shape[1] < 5:
         raise ValueError(f"k must be at least 5 (a local quadratic needs six samples), got {k}")
     recon = basis.reconstruct(values, k1)

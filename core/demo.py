@@ -13,7 +13,6 @@ import os
 import sys
 import time
 
-import numpy as np
 
 from . import shapes
 from .baselines import fit_gradient

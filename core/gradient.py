@@ -25,9 +25,10 @@ import numpy as np
 
 from . import validation
 from .laplacian import PointGeometry, point_geometry
+from .spectrum import points_hash
 from .neighbors import knn, mean_spacing, project_to_frames, quadratic_gradient, tangent_frames
 
-__all__ = ["eigen_gradient", "eigen_gradient_magnitude", "DEFAULT_METHOD", "METHODS", "DEFAULT_T_FACTOR"]
+__all__ = ["eigen_gradient", "eigen_gradient_magnitude", "pose_neighbourhoods", "DEFAULT_METHOD", "METHODS", "DEFAULT_T_FACTOR"]
 
 METHODS = ("chain", "paper")
 DEFAULT_METHOD = "chain"
@@ -40,12 +41,11 @@ _MIN_K_WHY = {"chain": "a quadratic through the point has 5 more unknowns",
               "paper": "the 2 x 2 map D Phi needs more than 2 offsets"}
 
 
-def _neighbourhoods(basis, k: int, points, smooth_geometry: bool, k2: int, method: str) -> tuple[PointGeometry, np.ndarray]:
-    """Geometry of the pose to work on (the basis' own or a deformed one) and its k-NN.
+def pose_neighbourhoods(basis, k: int, points=None) -> tuple[PointGeometry, np.ndarray]:
+    """Geometry (neighbours, tangent frames) of the pose to work on and its k-NN indices.
 
-    With ``smooth_geometry`` the tangent planes are fitted to the pose's low-pass
-    reconstruction from the first K2 eigenvectors (the paper's projection of M onto its K2
-    lowest modes), while the neighbours stay those of the pose itself.
+    ``points=None`` is the basis' own pose; a deformed pose of the same shape (same number of
+    points) gets its own neighbourhoods, kept on the basis for the next call with that pose.
     """
     if points is None:
         geom = basis.geometry
@@ -54,11 +54,29 @@ def _neighbourhoods(basis, k: int, points, smooth_geometry: bool, k2: int, metho
         if p.shape != basis.points.shape:
             raise ValueError(
                 f"points (a deformed pose) must have the basis' shape {basis.points.shape}, got {p.shape}")
-        geom = point_geometry(p, allow_duplicates=basis.faces is not None)
+        key = points_hash(p)
+        cached = basis.__dict__.get("_pose_geometry")
+        if cached is not None and cached[0] == key:
+            geom = cached[1]
+        else:
+            geom = point_geometry(p, allow_duplicates=basis.faces is not None)
+            basis.__dict__["_pose_geometry"] = (key, geom)
     k = validation.check_k(k, geom.points.shape[0])
-    if k < MIN_K[method]:
-        raise ValueError(f"k must be at least {MIN_K[method]} for method={method!r} ({_MIN_K_WHY[method]}), got {k}")
     idx = geom.knn_idx if k == geom.knn_idx.shape[1] else knn(geom.points, k, geom.tree)[1]
+    return geom, idx
+
+
+def _neighbourhoods(basis, k: int, points, smooth_geometry: bool, k2: int, method: str) -> tuple[PointGeometry, np.ndarray]:
+    """:func:`pose_neighbourhoods`, with the method's smallest k checked.
+
+    With ``smooth_geometry`` the tangent planes are fitted to the pose's low-pass
+    reconstruction from the first K2 eigenvectors (the paper's projection of M onto its K2
+    lowest modes), while the neighbours stay those of the pose itself.
+    """
+    geom, idx = pose_neighbourhoods(basis, k, points)
+    if idx.shape[1] < MIN_K[method]:
+        raise ValueError(f"k must be at least {MIN_K[method]} for method={method!r} "
+                         f"({_MIN_K_WHY[method]}), got {idx.shape[1]}")
     if smooth_geometry:
         smooth = basis.reconstruct(geom.points, k2)
         geom = PointGeometry(smooth, geom.tree, geom.knn_dist, geom.knn_idx,

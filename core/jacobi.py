@@ -28,7 +28,7 @@ import scipy.sparse as sp
 from scipy.sparse import csgraph
 
 from . import validation
-from .gradient import eigen_gradient
+from .gradient import eigen_gradient, pose_neighbourhoods
 from .normals import mesh_vertex_normals, orient_normals
 
 __all__ = ["JacobiSet", "jacobi_set", "chain_edges", "order_polylines", "ZERO_KAPPA"]
@@ -215,9 +215,8 @@ def jacobi_set(basis, f, g, n_function=None, k: int = 10, points=None, normals=N
     if not (f_single and g_single):
         raise ValueError(f"f and g must each be one function of shape ({n},), got {np.shape(f)} and {np.shape(g)}")
     k1, _ = validation.check_counts(n_function, None, basis.n_eigs)
-    from .critical import _pose_neighbours
 
-    geom, idx = _pose_neighbours(basis, k, points)
+    geom, idx = pose_neighbourhoods(basis, k, points)
     grads = eigen_gradient(basis, np.concatenate([fa, ga], axis=1), n_function=k1, k=k, points=points)
     nrm = _resolve_normals(basis, geom.points, normals)
     if nrm is None:
