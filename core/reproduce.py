@@ -300,20 +300,31 @@ def main(argv=None) -> int:
     parser.add_argument("--spacing", default="cvt", choices=("cvt", "blue", "random"), help="how the non-uniform points are spaced")
     parser.add_argument("--smooth-geometry", action="store_true", help="figure 3(b) with smooth_geometry=True")
     parser.add_argument("--no-real-shape", action="store_true", help="skip the bunny check (needs pymeshlab)")
+    parser.add_argument("--method", default=None, choices=("chain", "paper"),
+                        help="Step 3 estimator for Table 3 and figure 3(b) (default: eigen_gradient's)")
+    parser.add_argument("--only", nargs="+", default=None, choices=("table2", "table3", "figure3b"),
+                        help="compute only these parts")
     args = parser.parse_args(argv)
     if args.seeds < 1:
         parser.error(f"--seeds must be at least 1, got {args.seeds}")
     seeds = tuple(range(args.seeds))
     t0 = time.perf_counter()
-    results = {"table2": table2(seeds, args.sampler, not args.no_pcd, args.contrast, args.spacing),
-               "table3": table3(seeds, args.sampler, contrast=args.contrast, spacing=args.spacing),
-               "figure3b": figure3b(seeds, args.sampler, contrast=args.contrast, spacing=args.spacing,
-                                    smooth_geometry=args.smooth_geometry)}
+    parts = set(args.only or ("table2", "table3", "figure3b"))
+    results = {}
+    if "table2" in parts:
+        results["table2"] = table2(seeds, args.sampler, not args.no_pcd, args.contrast, args.spacing)
+    if "table3" in parts:
+        results["table3"] = table3(seeds, args.sampler, method=args.method, contrast=args.contrast,
+                                   spacing=args.spacing)
+    if "figure3b" in parts:
+        results["figure3b"] = figure3b(seeds, args.sampler, method=args.method, contrast=args.contrast,
+                                       spacing=args.spacing, smooth_geometry=args.smooth_geometry)
     if not args.no_real_shape:
         results["real_shape"] = real_shape_check()
     text, misses = report(results, paper_tables())
     header = (f"Sampler: {args.sampler}, contrast {args.contrast:g}, spacing {args.spacing}, "
-              f"smooth_geometry={args.smooth_geometry}, seeds {list(seeds)}; {platform.machine()}, Python "
+              f"smooth_geometry={args.smooth_geometry}, method={args.method or 'default'}, seeds {list(seeds)}; "
+              f"{platform.machine()}, Python "
               f"{platform.python_version()}, numpy {np.__version__}; {time.perf_counter() - t0:.0f} s\n")
     print(header)
     print(text)
