@@ -3,7 +3,11 @@
 For each size: eigengrad (neighbours, areas, operator, 100 eigenpairs, one eigen-gradient, ten
 at once) and the peer, ``robust_laplacian.point_cloud_laplacian`` + ``scipy.sparse.linalg.eigsh``
 (100 pairs, shift-invert), in the same run; the points are a Poisson-disk sampling of
-PyMeshLab's bunny. Prints a markdown table and appends it to the given file.
+PyMeshLab's bunny. The accuracy column is the eigen-gradient of the height f = z against its
+exact surface gradient e_z - (e_z . n) n, with n the bunny's normal at each sample (relative L2
+error of the field and median angle, over the points where the exact gradient is longer than 0.2;
+the quadratic-fit baseline's error beside it). Prints a markdown table and appends it to the given
+file.
 
     python benchmarks/speed.py --points 10000 --markdown benchmarks/results_speed.md
 """
@@ -20,7 +24,8 @@ import time
 import numpy as np
 
 
-def bunny_points(n: int, seed: int = 0) -> np.ndarray:
+def bunny_points(n: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """``n`` Poisson-disk samples of the bunny and the unit surface normals there."""
     import pymeshlab
 
     folder = os.path.join(os.path.dirname(pymeshlab.__file__), "tests", "sample_meshes")
@@ -28,16 +33,29 @@ def bunny_points(n: int, seed: int = 0) -> np.ndarray:
     ms.load_new_mesh(os.path.join(folder, "bunny.obj"))
     # Ask for a few more samples than needed, then keep a random subset of exactly n.
     ms.generate_sampling_poisson_disk(samplenum=int(n * 1.15), exactnumflag=False)
-    p = ms.current_mesh().vertex_matrix().astype(np.float64)
-    if p.shape[0] < n:
+    if ms.current_mesh().vertex_number() < n:
         ms.set_current_mesh(0)
         ms.generate_sampling_montecarlo(samplenum=n)
-        p = ms.current_mesh().vertex_matrix().astype(np.float64)
-    rng = np.random.default_rng(seed)
-    return p[rng.choice(p.shape[0], n, replace=False)]
+    p = ms.current_mesh().vertex_matrix().astype(np.float64)
+    normals = ms.current_mesh().vertex_normal_matrix().astype(np.float64)
+    normals /= np.linalg.norm(normals, axis=1, keepdims=True)
+    keep = np.random.default_rng(seed).choice(p.shape[0], n, replace=False)
+    return p[keep], normals[keep]
 
 
-def run_eigengrad(p: np.ndarray, n_eigs: int, solver: str = "auto") -> dict:
+def height_gradient_error(p: np.ndarray, normals: np.ndarray, gradient: np.ndarray) -> tuple[float, float]:
+    """Relative L2 error (%) and median angle (deg) of a gradient of f = z against the exact one."""
+    exact = np.array([0.0, 0.0, 1.0]) - normals[:, 2:3] * normals
+    length = np.linalg.norm(exact, axis=1)
+    scale = np.ptp(p[:, 2])  # f = z / ptp(z) has unit range, gradient e_z / ptp(z)
+    g = gradient * scale
+    use = length > 0.2
+    rel = np.linalg.norm(g[use] - exact[use]) / np.linalg.norm(exact[use])
+    cos = np.einsum("ij,ij->i", g[use], exact[use]) / (np.linalg.norm(g[use], axis=1) * length[use] + 1e-300)
+    return 100 * rel, float(np.degrees(np.median(np.arccos(np.clip(cos, -1, 1)))))
+
+
+def run_eigengrad(p: np.ndarray, normals: np.ndarray, n_eigs: int, solver: str = "auto") -> dict:
     import eigengrad as eg
     from eigengrad.progress import Progress
 
@@ -45,9 +63,9 @@ def run_eigengrad(p: np.ndarray, n_eigs: int, solver: str = "auto") -> dict:
     t0 = time.perf_counter()
     basis = eg.SpectralBasis.from_points(p, n_eigs=n_eigs, solver=solver, progress=prog)
     t_basis = time.perf_counter() - t0
-    f = p[:, 2] - p[:, 2].mean()
+    f = (p[:, 2] - p[:, 2].mean()) / np.ptp(p[:, 2])
     t0 = time.perf_counter()
-    eg.eigen_gradient(basis, f)
+    gradient = eg.eigen_gradient(basis, f)
     t_grad = time.perf_counter() - t0
     F = np.stack([np.sin((i + 1) * p[:, i % 3] / np.ptp(p[:, i % 3])) for i in range(10)], axis=1)
     t0 = time.perf_counter()
@@ -55,6 +73,8 @@ def run_eigengrad(p: np.ndarray, n_eigs: int, solver: str = "auto") -> dict:
     t_grad10 = time.perf_counter() - t0
     out = {k: v for k, v in prog.timings.items()}
     out.update(total=t_basis + t_grad, gradient=t_grad, gradient_x10=t_grad10)
+    out["error"], out["angle"] = height_gradient_error(p, normals, gradient)
+    out["fit_error"], out["fit_angle"] = height_gradient_error(p, normals, eg.fit_gradient(p, f))
     return out
 
 
@@ -76,8 +96,8 @@ def _child(kind: str, n: int, n_eigs: int, solver: str) -> None:
     """Run one side in this process and print its timings and peak memory as JSON."""
     import json
 
-    p = bunny_points(n)
-    out = run_peer(p, n_eigs) if kind == "peer" else run_eigengrad(p, n_eigs, solver)
+    p, normals = bunny_points(n)
+    out = run_peer(p, n_eigs) if kind == "peer" else run_eigengrad(p, normals, n_eigs, solver)
     out["peak_gb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024**2
     print("RESULT " + json.dumps(out), flush=True)
 
@@ -125,8 +145,8 @@ def main(argv=None) -> int:
         f"Machine: {platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}; "
         f"command: `python benchmarks/speed.py --points {' '.join(map(str, args.points))} --solvers {' '.join(args.solvers)}`; "
         "each side runs in its own process (peak memory is that process's).", "",
-        "| points | solver | neighbours | areas | operator | eigensolve | subsample | prolongate | refine | 1 gradient | 10 gradients | eigengrad total | peak GB | peer operator | peer eigensolve | peer total | peer peak GB | ratio |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+        "| points | solver | neighbours | areas | operator | eigensolve | subsample | prolongate | refine | 1 gradient | 10 gradients | eigengrad total | peak GB | f = z error % / deg | fit error % / deg | peer operator | peer eigensolve | peer total | peer peak GB | ratio |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for n, solver, o, q in rows:
         if not o or not q:
             lines.append(f"| {n} | {solver} | did not finish within {args.timeout:.0f} s: {'eigengrad' if not o else ''} {'peer' if not q else ''} |")
@@ -135,6 +155,7 @@ def main(argv=None) -> int:
             f"| {n} | {solver} | {o.get('neighbours', 0):.2f} | {o.get('areas', 0):.2f} | {o.get('operator', 0):.2f} | "
             f"{o.get('eigensolve', 0):.1f} | {o.get('subsample', 0):.1f} | {o.get('prolongate', 0):.1f} | {o.get('refine', 0):.1f} | "
             f"{o['gradient']:.2f} | {o['gradient_x10']:.2f} | {o['total']:.1f} | {o['peak_gb']:.2f} | "
+            f"{o['error']:.2f} / {o['angle']:.2f} | {o['fit_error']:.2f} / {o['fit_angle']:.2f} | "
             f"{q['operator']:.2f} | {q['eigensolve']:.1f} | {q['total']:.1f} | {q['peak_gb']:.2f} | {o['total'] / q['total']:.2f} |")
     text = "\n".join(lines) + "\n"
     print(text)

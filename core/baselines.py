@@ -94,11 +94,7 @@ def smoothness(points, vectors, k: int = 15, normalize: bool = True) -> float:
     and does not depend on the field's scale; zero vectors count as 0.
     """
     p = validation.check_points(points)
-    vec = np.asarray(vectors, dtype=np.float64)
-    if vec.shape != p.shape:
-        raise ValueError(f"vectors must have the points' shape {p.shape}, got {vec.shape}")
-    if not np.isfinite(vec).all():
-        raise ValueError("vectors contain NaN or Inf")
+    vec = validation.check_vectors(vectors, p.shape)
     k = validation.check_k(k, p.shape[0])
     if normalize:
         norm = np.linalg.norm(vec, axis=1, keepdims=True)

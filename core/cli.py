@@ -331,15 +331,21 @@ def _gradient_properties(gradient: np.ndarray, magnitude: np.ndarray) -> dict:
     }
 
 
-def _cmd_gradient(args) -> int:
-    from .gradient import eigen_gradient
+def _start(args, *sources: str):
+    """Check the outputs, read the input, its source functions and its basis."""
     from .meshio import source_function
 
     _prepare_outputs(args)
     run = _Run(args.quiet)
     geometry = _read(run, args.input)
-    f = source_function(geometry, args.source)
-    basis = _basis(run, geometry, args)
+    functions = [source_function(geometry, name) for name in sources]
+    return run, geometry, functions, _basis(run, geometry, args)
+
+
+def _cmd_gradient(args) -> int:
+    from .gradient import eigen_gradient
+
+    run, geometry, (f,), basis = _start(args, args.source)
     run.stage("gradient")
     gradient = eigen_gradient(basis, f, n_function=args.n_function, n_embed=args.n_embed, t=args.t,
                               k=args.k, method=args.method)
@@ -356,13 +362,8 @@ def _cmd_gradient(args) -> int:
 def _cmd_critical(args) -> int:
     from .critical import critical_points
     from .gradient import eigen_gradient
-    from .meshio import source_function
 
-    _prepare_outputs(args)
-    run = _Run(args.quiet)
-    geometry = _read(run, args.input)
-    f = source_function(geometry, args.source)
-    basis = _basis(run, geometry, args)
+    run, geometry, (f,), basis = _start(args, args.source)
     run.stage("critical")
     found = critical_points(basis, f, n_function=args.n_function, k=args.k)
     gradient = eigen_gradient(basis, f, n_function=args.n_function, k=args.k)
@@ -382,14 +383,8 @@ def _cmd_critical(args) -> int:
 
 def _cmd_jacobi(args) -> int:
     from .jacobi import jacobi_set
-    from .meshio import source_function
 
-    _prepare_outputs(args)
-    run = _Run(args.quiet)
-    geometry = _read(run, args.input)
-    f = source_function(geometry, args.source)
-    g = source_function(geometry, args.second_source)
-    basis = _basis(run, geometry, args)
+    run, geometry, (f, g), basis = _start(args, args.source, args.second_source)
     run.stage("jacobi")
     found = jacobi_set(basis, f, g, n_function=args.n_function, k=args.k)
     run.done()

@@ -113,11 +113,7 @@ def gradient_segments(points, gradient, scale: float | None = None):
     starts, ends : (n, 3) each; magnitudes : (n,).
     """
     p = validation.check_points(points)
-    g = np.asarray(gradient, dtype=np.float64)
-    if g.shape != p.shape:
-        raise ValueError(f"gradient must have the points' shape {p.shape}, got {g.shape}")
-    if not np.isfinite(g).all():
-        raise ValueError("gradient contains NaN or Inf")
+    g = validation.check_vectors(gradient, p.shape, "gradient")
     mag = np.linalg.norm(g, axis=1)
     if scale is None:
         from scipy.spatial import cKDTree

@@ -116,6 +116,21 @@ def check_function(f, n: int, name: str = "f") -> tuple[np.ndarray, bool]:
     return np.ascontiguousarray(a), single
 
 
+def check_vectors(vectors, shape: tuple, name: str = "vectors") -> np.ndarray:
+    """Return per-point vectors as a float64 array of the points' ``shape``, finite everywhere."""
+    _reject_complex(vectors, name)
+    try:
+        a = np.asarray(vectors, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"{name} must be an array of numbers, got {type(vectors).__name__}: {exc}") from None
+    if a.shape != tuple(shape):
+        raise ValueError(f"{name} must have the points' shape {tuple(shape)}, got {_describe(a)}")
+    if not np.isfinite(a).all():
+        rows = np.flatnonzero(~np.isfinite(a).all(axis=1))
+        raise ValueError(f"{name} contains NaN or Inf at {rows.size} points (first: {rows[:5].tolist()})")
+    return a
+
+
 def check_k(k, n: int, name: str = "k") -> int:
     """A neighbour count: an integer with 1 <= k < n."""
     if isinstance(k, (bool, np.bool_)) or not isinstance(k, (int, np.integer)):

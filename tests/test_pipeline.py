@@ -137,7 +137,7 @@ def test_gradient_segments_scale_and_units(mesh):
 
 def test_gradient_segments_bad_input(mesh):
     v = mesh[0]
-    with pytest.raises(ValueError, match=r"gradient must have the points' shape \(162, 3\), got \(161, 3\)"):
+    with pytest.raises(ValueError, match=r"gradient must have the points' shape \(162, 3\), got array of shape \(161, 3\)"):
         pipeline.gradient_segments(v, v[:-1])
     bad = v.copy()
     bad[3, 0] = np.nan

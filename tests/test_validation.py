@@ -332,9 +332,9 @@ def test_deformed_pose_of_the_wrong_shape_or_with_nan(sphere, basis, x):
 
 def test_smoothness_and_smoothing_inputs(sphere, x):
     v = sphere[0]
-    with pytest.raises(ValueError, match=r"vectors must have the points' shape \(162, 3\), got \(161, 3\)"):
+    with pytest.raises(ValueError, match=r"vectors must have the points' shape \(162, 3\), got array of shape \(161, 3\)"):
         eg.smoothness(v, v[:-1])
-    with pytest.raises(ValueError, match="vectors contain NaN or Inf"):
+    with pytest.raises(ValueError, match="vectors contains NaN or Inf at 1 points"):
         eg.smoothness(v, with_value(v, 0, 0, np.nan))
     with pytest.raises(ValueError, match="iterations must be a non-negative integer, got -1"):
         eg.laplace_smoothing(v, x, iterations=-1)
