@@ -15,6 +15,8 @@ the full operator is applied in row blocks and never stored.
 
 from __future__ import annotations
 
+import os
+
 import numpy as np
 import scipy.sparse as sp
 from scipy.spatial import cKDTree
@@ -23,13 +25,19 @@ from .areas import voronoi_cells
 from .laplacian import PointGeometry, default_h, point_geometry
 from .progress import Progress
 
-__all__ = ["multilevel_spectrum", "spread_subsample", "kernel_row_blocks", "COARSE_POINTS"]
+__all__ = ["multilevel_spectrum", "spread_subsample", "kernel_row_blocks", "BlockedStiffness", "COARSE_POINTS"]
 
-#: Subsample size: this many points per eigenpair asked for, within the bounds below.
-COARSE_PER_EIG = 100
-COARSE_MIN, COARSE_MAX = 8000, 20000
-#: Extra coarse eigenpairs kept in the subspace, as a fraction of those asked for.
+#: Subsample size: this many points per eigenpair asked for, within the bounds below. With
+#: one correction step 60 per eigenpair is as accurate as 100 without (benchmarks/RESULTS.md).
+COARSE_PER_EIG = 60
+COARSE_MIN, COARSE_MAX = 6000, 20000
+#: Extra coarse eigenpairs kept in the subspace, as a fraction of those asked for; the last
+#: ones converge slowest, so they are kept until the end and dropped there.
 OVERSAMPLE = 0.6
+#: Preconditioned correction steps on the full cloud after the Rayleigh-Ritz step.
+CORRECTIONS = 1
+#: The full cloud's Gaussian weights are kept between products up to this size (bytes).
+CACHE_BYTES = 1.5e9
 COARSE_POINTS = (COARSE_MIN, COARSE_MAX)
 _ROWS = 32768
 
@@ -80,38 +88,84 @@ def kernel_row_blocks(tree: cKDTree, rows_points: np.ndarray, h: float, truncati
     kmax = max(1, int(counts.max()))
     dist, idx = tree.query(rows_points, k=kmax, distance_upper_bound=radius, workers=-1)
     dist, idx = dist.reshape(len(rows_points), -1), idx.reshape(len(rows_points), -1)
-    rows = np.broadcast_to(np.arange(len(rows_points))[:, None], idx.shape)
     keep = idx < tree.n
     if exclude_self_offset is not None:
-        keep &= idx != rows + exclude_self_offset
-    r, c, d = rows[keep], idx[keep], dist[keep]
+        keep &= idx != np.arange(len(rows_points))[:, None] + exclude_self_offset
+    # Row-major selection keeps each row's entries together: the CSR arrays directly, with no
+    # COO sort (the products below do not need sorted column indices).
+    indptr = np.concatenate([[0], np.cumsum(keep.sum(axis=1))])
+    d = dist[keep]
     w = np.exp(-(d * d) / (4.0 * h)) / (4.0 * np.pi * h * h)
-    return sp.csr_matrix((w, (r, c)), shape=(len(rows_points), tree.n))
+    return sp.csr_matrix((w, idx[keep], indptr), shape=(len(rows_points), tree.n))
 
 
-def _apply_stiffness(geom: PointGeometry, areas: np.ndarray, h: float, truncation: float, Q: np.ndarray):
-    """``K Q`` with ``K = D (-G) D``, applying the Gaussian weights block by block."""
-    n = geom.points.shape[0]
-    AQ = areas[:, None] * Q
-    out = np.empty_like(Q)
-    for lo in range(0, n, _ROWS):
-        hi = min(n, lo + _ROWS)
-        W = kernel_row_blocks(geom.tree, geom.points[lo:hi], h, truncation, exclude_self_offset=lo)
-        rowsum = W @ areas
-        out[lo:hi] = areas[lo:hi, None] * (rowsum[:, None] * Q[lo:hi] - W @ AQ)
-    return out
+def _over_row_blocks(n: int, work) -> None:
+    """Run ``work(lo, hi)`` over row blocks of ``n`` rows, a block per core at a time (the
+    kernel's exponentials and sparse products release the GIL)."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    blocks = [(lo, min(n, lo + _ROWS)) for lo in range(0, n, _ROWS)]
+    with ThreadPoolExecutor(max_workers=max(1, min(len(blocks), os.cpu_count() or 1))) as pool:
+        for _ in pool.map(lambda b: work(*b), blocks):
+            pass
+
+
+class BlockedStiffness:
+    """``Q -> K Q`` with ``K = D (-G) D``, the Gaussian weights built in row blocks. The blocks
+    are kept for the next product while they fit in ``cache_bytes``, else rebuilt each time,
+    so that the full operator is never stored on large clouds."""
+
+    def __init__(self, geom: PointGeometry, areas: np.ndarray, h: float, truncation: float,
+                 cache_bytes: float = CACHE_BYTES):
+        self.geom, self.areas, self.h, self.truncation = geom, areas, float(h), truncation
+        self.cache_bytes = cache_bytes
+        self._blocks: dict[int, tuple] = {}
+        self._cached_bytes = 0
+
+    def _block(self, lo: int, hi: int):
+        if lo in self._blocks:
+            return self._blocks[lo]
+        W = kernel_row_blocks(self.geom.tree, self.geom.points[lo:hi], self.h, self.truncation,
+                              exclude_self_offset=lo)
+        entry = (W, W @ self.areas)
+        size = W.data.nbytes + W.indices.nbytes + W.indptr.nbytes
+        # Blocks are built a few at a time in threads: the budget is approximate.
+        if self._cached_bytes + size <= self.cache_bytes:
+            self._blocks[lo] = entry
+            self._cached_bytes += size
+        return entry
+
+    def __call__(self, Q: np.ndarray) -> np.ndarray:
+        areas = self.areas
+        AQ = areas[:, None] * Q
+        out = np.empty_like(Q)
+
+        def block(lo, hi):
+            W, rowsum = self._block(lo, hi)
+            out[lo:hi] = areas[lo:hi, None] * (rowsum[:, None] * Q[lo:hi] - W @ AQ)
+
+        _over_row_blocks(self.geom.points.shape[0], block)
+        return out
 
 
 def multilevel_spectrum(geom: PointGeometry, areas: np.ndarray, h: float, truncation: float,
-                        n_eigs: int, coarse_points: int | None = None, progress=None):
+                        n_eigs: int, coarse_points: int | None = None, progress=None,
+                        companion=None, corrections: int = CORRECTIONS):
     """Eigenpairs of the Voronoi-Laplace operator of ``geom`` by the two-level scheme.
+
+    ``companion``: the sparse weights of a semi-definite Laplacian on the same points (the
+    Voronoi cells' finite-volume weights, a mesh's cotangent weights); with it, ``corrections``
+    preconditioned correction steps follow the Rayleigh-Ritz step
+    (:func:`eigengrad.spectrum.preconditioned_corrections`).
 
     Returns
     -------
-    eigenvalues : (n_eigs,) ascending, >= 0; eigenvectors : (n, n_eigs) D-orthonormal.
+    eigenvalues : (n_eigs,) ascending, >= 0; eigenvectors : (n, n_eigs) D-orthonormal;
+    stiffness_eigenvectors : (n, n_eigs), ``K`` times the eigenvectors (for the residual, so
+    that the full operator is applied only once).
     """
     from .laplacian import gaussian_weights
-    from .spectrum import _fix_signs, rayleigh_ritz, solve_spectrum
+    from .spectrum import _canonical_signs, companion_operator, preconditioned_corrections, rayleigh_ritz, solve_spectrum
 
     prog = Progress.wrap(progress)
     n = geom.points.shape[0]
@@ -121,23 +175,25 @@ def multilevel_spectrum(geom: PointGeometry, areas: np.ndarray, h: float, trunca
     prog.start("subsample", total=1)
     sub = spread_subsample(geom.points, m)
     coarse = point_geometry(geom.points[sub])
-    coarse_areas, companion = voronoi_cells(coarse.points, coarse.tree, coarse.frames)
+    coarse_areas, coarse_companion = voronoi_cells(coarse.points, coarse.tree, coarse.frames)
     # The same kernel width relative to the subsample's own spacing as on the full cloud.
     h_c = float(h) * default_h(coarse) / default_h(geom)
     W_c = gaussian_weights(coarse, h_c, truncation)
     prog.update(1)
     k_c = min(coarse.points.shape[0] - 1, n_eigs + max(10, int(OVERSAMPLE * n_eigs)))
-    vals_c, phi_c = solve_spectrum(W_c, coarse_areas, k_c, "auto", prog, companion)
+    vals_c, phi_c = solve_spectrum(W_c, coarse_areas, k_c, "auto", prog, coarse_companion)
 
     prog.start("prolongate", total=1)
     num = np.empty((n, k_c))
     den = np.empty(n)
     weighted = coarse_areas[:, None] * phi_c
-    for lo in range(0, n, _ROWS):
-        hi = min(n, lo + _ROWS)
+
+    def block(lo, hi):
         E = kernel_row_blocks(coarse.tree, geom.points[lo:hi], h_c, truncation)
         num[lo:hi] = E @ weighted
         den[lo:hi] = E @ coarse_areas
+
+    _over_row_blocks(n, block)
     gap = den[:, None] - vals_c[None, :]
     if np.any(gap <= 0):
         raise ValueError("the subsample is too coarse for the eigenpairs asked for; "
@@ -145,8 +201,17 @@ def multilevel_spectrum(geom: PointGeometry, areas: np.ndarray, h: float, trunca
     Q = num / gap
     prog.update(1)
 
-    prog.start("refine", total=1)
-    vals, phi, _ = rayleigh_ritz(Q, areas, n_eigs, _apply_stiffness(geom, areas, float(h), truncation, Q))
+    prog.start("refine", total=1 + (corrections if companion is not None else 0))
+    apply_K = BlockedStiffness(geom, areas, h, truncation)
+    vals, phi, Kphi = rayleigh_ritz(Q, areas, k_c, apply_K(Q))
+    del Q, num, gap
     prog.update(1)
+    if companion is not None and corrections > 0:
+        op = companion_operator(companion, areas)
+        for _ in range(corrections):
+            vals, phi, Kphi = preconditioned_corrections(vals, phi, Kphi, areas, op, apply_K, 1)
+            prog.update(1)
+    vals, phi, Kphi = vals[:n_eigs], phi[:, :n_eigs], Kphi[:, :n_eigs]
     prog.close()
-    return np.maximum(vals, 0.0), _fix_signs(phi, areas)
+    signs = _canonical_signs(phi, areas)
+    return np.maximum(vals, 0.0), phi * signs, Kphi * signs

@@ -32,8 +32,10 @@ FORMAT_VERSION = 1
 #: to DENSE_MANY_LIMIT points when more than a tenth of the spectrum is asked for.
 DENSE_LIMIT = 1500
 DENSE_MANY_LIMIT = 4000
-#: From this many points on, ``solver="auto"`` uses the two-level solver (eigengrad.multilevel).
-MULTILEVEL_LIMIT = 150000
+#: From this many points on, ``solver="auto"`` uses the two-level solver (eigengrad.multilevel):
+#: 2.4x faster than "ritz" at 100,000 points, with eigenvalues within 3e-3 of the exact ones
+#: instead of 4e-4 (benchmarks/RESULTS.md).
+MULTILEVEL_LIMIT = 50000
 #: From this many points on, ``solver="auto"`` uses the Rayleigh-Ritz solver ("ritz"), whose
 #: eigenpairs are those of the Gaussian operator restricted to a subspace (residual reported
 #: in ``SpectralBasis.residual``); below it, the exact shift-invert solver.
@@ -140,9 +142,7 @@ def solve_spectrum(W: sp.spmatrix, areas: np.ndarray, n_eigs: int, solver: str =
     if not 2 <= n_eigs < n:
         raise ValueError(f"n_eigs must be between 2 and n - 1 = {n - 1} for {n} points, got {n_eigs}")
     prog = Progress.wrap(progress)
-    # Eigenvalues scale like 1 / length^2; the first non-zero one of a closed surface of
-    # area a is about 8 pi / a. The shift is a small fraction of that, so it is unit-free.
-    shift = 1e-3 * 8.0 * np.pi / areas.sum()
+    shift = _unit_free_shift(areas)
     factor = "cholespy" if _has_cholespy() else "superlu"
     if solver == "auto":
         dense = n <= DENSE_LIMIT or (n <= DENSE_MANY_LIMIT and n_eigs > 0.1 * n)
@@ -163,17 +163,7 @@ def solve_spectrum(W: sp.spmatrix, areas: np.ndarray, n_eigs: int, solver: str =
         # Iterate on all k_s pairs (the last few converge slowest) and keep the first n_eigs.
         Q = psi / sqrt_a[:, None]
         vals, phi, Kphi = rayleigh_ritz(Q, areas, k_s, apply_K(Q))
-        # Preconditioned corrections (block Davidson steps): the residuals of the Ritz pairs
-        # for the Gaussian operator, through the companion's factorisation, join the subspace.
-        # They recover what the companion's eigenvectors miss on irregular samplings. K is
-        # applied once per step, to the corrections only.
-        for _ in range(RITZ_CORRECTIONS):
-            residual = Kphi - areas[:, None] * phi * vals[None, :]
-            correction = op.solve_many(residual / sqrt_a[:, None]) / sqrt_a[:, None]
-            block = np.hstack([phi, correction])
-            Q, R = _d_orthonormal(block, areas)
-            KQ = _solve_right_triangular(np.hstack([Kphi, apply_K(correction)]), R)
-            vals, phi, Kphi = rayleigh_ritz(Q, areas, k_s, KQ)
+        vals, phi, _ = preconditioned_corrections(vals, phi, Kphi, areas, op, apply_K, RITZ_CORRECTIONS)
         vals, phi = vals[:n_eigs], phi[:, :n_eigs]
     else:
         vals, vecs, _ = _eigsh_smallest(_symmetric_form(W, areas), n_eigs, shift, solver, prog)
@@ -184,23 +174,57 @@ def solve_spectrum(W: sp.spmatrix, areas: np.ndarray, n_eigs: int, solver: str =
     return np.maximum(vals, 0.0), _fix_signs(phi, areas)  # round-off below zero on the kernel
 
 
+def preconditioned_corrections(vals, phi, Kphi, areas, op, apply_K, steps: int):
+    """Block Davidson steps on the Ritz pairs ``(vals, phi)`` of ``K phi = lambda D phi``
+    (``Kphi = K @ phi``): each step adds the residuals, through the sparse companion's
+    factorisation ``op``, to the subspace and takes its Ritz pairs again. They recover what a
+    subspace from the companion or a subsample misses. K is applied once per step, to the
+    corrections only. Returns the same number of pairs, and K times the vectors."""
+    sqrt_a = np.sqrt(areas)
+    for _ in range(steps):
+        residual = Kphi - areas[:, None] * phi * vals[None, :]
+        correction = op.solve_many(residual / sqrt_a[:, None]) / sqrt_a[:, None]
+        del residual
+        correction = _d_orthonormal_complement(correction, phi, areas)
+        if correction.shape[1] == 0:  # converged: nothing new to add
+            break
+        KQ = np.hstack([Kphi, apply_K(correction)])
+        vals, phi, Kphi = rayleigh_ritz(np.hstack([phi, correction]), areas, phi.shape[1], KQ)
+    return vals, phi, Kphi
+
+
+def _d_orthonormal_complement(X: np.ndarray, basis: np.ndarray, areas: np.ndarray, drop: float = 1e-10):
+    """D-orthonormal columns spanning the part of span(X) D-orthogonal to the D-orthonormal
+    ``basis``: block Gram-Schmidt and an eigen-decomposition of the Gram matrix, twice (for
+    round-off), dropping directions below ``drop`` of the largest. Costs a few products with
+    tall matrices, several times less than a QR of ``[basis, X]``."""
+    for _ in range(2):
+        X = X - basis @ (basis.T @ (areas[:, None] * X))
+        gram = X.T @ (areas[:, None] * X)
+        s, V = np.linalg.eigh(0.5 * (gram + gram.T))
+        if s.size == 0 or s[-1] <= 0:
+            return X[:, :0]
+        keep = s > drop * s[-1]
+        X = X @ (V[:, keep] / np.sqrt(s[keep]))
+    return X
+
+
+def companion_operator(companion: sp.spmatrix, areas: np.ndarray, progress=None):
+    """``(S + shift I)^-1`` for the symmetric form S of a companion's graph Laplacian over D."""
+    factor = "cholespy" if _has_cholespy() else "superlu"
+    return _shift_invert_operator(_graph_symmetric_form(companion, areas), _unit_free_shift(areas), factor,
+                                  progress)
+
+
+def _unit_free_shift(areas: np.ndarray) -> float:
+    # Eigenvalues scale like 1 / length^2; the first non-zero one of a closed surface of
+    # area a is about 8 pi / a. The shift is a small fraction of that, so it is unit-free.
+    return 1e-3 * 8.0 * np.pi / areas.sum()
+
+
 def stiffness_product(W: sp.spmatrix, areas: np.ndarray, Q: np.ndarray) -> np.ndarray:
     """``K Q`` with ``K = D (-G) D = diag(A * (W A)) - D W D`` (the Gaussian operator's stiffness)."""
     return areas[:, None] * ((W @ areas)[:, None] * Q - W @ (areas[:, None] * Q))
-
-
-def _d_orthonormal(X: np.ndarray, areas: np.ndarray):
-    """``X = Q R`` with Q D-orthonormal (QR of D^1/2 X); returns Q and R."""
-    sqrt_a = np.sqrt(areas)
-    q, r = np.linalg.qr(sqrt_a[:, None] * X)
-    return q / sqrt_a[:, None], r
-
-
-def _solve_right_triangular(B: np.ndarray, R: np.ndarray) -> np.ndarray:
-    """``B R^-1`` for an upper-triangular R."""
-    import scipy.linalg as sla
-
-    return sla.solve_triangular(R, B.T, trans="T", lower=False).T
 
 
 def rayleigh_ritz(Q: np.ndarray, areas: np.ndarray, n_eigs: int, KQ: np.ndarray):
@@ -259,13 +283,18 @@ def _shift_invert_operator(S: sp.csc_matrix, shift: float, solver: str, prog: Pr
 def _fix_signs(phi: np.ndarray, areas: np.ndarray) -> np.ndarray:
     """Make the area-weighted third moment of each eigenvector positive (the largest entry
     where that vanishes), so that repeated runs give the same signs."""
+    return phi * _canonical_signs(phi, areas)
+
+
+def _canonical_signs(phi: np.ndarray, areas: np.ndarray) -> np.ndarray:
+    """The signs (+-1 per column) that :func:`_fix_signs` applies."""
     m3 = (areas[:, None] * phi**3).sum(axis=0)
     scale = np.abs(phi).max(axis=0)
     weak = np.abs(m3) <= 1e-8 * scale**3 * areas.sum()
     peak = phi[np.argmax(np.abs(phi), axis=0), np.arange(phi.shape[1])]
     sign = np.where(weak, np.sign(peak), np.sign(m3))
     sign[sign == 0] = 1.0
-    return phi * sign
+    return sign
 
 
 @dataclass
@@ -348,18 +377,18 @@ class SpectralBasis:
         h_value = resolve_h(h, geom)
         n = geom.points.shape[0]
         if solver == "multilevel" or (solver == "auto" and n >= MULTILEVEL_LIMIT and np.ndim(h_value) == 0):
-            from .multilevel import _apply_stiffness, multilevel_spectrum
+            from .multilevel import multilevel_spectrum
 
-            vals, vecs = multilevel_spectrum(geom, areas, h_value, truncation, n_eigs, progress=prog)
-            apply_K = lambda Q: _apply_stiffness(geom, areas, float(h_value), truncation, Q)  # noqa: E731
+            vals, vecs, Kvecs = multilevel_spectrum(geom, areas, h_value, truncation, n_eigs, progress=prog,
+                                                    companion=companion)
         else:
             prog.start("operator", total=1)
             W = gaussian_weights(geom, h_value, truncation)
             _check_connected_kernel(W, geom)
             prog.update(1)
             vals, vecs = solve_spectrum(W, areas, n_eigs, solver, prog, companion)
-            apply_K = lambda Q: stiffness_product(W, areas, Q)  # noqa: E731
-        resid = apply_K(vecs) / areas[:, None] - vecs * vals[None, :]
+            Kvecs = stiffness_product(W, areas, vecs)
+        resid = Kvecs / areas[:, None] - vecs * vals[None, :]
         residual = float(np.abs(resid).max() / (max(vals[-1], 1e-300) * np.abs(vecs).max()))
         return cls(geom.points, areas, vals, vecs, faces, h_value, kind, geom.d0, residual, geom)
 

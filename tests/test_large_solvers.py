@@ -1,0 +1,106 @@
+"""The solvers that ``solver="auto"`` uses on large clouds, against the exact dense solve of the
+same operator: Rayleigh-Ritz on the sparse companion's eigenvectors ("ritz") and the two-level
+scheme (eigengrad.multilevel). Both return an exactly D-orthonormal basis of the operator
+restricted to a subspace; these tests bound how far that subspace is from the true eigenspaces."""
+
+import numpy as np
+import pytest
+
+import eigengrad as eg
+from eigengrad import shapes
+from eigengrad.areas import voronoi_cells
+from eigengrad.laplacian import DEFAULT_TRUNCATION, default_h, gaussian_weights, point_geometry
+from eigengrad.multilevel import multilevel_spectrum, spread_subsample
+from eigengrad.spectrum import stiffness_product
+
+N_EIGS = 40
+
+
+@pytest.fixture(scope="module", params=["icosphere", "ellipsoid"])
+def cloud(request, icosphere):
+    """The uniform icosphere (repeated eigenvalues) and a non-uniform ellipsoid (none)."""
+    if request.param == "icosphere":
+        return icosphere[0]
+    return shapes.sample_sphere(3000, "polar", seed=3, spacing="blue") * [1.0, 0.8, 0.6]
+
+
+@pytest.fixture(scope="module")
+def exact(cloud):
+    return eg.SpectralBasis.from_points(cloud, N_EIGS, solver="dense")
+
+
+def _min_subspace_cosine(a, b, areas, m=25):
+    """Smallest cosine of the principal angles between the spans of the first m columns."""
+    return np.linalg.svd(a[:, :m].T @ (areas[:, None] * b[:, :m]), compute_uv=False).min()
+
+
+def test_ritz_matches_the_exact_solve(cloud, exact):
+    """Measured: eigenvalues within 4.8e-9 (icosphere) and 2.0e-6 (ellipsoid) relative, the
+    first 25 eigenspaces at principal-angle cosines above 0.9999997."""
+    b = eg.SpectralBasis.from_points(cloud, N_EIGS, solver="ritz")
+    np.testing.assert_allclose(b.eigenvalues[1:], exact.eigenvalues[1:], rtol=1e-5)
+    assert abs(b.eigenvalues[0]) < 1e-8 * b.eigenvalues[-1]
+    gram = b.eigenvectors.T @ (b.areas[:, None] * b.eigenvectors)
+    np.testing.assert_allclose(gram, np.eye(N_EIGS), atol=1e-10)
+    assert _min_subspace_cosine(exact.eigenvectors, b.eigenvectors, b.areas) > 0.99999
+    assert 0 < b.residual < 0.02
+
+
+def test_ritz_on_a_mesh_matches_the_exact_solve(icosphere):
+    v, f = icosphere
+    ref = eg.SpectralBasis.from_mesh(v, f, N_EIGS, solver="dense")
+    b = eg.SpectralBasis.from_mesh(v, f, N_EIGS, solver="ritz")  # cotangent companion
+    np.testing.assert_allclose(b.eigenvalues[1:], ref.eigenvalues[1:], rtol=1e-6)  # measured 3.1e-8
+
+
+def test_multilevel_matches_the_exact_solve(cloud, exact):
+    """A 1000-point subsample of 2562 or 3000 points. Measured: eigenvalues within 3.5e-4 and
+    5.6e-4 relative, principal-angle cosines above 0.99989; K phi returned exactly."""
+    geom = point_geometry(cloud)
+    areas, _ = voronoi_cells(geom.points, geom.tree, geom.frames)
+    h = default_h(geom)
+    vals, phi, Kphi = multilevel_spectrum(geom, areas, h, DEFAULT_TRUNCATION, N_EIGS, coarse_points=1000)
+    np.testing.assert_allclose(vals[1:], exact.eigenvalues[1:], rtol=2e-3)
+    assert np.all(np.diff(vals) >= 0) and vals[0] >= 0
+    np.testing.assert_allclose(phi.T @ (areas[:, None] * phi), np.eye(N_EIGS), atol=1e-10)
+    assert _min_subspace_cosine(exact.eigenvectors, phi, areas) > 0.9995
+    K_phi = stiffness_product(gaussian_weights(geom, h), areas, phi)
+    np.testing.assert_allclose(Kphi, K_phi, rtol=0, atol=1e-10 * np.abs(K_phi).max())
+    # The same sign convention as the other solvers: agreement with the exact eigenvectors of
+    # the simple eigenvalues (the ellipsoid's) up to the subspace error, not up to a sign.
+    if np.all(np.diff(exact.eigenvalues[1:8]) > 1e-3 * exact.eigenvalues[8]):
+        dots = np.einsum("ij,ij->j", exact.eigenvectors[:, 1:8], areas[:, None] * phi[:, 1:8])
+        assert np.all(dots > 0.99)
+
+
+def test_a_correction_step_makes_multilevel_as_accurate_as_ritz(cloud, exact):
+    """With the Voronoi companion, one preconditioned correction on the full cloud. Measured:
+    eigenvalues within 2.4e-6 and 6.2e-6 relative (from 3.5e-4 and 5.6e-4 without), cosines
+    above 0.999998."""
+    geom = point_geometry(cloud)
+    areas, companion = voronoi_cells(geom.points, geom.tree, geom.frames)
+    h = default_h(geom)
+    vals, phi, Kphi = multilevel_spectrum(geom, areas, h, DEFAULT_TRUNCATION, N_EIGS, coarse_points=1000,
+                                          companion=companion)
+    np.testing.assert_allclose(vals[1:], exact.eigenvalues[1:], rtol=3e-5)
+    np.testing.assert_allclose(phi.T @ (areas[:, None] * phi), np.eye(N_EIGS), atol=1e-10)
+    assert _min_subspace_cosine(exact.eigenvectors, phi, areas) > 0.99999
+    K_phi = stiffness_product(gaussian_weights(geom, h), areas, phi)
+    np.testing.assert_allclose(Kphi, K_phi, rtol=0, atol=1e-10 * np.abs(K_phi).max())
+
+
+def test_multilevel_with_every_point_in_the_subsample_is_the_exact_solve(cloud, exact):
+    """Below the subsample size the coarse level is the cloud itself."""
+    b = eg.SpectralBasis.from_points(cloud, N_EIGS, solver="multilevel")
+    np.testing.assert_allclose(b.eigenvalues[1:], exact.eigenvalues[1:], rtol=1e-5)
+    assert b.residual < 0.02
+
+
+def test_spread_subsample_covers_the_cloud(cloud):
+    sub = spread_subsample(cloud, 800)
+    assert abs(sub.size - 800) <= 0.05 * 800 and np.unique(sub).size == sub.size
+    # Every point has a subsample point within a few subsample spacings.
+    from scipy.spatial import cKDTree
+
+    spacing = np.sqrt(4 * np.pi / sub.size)
+    assert cKDTree(cloud[sub]).query(cloud)[0].max() < 2.5 * spacing
