@@ -37,7 +37,7 @@ OVERSAMPLE = 0.6
 #: Preconditioned correction steps on the full cloud after the Rayleigh-Ritz step.
 CORRECTIONS = 1
 #: The full cloud's Gaussian weights are kept between products up to this size (bytes).
-CACHE_BYTES = 1.5e9
+CACHE_BYTES = 1.0e9
 COARSE_POINTS = (COARSE_MIN, COARSE_MAX)
 _ROWS = 32768
 
@@ -184,27 +184,28 @@ def multilevel_spectrum(geom: PointGeometry, areas: np.ndarray, h: float, trunca
     vals_c, phi_c = solve_spectrum(W_c, coarse_areas, k_c, "auto", prog, coarse_companion)
 
     prog.start("prolongate", total=1)
-    num = np.empty((n, k_c))
-    den = np.empty(n)
+    Q = np.empty((n, k_c))
+    smallest_gap = np.full(n, np.inf)
     weighted = coarse_areas[:, None] * phi_c
 
     def block(lo, hi):
         E = kernel_row_blocks(coarse.tree, geom.points[lo:hi], h_c, truncation)
-        num[lo:hi] = E @ weighted
-        den[lo:hi] = E @ coarse_areas
+        gap = (E @ coarse_areas)[:, None] - vals_c[None, :]
+        smallest_gap[lo:hi] = gap.min(axis=1)
+        Q[lo:hi] = E @ weighted
+        Q[lo:hi] /= gap
 
     _over_row_blocks(n, block)
-    gap = den[:, None] - vals_c[None, :]
-    if np.any(gap <= 0):
+    if np.any(smallest_gap <= 0):
         raise ValueError("the subsample is too coarse for the eigenpairs asked for; "
                          "use fewer eigenpairs or solver='cholespy'")
-    Q = num / gap
     prog.update(1)
 
     prog.start("refine", total=1 + (corrections if companion is not None else 0))
     apply_K = BlockedStiffness(geom, areas, h, truncation)
-    vals, phi, Kphi = rayleigh_ritz(Q, areas, k_c, apply_K(Q))
-    del Q, num, gap
+    KQ = apply_K(Q)
+    vals, phi, Kphi = rayleigh_ritz(Q, areas, k_c, KQ)
+    del Q, KQ
     prog.update(1)
     if companion is not None and corrections > 0:
         op = companion_operator(companion, areas)

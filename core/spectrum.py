@@ -176,21 +176,54 @@ def solve_spectrum(W: sp.spmatrix, areas: np.ndarray, n_eigs: int, solver: str =
 
 def preconditioned_corrections(vals, phi, Kphi, areas, op, apply_K, steps: int):
     """Block Davidson steps on the Ritz pairs ``(vals, phi)`` of ``K phi = lambda D phi``
-    (``Kphi = K @ phi``): each step adds the residuals, through the sparse companion's
-    factorisation ``op``, to the subspace and takes its Ritz pairs again. They recover what a
-    subspace from the companion or a subsample misses. K is applied once per step, to the
-    corrections only. Returns the same number of pairs, and K times the vectors."""
+    (``Kphi = K @ phi``, ``phi`` D-orthonormal): each step adds the residuals, through the
+    sparse companion's factorisation ``op``, to the subspace and takes its Ritz pairs again.
+    They recover what a subspace from the companion or a subsample misses. K is applied once
+    per step, to the corrections only, and no (n, 2m) block is formed. Returns the same number
+    of pairs, and K times the vectors."""
+    import scipy.linalg as sla
+
     sqrt_a = np.sqrt(areas)
+    m = phi.shape[1]
     for _ in range(steps):
-        residual = Kphi - areas[:, None] * phi * vals[None, :]
-        correction = op.solve_many(residual / sqrt_a[:, None]) / sqrt_a[:, None]
-        del residual
+        # The residual D phi diag(vals) - K phi, scaled for the symmetric form, in one buffer.
+        r = phi * vals[None, :]
+        r *= areas[:, None]
+        np.subtract(r, Kphi, out=r)
+        r /= sqrt_a[:, None]
+        correction = op.solve_many(r)
+        del r
+        correction /= sqrt_a[:, None]
         correction = _d_orthonormal_complement(correction, phi, areas)
         if correction.shape[1] == 0:  # converged: nothing new to add
             break
-        KQ = np.hstack([Kphi, apply_K(correction)])
-        vals, phi, Kphi = rayleigh_ritz(np.hstack([phi, correction]), areas, phi.shape[1], KQ)
+        Kc = apply_K(correction)
+        # [phi, correction] is D-orthonormal: the projected problem is a standard one.
+        off = 0.5 * (phi.T @ Kc + (correction.T @ Kphi).T)
+        Kr = np.block([[0.5 * (phi.T @ Kphi + Kphi.T @ phi), off],
+                       [off.T, 0.5 * (correction.T @ Kc + Kc.T @ correction)]])
+        vals, Y = sla.eigh(Kr, subset_by_index=[0, m - 1])
+        phi = _combine(phi, correction, Y[:m], Y[m:])
+        del correction
+        Kphi = _combine(Kphi, Kc, Y[:m], Y[m:])
+        del Kc
     return vals, phi, Kphi
+
+
+def _combine(A: np.ndarray, B: np.ndarray, YA: np.ndarray, YB: np.ndarray) -> np.ndarray:
+    """``A YA + B YB`` with one temporary."""
+    out = A @ YA
+    out += B @ YB
+    return out
+
+
+def _d_gram(A: np.ndarray, B: np.ndarray, areas: np.ndarray, rows: int = 65536) -> np.ndarray:
+    """``A^T D B``, in row blocks so that no (n, m) temporary is made."""
+    out = np.zeros((A.shape[1], B.shape[1]))
+    for lo in range(0, A.shape[0], rows):
+        hi = lo + rows
+        out += A[lo:hi].T @ (areas[lo:hi, None] * B[lo:hi])
+    return out
 
 
 def _d_orthonormal_complement(X: np.ndarray, basis: np.ndarray, areas: np.ndarray, drop: float = 1e-10):
@@ -199,8 +232,8 @@ def _d_orthonormal_complement(X: np.ndarray, basis: np.ndarray, areas: np.ndarra
     round-off), dropping directions below ``drop`` of the largest. Costs a few products with
     tall matrices, several times less than a QR of ``[basis, X]``."""
     for _ in range(2):
-        X = X - basis @ (basis.T @ (areas[:, None] * X))
-        gram = X.T @ (areas[:, None] * X)
+        X -= basis @ _d_gram(basis, X, areas)
+        gram = _d_gram(X, X, areas)
         s, V = np.linalg.eigh(0.5 * (gram + gram.T))
         if s.size == 0 or s[-1] <= 0:
             return X[:, :0]
@@ -233,7 +266,7 @@ def rayleigh_ritz(Q: np.ndarray, areas: np.ndarray, n_eigs: int, KQ: np.ndarray)
     import scipy.linalg as sla
 
     Kr = Q.T @ KQ
-    Mr = Q.T @ (areas[:, None] * Q)
+    Mr = _d_gram(Q, Q, areas)
     vals, Y = sla.eigh(0.5 * (Kr + Kr.T), 0.5 * (Mr + Mr.T), subset_by_index=[0, n_eigs - 1])
     return vals, Q @ Y, KQ @ Y
 
@@ -284,6 +317,16 @@ def _fix_signs(phi: np.ndarray, areas: np.ndarray) -> np.ndarray:
     """Make the area-weighted third moment of each eigenvector positive (the largest entry
     where that vanishes), so that repeated runs give the same signs."""
     return phi * _canonical_signs(phi, areas)
+
+
+def _relative_residual(Kvecs, vecs, vals, areas, rows: int = 65536) -> float:
+    """``max |K phi / A - lambda phi| / (lambda_max max |phi|)``, in row blocks."""
+    worst = 0.0
+    for lo in range(0, vecs.shape[0], rows):
+        hi = lo + rows
+        block = Kvecs[lo:hi] / areas[lo:hi, None] - vecs[lo:hi] * vals[None, :]
+        worst = max(worst, float(np.abs(block).max()))
+    return worst / (max(vals[-1], 1e-300) * np.abs(vecs).max())
 
 
 def _canonical_signs(phi: np.ndarray, areas: np.ndarray) -> np.ndarray:
@@ -388,8 +431,7 @@ class SpectralBasis:
             prog.update(1)
             vals, vecs = solve_spectrum(W, areas, n_eigs, solver, prog, companion)
             Kvecs = stiffness_product(W, areas, vecs)
-        resid = Kvecs / areas[:, None] - vecs * vals[None, :]
-        residual = float(np.abs(resid).max() / (max(vals[-1], 1e-300) * np.abs(vecs).max()))
+        residual = _relative_residual(Kvecs, vecs, vals, areas)
         return cls(geom.points, areas, vals, vecs, faces, h_value, kind, geom.d0, residual, geom)
 
     # -- helpers ------------------------------------------------------------------------
