@@ -104,8 +104,13 @@ def _over_row_blocks(n: int, work) -> None:
     kernel's exponentials and sparse products release the GIL)."""
     from concurrent.futures import ThreadPoolExecutor
 
-    blocks = [(lo, min(n, lo + _ROWS)) for lo in range(0, n, _ROWS)]
-    with ThreadPoolExecutor(max_workers=max(1, min(len(blocks), os.cpu_count() or 1))) as pool:
+    workers = os.cpu_count() or 1
+    # Blocks of at most _ROWS rows, as many as a multiple of the cores, of equal size: a short
+    # last block would leave a core idle for a whole round.
+    count = workers * int(np.ceil(n / (workers * _ROWS)))
+    size = int(np.ceil(n / count))
+    blocks = [(lo, min(n, lo + size)) for lo in range(0, n, size)]
+    with ThreadPoolExecutor(max_workers=max(1, min(len(blocks), workers))) as pool:
         for _ in pool.map(lambda b: work(*b), blocks):
             pass
 
