@@ -27,6 +27,17 @@ def read_rows(paths):
     return rows
 
 
+def auto_choice(n: int) -> str:
+    """The solver ``solver="auto"`` uses for a cloud of n points (100 eigenpairs)."""
+    from eigengrad import spectrum
+
+    if n <= spectrum.DENSE_LIMIT:
+        return "dense"
+    if n < spectrum.RITZ_LIMIT:
+        return "cholespy"
+    return "ritz" if n < spectrum.MULTILEVEL_LIMIT else "multilevel"
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("tables", nargs="+")
@@ -39,11 +50,19 @@ def main(argv=None) -> int:
 
     rows = read_rows(args.tables)
     fig, ax = plt.subplots(figsize=(6, 4.2))
-    solvers = sorted({s for _, s in rows})
-    for solver in solvers:
+    # The default: the "auto" row where there is one, else the row of the solver auto picks.
+    auto = {}
+    for n in sorted({n for n, _ in rows}):
+        for solver in ("auto", auto_choice(n)):
+            if (n, solver) in rows:
+                auto[n] = float(rows[(n, solver)]["eigengrad total"])
+                break
+    pts = sorted(auto)
+    ax.loglog(pts, [auto[n] for n in pts], "o-", lw=2, label="eigengrad, solver='auto'")
+    for solver in sorted({s for _, s in rows} - {"auto"}):
         pts = sorted(n for n, s in rows if s == solver)
-        ax.loglog(pts, [float(rows[(n, solver)]["eigengrad total"]) for n in pts], "o-",
-                  label=f"eigengrad ({solver})")
+        ax.loglog(pts, [float(rows[(n, solver)]["eigengrad total"]) for n in pts], "o:", lw=1,
+                  label=f"eigengrad, solver='{solver}'")
     peer = {}
     for (n, _), row in rows.items():
         peer[n] = float(row["peer total"])

@@ -20,7 +20,7 @@ import time
 import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from speed import bunny_points  # noqa: E402
+from speed import bunny_points, print_table  # noqa: E402
 
 
 def main(argv=None) -> int:
@@ -72,11 +72,7 @@ def main(argv=None) -> int:
         g = eg.eigen_gradient(basis, f)
         moved = 100 * np.linalg.norm(g - g_exact) / np.linalg.norm(g_exact)
         lines.append(f"| {label} | {seconds:.1f} | {rel.max():.1e} | {np.median(rel):.1e} | {cos:.6f} | {moved:.2f}% |")
-    text = "\n".join(lines) + "\n"
-    print(text)
-    if args.markdown:
-        with open(args.markdown, "a") as fh:
-            fh.write(text + "\n")
+    print_table(lines, args.markdown)
     return 0
 
 

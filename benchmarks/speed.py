@@ -55,6 +55,15 @@ def height_gradient_error(p: np.ndarray, normals: np.ndarray, gradient: np.ndarr
     return 100 * rel, float(np.degrees(np.median(np.arccos(np.clip(cos, -1, 1)))))
 
 
+def print_table(lines: list[str], markdown: str | None) -> None:
+    """Print a markdown table and append it to the file ``markdown`` when given."""
+    text = "\n".join(lines) + "\n"
+    print(text)
+    if markdown:
+        with open(markdown, "a") as fh:
+            fh.write(text + "\n")
+
+
 def run_eigengrad(p: np.ndarray, normals: np.ndarray, n_eigs: int, solver: str = "auto") -> dict:
     import eigengrad as eg
     from eigengrad.progress import Progress
@@ -157,11 +166,7 @@ def main(argv=None) -> int:
             f"{o['gradient']:.2f} | {o['gradient_x10']:.2f} | {o['total']:.1f} | {o['peak_gb']:.2f} | "
             f"{o['error']:.2f} / {o['angle']:.2f} | {o['fit_error']:.2f} / {o['fit_angle']:.2f} | "
             f"{q['operator']:.2f} | {q['eigensolve']:.1f} | {q['total']:.1f} | {q['peak_gb']:.2f} | {o['total'] / q['total']:.2f} |")
-    text = "\n".join(lines) + "\n"
-    print(text)
-    if args.markdown:
-        with open(args.markdown, "a") as fh:
-            fh.write(text + "\n")
+    print_table(lines, args.markdown)
     return 0
 
 
