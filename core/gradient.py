@@ -121,7 +121,7 @@ def _least_squares_2d(U: np.ndarray, rhs: np.ndarray) -> np.ndarray:
 
 def _to_ambient(frames: np.ndarray, g2: np.ndarray) -> np.ndarray:
     """Tangent coordinates (r, 2, m) to 3-D vectors (r, m, 3)."""
-    return np.einsum("rdj,rjm->rmd", frames[:, :, :2], g2)
+    return np.swapaxes(np.matmul(frames[:, :, :2], g2), 1, 2)
 
 
 def _chain(basis, geom, idx, alpha, k1):

@@ -122,9 +122,12 @@ def quadratic_gradient(uv: np.ndarray, values_center: np.ndarray, values_nbrs: n
     y = np.concatenate([values_center[:, None, :], values_nbrs], axis=1)
     XtX = np.einsum("nki,nkj->nij", X, X)
     XtX += 1e-12 * np.trace(XtX, axis1=1, axis2=2)[:, None, None] * np.eye(X.shape[-1])
-    # Batched matmul, not einsum: 1.7x faster for ten functions, the same for one.
-    coef = np.linalg.solve(XtX, np.matmul(np.swapaxes(X, 1, 2), y))
-    return coef[:, 1:3, :] / scale[:, None, None]
+    rhs = np.matmul(np.swapaxes(X, 1, 2), y)  # batched matmul: faster than einsum here
+    if y.shape[-1] <= 2:
+        linear = np.linalg.solve(XtX, rhs)[:, 1:3, :]
+    else:  # many functions: the two rows of the inverse once, then products (2x faster at m = 10)
+        linear = np.matmul(np.linalg.inv(XtX)[:, 1:3, :], rhs)
+    return linear / scale[:, None, None]
 
 
 def project_to_frames(offsets: np.ndarray, frames: np.ndarray, dims: int = 2) -> np.ndarray:
