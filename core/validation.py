@@ -12,6 +12,7 @@ __all__ = [
     "check_points",
     "check_faces",
     "check_function",
+    "check_vectors",
     "check_k",
     "check_positive",
     "check_distinct",
@@ -31,6 +32,22 @@ def _reject_complex(a, name: str) -> None:
         return
     if is_complex:
         raise ValueError(f"{name} must be real numbers, got complex values ({_describe(a)})")
+
+
+def _real_array(a, name: str) -> np.ndarray:
+    """``a`` as a float64 array; complex or non-numeric input is a ValueError."""
+    _reject_complex(a, name)
+    try:
+        return np.asarray(a, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"{name} must be an array of numbers, got {type(a).__name__}: {exc}") from None
+
+
+def _reject_non_finite_rows(a: np.ndarray, name: str) -> None:
+    """Raise if a row (a point) of the 2-D array ``a`` holds NaN or Inf, naming the first rows."""
+    rows = np.flatnonzero(~np.isfinite(a).all(axis=1))
+    if rows.size:
+        raise ValueError(f"{name} contains NaN or Inf at {rows.size} points (first: {rows[:5].tolist()})")
 
 
 def check_points(points, name: str = "points", min_points: int = 4) -> np.ndarray:
@@ -97,11 +114,7 @@ def check_faces(faces, n_vertices: int, name: str = "faces") -> np.ndarray:
 
 def check_function(f, n: int, name: str = "f") -> tuple[np.ndarray, bool]:
     """Return ``f`` as an ``(n, m)`` float64 array and whether the input was one function ``(n,)``."""
-    _reject_complex(f, name)
-    try:
-        a = np.asarray(f, dtype=np.float64)
-    except (TypeError, ValueError) as exc:
-        raise ValueError(f"{name} must be an array of numbers, got {type(f).__name__}: {exc}") from None
+    a = _real_array(f, name)
     single = a.ndim == 1
     if a.ndim not in (1, 2) or a.shape[0] != n:
         raise ValueError(f"{name} must have shape ({n},) or ({n}, m) to match the {n} points, got {_describe(a)}")
@@ -109,25 +122,16 @@ def check_function(f, n: int, name: str = "f") -> tuple[np.ndarray, bool]:
         a = a[:, None]
     if a.shape[1] == 0:
         raise ValueError(f"{name}: got zero functions, shape {a.shape}")
-    bad = ~np.isfinite(a)
-    if bad.any():
-        rows = np.flatnonzero(bad.any(axis=1))
-        raise ValueError(f"{name} contains NaN or Inf at {rows.size} points (first: {rows[:5].tolist()})")
+    _reject_non_finite_rows(a, name)
     return np.ascontiguousarray(a), single
 
 
 def check_vectors(vectors, shape: tuple, name: str = "vectors") -> np.ndarray:
     """Return per-point vectors as a float64 array of the points' ``shape``, finite everywhere."""
-    _reject_complex(vectors, name)
-    try:
-        a = np.asarray(vectors, dtype=np.float64)
-    except (TypeError, ValueError) as exc:
-        raise ValueError(f"{name} must be an array of numbers, got {type(vectors).__name__}: {exc}") from None
+    a = _real_array(vectors, name)
     if a.shape != tuple(shape):
         raise ValueError(f"{name} must have the points' shape {tuple(shape)}, got {_describe(a)}")
-    if not np.isfinite(a).all():
-        rows = np.flatnonzero(~np.isfinite(a).all(axis=1))
-        raise ValueError(f"{name} contains NaN or Inf at {rows.size} points (first: {rows[:5].tolist()})")
+    _reject_non_finite_rows(a, name)
     return a
 
 
