@@ -10,6 +10,11 @@ from __future__ import annotations
 import argparse
 import sys
 
+from eigengrad.spectrum import auto_solver
+
+#: The speed benchmark's number of eigenpairs.
+N_EIGS = 100
+
 
 def read_rows(paths):
     rows = {}
@@ -27,17 +32,6 @@ def read_rows(paths):
     return rows
 
 
-def auto_choice(n: int) -> str:
-    """The solver ``solver="auto"`` uses for a cloud of n points (100 eigenpairs)."""
-    from eigengrad import spectrum
-
-    if n <= spectrum.DENSE_LIMIT:
-        return "dense"
-    if n < spectrum.RITZ_LIMIT:
-        return "cholespy"
-    return "ritz" if n < spectrum.MULTILEVEL_LIMIT else "multilevel"
-
-
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("tables", nargs="+")
@@ -53,7 +47,7 @@ def main(argv=None) -> int:
     # The default: the "auto" row where there is one, else the row of the solver auto picks.
     auto = {}
     for n in sorted({n for n, _ in rows}):
-        for solver in ("auto", auto_choice(n)):
+        for solver in ("auto", auto_solver(n, N_EIGS)):
             if (n, solver) in rows:
                 auto[n] = float(rows[(n, solver)]["eigengrad total"])
                 break

@@ -24,7 +24,7 @@ from .laplacian import (DEFAULT_TRUNCATION, PointGeometry, gaussian_weights, mes
                         point_geometry, resolve_h)
 from .progress import Progress
 
-__all__ = ["SpectralBasis", "solve_spectrum", "FORMAT_VERSION"]
+__all__ = ["SpectralBasis", "solve_spectrum", "auto_solver", "FORMAT_VERSION"]
 
 FORMAT_NAME = "eigengrad.SpectralBasis"
 FORMAT_VERSION = 1
@@ -115,6 +115,25 @@ def _recover_missed_copies(S, op, vals, vecs, block: int = 8, steps: int = 40):
     return np.concatenate([vals, ritz[new]]), np.hstack([vecs, X])
 
 
+def auto_solver(n: int, n_eigs: int, companion: bool = True, multilevel: bool = True) -> str:
+    """The solver ``solver="auto"`` picks for ``n`` points and ``n_eigs`` eigenpairs.
+
+    ``companion``: whether a sparse companion operator is at hand (needed by "ritz");
+    ``multilevel``: whether the two-level solver may be used (it needs a single kernel width).
+    """
+    if multilevel and n >= MULTILEVEL_LIMIT:
+        return "multilevel"
+    if n <= DENSE_LIMIT or (n <= DENSE_MANY_LIMIT and n_eigs > 0.1 * n):
+        return "dense"
+    if companion and n >= RITZ_LIMIT:
+        return "ritz"
+    return _default_factor()
+
+
+def _default_factor() -> str:
+    return "cholespy" if _has_cholespy() else "superlu"
+
+
 def solve_spectrum(W: sp.spmatrix, areas: np.ndarray, n_eigs: int, solver: str = "auto",
                    progress=None, companion: sp.spmatrix | None = None):
     """The ``n_eigs`` smallest eigenpairs of ``-G D``, with ``G`` from the weights ``W``.
@@ -128,7 +147,7 @@ def solve_spectrum(W: sp.spmatrix, areas: np.ndarray, n_eigs: int, solver: str =
         operator (about 6 non-zeros a row) for a few more eigenpairs than asked and takes the
         Rayleigh-Ritz eigenpairs of the Gaussian operator in their span; ``"auto"`` picks the
         dense solver for small problems, else ``"ritz"`` when a companion is given, else
-        cholespy when installed, else SuperLU.
+        cholespy when installed, else SuperLU (:func:`auto_solver`).
     companion : (n, n) symmetric weights of a sparse Laplacian on the same points whose graph
         Laplacian is semi-definite (the Voronoi cells' finite-volume weights, or a mesh's
         cotangent weights).
@@ -143,11 +162,9 @@ def solve_spectrum(W: sp.spmatrix, areas: np.ndarray, n_eigs: int, solver: str =
         raise ValueError(f"n_eigs must be between 2 and n - 1 = {n - 1} for {n} points, got {n_eigs}")
     prog = Progress.wrap(progress)
     shift = _unit_free_shift(areas)
-    factor = "cholespy" if _has_cholespy() else "superlu"
+    factor = _default_factor()
     if solver == "auto":
-        dense = n <= DENSE_LIMIT or (n <= DENSE_MANY_LIMIT and n_eigs > 0.1 * n)
-        ritz = companion is not None and n >= RITZ_LIMIT
-        solver = "dense" if dense else ("ritz" if ritz else factor)
+        solver = auto_solver(n, n_eigs, companion is not None, multilevel=False)
     if solver not in ("dense", "cholespy", "superlu", "ritz"):
         raise ValueError(f"solver must be 'auto', 'dense', 'cholespy', 'superlu' or 'ritz', got {solver!r}")
     prog.start("eigensolve", total=100)
@@ -244,9 +261,8 @@ def _d_orthonormal_complement(X: np.ndarray, basis: np.ndarray, areas: np.ndarra
 
 def companion_operator(companion: sp.spmatrix, areas: np.ndarray, progress=None):
     """``(S + shift I)^-1`` for the symmetric form S of a companion's graph Laplacian over D."""
-    factor = "cholespy" if _has_cholespy() else "superlu"
-    return _shift_invert_operator(_graph_symmetric_form(companion, areas), _unit_free_shift(areas), factor,
-                                  progress)
+    return _shift_invert_operator(_graph_symmetric_form(companion, areas), _unit_free_shift(areas),
+                                  _default_factor(), progress)
 
 
 def _unit_free_shift(areas: np.ndarray) -> float:
@@ -385,9 +401,10 @@ class SpectralBasis:
         points : (n, 3)
         n_eigs : number of eigenpairs N (the paper uses 100), 2 <= N < n.
         h, truncation : kernel width and cut-off, see :func:`eigengrad.voronoi_laplacian`.
-        solver : ``"auto"``, ``"dense"``, ``"cholespy"``, ``"superlu"`` (see :func:`solve_spectrum`)
-            or ``"multilevel"`` (see :mod:`eigengrad.multilevel`); ``"auto"`` picks the dense
-            solver for small clouds, shift-invert up to ``MULTILEVEL_LIMIT`` points, and the
+        solver : ``"auto"``, ``"dense"``, ``"cholespy"``, ``"superlu"``, ``"ritz"`` (see
+            :func:`solve_spectrum`) or ``"multilevel"`` (see :mod:`eigengrad.multilevel`);
+            ``"auto"`` picks by size (:func:`auto_solver`): dense for small clouds, exact
+            shift-invert below ``RITZ_LIMIT`` points, "ritz" below ``MULTILEVEL_LIMIT``, and the
             two-level solver beyond.
         progress : a callable ``progress(stage, done, total)`` or a :class:`Progress`.
         """
@@ -419,7 +436,9 @@ class SpectralBasis:
     def _build(cls, geom, areas, faces, kind, n_eigs, h, truncation, solver, prog, companion):
         h_value = resolve_h(h, geom)
         n = geom.points.shape[0]
-        if solver == "multilevel" or (solver == "auto" and n >= MULTILEVEL_LIMIT and np.ndim(h_value) == 0):
+        if solver == "auto":
+            solver = auto_solver(n, n_eigs, companion is not None, multilevel=np.ndim(h_value) == 0)
+        if solver == "multilevel":
             from .multilevel import multilevel_spectrum
 
             vals, vecs, Kvecs = multilevel_spectrum(geom, areas, h_value, truncation, n_eigs, progress=prog,

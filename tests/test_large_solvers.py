@@ -104,3 +104,16 @@ def test_spread_subsample_covers_the_cloud(cloud):
 
     spacing = np.sqrt(4 * np.pi / sub.size)
     assert cKDTree(cloud[sub]).query(cloud)[0].max() < 2.5 * spacing
+
+
+def test_auto_solver_by_size():
+    from eigengrad.spectrum import auto_solver
+
+    exact = auto_solver(3000, 100)
+    assert exact in ("cholespy", "superlu")
+    assert auto_solver(1000, 100) == "dense"
+    assert auto_solver(3000, 400) == "dense"  # more than a tenth of the spectrum
+    assert auto_solver(10000, 100) == "ritz"
+    assert auto_solver(10000, 100, companion=False) == exact
+    assert auto_solver(100000, 100) == "multilevel"
+    assert auto_solver(100000, 100, multilevel=False) == "ritz"  # a per-point kernel width
