@@ -157,6 +157,13 @@ def solve_spectrum(W: sp.spmatrix, areas: np.ndarray, n_eigs: int, solver: str =
     eigenvalues : (N,) ascending, >= 0.
     eigenvectors : (n, N) D-orthonormal, sign-fixed.
     """
+    vals, phi, _ = _solve_spectrum(W, areas, n_eigs, solver, progress, companion)
+    return vals, phi
+
+
+def _solve_spectrum(W, areas, n_eigs, solver, progress, companion):
+    """:func:`solve_spectrum`, and ``K`` times the eigenvectors where the solver has them
+    ("ritz"; None otherwise), so that the residual needs no further product."""
     n = areas.shape[0]
     if not 2 <= n_eigs < n:
         raise ValueError(f"n_eigs must be between 2 and n - 1 = {n - 1} for {n} points, got {n_eigs}")
@@ -180,15 +187,17 @@ def solve_spectrum(W: sp.spmatrix, areas: np.ndarray, n_eigs: int, solver: str =
         # Iterate on all k_s pairs (the last few converge slowest) and keep the first n_eigs.
         Q = psi / sqrt_a[:, None]
         vals, phi, Kphi = rayleigh_ritz(Q, areas, k_s, apply_K(Q))
-        vals, phi, _ = preconditioned_corrections(vals, phi, Kphi, areas, op, apply_K, RITZ_CORRECTIONS)
-        vals, phi = vals[:n_eigs], phi[:, :n_eigs]
+        vals, phi, Kphi = preconditioned_corrections(vals, phi, Kphi, areas, op, apply_K, RITZ_CORRECTIONS)
+        vals, phi, Kphi = vals[:n_eigs], phi[:, :n_eigs], Kphi[:, :n_eigs]
     else:
         vals, vecs, _ = _eigsh_smallest(_symmetric_form(W, areas), n_eigs, shift, solver, prog)
         order = np.argsort(vals)
-        vals, phi = vals[order], vecs[:, order] / sqrt_a[:, None]
+        vals, phi, Kphi = vals[order], vecs[:, order] / sqrt_a[:, None], None
     prog.update(100)
     prog.close()
-    return np.maximum(vals, 0.0), _fix_signs(phi, areas)  # round-off below zero on the kernel
+    signs = _canonical_signs(phi, areas)
+    # Round-off below zero on the kernel.
+    return np.maximum(vals, 0.0), phi * signs, None if Kphi is None else Kphi * signs
 
 
 def preconditioned_corrections(vals, phi, Kphi, areas, op, apply_K, steps: int):
@@ -329,12 +338,6 @@ def _shift_invert_operator(S: sp.csc_matrix, shift: float, solver: str, prog: Pr
     return op
 
 
-def _fix_signs(phi: np.ndarray, areas: np.ndarray) -> np.ndarray:
-    """Make the area-weighted third moment of each eigenvector positive (the largest entry
-    where that vanishes), so that repeated runs give the same signs."""
-    return phi * _canonical_signs(phi, areas)
-
-
 def _relative_residual(Kvecs, vecs, vals, areas, rows: int = 65536) -> float:
     """``max |K phi / A - lambda phi| / (lambda_max max |phi|)``, in row blocks."""
     worst = 0.0
@@ -346,7 +349,8 @@ def _relative_residual(Kvecs, vecs, vals, areas, rows: int = 65536) -> float:
 
 
 def _canonical_signs(phi: np.ndarray, areas: np.ndarray) -> np.ndarray:
-    """The signs (+-1 per column) that :func:`_fix_signs` applies."""
+    """Signs (+-1 per column) that make the area-weighted third moment of each eigenvector
+    positive (the largest entry where that vanishes), so that repeated runs give the same signs."""
     m3 = (areas[:, None] * phi**3).sum(axis=0)
     scale = np.abs(phi).max(axis=0)
     weak = np.abs(m3) <= 1e-8 * scale**3 * areas.sum()
@@ -448,8 +452,9 @@ class SpectralBasis:
             W = gaussian_weights(geom, h_value, truncation)
             _check_connected_kernel(W, geom)
             prog.update(1)
-            vals, vecs = solve_spectrum(W, areas, n_eigs, solver, prog, companion)
-            Kvecs = stiffness_product(W, areas, vecs)
+            vals, vecs, Kvecs = _solve_spectrum(W, areas, n_eigs, solver, prog, companion)
+            if Kvecs is None:
+                Kvecs = stiffness_product(W, areas, vecs)
         residual = _relative_residual(Kvecs, vecs, vals, areas)
         return cls(geom.points, areas, vals, vecs, faces, h_value, kind, geom.d0, residual, geom)
 
