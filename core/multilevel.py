@@ -214,9 +214,8 @@ def multilevel_spectrum(geom: PointGeometry, areas: np.ndarray, h: float, trunca
     prog.update(1)
     if companion is not None and corrections > 0:
         op = companion_operator(companion, areas)
-        for _ in range(corrections):
-            vals, phi, Kphi = preconditioned_corrections(vals, phi, Kphi, areas, op, apply_K, 1)
-            prog.update(1)
+        vals, phi, Kphi = preconditioned_corrections(vals, phi, Kphi, areas, op, apply_K, corrections,
+                                                     step_done=lambda: prog.update(1))
     vals, phi, Kphi = vals[:n_eigs], phi[:, :n_eigs], Kphi[:, :n_eigs]
     prog.close()
     signs = _canonical_signs(phi, areas)

@@ -200,13 +200,13 @@ def _solve_spectrum(W, areas, n_eigs, solver, progress, companion):
     return np.maximum(vals, 0.0), phi * signs, None if Kphi is None else Kphi * signs
 
 
-def preconditioned_corrections(vals, phi, Kphi, areas, op, apply_K, steps: int):
+def preconditioned_corrections(vals, phi, Kphi, areas, op, apply_K, steps: int, step_done=None):
     """Block Davidson steps on the Ritz pairs ``(vals, phi)`` of ``K phi = lambda D phi``
     (``Kphi = K @ phi``, ``phi`` D-orthonormal): each step adds the residuals, through the
     sparse companion's factorisation ``op``, to the subspace and takes its Ritz pairs again.
     They recover what a subspace from the companion or a subsample misses. K is applied once
-    per step, to the corrections only, and no (n, 2m) block is formed. Returns the same number
-    of pairs, and K times the vectors."""
+    per step, to the corrections only, and no (n, 2m) block is formed; ``step_done()`` is
+    called after each step. Returns the same number of pairs, and K times the vectors."""
     import scipy.linalg as sla
 
     sqrt_a = np.sqrt(areas)
@@ -233,6 +233,8 @@ def preconditioned_corrections(vals, phi, Kphi, areas, op, apply_K, steps: int):
         del correction
         Kphi = _combine(Kphi, Kc, Y[:m], Y[m:])
         del Kc
+        if step_done is not None:
+            step_done()
     return vals, phi, Kphi
 
 
