@@ -1,34 +1,41 @@
 """Critical points of a function on a point cloud from its eigen-gradient (paper section 4).
 
-The paper's rule: a point is critical when its eigen-gradient magnitude is near zero and the
-smallest among its k nearest neighbours. Everything is computed on ``F``, the low-pass
-reconstruction ``sum_{i < K1} alpha_i phi_i`` whose gradient the eigen-gradient is, so that
-fewer eigenvectors (``n_function``) simplify the set.
+Everything is computed on ``F``, the low-pass reconstruction ``sum_{i < K1} alpha_i phi_i`` whose
+gradient the eigen-gradient is, so that fewer eigenvectors (``n_function``) simplify the set.
 
-"Near zero" is relative to the field around the point, not to a global constant: the local
-quadratic fit of ``F`` over the point and its k neighbours predicts where its own critical point
-is, one Newton step ``-H^{-1} grad F`` away; the point qualifies when that step is at most
-``NEWTON_RADIUS`` (1.5) times its mean neighbour spacing, i.e. the critical point lies inside
-its neighbourhood. This is unit-free (scaling coordinates or values changes nothing) and adapts
-to the local frequency of the function and the local density of the points. It was chosen by
-measurement (``benchmarks/applications.py``, figure 7's function on the 2562-point sphere): at
-true critical points the step was at most 1.04 spacings, at the local minima of the magnitude
-that are not critical (along valleys of ``|grad F|``) at least 2.86, a margin of 2.7x; the
-magnitude relative to its median over the cloud, the other candidate, left 2.1x (0.25 against
-0.53) and moves with how much of the surface is flat. With noise the step of a true critical
-point can grow (about 1.8 spacings for one minimum of the noisy figure-7 function at K1 = 150,
-which is then missed), so the limit is a compromise between misses and spurious points. Two
-candidates of one kind whose fitted critical points lie within a spacing of each other are one
-critical point seen from two samples; the one nearer to it is kept.
+The paper's rule is that a point is critical when its eigen-gradient magnitude is near zero and
+the smallest among its k nearest neighbours. Read literally (``rule="magnitude"``) it needs a
+threshold for "near zero" and a classifier, and both rest on local fits that noise tilts: on
+figure 7's function plus noise the Euler sum came out 1 or 3 in 8 of 48 cases, and the count grew
+as eigenvectors were removed (``benchmarks/results_applications.md``). The default
+(``rule="index"``) gives "near zero" a topological meaning instead:
 
-Type, which the paper does not give: the signs of the determinant and trace of the fit's Hessian
-(saddle when negative, else minimum or maximum by the trace). At a degenerate Hessian (a monkey
-saddle) the ring rule decides: the sign changes, around the point and ordered by angle in the
-tangent plane, of ``F(q) - F(p) - grad F . (q - p)``; none for an extremum, ``2 m >= 4`` for a
-saddle of multiplicity ``m - 1``. The choice was measured (the classifier table of
-``benchmarks/results_applications.md``): the ring rule alone loses saddles whose Hessian has one
-small eigenvalue (a ten-point ring then shows only two changes), and the ring on ``F - F(p)``
-without the linear part misreads extrema (a sample beside a maximum sees a neighbour above it).
+1. Index. Around every point, its fan of tangent-plane Delaunay neighbours (or, for a mesh basis,
+   its mesh 1-ring; :mod:`eigengrad.links`), count the sign changes of ``F - F(p)``: none for a
+   minimum or maximum, ``2 m >= 4`` for a saddle of multiplicity ``m - 1``. Where the fans form
+   one triangulation the indices add up exactly to the Euler characteristic.
+2. Scale. Critical points of one k-neighbourhood (linked when one is among the other's k nearest
+   neighbours) are one feature seen at the scale of the samples: a cluster is replaced by its
+   net index, so a saddle-extremum pair made by sampling jitter or leftover noise cancels, and a
+   cluster of net index +1 or -1 is one extremum or one saddle. That keeps the Euler sum.
+3. The paper's choice of the point: a cluster is represented by its member with the smallest
+   eigen-gradient magnitude (of the kind its net index calls for).
+
+Measured on spheres (icosphere, non-uniform samplings, figure 7's function and xyz with and
+without noise, K1 from 250 down to 2): the Euler sum was 2 in all 160 noisy cases (``magnitude``:
+145), the count never grew as K1 fell, and on the clean function every one of the 46 critical
+points was found with the right kind within 0.095 of the truth and none spurious. It compares
+values only, so no unit and no threshold enters. Its limit is the sampling: where k-neighbourhoods
+are far from flat disks (coarse meshes with sharp creases, thin parts whose two sides are
+neighbours) the local fans disagree and the sum is not kept; a mesh basis then uses the mesh's
+own rings.
+
+``rule="magnitude"``: candidates are the local minima of the magnitude among the k neighbours;
+one qualifies when the critical point of the local quadratic fit of ``F``, one Newton step
+``-H^{-1} grad F`` away, lies within ``NEWTON_RADIUS`` (1.5) mean neighbour spacings; of two of one
+kind whose fitted points lie within a spacing, the one with the shorter step is kept. Types from
+the signs of the determinant and trace of the fit's Hessian; where that Hessian is degenerate
+(a monkey saddle) the ring rule of :func:`classify_points` decides.
 """
 
 from __future__ import annotations
@@ -36,13 +43,17 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
+import scipy.sparse as sp
+from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
 from . import validation
 from .gradient import eigen_gradient, pose_neighbourhoods
+from .links import link_index, mesh_fans, tangent_fans
 from .neighbors import project_to_frames, quadratic_design
 
-__all__ = ["CriticalPoints", "critical_points", "classify_points", "KINDS", "CODES", "NEWTON_RADIUS", "local_quadratic"]
+__all__ = ["CriticalPoints", "critical_points", "merge_clusters", "classify_points", "KINDS", "CODES", "RULES",
+           "NEWTON_RADIUS", "local_quadratic"]
 
 #: The fitted critical point lies within this many mean neighbour spacings of the sample.
 NEWTON_RADIUS = 1.5
@@ -50,7 +61,9 @@ NEWTON_RADIUS = 1.5
 KINDS = np.array(["none", "minimum", "saddle", "maximum"])
 CODES = {"minimum": 1, "saddle": 2, "maximum": 3}
 CLASSIFIERS = ("hessian", "ring", "plain")
-#: The classifier used by :func:`critical_points` (chosen by measurement, module docstring).
+#: How :func:`critical_points` finds the points (module docstring); the first is the default.
+RULES = ("index", "magnitude")
+#: The classifier of ``rule="magnitude"`` (chosen by measurement, module docstring).
 CLASSIFY = "hessian"
 #: A Hessian with ``|det| <= DEGENERATE |H|^2 / 2`` (eigenvalue ratio below about 0.05) is
 #: degenerate; the ring rule classifies those points.
@@ -204,7 +217,7 @@ def classify_points(points, frames, neighbor_idx, values, candidates, classify: 
     return codes, mult
 
 
-def critical_points(basis, f, n_function=None, k: int = 10, points=None) -> CriticalPoints:
+def critical_points(basis, f, n_function=None, k: int = 10, points=None, rule: str = "index") -> CriticalPoints:
     """Critical points of ``f`` (minima, saddles, maxima) from its eigen-gradient.
 
     Parameters
@@ -212,8 +225,10 @@ def critical_points(basis, f, n_function=None, k: int = 10, points=None) -> Crit
     basis : SpectralBasis of the shape.
     f : (n,) function values at the basis' points.
     n_function : K1, eigenvectors of the function (default all N); fewer simplify the set.
-    k : neighbours for the local-minimum test and the classification (paper: 10).
+    k : neighbours for the fans, the clusters and the local fits (paper: 10).
     points : (n, 3) positions of a deformed (isometric) pose; the basis is reused.
+    rule : ``"index"`` (default) or ``"magnitude"`` (the paper's rule read literally), see the
+        module docstring.
 
     Returns
     -------
@@ -222,17 +237,12 @@ def critical_points(basis, f, n_function=None, k: int = 10, points=None) -> Crit
     Notes
     -----
     With ``F`` the K1-term reconstruction of f (the function the eigen-gradient differentiates),
-    a point p is critical when
-
-    1. ``|grad F|(p)`` is smaller than at each of p's k neighbours (ties: the lower index), and
-    2. it is near zero relative to the field around p: the critical point of the local quadratic
-       fit of F, one Newton step ``-H^{-1} grad F`` away, lies within ``NEWTON_RADIUS`` times
-       p's mean neighbour spacing (unit-free, see the module docstring);
-
-    and of two candidates of one kind whose fitted critical points lie within a spacing of each
-    other, only the one nearer to it is kept. Kinds: the Hessian rule of the module docstring
-    (the ring rule at degenerate points).
+    ``rule="index"`` reports, for every cluster of points of nonzero piecewise-linear index of F
+    within one k-neighbourhood, the cluster's net index at its point of smallest
+    ``|grad F|``. Points on an open boundary are never critical.
     """
+    if rule not in RULES:
+        raise ValueError(f"rule must be one of {RULES}, got {rule!r}")
     a, single = validation.check_function(f, basis.n_points)
     if not single:
         raise ValueError(f"f must be one function of shape ({basis.n_points},), got shape {np.shape(f)}")
@@ -248,7 +258,65 @@ def critical_points(basis, f, n_function=None, k: int = 10, points=None) -> Crit
     # Constant input, or a reconstruction flat to rounding (K1 = 1 keeps only the mean).
     if spread == 0 or np.ptp(recon) <= 1e-9 * spread:
         return CriticalPoints.empty(magnitude)
-    n = values.shape[0]
+    if rule == "index":
+        fans = (mesh_fans(basis.faces, basis.n_points) if basis.faces is not None
+                else tangent_fans(geom.points, geom.frames, idx))
+        labels, mult = link_index(recon, fans)
+        cand = np.flatnonzero(labels)
+        cand, codes, mult = merge_clusters(cand, labels[cand], mult[cand], idx, magnitude)
+    else:
+        cand, codes, mult = _magnitude_rule(geom, idx, recon, magnitude)
+    labels = np.zeros(values.shape[0], dtype=np.int64)
+    labels[cand] = codes
+    return CriticalPoints(cand, geom.points[cand], KINDS[codes], codes, magnitude, labels, mult)
+
+
+def merge_clusters(indices, codes, multiplicity, neighbor_idx, magnitude):
+    """Replace each cluster of critical points within one neighbourhood by its net index.
+
+    Parameters
+    ----------
+    indices : (c,) critical points; codes : (c,) 1 minimum, 2 saddle, 3 maximum;
+    multiplicity : (c,); neighbor_idx : (n, k), two points are linked when one is among the
+    other's neighbours; magnitude : (n,) gradient magnitude, which picks the representative.
+
+    Returns
+    -------
+    indices, codes, multiplicity of the merged set, sorted by index. A cluster of net index
+    ``+m`` keeps its ``m`` extrema of smallest magnitude, one of net ``-m`` its saddle of smallest
+    magnitude with multiplicity ``m``, one of net 0 vanishes; the Euler sum is unchanged.
+    """
+    c = np.asarray(indices, dtype=np.int64)
+    if c.size < 2:
+        return c, np.asarray(codes, dtype=np.int64), np.asarray(multiplicity, dtype=np.int64)
+    slot = np.full(neighbor_idx.shape[0], -1, dtype=np.int64)
+    slot[c] = np.arange(c.size)
+    linked = slot[neighbor_idx[c]]
+    rows, cols = np.nonzero(linked >= 0)
+    graph = sp.coo_matrix((np.ones(rows.size), (rows, linked[rows, cols])), shape=(c.size, c.size))
+    n_clusters, cluster = connected_components(graph, directed=True, connection="weak")
+    index = np.where(codes == CODES["saddle"], -1, 1) * multiplicity
+    net = np.bincount(cluster, weights=index, minlength=n_clusters).astype(np.int64)
+    keep, new_mult = [], []
+    by_magnitude = np.lexsort((c, magnitude[c]))
+    for member in by_magnitude:
+        m = net[cluster[member]]
+        if m > 0 and codes[member] != CODES["saddle"]:
+            keep.append(member)
+            new_mult.append(1)
+            net[cluster[member]] -= 1
+        elif m < 0 and codes[member] == CODES["saddle"]:
+            keep.append(member)
+            new_mult.append(-m)
+            net[cluster[member]] = 0
+    keep = np.asarray(keep, dtype=np.int64)
+    order = np.argsort(c[keep])
+    return c[keep][order], np.asarray(codes)[keep][order], np.asarray(new_mult, dtype=np.int64)[order]
+
+
+def _magnitude_rule(geom, idx, recon, magnitude):
+    """The paper's rule read literally (module docstring): indices, codes, multiplicities."""
+    n = recon.shape[0]
     rows = np.arange(n)[:, None]
     nbr_mag = magnitude[idx]
     lowest = np.all((magnitude[:, None] < nbr_mag) | ((magnitude[:, None] == nbr_mag) & (rows < idx)), axis=1)
@@ -278,6 +346,4 @@ def critical_points(basis, f, n_function=None, k: int = 10, points=None) -> Crit
             drop = np.zeros(cand.size, dtype=bool)
             drop[worse] = True
             cand, codes, mult = cand[~drop], codes[~drop], mult[~drop]
-    labels = np.zeros(n, dtype=np.int64)
-    labels[cand] = codes
-    return CriticalPoints(cand, geom.points[cand], KINDS[codes], codes, magnitude, labels, mult)
+    return cand, codes, mult

@@ -32,41 +32,10 @@ from . import validation
 from .baselines import mesh_gradient
 from .critical import CODES, KINDS, CriticalPoints
 from .jacobi import JacobiSet, chain_edges
+from .links import link_index, mesh_edges, mesh_fans
 from .normals import mesh_vertex_normals
 
 __all__ = ["mesh_critical_points", "mesh_jacobi_set", "mesh_edges", "euler_characteristic"]
-
-
-def mesh_edges(faces: np.ndarray):
-    """Unique edges and, for each, the vertices opposite it.
-
-    Returns
-    -------
-    edges : (e, 2) int, ``edges[:, 0] < edges[:, 1]``.
-    opposite : (e, 2) int, the opposite vertex in each of the (at most two) triangles; -1 where
-        the edge is on the boundary.
-    face_count : (e,) number of triangles on each edge.
-    """
-    f = np.asarray(faces, dtype=np.int64)
-    half = np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]])
-    opp = np.concatenate([f[:, 2], f[:, 0], f[:, 1]])
-    key = np.sort(half, axis=1)
-    edges, inverse, counts = np.unique(key, axis=0, return_inverse=True, return_counts=True)
-    inverse = inverse.ravel()
-    order = np.argsort(inverse, kind="stable")
-    first = np.zeros(edges.shape[0] + 1, dtype=np.int64)
-    np.cumsum(counts, out=first[1:])
-    opposite = np.full((edges.shape[0], 2), -1, dtype=np.int64)
-    opposite[:, 0] = opp[order[first[:-1]]]
-    two = counts >= 2
-    opposite[two, 1] = opp[order[first[:-1][two] + 1]]
-    return edges, opposite, counts
-
-
-def _above(values: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """``values[a] > values[b]`` with ties broken by vertex index (simulated perturbation)."""
-    va, vb = values[a], values[b]
-    return (va > vb) | ((va == vb) & (a > b))
 
 
 def _check_mesh(vertices, faces):
@@ -107,30 +76,7 @@ def mesh_critical_points(vertices, faces, f) -> CriticalPoints:
     magnitude = np.linalg.norm(mesh_gradient(v, tri, values), axis=1)
     if np.ptp(values) == 0:
         return CriticalPoints.empty(magnitude)
-    edges, opposite, counts = mesh_edges(tri)
-    boundary = np.zeros(n, dtype=bool)
-    boundary[edges[counts != 2].ravel()] = True
-    # Link edges: in triangle (p, q, r) the edge (q, r) is in the link of p.
-    corner = tri.ravel()
-    q = tri[:, [1, 2, 0]].ravel()
-    r = tri[:, [2, 0, 1]].ravel()
-    q_up = _above(values, q, corner)
-    r_up = _above(values, r, corner)
-    changes = np.bincount(corner, weights=(q_up != r_up), minlength=n).astype(np.int64)
-    higher = np.bincount(corner, weights=q_up, minlength=n)
-    degree = np.bincount(corner, minlength=n)
-    # A closed 2-manifold vertex has as many link edges as neighbours (one cycle).
-    nbr_count = np.bincount(edges.ravel(), minlength=n)
-    manifold = (degree == nbr_count) & ~boundary & (degree >= 3)
-    labels = np.zeros(n, dtype=np.int64)
-    multiplicity = np.zeros(n, dtype=np.int64)
-    extremum = manifold & (changes == 0)
-    labels[extremum & (higher == degree)] = CODES["minimum"]
-    labels[extremum & (higher == 0)] = CODES["maximum"]
-    saddle = manifold & (changes >= 4)
-    labels[saddle] = CODES["saddle"]
-    multiplicity[labels > 0] = 1
-    multiplicity[saddle] = changes[saddle] // 2 - 1
+    labels, multiplicity = link_index(values, mesh_fans(tri, n))
     idx = np.flatnonzero(labels)
     return CriticalPoints(idx, v[idx], KINDS[labels[idx]], labels[idx], magnitude, labels,
                           multiplicity[idx])

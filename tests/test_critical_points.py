@@ -6,7 +6,8 @@ from scipy.spatial import cKDTree
 
 import eigengrad as eg
 from eigengrad import shapes
-from eigengrad.critical import KINDS, classify_points
+from eigengrad.critical import KINDS, classify_points, merge_clusters
+from eigengrad.links import link_index, tangent_fans
 from eigengrad.mesh_topology import euler_characteristic, mesh_edges
 
 
@@ -63,9 +64,14 @@ def test_result_fields_are_consistent(ico_basis):
     np.testing.assert_array_equal(cp.labels[cp.indices], cp.codes)
     np.testing.assert_array_equal(cp.positions, p[cp.indices])
     np.testing.assert_allclose(cp.magnitude, eg.eigen_gradient_magnitude(ico_basis, xyz(p)))
-    # Every critical point is the smallest magnitude among its 10 neighbours.
-    nb = ico_basis.geometry.knn_idx[cp.indices]
-    assert np.all(cp.magnitude[cp.indices][:, None] <= cp.magnitude[nb])
+    # Every point the paper's rule reports is the smallest magnitude among its 10 neighbours.
+    paper = eg.critical_points(ico_basis, xyz(p), rule="magnitude")
+    nb = ico_basis.geometry.knn_idx[paper.indices]
+    assert np.all(paper.magnitude[paper.indices][:, None] <= paper.magnitude[nb])
+    # The index rule's points have a nonzero piecewise-linear index of F on their fans.
+    geom = ico_basis.geometry
+    labels, _ = link_index(ico_basis.reconstruct(xyz(p)), tangent_fans(geom.points, geom.frames, geom.knn_idx))
+    np.testing.assert_array_equal(labels[cp.indices], cp.codes)
 
 
 def test_matches_the_mesh_reference_on_the_icosphere(small_icosphere, ico_basis):
@@ -143,6 +149,8 @@ def test_bad_input(ico_basis):
         eg.critical_points(ico_basis, f, k=4)
     with pytest.raises(ValueError, match="shape"):
         eg.critical_points(ico_basis, f, points=ico_basis.points[:-1])
+    with pytest.raises(ValueError, match="rule must be one of .*'gradient'"):
+        eg.critical_points(ico_basis, f, rule="gradient")
 
 
 @pytest.mark.slow
@@ -159,6 +167,87 @@ def test_figure7_every_mesh_critical_point_recovered(icosphere):
     assert d.max() <= 0.14
     assert np.unique(j).size == len(ref)  # one-to-one, hence no spurious point
     np.testing.assert_array_equal(cp.codes[j], ref.codes)
+
+
+def _fig7_noisy(v, seed):
+    f, _ = shapes.spherical_function_fig7(v)
+    return f + 0.1 * np.random.default_rng(seed).normal(size=f.size)
+
+
+@pytest.fixture(scope="module")
+def fig7_basis(icosphere):
+    return eg.SpectralBasis.from_points(icosphere[0], n_eigs=250)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("seed", [0, 1])
+def test_noisy_figure7_keeps_euler_and_never_grows(icosphere, fig7_basis, seed):
+    """Figure 7's function plus noise (sd 0.1, amplitude 0.9): the case the paper's rule, read
+    literally, gets wrong (Euler sum 1 or 3 at some K1, seed 0 and 1)."""
+    f = _fig7_noisy(icosphere[0], seed)
+    counts = []
+    for k1 in (250, 200, 150, 100, 64, 49, 25, 16, 9, 4):
+        cp = eg.critical_points(fig7_basis, f, n_function=k1)
+        assert cp.euler_characteristic == 2, (k1, cp.count("maximum"), cp.count("saddle"), cp.count("minimum"))
+        counts.append(len(cp))
+    assert all(a >= b for a, b in zip(counts, counts[1:])), counts
+    literal = [eg.critical_points(fig7_basis, f, n_function=k1, rule="magnitude").euler_characteristic
+               for k1 in (250, 200, 150)]
+    assert literal != [2, 2, 2]  # the measured failure the index rule removes
+
+
+def test_merge_clusters_keeps_the_net_index():
+    # Points 0..5 on a line, each linked to the next; 10 and 11 far away (not linked).
+    n = 12
+    nbr = np.array([[max(i - 1, 0), min(i + 1, 5)] if i < 6 else [i, i] for i in range(n)])
+    magnitude = np.linspace(1.0, 2.0, n)
+    magnitude[3] = 0.1
+    # Cluster {1, 2, 3}: minimum, saddle, minimum (net +1); {10}: saddle; {11}: monkey saddle.
+    idx = np.array([1, 2, 3, 10, 11])
+    codes = np.array([1, 2, 1, 2, 2])
+    mult = np.array([1, 1, 1, 1, 2])
+    out, out_codes, out_mult = merge_clusters(idx, codes, mult, nbr, magnitude)
+    np.testing.assert_array_equal(out, [3, 10, 11])  # the minimum of smallest magnitude
+    np.testing.assert_array_equal(out_codes, [1, 2, 2])
+    np.testing.assert_array_equal(out_mult, [1, 1, 2])
+    # A saddle beside an extremum (net 0) cancels; two saddles make one of multiplicity 2.
+    out, _, _ = merge_clusters(np.array([1, 2]), np.array([3, 2]), np.array([1, 1]), nbr, magnitude)
+    assert out.size == 0
+    out, out_codes, out_mult = merge_clusters(np.array([4, 5]), np.array([2, 2]), np.array([1, 1]), nbr, magnitude)
+    np.testing.assert_array_equal(out, [4])
+    np.testing.assert_array_equal(out_codes, [2])
+    np.testing.assert_array_equal(out_mult, [2])
+
+
+def test_mesh_basis_uses_the_mesh_rings(small_icosphere):
+    v, faces = small_icosphere
+    basis = eg.SpectralBasis.from_mesh(v, faces, n_eigs=60)
+    noisy = xyz(v) + 0.1 * np.random.default_rng(5).normal(size=v.shape[0])
+    for k1 in (60, 25, 9):
+        cp = eg.critical_points(basis, noisy, n_function=k1)
+        ref = eg.mesh_critical_points(v, faces, basis.reconstruct(noisy, k1))
+        assert cp.euler_characteristic == ref.euler_characteristic == 2
+        # Merging only removes or keeps the mesh reference's points, never adds one.
+        assert set(cp.indices) <= set(ref.indices)
+
+
+def test_points_on_an_open_boundary_are_never_critical():
+    rng = np.random.default_rng(2)
+    u, w = np.meshgrid(np.linspace(-1, 1, 30), np.linspace(-1, 1, 30))
+    sheet = np.column_stack([u.ravel(), w.ravel(), np.zeros(u.size)])
+    sheet[:, :2] += rng.uniform(-0.01, 0.01, (u.size, 2))
+    basis = eg.SpectralBasis.from_points(sheet, n_eigs=30)
+    f = -(sheet[:, 0] ** 2 + sheet[:, 1] ** 2)  # one maximum at the centre, lowest on the border
+    border = np.abs(sheet[:, :2]).max(axis=1) > 0.95
+    for k1 in (30, 10):
+        cp = eg.critical_points(basis, f, n_function=k1)
+        # Only the maximum of the reconstruction F, near the centre; nothing on the border,
+        # where the paper's rule read literally finds saddles at K1 = 10 (F is flat across it).
+        assert cp.indices.tolist() == [int(np.argmax(basis.reconstruct(f, k1)))]
+        assert cp.kinds.tolist() == ["maximum"]
+        assert np.linalg.norm(cp.positions[0, :2]) < 0.2
+        assert not border[cp.indices].any()
+    assert np.any(border[eg.critical_points(basis, f, n_function=10, rule="magnitude").indices])
 
 
 # -- the mesh reference on hand-built meshes ---------------------------------------------------

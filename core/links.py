@@ -1,0 +1,177 @@
+"""Links of vertices: the fan of triangles around each point, and the piecewise-linear index there.
+
+A fan is a list of triangles ``(centre, a, b)``; the edge ``(a, b)`` is in the link of ``centre``.
+On a triangle mesh every face gives one triangle to each of its corners. On a point cloud each
+point gets the fan of its tangent-plane Delaunay neighbours: its k nearest neighbours projected
+on its tangent plane, kept when they share a Delaunay edge with it there, joined in angular
+order. Where a cloud samples its surface well these local fans agree with each other (on the
+icosphere's vertices they are its mesh's 1-rings), so together they form one triangulation.
+
+The index (Banchoff 1967): walking around the link of ``p``, ``f - f(p)`` changes sign ``2 m``
+times; ``m = 0`` is a minimum or a maximum, ``m = 1`` a regular point, ``m >= 2`` a saddle of
+multiplicity ``m - 1``. It only compares values (ties broken by index, a simulated
+perturbation), so it is unit-free, and on a closed triangulated surface
+``#max - sum(saddle multiplicities) + #min`` is exactly its Euler characteristic.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .neighbors import project_to_frames
+
+__all__ = ["Fans", "mesh_edges", "mesh_fans", "tangent_fans", "link_index"]
+
+#: Points per block in :func:`tangent_fans` (its arrays are (block, k, k)).
+_BLOCK = 32768
+
+
+@dataclass
+class Fans:
+    """Triangles around each point.
+
+    Attributes
+    ----------
+    centre, a, b : (t,) int, triangle ``(centre, a, b)``; ``(a, b)`` is a link edge of ``centre``.
+    closed : (n,) bool, the link of the point is one closed cycle (False on a boundary, at a
+        non-manifold vertex, or where a cloud's neighbours leave a gap of half a turn or more).
+    """
+
+    centre: np.ndarray
+    a: np.ndarray
+    b: np.ndarray
+    closed: np.ndarray
+
+
+def mesh_edges(faces: np.ndarray):
+    """Unique edges and, for each, the vertices opposite it.
+
+    Returns
+    -------
+    edges : (e, 2) int, ``edges[:, 0] < edges[:, 1]``.
+    opposite : (e, 2) int, the opposite vertex in each of the (at most two) triangles; -1 where
+        the edge is on the boundary.
+    face_count : (e,) number of triangles on each edge.
+    """
+    f = np.asarray(faces, dtype=np.int64)
+    half = np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]])
+    opp = np.concatenate([f[:, 2], f[:, 0], f[:, 1]])
+    key = np.sort(half, axis=1)
+    edges, inverse, counts = np.unique(key, axis=0, return_inverse=True, return_counts=True)
+    inverse = inverse.ravel()
+    order = np.argsort(inverse, kind="stable")
+    first = np.zeros(edges.shape[0] + 1, dtype=np.int64)
+    np.cumsum(counts, out=first[1:])
+    opposite = np.full((edges.shape[0], 2), -1, dtype=np.int64)
+    opposite[:, 0] = opp[order[first[:-1]]]
+    two = counts >= 2
+    opposite[two, 1] = opp[order[first[:-1][two] + 1]]
+    return edges, opposite, counts
+
+
+def mesh_fans(faces: np.ndarray, n: int) -> Fans:
+    """The fans of a triangle mesh with ``n`` vertices; closed at interior 2-manifold vertices."""
+    tri = np.asarray(faces, dtype=np.int64)
+    edges, _, counts = mesh_edges(tri)
+    boundary = np.zeros(n, dtype=bool)
+    boundary[edges[counts != 2].ravel()] = True
+    centre = tri.ravel()
+    degree = np.bincount(centre, minlength=n)
+    # A closed 2-manifold vertex has as many link edges as neighbours (one cycle).
+    neighbours = np.bincount(edges.ravel(), minlength=n)
+    closed = (degree == neighbours) & ~boundary & (degree >= 3)
+    return Fans(centre, tri[:, [1, 2, 0]].ravel(), tri[:, [2, 0, 1]].ravel(), closed)
+
+
+def _delaunay_neighbours(uv: np.ndarray) -> np.ndarray:
+    """(c, k) bool: which offsets ``uv`` (c, k, 2) share a Delaunay edge with the origin.
+
+    ``q`` does when some circle through 0 and ``q`` has no other point strictly inside. Its
+    centres are ``q / 2 + s q_perp``; a point ``r`` is inside when ``s (r . q_perp) > b_r`` with
+    ``b_r = (|r|^2 - r . q) / 2``, so an empty circle exists when these half-lines in ``s``
+    leave an interval. Ties (cocircular points, as on a square grid) count as not Delaunay,
+    so that neither diagonal of a square is taken.
+    """
+    c, k, _ = uv.shape
+    q_perp = np.stack([-uv[..., 1], uv[..., 0]], axis=-1)
+    slope = np.einsum("crd,cqd->cqr", uv, q_perp)
+    bound = 0.5 * ((uv * uv).sum(-1)[:, None, :] - np.einsum("crd,cqd->cqr", uv, uv))
+    other = ~np.eye(k, dtype=bool)[None]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ratio = bound / slope
+    upper = np.where((slope > 0) & other, ratio, np.inf).min(axis=-1)
+    lower = np.where((slope < 0) & other, ratio, -np.inf).max(axis=-1)
+    blocked = ((slope == 0) & (bound < 0) & other).any(axis=-1)  # r strictly between 0 and q
+    return (lower < upper) & ~blocked
+
+
+def tangent_fans(points: np.ndarray, frames: np.ndarray, neighbor_idx: np.ndarray) -> Fans:
+    """The fans of a point cloud from tangent-plane Delaunay neighbours (module docstring).
+
+    Parameters
+    ----------
+    points : (n, 3); frames : (n, 3, 3) tangent frames (columns 0, 1 span the plane).
+    neighbor_idx : (n, k) the candidates for each point's link.
+
+    Returns
+    -------
+    Fans with one triangle per pair of angularly consecutive Delaunay neighbours; a point is
+    closed when it has at least three and every angle between consecutive ones is below pi.
+    """
+    n, k = neighbor_idx.shape
+    centres, a_all, b_all = [], [], []
+    closed = np.zeros(n, dtype=bool)
+    slots = np.arange(k)[None, :]
+    for start in range(0, n, _BLOCK):
+        rows = np.arange(start, min(start + _BLOCK, n))
+        nb = neighbor_idx[rows]
+        uv = project_to_frames(points[nb] - points[rows][:, None, :], frames[rows])
+        ring = _delaunay_neighbours(uv)
+        order = np.argsort(np.where(ring, np.arctan2(uv[..., 1], uv[..., 0]), np.inf), axis=1)
+        m = ring.sum(axis=1)
+        # The slot after the last ring neighbour wraps to the first.
+        following = np.where(slots + 1 < m[:, None], np.roll(order, -1, axis=1), order[:, :1])
+        local = np.arange(rows.size)[:, None]
+        ua, ub = uv[local, order], uv[local, following]
+        turn = ua[..., 0] * ub[..., 1] - ua[..., 1] * ub[..., 0]
+        used = slots < m[:, None]
+        closed[rows] = (m >= 3) & np.all(~used | (turn > 0), axis=1)
+        centres.append(np.broadcast_to(rows[:, None], used.shape)[used])
+        a_all.append(nb[local, order][used])
+        b_all.append(nb[local, following][used])
+    return Fans(np.concatenate(centres), np.concatenate(a_all), np.concatenate(b_all), closed)
+
+
+def _above(values: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``values[a] > values[b]`` with ties broken by index (simulated perturbation)."""
+    va, vb = values[a], values[b]
+    return (va > vb) | ((va == vb) & (a > b))
+
+
+def link_index(values: np.ndarray, fans: Fans):
+    """Piecewise-linear critical points of ``values`` from the sign changes around each link.
+
+    Returns
+    -------
+    labels : (n,) int, 0 regular (or not closed), 1 minimum, 2 saddle, 3 maximum.
+    multiplicity : (n,) int, 1 for extrema and simple saddles, ``m - 1`` for ``2 m`` changes.
+    """
+    n = values.shape[0]
+    a_up = _above(values, fans.a, fans.centre)
+    b_up = _above(values, fans.b, fans.centre)
+    # Each link edge whose ends lie on different sides is one sign change.
+    changes = np.bincount(fans.centre, weights=a_up != b_up, minlength=n).astype(np.int64)
+    higher = np.bincount(fans.centre, weights=a_up, minlength=n)
+    degree = np.bincount(fans.centre, minlength=n)
+    labels = np.zeros(n, dtype=np.int64)
+    extremum = fans.closed & (changes == 0)
+    labels[extremum & (higher == degree)] = 1
+    labels[extremum & (higher == 0)] = 3
+    saddle = fans.closed & (changes >= 4)
+    labels[saddle] = 2
+    multiplicity = np.zeros(n, dtype=np.int64)
+    multiplicity[labels > 0] = 1
+    multiplicity[saddle] = changes[saddle] // 2 - 1
+    return labels, multiplicity

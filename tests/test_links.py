@@ -1,0 +1,76 @@
+"""Fans around points (mesh 1-rings, tangent-plane Delaunay neighbours) and the PL index."""
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from eigengrad import shapes
+from eigengrad.laplacian import point_geometry
+from eigengrad.links import Fans, link_index, mesh_fans, tangent_fans
+
+
+def _triangles(fans: Fans):
+    return {(int(c), frozenset((int(a), int(b)))) for c, a, b in zip(fans.centre, fans.a, fans.b)}
+
+
+def _cloud_fans(points):
+    geom = point_geometry(points)
+    return tangent_fans(geom.points, geom.frames, geom.knn_idx)
+
+
+def test_icosphere_cloud_fans_are_its_mesh_rings(small_icosphere):
+    v, faces = small_icosphere
+    cloud = _cloud_fans(v @ Rotation.random(random_state=0).as_matrix().T)
+    mesh = mesh_fans(faces, v.shape[0])
+    assert cloud.closed.all() and mesh.closed.all()
+    assert _triangles(cloud) == _triangles(mesh)
+
+
+def test_jittered_sheet_fans_are_consistent_and_open_at_the_border():
+    from scipy.spatial import ConvexHull
+
+    rng = np.random.default_rng(0)
+    u, w = np.meshgrid(np.arange(20.0), np.arange(20.0))
+    p = np.column_stack([u.ravel(), w.ravel(), np.zeros(u.size)])
+    p[:, :2] += rng.uniform(-0.2, 0.2, (u.size, 2))
+    fans = _cloud_fans(p)
+    # Away from the border every triangle is in the fans of all three of its corners.
+    inner = (np.minimum(u, w).ravel() >= 2) & (np.maximum(u, w).ravel() <= 17)
+    assert fans.closed[inner].all()
+    tri = np.sort(np.column_stack([fans.centre, fans.a, fans.b]), axis=1)
+    _, counts = np.unique(tri[inner[tri].all(axis=1)], axis=0, return_counts=True)
+    assert np.all(counts == 3)
+    # A point on the convex hull has a gap of at least half a turn: its link is open.
+    hull = ConvexHull(p[:, :2]).vertices
+    assert not fans.closed[hull].any()
+
+
+def test_square_grid_takes_no_diagonal():
+    u, w = np.meshgrid(np.arange(9.0), np.arange(9.0))
+    p = np.column_stack([u.ravel(), w.ravel(), np.zeros(u.size)])
+    fans = _cloud_fans(p)
+    centre = 4 * 9 + 4
+    ring = fans.a[fans.centre == centre]
+    np.testing.assert_array_equal(np.sort(ring), np.sort([centre - 9, centre - 1, centre + 1, centre + 9]))
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_indices_add_up_to_the_euler_characteristic(small_icosphere, seed):
+    """Banchoff: on a closed triangulated surface the indices of any function sum to 2."""
+    v, _ = small_icosphere
+    fans = _cloud_fans(v @ Rotation.random(random_state=seed).as_matrix().T)
+    values = np.random.default_rng(seed).normal(size=v.shape[0])  # many critical points
+    labels, mult = link_index(values, fans)
+    index = np.where(labels == 2, -mult, np.where(labels > 0, 1, 0))
+    assert np.count_nonzero(labels) > 50
+    assert index.sum() == 2
+
+
+def test_non_uniform_sphere_fans_agree():
+    p = shapes.sample_sphere(1500, "polar", seed=1)
+    fans = _cloud_fans(p)
+    assert fans.closed.all()
+    tri = np.sort(np.column_stack([fans.centre, fans.a, fans.b]), axis=1)
+    _, counts = np.unique(tri, axis=0, return_counts=True)
+    # Cocircular quadruples can leave a few triangles in two fans only.
+    assert np.mean(counts == 3) > 0.99
