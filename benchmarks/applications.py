@@ -10,8 +10,8 @@
 - Isometric reuse: a flat sheet's basis on rolled poses (gradients and contours).
 - Time of both functions against the eigensolve they reuse.
 
-Run: ``python benchmarks/applications.py`` (about three minutes on two shared cores, half of it the
-10,000-point eigensolve of the timing table). Writes
+Run: ``python benchmarks/applications.py`` (about a minute and a half on two shared cores, a third of it
+the 100,000-point eigensolve of the timing table). Writes
 ``benchmarks/results_applications.md`` and PNGs under ``benchmarks/figures/``.
 """
 
@@ -177,68 +177,114 @@ def candidates_study(basis, f, ref):
     return cand, step, ratio, true, duplicate
 
 
+def _sequences_and_cases(bases):
+    """The noisy benchmark: (basis, function, K1 list) sequences, 160 cases in all."""
+    (ico, v), (polar4000, p4), (waves, pw), (polar, p) = bases
+    k7 = (250, 200, 150, 100, 64, 60, 49, 36, 25, 16, 9, 4)
+    seqs = []
+    for basis, pts, seeds in ((ico, v, range(4)), (polar4000, p4, range(2)), (waves, pw, range(2))):
+        f7, _ = shapes.spherical_function_fig7(pts)
+        seqs += [(basis, f7 + 0.1 * np.random.default_rng(s).normal(size=f7.size), k7) for s in seeds]
+    xyz = p[:, 0] * p[:, 1] * p[:, 2]
+    seqs += [(polar, xyz + a * np.random.default_rng(s).normal(size=xyz.size), (60, 49, 36, 25, 16, 9, 4, 2))
+             for a in (0.05, 0.1) for s in range(4)]
+    return seqs
+
+
 def rule_and_classifier(basis, f, ref):
-    emit("## The near-zero rule and the classifier")
+    emit("## The rule and the classifier")
+    emit()
+    emit("`critical_points` offers two rules (module docstring of `eigengrad.critical`). `index` (default): "
+         "the piecewise-linear index of F on each point's fan of tangent-plane Delaunay neighbours (a mesh "
+         "basis: its 1-ring), clusters within one 10-neighbourhood merged by net index, each represented by its "
+         "point of smallest eigen-gradient magnitude. `magnitude`: the paper's rule read literally, local minima "
+         "of the magnitude among 10 neighbours whose local quadratic fit puts a critical point within "
+         f"{critical.NEWTON_RADIUS} spacings, typed by one of three classifiers.")
+    emit()
+    emit("Rows: the rules. Clean `f = sin(theta) sin(6 theta) sin(2 phi)` with 250 eigenpairs on three samplings "
+         "of the unit sphere (the icosphere's 2562 vertices, a 4000-point `polar` sampling with 5:1 density, a "
+         "2562-point `waves` sampling), against its 46 critical points from the 40962-vertex icosphere's "
+         "piecewise-linear reference: found with the right kind within 0.14 / spurious (none within 0.14) / the "
+         "largest distance to the nearest computed point. `xyz` on a 1500-point `polar` sphere: right kind within "
+         "0.14 of the 14 analytic points. Noisy: 160 cases, figure 7's function + 0.1 N(0,1) on the three "
+         "samplings (4, 2 and 2 seeds, K1 = 250, 200, 150, 100, 64, 60, 49, 36, 25, 16, 9, 4) and "
+         "`xyz + s N(0,1)` (s = 0.05, 0.1, 4 seeds, K1 = 60, 49, 36, 25, 16, 9, 4, 2): how many have "
+         "`#max - #saddle + #min = 2`, and in how many of the 16 sequences the count grows as K1 falls.")
+    emit()
+    v = basis.points
+    vf, ff = shapes.icosphere(6)
+    truth = eg.mesh_critical_points(vf, ff, shapes.spherical_function_fig7(vf)[0])
+    p4 = shapes.sample_sphere(4000, "polar", seed=2)
+    pw = shapes.sample_sphere(2562, "waves", seed=4)
+    samplings = [("icosphere", basis), ("polar 4000", eg.SpectralBasis.from_points(p4, n_eigs=250)),
+                 ("waves 2562", eg.SpectralBasis.from_points(pw, n_eigs=250))]
+    p = shapes.sample_sphere(1500, "polar", seed=1)
+    polar = eg.SpectralBasis.from_points(p, n_eigs=60)
+    xyz = p[:, 0] * p[:, 1] * p[:, 2]
+    s = np.array([[a, b, c] for a in (-1, 1) for b in (-1, 1) for c in (-1, 1)], float)
+    xyz_truth = np.vstack([s / np.sqrt(3), np.eye(3), -np.eye(3)])
+    xyz_codes = np.concatenate([np.where(s.prod(1) > 0, 3, 1), np.full(6, 2)])
+    seqs = _sequences_and_cases([(basis, v), (samplings[1][1], p4), (samplings[2][1], pw), (polar, p)])
+    rows = []
+    original = critical.CLASSIFY
+    try:
+        for rule, method in (("index", None), ("magnitude", "hessian"), ("magnitude", "ring"), ("magnitude", "plain")):
+            if method is not None:
+                critical.CLASSIFY = method
+            cells = []
+            for _, b in samplings:
+                cp = eg.critical_points(b, shapes.spherical_function_fig7(b.points)[0], rule=rule)
+                d, j = cKDTree(cp.positions).query(truth.positions)
+                found = int(np.sum((cp.codes[j] == truth.codes) & (d <= 0.14)))
+                spurious = int(np.sum(cKDTree(truth.positions).query(cp.positions)[0] > 0.14))
+                cells.append(f"{found}/{len(truth)} / {spurious} / {d.max():.3f}")
+            cp2 = eg.critical_points(polar, xyz, rule=rule)
+            d2, j2 = cKDTree(cp2.positions).query(xyz_truth)
+            xyz_ok = int(np.sum((cp2.codes[j2] == xyz_codes) & (d2 < 0.14)))
+            euler_ok = cases = grows = 0
+            for b, g, ks in seqs:
+                sizes = []
+                for k1 in ks:
+                    cp = eg.critical_points(b, g, n_function=k1, rule=rule)
+                    euler_ok += cp.euler_characteristic == 2
+                    cases += 1
+                    sizes.append(len(cp))
+                grows += any(b2 > a2 for a2, b2 in zip(sizes, sizes[1:]))
+            name = rule if method is None else f"{rule}, {method}"
+            if rule == "index":
+                name += " (default)"
+            rows.append([name, *cells, f"{xyz_ok}/14", f"{euler_ok}/{cases}", f"{grows}/{len(seqs)}"])
+    finally:
+        critical.CLASSIFY = original
+    table(["rule", "fig. 7 icosphere", "fig. 7 polar 4000", "fig. 7 waves 2562", "xyz", "noisy with Euler 2",
+           "sequences that grow"], rows)
+    emit("The index rule's sum is exact wherever the fans form one triangulation (on these spheres they do: "
+         "the icosphere cloud's fans are its mesh's 1-rings, and `tests/test_links.py` checks the others), so "
+         "the remaining question is only whether merging at the scale of one neighbourhood removes real "
+         "features: on the clean function it removed none.")
     emit()
     cand, step, ratio, true, duplicate = candidates_study(basis, f, ref)
     other = ~true & ~duplicate
-    emit("Local minima of the eigen-gradient magnitude among 10 neighbours (figure 7's function, K1 = 250): "
-         f"{cand.size} candidates, {int(true.sum())} of them the counterparts of the {len(ref)} mesh critical "
-         "points (the nearest within 0.14 of each), the others duplicates beside a true point or local "
-         "minima of `|grad F|` that are not critical.")
-    emit()
 
     def lo(x):
         return f"{x.min():.2f}" if x.size else "-"
 
+    emit("The threshold of the `magnitude` rule. Local minima of the eigen-gradient magnitude among 10 neighbours "
+         f"(figure 7's function, K1 = 250, icosphere): {cand.size} candidates, {int(true.sum())} of them the "
+         f"counterparts of the {len(ref)} mesh critical points (the nearest within 0.14 of each), the others "
+         "duplicates beside a true point or local minima of `|grad F|` that are not critical.")
+    emit()
     table(["measure", f"true ({int(true.sum())}): max", f"duplicates ({int(duplicate.sum())}): min",
            f"not critical ({int(other.sum())}): min"], [
         ["Newton step to the fitted critical point / spacing", f"{step[true].max():.2f}", lo(step[duplicate]),
          lo(step[other])],
         ["magnitude / median magnitude", f"{ratio[true].max():.2f}", lo(ratio[duplicate]), lo(ratio[other])],
     ])
-    emit(f"`critical_points` keeps candidates with a Newton step <= {critical.NEWTON_RADIUS} spacings, and of "
-         "two candidates of one kind whose fitted critical points lie within a spacing of each other (the "
-         "duplicates: two samples beside one critical point) keeps the one with the shorter step. Against the "
-         "points that are not critical the step leaves a margin of "
+    emit(f"It keeps candidates with a Newton step <= {critical.NEWTON_RADIUS} spacings: a margin of "
          f"{lo(step[other])} / {step[true].max():.2f} = "
-         f"{(step[other].min() / step[true].max()) if other.any() else float('nan'):.1f}x, the magnitude ratio "
-         f"{(ratio[other].min() / ratio[true].max()) if other.any() else float('nan'):.1f}x; the step also needs "
-         "no global scale, so flat regions elsewhere do not move the threshold.")
+         f"{(step[other].min() / step[true].max()) if other.any() else float('nan'):.1f}x on the clean function, "
+         "which noise erodes (next section).")
     emit()
-    emit("Classifier accuracy. Rows: figure 7 (kinds of the computed points against the mesh reference "
-         "at K1 = 250), `xyz` on a non-uniform 1500-point sphere (against the 14 analytic points), and "
-         "64 noisy cases (`xyz + s N(0,1)`, s = 0.05 and 0.1, 4 seeds, K1 in 60, 49, 36, 25, 16, 9, 4, 2): "
-         "how many keep `#max - #saddle + #min = 2`.")
-    emit()
-    p = shapes.sample_sphere(1500, "polar", seed=1)
-    polar = eg.SpectralBasis.from_points(p, n_eigs=60)
-    xyz = p[:, 0] * p[:, 1] * p[:, 2]
-    s = np.array([[a, b, c] for a in (-1, 1) for b in (-1, 1) for c in (-1, 1)], float)
-    truth = np.vstack([s / np.sqrt(3), np.eye(3), -np.eye(3)])
-    truth_codes = np.concatenate([np.where(s.prod(1) > 0, 3, 1), np.full(6, 2)])
-    rows = []
-    original = critical.CLASSIFY
-    try:
-        for method in ("hessian", "ring", "plain"):
-            critical.CLASSIFY = method
-            cp = eg.critical_points(basis, f)
-            d, j = cKDTree(cp.positions).query(ref.positions)
-            fig7_ok = int(np.sum((cp.codes[j] == ref.codes) & (d <= 0.14)))
-            cp2 = eg.critical_points(polar, xyz)
-            d2, j2 = cKDTree(cp2.positions).query(truth)
-            xyz_ok = int(np.sum((cp2.codes[j2] == truth_codes) & (d2 < 0.14)))
-            euler_ok = 0
-            for amp in (0.05, 0.1):
-                for seed in range(4):
-                    noisy = xyz + amp * np.random.default_rng(seed).normal(size=p.shape[0])
-                    for k1 in (60, 49, 36, 25, 16, 9, 4, 2):
-                        euler_ok += eg.critical_points(polar, noisy, n_function=k1).euler_characteristic == 2
-            rows.append([method + (" (default)" if method == original else ""), f"{fig7_ok}/{len(ref)}",
-                         f"{xyz_ok}/14", f"{euler_ok}/64"])
-    finally:
-        critical.CLASSIFY = original
-    table(["classifier", "figure 7 right kind", "xyz right kind and place", "noisy cases with Euler 2"], rows)
     return polar, p
 
 
@@ -260,42 +306,52 @@ def nearest_candidate_step(basis, f, k1, position):
 def simplification(v, basis, f7, ref, polar, p):
     emit("## Simplification by the number of eigenvectors")
     emit()
-    emit("Counts max/saddle/min and `#max - #saddle + #min` (2 on a sphere) against K1. Left: figure 7's "
-         "function plus Gaussian noise of standard deviation 0.1 (its amplitude is about 0.9) on the "
-         "2562-point sphere. Right: `xyz + 0.1 N(0,1)` on the non-uniform 1500-point sphere, four seeds.")
+    emit("Counts max/saddle/min and `#max - #saddle + #min` (2 on a sphere) against K1. Figure 7's function plus "
+         "Gaussian noise of standard deviation 0.1 (its amplitude is about 0.9) on the 2562-point sphere, with both "
+         "rules; `xyz + 0.1 N(0,1)` on the non-uniform 1500-point sphere, four seeds, default rule.")
     emit()
     rng = np.random.default_rng(0)
     noisy7 = f7 + 0.1 * rng.normal(size=f7.size)
     xyz = p[:, 0] * p[:, 1] * p[:, 2]
     noisy_xyz = [xyz + 0.1 * np.random.default_rng(s).normal(size=p.shape[0]) for s in range(4)]
+    ks = (250, 200, 150, 100, 64, 60, 49, 36, 25, 16, 9, 4, 2)
     rows = []
-    sizes = []
-    for k1 in (250, 200, 150, 100, 64, 60, 49, 36, 25, 16, 9, 4, 2):
-        cp = eg.critical_points(basis, noisy7, n_function=k1)
-        sizes.append(len(cp))
+    sizes = {"index": [], "magnitude": []}
+    off = {"index": [], "magnitude": []}
+    for k1 in ks:
+        row = [k1]
+        for rule in ("index", "magnitude"):
+            cp = eg.critical_points(basis, noisy7, n_function=k1, rule=rule)
+            sizes[rule].append(len(cp))
+            if cp.euler_characteristic != 2:
+                off[rule].append(k1)
+            row += [counts(cp), cp.euler_characteristic]
         right = "-"
         if k1 <= polar.n_eigs:
             cps = [eg.critical_points(polar, g, n_function=k1) for g in noisy_xyz]
             right = ", ".join(f"{counts(c)} ({c.euler_characteristic})" for c in cps)
-        rows.append([k1, counts(cp), cp.euler_characteristic, right])
-    table(["K1", "fig. 7 + noise", "Euler", "xyz + noise, seeds 0-3 (Euler)"], rows)
-    ks = (250, 200, 150, 100, 64, 60, 49, 36, 25, 16, 9, 4, 2)
-    grows = [f"K1 {ka} -> {kb}: {a} -> {b}" for ka, kb, a, b in zip(ks, ks[1:], sizes, sizes[1:]) if b > a]
-    off = [r[0] for r in rows if r[2] != 2]
-    emit("Figure 7 + noise: the count " + ("never grows as K1 decreases" if not grows else
-         f"grows at {'; '.join(grows)}") + "; the Euler sum is " +
-         ("2 at every K1." if not off else f"off at K1 = {', '.join(map(str, off))}."))
-    emit()
-    for k1 in off:
+        rows.append(row + [right])
+    table(["K1", "fig. 7 + noise, index", "Euler", "... magnitude", "Euler", "xyz + noise, seeds 0-3 (Euler)"], rows)
+    for rule in ("index", "magnitude"):
+        n = sizes[rule]
+        grows = [f"K1 {ka} -> {kb}: {a} -> {b}" for ka, kb, a, b in zip(ks, ks[1:], n, n[1:]) if b > a]
+        emit(f"- Figure 7 + noise, `{rule}`: the count " + ("never grows as K1 decreases" if not grows else
+             f"grows at {'; '.join(grows)}") + "; the Euler sum is " +
+             ("2 at every K1." if not off[rule] else f"off at K1 = {', '.join(map(str, off[rule]))}."))
+    for k1 in off["magnitude"]:
         if k1 < 64:  # below 64 terms the reconstruction is no longer figure 7's function
             continue
-        cp = eg.critical_points(basis, noisy7, n_function=k1)
+        cp = eg.critical_points(basis, noisy7, n_function=k1, rule="magnitude")
         d, _ = cKDTree(cp.positions).query(ref.positions) if len(cp) else (np.full(len(ref), np.inf), None)
         for r in np.flatnonzero(d > 0.14):
             steps = nearest_candidate_step(basis, noisy7, k1, ref.positions[r])
-            emit(f"- K1 = {k1}: the {ref.kinds[r]} at {np.round(ref.positions[r], 3).tolist()} is missed; the "
-                 f"nearest local minimum of the magnitude has a Newton step of {steps:.2f} spacings "
-                 f"(limit {critical.NEWTON_RADIUS}): noise tilted the local fit there.")
+            emit(f"  - `magnitude`, K1 = {k1}: the {ref.kinds[r]} at {np.round(ref.positions[r], 3).tolist()} is "
+                 f"missed; the nearest local minimum of the magnitude has a Newton step of {steps:.2f} spacings "
+                 f"(limit {critical.NEWTON_RADIUS}).")
+        extra = cKDTree(ref.positions).query(cp.positions)[0] > 0.14 if len(cp) else np.zeros(0, bool)
+        for i in np.flatnonzero(extra):
+            emit(f"  - `magnitude`, K1 = {k1}: a {cp.kinds[i]} at {np.round(cp.positions[i], 3).tolist()} has no "
+                 "mesh critical point within 0.14.")
     emit()
     plt = _plt()
     fig = plt.figure(figsize=(12, 3.6))
@@ -312,6 +368,29 @@ def simplification(v, basis, f7, ref, polar, p):
 
 # -- real meshes -------------------------------------------------------------------------------
 
+def fan_diagnostics(geom, faces, k=10):
+    """How far a cloud's fans are from one triangulation, and neighbours across gaps.
+
+    Returns (fraction of fan triangles in the fans of all three corners, fraction of open fans,
+    fraction of k-NN pairs more than 3 mesh edges apart).
+    """
+    import scipy.sparse as sp
+    from eigengrad.links import mesh_edges, tangent_fans
+
+    fans = tangent_fans(geom.points, geom.frames, geom.knn_idx[:, :k])
+    tri = np.sort(np.column_stack([fans.centre, fans.a, fans.b]), axis=1)
+    _, inverse, counts = np.unique(tri, axis=0, return_inverse=True, return_counts=True)
+    agree = float(np.mean(counts[inverse.ravel()] == 3))
+    n = geom.points.shape[0]
+    edges, _, _ = mesh_edges(faces)
+    adj = sp.coo_matrix((np.ones(2 * len(edges)), (edges.ravel(), edges[:, ::-1].ravel())), shape=(n, n)).tocsr()
+    reach = (adj + sp.identity(n, format="csr")).astype(bool)
+    reach3 = (reach @ reach @ reach).astype(bool).tocsr()
+    rows = np.repeat(np.arange(n), k)
+    near = np.asarray(reach3[rows, geom.knn_idx[:, :k].ravel()]).ravel()
+    return agree, float(np.mean(~fans.closed)), float(np.mean(~near))
+
+
 def real_meshes():
     try:
         import pymeshlab
@@ -324,9 +403,11 @@ def real_meshes():
     emit()
     emit("PyMeshLab's sample meshes (duplicate vertices merged), their vertices as a point cloud "
          "(Voronoi-Laplace basis, 100 eigenpairs). Function: the height along the longest axis, scaled to "
-         "[-0.5, 0.5], plus noise of standard deviation 0.02. At each K1 both sides see the same "
-         "reconstruction F: `critical_points` on the cloud, `mesh_critical_points` (Banchoff) of F on the mesh. "
-         "Counts max/saddle/min (Euler sum); the mesh's own V - E + F is given with its name.")
+         "[-0.5, 0.5], plus noise of standard deviation 0.02. At each K1 the cloud and the reference see the same "
+         "reconstruction F: `critical_points` on the cloud (both rules), `mesh_critical_points` (Banchoff) of F "
+         "on the mesh. Last column: a mesh-Laplace basis (`SpectralBasis.from_mesh`), whose `critical_points` use "
+         "the mesh's 1-rings, against the reference of its own F. Counts max/saddle/min (Euler sum); the mesh's "
+         "own V - E + F is given with its name.")
     emit()
     rows, diagnostics = [], []
     for name in ("bone.ply", "cow.obj"):
@@ -337,6 +418,7 @@ def real_meshes():
         m = ms.current_mesh()
         v, faces = m.vertex_matrix().astype(np.float64), m.face_matrix().astype(np.int64)
         basis = eg.SpectralBasis.from_points(v, n_eigs=100)
+        mesh_basis = eg.SpectralBasis.from_mesh(v, faces, n_eigs=100)
         axis = int(np.argmax(np.ptp(v, axis=0)))
         height = (v[:, axis] - v[:, axis].min()) / np.ptp(v[:, axis]) - 0.5
         f = height + 0.02 * np.random.default_rng(0).normal(size=v.shape[0])
@@ -344,54 +426,44 @@ def real_meshes():
         spacing = basis.geometry.local_spacing.mean()
         for k1 in (100, 50, 25, 12, 6, 3):
             cp = eg.critical_points(basis, f, n_function=k1)
-            recon = basis.reconstruct(f, k1)
-            ref = eg.mesh_critical_points(v, faces, recon)
+            literal = eg.critical_points(basis, f, n_function=k1, rule="magnitude")
+            ref = eg.mesh_critical_points(v, faces, basis.reconstruct(f, k1))
+            on_mesh = eg.critical_points(mesh_basis, f, n_function=k1)
+            mesh_ref = eg.mesh_critical_points(v, faces, mesh_basis.reconstruct(f, k1))
             if len(cp) and len(ref):
                 d, j = cKDTree(cp.positions).query(ref.positions)
-                near = f"{np.mean(d <= 2 * spacing):.2f}"
-                agree = (d <= 2 * spacing) & (cp.codes[j] == ref.codes)
-                kinds = f"{np.mean(agree):.2f}"
+                kinds = f"{np.mean((d <= 2 * spacing) & (cp.codes[j] == ref.codes)):.2f}"
             else:
-                near = kinds = "-"
-                agree = np.zeros(len(ref), bool)
-            rows.append([f"{name} ({v.shape[0]} vertices, V-E+F = {chi})", k1, f"{counts(cp)} ({cp.euler_characteristic})",
-                         f"{counts(ref)} ({ref.euler_characteristic})", near, kinds])
-        k1 = 3
-        mesh_basis = eg.SpectralBasis.from_mesh(v, faces, n_eigs=100)
-        cpm = eg.critical_points(mesh_basis, f, n_function=k1)
-        local_range = np.ptp(recon[basis.geometry.knn_idx[ref.indices]], axis=1) / np.ptp(recon)
-        # How far each 10-neighbourhood is from a plane: smallest over largest spread (0: flat).
-        offsets = v[basis.geometry.knn_idx] - v[:, None, :]
-        spread = np.linalg.eigvalsh(np.einsum("nki,nkj->nij", offsets, offsets))
-        bent = spread[:, 0] / spread[:, 2]
-
-        def med(x):
-            return f"{np.median(x):.3f}" if x.size else "-"
-
-        diagnostics.append(f"- {name}, K1 = 3: a mesh-Laplace basis on the same vertices finds {counts(cpm)} "
-                           f"(Euler {cpm.euler_characteristic}); median range of F over the 10 neighbours of the "
-                           f"reference points, relative to its total range: {100 * np.median(local_range[agree]):.2f}% "
-                           f"where the cloud agrees (same kind within 2 spacings), "
-                           f"{100 * np.median(local_range[~agree]) if (~agree).any() else float('nan'):.2f}% where not; "
-                           f"the mean distance to the 10 nearest neighbours varies "
-                           f"{np.percentile(basis.geometry.local_spacing, 95) / np.percentile(basis.geometry.local_spacing, 5):.1f}"
-                           f" times between its 5th and 95th percentiles; non-planarity of the 10-neighbourhoods "
-                           f"(smallest / largest spread): {med(bent[ref.indices[agree]])} where the cloud agrees, "
-                           f"{med(bent[ref.indices[~agree]])} where not, {med(bent)} over all points.")
-    table(["mesh", "K1", "point cloud", "mesh reference of F", "reference points with a cloud point within 2 spacings",
-           "... of the same kind"], rows)
+                kinds = "-"
+            rows.append([f"{name} ({v.shape[0]} vertices, V-E+F = {chi})", k1,
+                         f"{counts(ref)} ({ref.euler_characteristic})",
+                         f"{counts(cp)} ({cp.euler_characteristic})", kinds,
+                         f"{counts(literal)} ({literal.euler_characteristic})",
+                         f"{counts(on_mesh)} ({on_mesh.euler_characteristic}) vs {counts(mesh_ref)} "
+                         f"({mesh_ref.euler_characteristic})"])
+        agree, open_fans, across = fan_diagnostics(basis.geometry, faces)
+        ratio = np.percentile(basis.geometry.local_spacing, 95) / np.percentile(basis.geometry.local_spacing, 5)
+        diagnostics.append(f"| {name} | {100 * agree:.1f}% | {100 * open_fans:.1f}% | {100 * across:.2f}% | "
+                           f"{ratio:.1f} |")
+    table(["mesh", "K1", "mesh reference of F", "cloud, index", "reference points with a cloud point of the same "
+           "kind within 2 spacings", "cloud, magnitude", "mesh basis, index vs its reference"], rows)
+    emit("Why the cloud fails on the cow. The index rule's sum is exact when the cloud's fans form one "
+         "triangulation; these columns measure how far they are from one: the share of fan triangles that are in "
+         "the fans of all three of their corners, the share of points whose fan is open (a gap of half a turn or "
+         "more among their Delaunay neighbours), the share of 10-nearest-neighbour pairs more than 3 mesh edges "
+         "apart (neighbours across a thin part or a crease), and the ratio of the 95th to the 5th percentile of "
+         "the local spacing.")
+    emit()
+    emit("| mesh | fan triangles in all three fans | open fans | 10-NN pairs > 3 edges apart | spacing p95 / p5 |")
+    emit("|---|---|---|---|---|")
     for line in diagnostics:
         emit(line)
     emit()
-    emit("The bone agrees at every scale. The cow does not: the cloud's Euler sum is wrong at every K1 "
-         "(too many saddles), and where both find a point near the same place the kinds often differ. The "
-         "lines above test three explanations. The operator: a mesh-Laplace basis does no better. Flat F: "
-         "the local ranges where the two agree and where they do not are alike. The sampling: the cow's "
-         "reference critical points sit at tips and creases where the 10-neighbourhoods are several times "
-         "less planar than the cow's average and than at the bone's critical points, so the tangent-plane "
-         "quadratic fits behind the near-zero test and the classifier describe the surface poorly there; "
-         "agreeing and disagreeing points differ less in this respect, so this is consistent with the "
-         "failure but does not prove it. The cause remains open, and no remedy is implemented.")
+    emit("The bone is sampled finely for its shape and the cloud agrees with the reference at every scale. The "
+         "cow's 2903 vertices are coarse for its ears, horns, legs and tail: its neighbourhoods reach across "
+         "thin parts, and many of its fan triangles are not shared by their corners' fans and many fans are open "
+         "(table), so no local rule on the cloud alone sees its surface; both rules miss its Euler sum. With its faces "
+         "(a mesh basis) the index rule follows the mesh's own rings and keeps the reference's sum at every K1.")
     emit()
 
 
@@ -549,13 +621,15 @@ def timing(basis_2562, t_eig_2562):
     emit("## Time against the eigensolve")
     emit()
     emit("Best of three, on this machine's shared cores; the eigensolve is timed once (`SpectralBasis.from_points`, "
-         "which includes neighbours, areas and the operator).")
+         "which includes neighbours, areas and the operator, with the solver `auto` picks). The 100,000-point "
+         "sphere is drawn with blue-noise spacing (Lloyd's iterations take long at that size).")
     emit()
     rows = []
     cases = [("rotated icosphere", basis_2562, t_eig_2562)]
-    p = shapes.sample_sphere(10000, "polar", seed=3)
-    basis, t_eig = timed(eg.SpectralBasis.from_points, p, n_eigs=100, repeat=1)
-    cases.append(("non-uniform sphere", basis, t_eig))
+    for n in (10000, 100000):
+        p = shapes.sample_sphere(n, "polar", seed=3, spacing="cvt" if n <= 10000 else "blue")
+        basis, t_eig = timed(eg.SpectralBasis.from_points, p, n_eigs=100, repeat=1)
+        cases.append(("non-uniform sphere", basis, t_eig))
     for name, b, t_e in cases:
         q = b.points
         f = q[:, 0] * q[:, 1] * q[:, 2] + 0.3 * np.sin(4 * q[:, 0])

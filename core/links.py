@@ -3,8 +3,8 @@
 A fan is a list of triangles ``(centre, a, b)``; the edge ``(a, b)`` is in the link of ``centre``.
 On a triangle mesh every face gives one triangle to each of its corners. On a point cloud each
 point gets the fan of its tangent-plane Delaunay neighbours: its k nearest neighbours projected
-on its tangent plane, kept when they share a Delaunay edge with it there, joined in angular
-order. Where a cloud samples its surface well these local fans agree with each other (on the
+on its tangent plane, kept when they share a Delaunay edge with it there and it with them in
+theirs, joined in angular order. Where a cloud samples its surface well these local fans agree with each other (on the
 icosphere's vertices they are its mesh's 1-rings), so together they form one triangulation.
 
 The index (Banchoff 1967): walking around the link of ``p``, ``f - f(p)`` changes sign ``2 m``
@@ -117,31 +117,35 @@ def tangent_fans(points: np.ndarray, frames: np.ndarray, neighbor_idx: np.ndarra
 
     Returns
     -------
-    Fans with one triangle per pair of angularly consecutive Delaunay neighbours; a point is
-    closed when it has at least three and every angle between consecutive ones is below pi.
+    Fans with one triangle per pair of angularly consecutive neighbours, where ``q`` is a
+    neighbour of ``p`` when each is a Delaunay neighbour of the other in its own tangent plane
+    (the two planes can disagree where the surface bends within a spacing; keeping only mutual
+    edges made the bone's 10-point fans agree with each other, 99.7% -> 99.9% of triangles, and
+    its Euler sum right). A point is closed when it has at least three neighbours and every angle
+    between consecutive ones is below pi.
     """
     n, k = neighbor_idx.shape
-    centres, a_all, b_all = [], [], []
-    closed = np.zeros(n, dtype=bool)
-    slots = np.arange(k)[None, :]
+    ring = np.zeros((n, k), dtype=bool)
+    angle = np.zeros((n, k))
     for start in range(0, n, _BLOCK):
-        rows = np.arange(start, min(start + _BLOCK, n))
-        nb = neighbor_idx[rows]
-        uv = project_to_frames(points[nb] - points[rows][:, None, :], frames[rows])
-        ring = _delaunay_neighbours(uv)
-        order = np.argsort(np.where(ring, np.arctan2(uv[..., 1], uv[..., 0]), np.inf), axis=1)
-        m = ring.sum(axis=1)
-        # The slot after the last ring neighbour wraps to the first.
-        following = np.where(slots + 1 < m[:, None], np.roll(order, -1, axis=1), order[:, :1])
-        local = np.arange(rows.size)[:, None]
-        ua, ub = uv[local, order], uv[local, following]
-        turn = ua[..., 0] * ub[..., 1] - ua[..., 1] * ub[..., 0]
-        used = slots < m[:, None]
-        closed[rows] = (m >= 3) & np.all(~used | (turn > 0), axis=1)
-        centres.append(np.broadcast_to(rows[:, None], used.shape)[used])
-        a_all.append(nb[local, order][used])
-        b_all.append(nb[local, following][used])
-    return Fans(np.concatenate(centres), np.concatenate(a_all), np.concatenate(b_all), closed)
+        rows = slice(start, min(start + _BLOCK, n))
+        uv = project_to_frames(points[neighbor_idx[rows]] - points[rows][:, None, :], frames[rows])
+        ring[rows] = _delaunay_neighbours(uv)
+        angle[rows] = np.arctan2(uv[..., 1], uv[..., 0])
+    # Keep the edges both ends agree on.
+    centre = np.broadcast_to(np.arange(n, dtype=np.int64)[:, None], (n, k))
+    forward = centre * n + neighbor_idx
+    ring &= np.isin(neighbor_idx * n + centre, forward[ring])
+    order = np.argsort(np.where(ring, angle, np.inf), axis=1)
+    m = ring.sum(axis=1)
+    slots = np.arange(k)[None, :]
+    # The slot after the last ring neighbour wraps to the first.
+    following = np.where(slots + 1 < m[:, None], np.roll(order, -1, axis=1), order[:, :1])
+    rows = np.arange(n)[:, None]
+    wedge = np.mod(angle[rows, following] - angle[rows, order], 2 * np.pi)
+    used = slots < m[:, None]
+    closed = (m >= 3) & np.all(~used | ((wedge > 0) & (wedge < np.pi)), axis=1)
+    return Fans(centre[used], neighbor_idx[rows, order][used], neighbor_idx[rows, following][used], closed)
 
 
 def _above(values: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
