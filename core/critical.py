@@ -82,7 +82,7 @@ class CriticalPoints:
     codes : (c,) int, 1 minimum, 2 saddle, 3 maximum.
     magnitude : (n,) gradient magnitude at every point.
     labels : (n,) int, the code of every point (0 for regular points).
-    multiplicity : (c,) int, 1 except for degenerate (monkey) saddles, ``changes / 2 - 1``.
+    multiplicity : (c,) int, 1 except for saddles of index below -1 (a monkey saddle: 2).
     """
 
     indices: np.ndarray

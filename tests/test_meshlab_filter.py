@@ -310,6 +310,23 @@ def test_ply_reader_rejects_non_ply(tmp_path):
         plyio.read_vertex_properties(path)
 
 
+def test_ply_reader_rejects_truncated_and_ragged_files(tmp_path):
+    header = "ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\nproperty list uchar float g\nend_header\n"
+    ragged = tmp_path / "ragged.ply"
+    ragged.write_text(header + "0 3 1 2 3\n1 3 1 2 3\n2 2 1 2\n")
+    with pytest.raises(ValueError, match="rows of different lengths"):
+        plyio.read_vertex_properties(ragged)
+    truncated = tmp_path / "truncated.ply"
+    truncated.write_text(header + "0 3 1 2 3\n1 3 1 2 3\n")
+    with pytest.raises(ValueError, match="cannot read the PLY file"):
+        plyio.read_vertex_properties(truncated)
+    good = tmp_path / "good.ply"
+    good.write_text(header + "0 3 1 2 3\n1 3 4 5 6\n2 3 7 8 9\n")
+    properties = plyio.read_vertex_properties(good)
+    np.testing.assert_array_equal(properties["x"], [0, 1, 2])
+    np.testing.assert_array_equal(properties["g"], np.arange(1, 10).reshape(3, 3))
+
+
 def test_open3d_reads_the_gradient_components(sphere_xyz, tmp_path):
     open3d = pytest.importorskip("open3d")
     vertices, faces, f = sphere_xyz
