@@ -366,6 +366,42 @@ def simplification(v, basis, f7, ref, polar, p):
     save(fig, "critical_points_simplification.png")
 
 
+def noise_levels(v, faces, basis):
+    emit("Held out (not used to choose the rule): other noise levels and a sampling not seen above. Figure 7's "
+         "function + s N(0,1), three seeds each (100-102), K1 = 250, 200, 150, 100, 64, 49, 36, 25, 16, 9, 4 "
+         "(33 cases per cell): cases whose Euler sum is not 2 / sequences (of 3) in which the count grows as K1 "
+         "falls. On the icosphere the piecewise-linear reference of the same F (its mesh) is given too: where "
+         "it grows, F itself gains critical points when a term is removed.")
+    emit()
+    ks = (250, 200, 150, 100, 64, 49, 36, 25, 16, 9, 4)
+    p = shapes.sample_sphere(4000, "patches", seed=7)
+    clouds = [("icosphere 2562", basis, v), ("patches 4000", eg.SpectralBasis.from_points(p, n_eigs=250), p)]
+    rows = []
+    for name, b, pts in clouds:
+        f7, _ = shapes.spherical_function_fig7(pts)
+        for sd in (0.05, 0.2, 0.3):
+            row = [name, sd]
+            for rule in ("index", "magnitude", "reference"):
+                if rule == "reference" and b is not basis:
+                    row.append("-")
+                    continue
+                off = grows = 0
+                for seed in (100, 101, 102):
+                    g = f7 + sd * np.random.default_rng(seed).normal(size=f7.size)
+                    sizes = []
+                    for k1 in ks:
+                        if rule == "reference":
+                            cp = eg.mesh_critical_points(v, faces, b.reconstruct(g, k1))
+                        else:
+                            cp = eg.critical_points(b, g, n_function=k1, rule=rule)
+                        off += cp.euler_characteristic != 2
+                        sizes.append(len(cp))
+                    grows += any(y > x for x, y in zip(sizes, sizes[1:]))
+                row.append(f"{off}/33, {grows}/3")
+            rows.append(row)
+    table(["cloud", "noise s", "index", "magnitude", "mesh reference of F"], rows)
+
+
 # -- real meshes -------------------------------------------------------------------------------
 
 def fan_diagnostics(geom, faces, k=10):
@@ -652,6 +688,7 @@ def main():
     f7, ref = figure7(v, faces, basis250)
     polar, p = rule_and_classifier(basis250, f7, ref)
     simplification(v, basis250, f7, ref, polar, p)
+    noise_levels(v, faces, basis250)
     real_meshes()
     v_rot = v @ Rotation.random(random_state=3).as_matrix().T
     basis_rot, t_eig = jacobi(v_rot, faces)

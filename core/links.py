@@ -4,7 +4,8 @@ A fan is a list of triangles ``(centre, a, b)``; the edge ``(a, b)`` is in the l
 On a triangle mesh every face gives one triangle to each of its corners. On a point cloud each
 point gets the fan of its tangent-plane Delaunay neighbours: its k nearest neighbours projected
 on its tangent plane, kept when they share a Delaunay edge with it there and it with them in
-theirs, joined in angular order. Where a cloud samples its surface well these local fans agree with each other (on the
+theirs, joined in angular order (where two such edges cross, the Delaunay flip rule keeps one).
+Where a cloud samples its surface well these local fans agree with each other (on the
 icosphere's vertices they are its mesh's 1-rings), so together they form one triangulation.
 
 The index (Banchoff 1967): walking around the link of ``p``, ``f - f(p)`` changes sign ``2 m``
@@ -26,6 +27,8 @@ __all__ = ["Fans", "mesh_edges", "mesh_fans", "tangent_fans", "link_index"]
 
 #: Points per block in :func:`tangent_fans` (its arrays are (block, k, k)).
 _BLOCK = 32768
+#: Rounds of removing crossing edges (one sufficed on every cloud measured).
+_PASSES = 4
 
 
 @dataclass
@@ -107,6 +110,65 @@ def _delaunay_neighbours(uv: np.ndarray) -> np.ndarray:
     return (lower < upper) & ~blocked
 
 
+def _angle_at(apex: np.ndarray, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """Angle at ``apex`` between the directions to ``x`` and ``y`` (rows of (c, 3) arrays)."""
+    a, b = x - apex, y - apex
+    cos = np.einsum("ij,ij->i", a, b) / (np.linalg.norm(a, axis=1) * np.linalg.norm(b, axis=1))
+    return np.arccos(np.clip(cos, -1.0, 1.0))
+
+
+def _angular_order(ring: np.ndarray, angle: np.ndarray):
+    """Slots of each ring in angular order, with the next and previous slot (wrapping)."""
+    n, k = ring.shape
+    order = np.argsort(np.where(ring, angle, np.inf), axis=1)
+    m = ring.sum(axis=1)
+    slots = np.arange(k)[None, :]
+    following = np.where(slots + 1 < m[:, None], np.roll(order, -1, axis=1), order[:, :1])
+    last = np.take_along_axis(order, np.maximum(m - 1, 0)[:, None], axis=1)
+    previous = np.where(slots == 0, last, np.roll(order, 1, axis=1))
+    return order, following, previous, slots < m[:, None], m
+
+
+def _crossing_edges(points, frames, neighbor_idx, ring, angle) -> np.ndarray:
+    """Keys ``min * n + max`` of the edges to drop where two kept edges cross.
+
+    Near-cocircular quadruples can be split one way in one corner's tangent plane and the other
+    way in another's, so that both diagonals of a quad survive. With ``b, c, d`` consecutive in
+    the ring of ``p`` and ``b - d`` an edge, the edges ``p - c`` and ``b - d`` cross when ``c``
+    lies beyond the line ``b d``. The Delaunay flip rule decides which stays, from 3-d angles
+    only, in an order fixed by the indices, so every corner takes the same decision: ``p c`` stays
+    when the angles opposite it (at b and d) sum to less than those opposite ``b d``.
+    """
+    n = neighbor_idx.shape[0]
+    order, following, previous, used, m = _angular_order(ring, angle)
+    rows = np.arange(n)[:, None]
+    centre = np.broadcast_to(rows, ring.shape)
+    edges = np.unique((np.minimum(centre, neighbor_idx) * n + np.maximum(centre, neighbor_idx))[ring])
+    c = neighbor_idx[rows, order]
+    b = neighbor_idx[rows, previous]
+    d = neighbor_idx[rows, following]
+    cand = used & (m[:, None] >= 3) & (b != d) & np.isin(np.minimum(b, d) * n + np.maximum(b, d), edges)
+    if not cand.any():
+        return np.zeros(0, dtype=np.int64)
+    p, b, c, d = centre[cand], b[cand], c[cand], d[cand]
+    uv = project_to_frames(points[np.stack([b, c, d], axis=1)] - points[p][:, None, :], frames[p])
+    line = uv[:, 2] - uv[:, 0]
+
+    def side(x):
+        w = x - uv[:, 0]
+        return line[:, 0] * w[:, 1] - line[:, 1] * w[:, 0]
+
+    beyond = side(uv[:, 1]) * side(np.zeros_like(uv[:, 1])) < 0
+    p, b, c, d = p[beyond], b[beyond], c[beyond], d[beyond]
+    p, c = np.minimum(p, c), np.maximum(p, c)
+    b, d = np.minimum(b, d), np.maximum(b, d)
+    x = points
+    opposite_pc = _angle_at(x[b], x[p], x[c]) + _angle_at(x[d], x[p], x[c])
+    opposite_bd = _angle_at(x[p], x[b], x[d]) + _angle_at(x[c], x[b], x[d])
+    keep_pc = (opposite_pc < opposite_bd) | ((opposite_pc == opposite_bd) & (p < b))
+    return np.unique(np.where(keep_pc, b * n + d, p * n + c))
+
+
 def tangent_fans(points: np.ndarray, frames: np.ndarray, neighbor_idx: np.ndarray) -> Fans:
     """The fans of a point cloud from tangent-plane Delaunay neighbours (module docstring).
 
@@ -117,11 +179,12 @@ def tangent_fans(points: np.ndarray, frames: np.ndarray, neighbor_idx: np.ndarra
 
     Returns
     -------
-    Fans with one triangle per pair of angularly consecutive neighbours, where ``q`` is a
-    neighbour of ``p`` when each is a Delaunay neighbour of the other in its own tangent plane
-    (the two planes can disagree where the surface bends within a spacing; keeping only mutual
-    edges made the bone's 10-point fans agree with each other, 99.7% -> 99.9% of triangles, and
-    its Euler sum right). A point is closed when it has at least three neighbours and every angle
+    Fans with one triangle per pair of angularly consecutive neighbours. ``q`` is a neighbour of
+    ``p`` when each is a Delaunay neighbour of the other in its own tangent plane; of two such
+    edges that cross (the diagonals of a nearly cocircular quad, split differently in different
+    planes) the Delaunay flip rule keeps one. On every sampling of the sphere tested
+    (``tests/test_links.py``) the fans then form one triangulation, each triangle in the fans of
+    its three corners. A point is closed when it has at least three neighbours and every angle
     between consecutive ones is below pi.
     """
     n, k = neighbor_idx.shape
@@ -132,18 +195,18 @@ def tangent_fans(points: np.ndarray, frames: np.ndarray, neighbor_idx: np.ndarra
         uv = project_to_frames(points[neighbor_idx[rows]] - points[rows][:, None, :], frames[rows])
         ring[rows] = _delaunay_neighbours(uv)
         angle[rows] = np.arctan2(uv[..., 1], uv[..., 0])
-    # Keep the edges both ends agree on.
     centre = np.broadcast_to(np.arange(n, dtype=np.int64)[:, None], (n, k))
-    forward = centre * n + neighbor_idx
-    ring &= np.isin(neighbor_idx * n + centre, forward[ring])
-    order = np.argsort(np.where(ring, angle, np.inf), axis=1)
-    m = ring.sum(axis=1)
-    slots = np.arange(k)[None, :]
-    # The slot after the last ring neighbour wraps to the first.
-    following = np.where(slots + 1 < m[:, None], np.roll(order, -1, axis=1), order[:, :1])
+    # Keep the edges both ends agree on.
+    ring &= np.isin(neighbor_idx * n + centre, (centre * n + neighbor_idx)[ring])
+    key = np.minimum(centre, neighbor_idx) * n + np.maximum(centre, neighbor_idx)
+    for _ in range(_PASSES):
+        drop = _crossing_edges(points, frames, neighbor_idx, ring, angle)
+        if drop.size == 0:
+            break
+        ring &= ~np.isin(key, drop)
+    order, following, _, used, m = _angular_order(ring, angle)
     rows = np.arange(n)[:, None]
     wedge = np.mod(angle[rows, following] - angle[rows, order], 2 * np.pi)
-    used = slots < m[:, None]
     closed = (m >= 3) & np.all(~used | ((wedge > 0) & (wedge < np.pi)), axis=1)
     return Fans(centre[used], neighbor_idx[rows, order][used], neighbor_idx[rows, following][used], closed)
 

@@ -66,11 +66,19 @@ def test_indices_add_up_to_the_euler_characteristic(small_icosphere, seed):
     assert index.sum() == 2
 
 
-def test_non_uniform_sphere_fans_agree():
-    p = shapes.sample_sphere(1500, "polar", seed=1)
+@pytest.mark.parametrize("sampler, seed", [("polar", 2), ("patches", 7), ("waves", 4), ("uniform", 1)])
+def test_sphere_samplings_give_one_triangulation(sampler, seed):
+    """Every fan triangle is in its three corners' fans, V - E + F = 2, and the indices of
+    random functions sum to 2 (before crossing edges were resolved, near-cocircular quads
+    kept both diagonals here and sums of 0 or 1 occurred)."""
+    p = shapes.sample_sphere(4000, sampler, seed=seed)
     fans = _cloud_fans(p)
     assert fans.closed.all()
     tri = np.sort(np.column_stack([fans.centre, fans.a, fans.b]), axis=1)
-    _, counts = np.unique(tri, axis=0, return_counts=True)
-    # Cocircular quadruples can leave a few triangles in two fans only.
-    assert np.mean(counts == 3) > 0.99
+    faces, counts = np.unique(tri, axis=0, return_counts=True)
+    assert np.all(counts == 3)
+    edges = np.unique(np.sort(np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [0, 2]]]), axis=1), axis=0)
+    assert p.shape[0] - edges.shape[0] + faces.shape[0] == 2
+    for s in range(4):
+        labels, mult = link_index(np.random.default_rng(s).normal(size=p.shape[0]), fans)
+        assert np.where(labels == 2, -mult, np.where(labels > 0, 1, 0)).sum() == 2
