@@ -26,8 +26,8 @@ without noise, K1 from 250 down to 2): the Euler sum was 2 in all 160 noisy case
 145), the count never grew as K1 fell, and on the clean function every one of the 46 critical
 points was found with the right kind within 0.095 of the truth and none spurious. On 198 held-out
 cases (other noise levels, another sampling) the sum was 2 in all; the count grew by one pair in
-2 of 18 sequences, both times because merging cancelled a pair of F lying within one
-neighbourhood at one K1 and kept it at the next. It compares
+2 of 18 sequences, both times because merging cancelled more of F's pairs (those within one
+neighbourhood) at one K1 than at the next. It compares
 values only, so no unit and no threshold enters. Its limit is the sampling: where k-neighbourhoods
 are far from flat disks (coarse meshes with sharp creases, thin parts whose two sides are
 neighbours) the local fans disagree and the sum is not kept; a mesh basis then uses the mesh's
