@@ -1,7 +1,7 @@
 """Speed of the whole pipeline against a sparse peer, on points of a real shape.
 
-For each size: eigengrad (neighbours, areas, operator, 100 eigenpairs, one eigen-gradient, ten
-at once) and the peer, ``robust_laplacian.point_cloud_laplacian`` + ``scipy.sparse.linalg.eigsh``
+For each size: eigengrad (neighbours, areas, operator, 100 eigenpairs, one eigen-gradient, the same
+again with the fit weights kept, ten at once with the weights computed afresh) and the peer, ``robust_laplacian.point_cloud_laplacian`` + ``scipy.sparse.linalg.eigsh``
 (100 pairs, shift-invert), in the same run; the points are a Poisson-disk sampling of
 PyMeshLab's bunny. The accuracy column is the eigen-gradient of the height f = z against its
 exact surface gradient e_z - (e_z . n) n, with n the bunny's normal at each sample (relative L2
@@ -76,12 +76,16 @@ def run_eigengrad(p: np.ndarray, normals: np.ndarray, n_eigs: int, solver: str =
     t0 = time.perf_counter()
     gradient = eg.eigen_gradient(basis, f)
     t_grad = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    eg.eigen_gradient(basis, f)
+    t_again = time.perf_counter() - t0  # the fit weights are kept with the basis' geometry
     F = np.stack([np.sin((i + 1) * p[:, i % 3] / np.ptp(p[:, i % 3])) for i in range(10)], axis=1)
+    basis.geometry.cache.clear()  # ten at once pay for the weights, as the first one did
     t0 = time.perf_counter()
     eg.eigen_gradient(basis, F)
     t_grad10 = time.perf_counter() - t0
     out = {k: v for k, v in prog.timings.items()}
-    out.update(total=t_basis + t_grad, gradient=t_grad, gradient_x10=t_grad10)
+    out.update(total=t_basis + t_grad, gradient=t_grad, gradient_again=t_again, gradient_x10=t_grad10)
     out["error"], out["angle"] = height_gradient_error(p, normals, gradient)
     out["fit_error"], out["fit_angle"] = height_gradient_error(p, normals, eg.fit_gradient(p, f))
     return out
@@ -154,8 +158,8 @@ def main(argv=None) -> int:
         f"Machine: {platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}; "
         f"command: `python benchmarks/speed.py --points {' '.join(map(str, args.points))} --solvers {' '.join(args.solvers)}`; "
         "each side runs in its own process (peak memory is that process's).", "",
-        "| points | solver | neighbours | areas | operator | eigensolve | subsample | prolongate | refine | 1 gradient | 10 gradients | eigengrad total | peak GB | f = z error % / deg | fit error % / deg | peer operator | peer eigensolve | peer total | peer peak GB | ratio |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+        "| points | solver | neighbours | areas | operator | eigensolve | subsample | prolongate | refine | 1 gradient | again | 10 gradients | eigengrad total | peak GB | f = z error % / deg | fit error % / deg | peer operator | peer eigensolve | peer total | peer peak GB | ratio |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for n, solver, o, q in rows:
         if not o or not q:
             lines.append(f"| {n} | {solver} | did not finish within {args.timeout:.0f} s: {'eigengrad' if not o else ''} {'peer' if not q else ''} |")
@@ -163,7 +167,7 @@ def main(argv=None) -> int:
         lines.append(
             f"| {n} | {solver} | {o.get('neighbours', 0):.2f} | {o.get('areas', 0):.2f} | {o.get('operator', 0):.2f} | "
             f"{o.get('eigensolve', 0):.1f} | {o.get('subsample', 0):.1f} | {o.get('prolongate', 0):.1f} | {o.get('refine', 0):.1f} | "
-            f"{o['gradient']:.2f} | {o['gradient_x10']:.2f} | {o['total']:.1f} | {o['peak_gb']:.2f} | "
+            f"{o['gradient']:.2f} | {o['gradient_again']:.2f} | {o['gradient_x10']:.2f} | {o['total']:.1f} | {o['peak_gb']:.2f} | "
             f"{o['error']:.2f} / {o['angle']:.2f} | {o['fit_error']:.2f} / {o['fit_angle']:.2f} | "
             f"{q['operator']:.2f} | {q['eigensolve']:.1f} | {q['total']:.1f} | {q['peak_gb']:.2f} | {o['total'] / q['total']:.2f} |")
     print_table(lines, args.markdown)

@@ -26,7 +26,7 @@ import numpy as np
 from . import validation
 from .laplacian import PointGeometry, point_geometry
 from .spectrum import points_hash
-from .neighbors import knn, mean_spacing, project_to_frames, quadratic_gradient, tangent_frames
+from .neighbors import knn, mean_spacing, project_to_frames, quadratic_gradient_weights, tangent_frames
 
 __all__ = ["eigen_gradient", "eigen_gradient_magnitude", "pose_neighbourhoods", "DEFAULT_METHOD", "METHODS", "DEFAULT_T_FACTOR"]
 
@@ -124,15 +124,29 @@ def _to_ambient(frames: np.ndarray, g2: np.ndarray) -> np.ndarray:
     return np.swapaxes(np.matmul(frames[:, :, :2], g2), 1, 2)
 
 
+def _chain_weights(geom: PointGeometry, idx: np.ndarray) -> np.ndarray:
+    """(n, 2, k + 1) quadratic-fit gradient weights of the pose, kept on its geometry per k."""
+    key = ("chain", idx.shape[1])
+    weights = geom.cache.get(key)
+    if weights is None:
+        n = geom.points.shape[0]
+        weights = np.empty((n, 2, idx.shape[1] + 1))
+        for lo in range(0, n, _CHUNK):
+            rows = slice(lo, min(n, lo + _CHUNK))
+            weights[rows] = quadratic_gradient_weights(_tangent_offsets(geom, idx, rows))
+        geom.cache[key] = weights
+    return weights
+
+
 def _chain(basis, geom, idx, alpha, k1):
     recon = basis.eigenvectors[:, :k1] @ alpha  # (n, m): Phi . V
     n, m = recon.shape
+    weights = _chain_weights(geom, idx)
     out = np.empty((n, m, 3))
     for lo in range(0, n, _CHUNK):
         rows = slice(lo, min(n, lo + _CHUNK))
-        U = _tangent_offsets(geom, idx, rows)
-        g2 = quadratic_gradient(U, recon[rows], recon[idx[rows]])
-        out[rows] = _to_ambient(geom.frames[rows], g2)
+        values = np.concatenate([recon[rows][:, None, :], recon[idx[rows]]], axis=1)
+        out[rows] = _to_ambient(geom.frames[rows], np.matmul(weights[rows], values))
     return out
 
 

@@ -14,7 +14,7 @@ on the unit sphere).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import scipy.sparse as sp
@@ -56,6 +56,8 @@ class PointGeometry:
     knn_idx: np.ndarray  # (n, 10)
     frames: np.ndarray  # (n, 3, 3) PCA frames, column 2 the unoriented normal
     d0: float  # mean distance to the 10 nearest neighbours
+    #: Per-geometry results later steps reuse (e.g. the gradient's fit weights per k).
+    cache: dict = field(default_factory=dict, repr=False, compare=False)
 
     @property
     def local_spacing(self) -> np.ndarray:

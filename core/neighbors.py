@@ -5,7 +5,8 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial import cKDTree
 
-__all__ = ["knn", "mean_spacing", "tangent_frames", "project_to_frames", "quadratic_design", "quadratic_gradient"]
+__all__ = ["knn", "mean_spacing", "tangent_frames", "project_to_frames", "quadratic_design", "quadratic_gradient",
+           "quadratic_gradient_weights"]
 
 
 def knn(points: np.ndarray, k: int, tree: cKDTree | None = None):
@@ -99,6 +100,55 @@ def quadratic_design(u: np.ndarray, v: np.ndarray, constant: bool = True) -> np.
     return np.stack(cols, axis=-1)
 
 
+def quadratic_gradient_weights(uv: np.ndarray) -> np.ndarray:
+    """Weights of the linear part of the least-squares quadratic through a point and its neighbours.
+
+    Parameters
+    ----------
+    uv : (n, k, 2) neighbour offsets in tangent coordinates.
+
+    Returns
+    -------
+    (n, 2, k + 1) ``W`` such that the gradient in tangent coordinates is ``W @ [f(p), f(q_1), ...,
+    f(q_k)]``: it depends on the geometry only, so it is computed once for any number of functions.
+    """
+    u, v = uv[..., 0], uv[..., 1]
+    scale = np.sqrt((u * u + v * v).mean(axis=1))
+    scale = np.where(scale > 0, scale, 1.0)
+    X = quadratic_design(u, v, constant=True)
+    n = uv.shape[0]
+    centre_row = np.zeros((n, 1, X.shape[-1]))
+    centre_row[:, 0, 0] = 1.0
+    X = np.concatenate([centre_row, X], axis=1)  # the point itself samples (0, 0)
+    Xt = np.swapaxes(X, 1, 2)
+    XtX = np.matmul(Xt, X)
+    XtX += 1e-12 * np.trace(XtX, axis1=1, axis2=2)[:, None, None] * np.eye(X.shape[-1])
+    # Rows 1 and 2 of the normal equations' inverse are the linear coefficients' weights.
+    unit = np.zeros((n, X.shape[-1], 2))
+    unit[:, 1, 0] = unit[:, 2, 1] = 1.0
+    try:
+        rows = _cholesky_solve(np.linalg.cholesky(XtX), unit)
+    except np.linalg.LinAlgError:  # not positive definite to rounding: the general solver
+        rows = np.linalg.solve(XtX, unit)
+    return np.matmul(np.swapaxes(rows, 1, 2), Xt) / scale[:, None, None]
+
+
+def _cholesky_solve(L: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Solve ``L L^T x = b`` for a batch of small factors: L (n, d, d) lower, b (n, d, r).
+
+    Substitution row by row over the whole batch (numpy's batched ``solve`` costs about ten
+    times more on 6 x 6 systems).
+    """
+    d = L.shape[-1]
+    y = np.empty_like(b)
+    for i in range(d):
+        y[:, i] = (b[:, i] - np.einsum("nj,njr->nr", L[:, i, :i], y[:, :i])) / L[:, i, i, None]
+    x = np.empty_like(b)
+    for i in range(d - 1, -1, -1):
+        x[:, i] = (y[:, i] - np.einsum("nj,njr->nr", L[:, i + 1:, i], x[:, i + 1:])) / L[:, i, i, None]
+    return x
+
+
 def quadratic_gradient(uv: np.ndarray, values_center: np.ndarray, values_nbrs: np.ndarray) -> np.ndarray:
     """Linear part of the least-squares quadratic through each point and its neighbours.
 
@@ -111,23 +161,8 @@ def quadratic_gradient(uv: np.ndarray, values_center: np.ndarray, values_nbrs: n
     -------
     (n, 2, m) gradient in tangent coordinates.
     """
-    u, v = uv[..., 0], uv[..., 1]
-    scale = np.sqrt((u * u + v * v).mean(axis=1))
-    scale = np.where(scale > 0, scale, 1.0)
-    X = quadratic_design(u, v, constant=True)
-    n = uv.shape[0]
-    centre_row = np.zeros((n, 1, X.shape[-1]))
-    centre_row[:, 0, 0] = 1.0
-    X = np.concatenate([centre_row, X], axis=1)  # the point itself samples (0, 0)
     y = np.concatenate([values_center[:, None, :], values_nbrs], axis=1)
-    XtX = np.einsum("nki,nkj->nij", X, X)
-    XtX += 1e-12 * np.trace(XtX, axis1=1, axis2=2)[:, None, None] * np.eye(X.shape[-1])
-    rhs = np.matmul(np.swapaxes(X, 1, 2), y)  # batched matmul: faster than einsum here
-    if y.shape[-1] <= 2:
-        linear = np.linalg.solve(XtX, rhs)[:, 1:3, :]
-    else:  # many functions: the two rows of the inverse once, then products (2x faster at m = 10)
-        linear = np.matmul(np.linalg.inv(XtX)[:, 1:3, :], rhs)
-    return linear / scale[:, None, None]
+    return np.matmul(quadratic_gradient_weights(uv), y)
 
 
 def project_to_frames(offsets: np.ndarray, frames: np.ndarray, dims: int = 2) -> np.ndarray:
