@@ -656,7 +656,8 @@ def isometric():
 def timing(basis_2562, t_eig_2562):
     emit("## Time against the eigensolve")
     emit()
-    emit("Best of three, on this machine's shared cores; the eigensolve is timed once (`SpectralBasis.from_points`, "
+    emit("Best of three calls on one basis (the gradient's fit weights are kept after the first), on this machine's "
+         "shared cores; the eigensolve is timed once (`SpectralBasis.from_points`, "
          "which includes neighbours, areas and the operator, with the solver `auto` picks). The 100,000-point "
          "sphere is drawn with blue-noise spacing (Lloyd's iterations take long at that size).")
     emit()
