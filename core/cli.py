@@ -160,6 +160,10 @@ def build_parser() -> argparse.ArgumentParser:
                     "quality), eigengrad_magnitude and eigengrad_gradient_x/y/z.")
     _add_input(critical, "result PLY")
     _add_analysis_options(critical, embed=False)
+    critical.add_argument("--rule", choices=("index", "magnitude"), default="index",
+                          help="index: piecewise-linear index on tangent-plane Delaunay fans, "
+                               "merged per neighbourhood (keeps the Euler characteristic); "
+                               "magnitude: the paper's rule read literally")
     _add_basis_options(critical)
 
     jacobi = commands.add_parser(
@@ -365,7 +369,7 @@ def _cmd_critical(args) -> int:
 
     run, geometry, (f,), basis = _start(args, args.source)
     run.stage("critical")
-    found = critical_points(basis, f, n_function=args.n_function, k=args.k)
+    found = critical_points(basis, f, n_function=args.n_function, k=args.k, rule=args.rule)
     gradient = eigen_gradient(basis, f, n_function=args.n_function, k=args.k)
     run.done()
     properties = _gradient_properties(gradient, found.magnitude)

@@ -115,6 +115,20 @@ def test_critical_points_of_height_on_spheres(files, tmp_path, which):
     assert picture.read_bytes()[:8] == PNG_SIGNATURE
 
 
+def test_critical_rule_option_reaches_the_core(files, tmp_path):
+    import eigengrad as eg
+
+    out, basis_file = tmp_path / "critical.ply", tmp_path / "basis.npz"
+    for rule in ("index", "magnitude"):
+        assert run("critical", files["cloud"], "-o", out, "--source", "x", "--n-eigs", N_EIGS,
+                   "--basis", basis_file, "--rule", rule, "-q") == 0
+        basis = eg.SpectralBasis.load(basis_file)
+        labels = meshio.read_geometry(out).scalars["eigengrad_critical"]
+        expected = eg.critical_points(basis, basis.points[:, 0], rule=rule).labels
+        np.testing.assert_array_equal(labels, expected)
+    assert run("critical", files["cloud"], "-o", out, "--rule", "nearest", "-q") == 2
+
+
 def test_jacobi_set_of_x_and_y_is_the_equator(files, tmp_path):
     out, picture = tmp_path / "jacobi.ply", tmp_path / "jacobi.png"
     assert run("jacobi", files["sphere"], "-o", out, "--source", "x", "--second-source", "y",
