@@ -340,3 +340,28 @@ def test_classifiers_agree_on_a_nondegenerate_function(ico_basis):
         np.testing.assert_array_equal(codes, cp.codes)
     with pytest.raises(ValueError, match="classify"):
         classify_points(geom.points, geom.frames, geom.knn_idx, recon, cp.indices, "other")
+
+
+def test_pymeshlab_bone_agrees_with_its_mesh_reference():
+    """A real scan: the bone's vertices as a cloud, its height plus noise, at three scales."""
+    pymeshlab = pytest.importorskip("pymeshlab")
+    import os
+
+    ms = pymeshlab.MeshSet()
+    ms.load_new_mesh(os.path.join(os.path.dirname(pymeshlab.__file__), "tests", "sample_meshes", "bone.ply"))
+    ms.meshing_remove_duplicate_vertices()
+    ms.meshing_remove_unreferenced_vertices()
+    v = ms.current_mesh().vertex_matrix().astype(np.float64)
+    faces = ms.current_mesh().face_matrix().astype(np.int64)
+    basis = eg.SpectralBasis.from_points(v, n_eigs=100)
+    axis = int(np.argmax(np.ptp(v, axis=0)))
+    f = (v[:, axis] - v[:, axis].min()) / np.ptp(v[:, axis]) + 0.02 * np.random.default_rng(0).normal(size=v.shape[0])
+    spacing = basis.geometry.local_spacing.mean()
+    for k1 in (100, 25, 6):
+        cp = eg.critical_points(basis, f, n_function=k1)
+        ref = eg.mesh_critical_points(v, faces, basis.reconstruct(f, k1))
+        assert cp.euler_characteristic == ref.euler_characteristic == 2
+        assert len(cp) == len(ref)
+        d, j = cKDTree(cp.positions).query(ref.positions)
+        assert d.max() < 2 * spacing
+        np.testing.assert_array_equal(cp.codes[j], ref.codes)
