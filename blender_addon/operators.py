@@ -7,7 +7,7 @@ from __future__ import annotations
 import time
 
 import bpy
-from bpy.props import BoolProperty, FloatProperty, StringProperty
+from bpy.props import BoolProperty, EnumProperty, FloatProperty, StringProperty
 
 from . import convert, properties
 
@@ -190,13 +190,19 @@ class EIGENGRAD_OT_critical_points(_EigengradOperator, bpy.types.Operator):
 
     marker_size: FloatProperty(name="Marker Size", default=0.0, min=0.0, subtype="DISTANCE",
                                description="Size of the markers (0: the mean point spacing)")
+    rule: EnumProperty(name="Rule", default="INDEX", items=(
+        ("INDEX", "Index", "Piecewise-linear index on each point's fan of neighbours, merged per "
+                           "neighbourhood: keeps the Euler characteristic"),
+        ("MAGNITUDE", "Magnitude", "The paper's rule read literally: smallest gradient among the "
+                                   "neighbours, near zero")))
 
     def compute(self, obj, geometry, progress):
         from eigengrad import critical_points
 
         f = convert.read_source(obj, geometry.shown, self.source)
         basis, pose = self._basis(obj, geometry, progress)
-        found = critical_points(basis, f, n_function=_count(self.n_function), k=self.k, points=pose)
+        found = critical_points(basis, f, n_function=_count(self.n_function), k=self.k, points=pose,
+                                rule=self.rule.lower())
         return found, basis.d0
 
     def write(self, context, obj, geometry, result) -> str:

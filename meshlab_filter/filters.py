@@ -352,7 +352,7 @@ def eigen_gradient(ms, source="quality", n_eigs: int = 100, n_function=None, n_e
 
 def critical_points(ms, source="quality", n_eigs: int = 100, n_function=None, k: int = 10,
                     laplacian: str = "auto", h=None, select: bool = True, new_mesh: bool = False,
-                    basis=None, cache=None, progress=None) -> dict:
+                    basis=None, cache=None, progress=None, rule: str = "index") -> dict:
     """Critical points (minima, saddles, maxima) of a per-vertex function of the current mesh.
 
     Parameters
@@ -362,6 +362,7 @@ def critical_points(ms, source="quality", n_eigs: int = 100, n_function=None, k:
     select : make the critical points the vertex selection (the rest unselected).
     new_mesh : also add a point mesh of the critical points to the MeshSet (the current mesh
         stays current); its quality and attribute ``eigengrad_critical`` hold the codes.
+    rule : ``"index"`` or ``"magnitude"``, as in :func:`eigengrad.critical_points`.
 
     Returns
     -------
@@ -375,7 +376,7 @@ def critical_points(ms, source="quality", n_eigs: int = 100, n_function=None, k:
     f = vertex_function(ms, source)
     spectral, vertices, reused = _basis(ms, n_eigs, laplacian, h, progress, cache, basis)
     found = core_critical.critical_points(spectral, f, n_function=n_function, k=k,
-                                          points=_pose(spectral, vertices))
+                                          points=_pose(spectral, vertices), rule=rule)
     labels = np.asarray(found.labels, dtype=np.float64)
     set_vertex_scalar_attribute(ms, CRITICAL_ATTRIBUTE, labels)
     if select:

@@ -268,14 +268,14 @@ def _attach(result, **geometry):
 # -- critical points and Jacobi sets ---------------------------------------------------------
 
 def critical_points(geometry, values, n_eigs: int = 100, n_function=None, k: int = 10, basis=None,
-                    laplacian: str = "auto", h=None, progress=None):
+                    laplacian: str = "auto", h=None, progress=None, rule: str = "index"):
     """Critical points of a function on an Open3D geometry.
 
     Parameters
     ----------
     geometry, values, n_eigs, basis, laplacian, h, progress : as in :func:`eigen_gradient`.
     n_function : K1, eigenvectors kept; fewer give a simpler set.
-    k : neighbours, as in :func:`eigengrad.critical_points`.
+    k, rule : as in :func:`eigengrad.critical_points`.
 
     Returns
     -------
@@ -288,7 +288,7 @@ def critical_points(geometry, values, n_eigs: int = 100, n_function=None, k: int
     used, pose = _resolve_basis(host, basis, n_eigs, laplacian, h, progress)
     from eigengrad.critical import critical_points as core_critical_points
 
-    result = core_critical_points(used, f, n_function=n_function, k=k, points=pose)
+    result = core_critical_points(used, f, n_function=n_function, k=k, points=pose, rule=rule)
     indices = np.asarray(result.indices, dtype=np.int64)
     kinds = np.asarray(result.kinds).astype(str)
     rgb = np.array([KIND_COLORS[kind] for kind in kinds], dtype=np.float64).reshape(-1, 3)

@@ -377,6 +377,14 @@ def test_critical_points_of_xyz_on_a_sphere(sphere):
     np.testing.assert_allclose(centres, points[expected.indices], atol=1e-6)
     assert [m.name for m in markers.data.materials] == ["eigengrad_minimum", "eigengrad_saddle", "eigengrad_maximum"]
     assert obj.eigengrad.last_summary.startswith("4 minima, 6 saddles, 4 maxima")
+    # The paper's literal rule, chosen in the operator, reaches the core (on a noisy function,
+    # where the two rules differ).
+    noisy = (values + 0.3 * np.random.default_rng(0).normal(size=values.size)).astype(np.float32)
+    bh.set_attribute(obj, "noisy", "FLOAT", noisy)
+    literal = critical_points(basis, noisy.astype(np.float64), rule="magnitude")
+    assert not np.array_equal(literal.labels, critical_points(basis, noisy.astype(np.float64)).labels)
+    assert bpy.ops.eigengrad.critical_points(source="noisy", n_eigs=N_EIGS, rule="MAGNITUDE") == {"FINISHED"}
+    np.testing.assert_array_equal(bh.attribute(obj.data, "eigengrad_critical"), literal.labels)
 
 
 def test_jacobi_set_of_x_and_y_is_the_equator(sphere):

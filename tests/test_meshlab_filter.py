@@ -198,6 +198,14 @@ def test_critical_points_on_sphere_known_counts(sphere_xyz):
     labels = mesh.vertex_custom_scalar_attribute_array(egm.CRITICAL_ATTRIBUTE)
     np.testing.assert_array_equal(labels, core.labels)
     np.testing.assert_array_equal(mesh.vertex_selection_array(), core.labels > 0)
+    # The rule reaches the core (a noisy function, where the two rules differ).
+    noisy = f + 0.3 * np.random.default_rng(0).normal(size=f.size)
+    spectral = cache.get(vertices, faces, 30)
+    literal = core_critical.critical_points(spectral, noisy, rule="magnitude")
+    assert not np.array_equal(literal.labels, core_critical.critical_points(spectral, noisy).labels)
+    egm.critical_points(ms, source=noisy, n_eigs=30, cache=cache, rule="magnitude")
+    np.testing.assert_array_equal(ms.current_mesh().vertex_custom_scalar_attribute_array(egm.CRITICAL_ATTRIBUTE),
+                                  literal.labels)
     points = ms.mesh(found["new_mesh_id"])
     assert points.vertex_number() == 14 and points.face_number() == 0
     np.testing.assert_array_equal(points.vertex_matrix(), core.positions)

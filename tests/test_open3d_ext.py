@@ -253,6 +253,12 @@ def test_critical_points_equal_core(kind, sphere, point_basis, mesh_basis):
     np.testing.assert_array_equal(np.asarray(cloud.points), v[result.indices])
     expected = [eo3d.KIND_COLORS[kind] for kind in result.kinds]
     np.testing.assert_allclose(np.asarray(cloud.colors), expected)
+    # The rule reaches the core (a noisy function, where the two rules differ).
+    noisy = v[:, 0] * v[:, 1] * v[:, 2] + 0.3 * np.random.default_rng(0).normal(size=v.shape[0])
+    literal = core_critical_points(basis, noisy, rule="magnitude")
+    assert not np.array_equal(literal.labels, core_critical_points(basis, noisy).labels)
+    np.testing.assert_array_equal(eo3d.critical_points(geometry, noisy, n_eigs=N_EIGS, rule="magnitude").labels,
+                                  literal.labels)
 
 
 def test_critical_points_with_saddles_colour_by_kind(sphere, point_basis):
