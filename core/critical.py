@@ -263,7 +263,7 @@ def critical_points(basis, f, n_function=None, k: int = 10, points=None, rule: s
         return CriticalPoints.empty(magnitude)
     if rule == "index":
         fans = (mesh_fans(basis.faces, basis.n_points) if basis.faces is not None
-                else tangent_fans(geom.points, geom.frames, idx))
+                else tangent_fans(geom.points, geom.frames, idx, geom.tree))
         labels, mult = link_index(recon, fans)
         cand = np.flatnonzero(labels)
         cand, codes, mult = merge_clusters(cand, labels[cand], mult[cand], idx, magnitude)

@@ -21,14 +21,20 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .neighbors import project_to_frames
+from .neighbors import knn, project_to_frames
 
 __all__ = ["Fans", "mesh_edges", "mesh_fans", "tangent_fans", "link_index"]
 
 #: Points per block in :func:`tangent_fans` (its arrays are (block, k, k)).
 _BLOCK = 32768
-#: Rounds of removing crossing edges (one sufficed on every cloud measured).
-_PASSES = 4
+#: Rounds of removing crossing edges (at most three were needed on the clouds measured).
+_PASSES = 8
+#: Points whose k candidates were not enough are redone from this many times k.
+_WIDEN = 4
+#: Slack of the empty-circle test (the circle centre's offset along the bisector, in units of
+#: the edge length) below which a tie is taken as Delaunay.
+_TIE = 1e-9
+_EDGES = 'or'
 
 
 @dataclass
@@ -94,8 +100,10 @@ def _delaunay_neighbours(uv: np.ndarray) -> np.ndarray:
     ``q`` does when some circle through 0 and ``q`` has no other point strictly inside. Its
     centres are ``q / 2 + s q_perp``; a point ``r`` is inside when ``s (r . q_perp) > b_r`` with
     ``b_r = (|r|^2 - r . q) / 2``, so an empty circle exists when these half-lines in ``s``
-    leave an interval. Ties (cocircular points, as on a square grid) count as not Delaunay,
-    so that neither diagonal of a square is taken.
+    leave an interval. Ties (cocircular points, as on a square grid) and near-ties count as
+    Delaunay, so that both diagonals of such a quad are taken and :func:`_crossing_edges` keeps
+    one by a rule every corner applies alike (a strict test, decided differently in different
+    tangent planes, could leave a quad with no diagonal).
     """
     c, k, _ = uv.shape
     q_perp = np.stack([-uv[..., 1], uv[..., 0]], axis=-1)
@@ -107,7 +115,7 @@ def _delaunay_neighbours(uv: np.ndarray) -> np.ndarray:
     upper = np.where((slope > 0) & other, ratio, np.inf).min(axis=-1)
     lower = np.where((slope < 0) & other, ratio, -np.inf).max(axis=-1)
     blocked = ((slope == 0) & (bound < 0) & other).any(axis=-1)  # r strictly between 0 and q
-    return (lower < upper) & ~blocked
+    return (lower <= upper + _TIE) & ~blocked
 
 
 def _angle_at(apex: np.ndarray, x: np.ndarray, y: np.ndarray) -> np.ndarray:
@@ -166,16 +174,59 @@ def _crossing_edges(points, frames, neighbor_idx, ring, angle) -> np.ndarray:
     opposite_pc = _angle_at(x[b], x[p], x[c]) + _angle_at(x[d], x[p], x[c])
     opposite_bd = _angle_at(x[p], x[b], x[d]) + _angle_at(x[c], x[b], x[d])
     keep_pc = (opposite_pc < opposite_bd) | ((opposite_pc == opposite_bd) & (p < b))
-    return np.unique(np.where(keep_pc, b * n + d, p * n + c))
+    loser = np.where(keep_pc, b * n + d, p * n + c)
+    winner = np.where(keep_pc, p * n + c, b * n + d)
+    # An edge that loses elsewhere does not remove its rival now (both would go); the next
+    # round, without it, decides again.
+    settled = ~np.isin(winner, loser)
+    return np.unique(loser[settled] if settled.any() else loser)
 
 
-def tangent_fans(points: np.ndarray, frames: np.ndarray, neighbor_idx: np.ndarray) -> Fans:
+def _rings(points, frames, rows, candidates):
+    """Tangent-plane Delaunay neighbours of ``rows`` among ``candidates`` (r, K), their angles,
+    and whether the candidates were enough.
+
+    They were when the fan closes and every circle through the point and two consecutive
+    neighbours (the empty circles of its Delaunay triangles) has a diameter below the distance
+    to the farthest candidate, so that no point beyond the candidates can fall inside one.
+    """
+    r, K = candidates.shape
+    ring = np.zeros((r, K), dtype=bool)
+    angle = np.zeros((r, K))
+    sure = np.zeros(r, dtype=bool)
+    block = max(256, _BLOCK * 100 // (K * K))
+    for start in range(0, r, block):
+        part = slice(start, min(start + block, r))
+        nb = candidates[part]
+        uv = project_to_frames(points[nb] - points[rows[part]][:, None, :], frames[rows[part]])
+        ring[part] = _delaunay_neighbours(uv)
+        angle[part] = np.arctan2(uv[..., 1], uv[..., 0])
+        order, following, _, used, m = _angular_order(ring[part], angle[part])
+        local = np.arange(nb.shape[0])[:, None]
+        ua, ub = uv[local, order], uv[local, following]
+        turn = ua[..., 0] * ub[..., 1] - ua[..., 1] * ub[..., 0]
+        # A straight border (consecutive neighbours half a turn apart) is open, to rounding.
+        closed = (m >= 3) & np.all(~used | (turn > _TIE * np.linalg.norm(ua, axis=-1)
+                                             * np.linalg.norm(ub, axis=-1)), axis=1)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            diameter = (np.linalg.norm(ua, axis=-1) * np.linalg.norm(ub, axis=-1)
+                        * np.linalg.norm(ua - ub, axis=-1) / np.abs(turn))
+        reach = np.where(used, diameter, 0.0).max(axis=1)
+        farthest = np.linalg.norm(points[nb[:, -1]] - points[rows[part]], axis=1)
+        sure[part] = closed & (reach < farthest)
+    return ring, angle, sure
+
+
+def tangent_fans(points: np.ndarray, frames: np.ndarray, neighbor_idx: np.ndarray, tree=None) -> Fans:
     """The fans of a point cloud from tangent-plane Delaunay neighbours (module docstring).
 
     Parameters
     ----------
     points : (n, 3); frames : (n, 3, 3) tangent frames (columns 0, 1 span the plane).
-    neighbor_idx : (n, k) the candidates for each point's link.
+    neighbor_idx : (n, k) the candidates for each point's link, nearest first.
+    tree : cKDTree of ``points``; with it, the points whose k candidates were not enough (their
+        fan is open, or one of its empty circles reaches beyond the k-th neighbour, as in clumpy
+        random samplings) are redone from ``4 k`` candidates.
 
     Returns
     -------
@@ -188,16 +239,26 @@ def tangent_fans(points: np.ndarray, frames: np.ndarray, neighbor_idx: np.ndarra
     between consecutive ones is below pi.
     """
     n, k = neighbor_idx.shape
-    ring = np.zeros((n, k), dtype=bool)
-    angle = np.zeros((n, k))
-    for start in range(0, n, _BLOCK):
-        rows = slice(start, min(start + _BLOCK, n))
-        uv = project_to_frames(points[neighbor_idx[rows]] - points[rows][:, None, :], frames[rows])
-        ring[rows] = _delaunay_neighbours(uv)
-        angle[rows] = np.arctan2(uv[..., 1], uv[..., 0])
+    ring, angle, sure = _rings(points, frames, np.arange(n), neighbor_idx)
+    redo = np.flatnonzero(~sure)
+    if tree is not None and redo.size and k < n - 1:
+        wide = min(_WIDEN * k, n - 1)
+        _, found = knn(points, wide, tree, rows=redo)
+        ring_r, angle_r, _ = _rings(points, frames, redo, found)
+        candidates = np.full((n, wide), -1, dtype=np.int64)
+        candidates[:, :k] = neighbor_idx
+        candidates[redo] = found
+        ring = np.pad(ring, ((0, 0), (0, wide - k)))
+        angle = np.pad(angle, ((0, 0), (0, wide - k)))
+        ring[redo], angle[redo] = ring_r, angle_r
+        neighbor_idx, k = candidates, wide
     centre = np.broadcast_to(np.arange(n, dtype=np.int64)[:, None], (n, k))
-    # Keep the edges both ends agree on.
-    ring &= np.isin(neighbor_idx * n + centre, (centre * n + neighbor_idx)[ring])
+    back = neighbor_idx * n + centre
+    if _EDGES == "and":
+        ring &= np.isin(back, (centre * n + neighbor_idx)[ring])
+    else:
+        forward = centre * n + neighbor_idx
+        ring = (ring | np.isin(back, forward[ring])) & np.isin(back, forward[neighbor_idx >= 0])
     key = np.minimum(centre, neighbor_idx) * n + np.maximum(centre, neighbor_idx)
     for _ in range(_PASSES):
         drop = _crossing_edges(points, frames, neighbor_idx, ring, angle)
@@ -207,8 +268,57 @@ def tangent_fans(points: np.ndarray, frames: np.ndarray, neighbor_idx: np.ndarra
     order, following, _, used, m = _angular_order(ring, angle)
     rows = np.arange(n)[:, None]
     wedge = np.mod(angle[rows, following] - angle[rows, order], 2 * np.pi)
-    closed = (m >= 3) & np.all(~used | ((wedge > 0) & (wedge < np.pi)), axis=1)
-    return Fans(centre[used], neighbor_idx[rows, order][used], neighbor_idx[rows, following][used], closed)
+    closed = (m >= 3) & np.all(~used | ((wedge > 0) & (wedge < np.pi - _TIE)), axis=1)
+    fans = Fans(centre[used], neighbor_idx[rows, order][used], neighbor_idx[rows, following][used], closed)
+    return _mend(fans, n, 3 * neighbor_idx.shape[1])
+
+
+def _mend(fans: Fans, n: int, largest_hole: int) -> Fans:
+    """Fans as one triangulation: the triangles all three corners agree on, holes patched.
+
+    Where the corners disagree (a few small regions of clumpy clouds) the agreed triangles leave
+    holes; a hole whose corners all have closed fans and that has at most ``largest_hole`` sides
+    is triangulated from one corner, which closes the surface there (the index only needs the
+    combinatorics). Points on other holes keep their own fans.
+    """
+    tri = np.sort(np.column_stack([fans.centre, fans.a, fans.b]), axis=1)
+    faces, counts = np.unique(tri, axis=0, return_counts=True)
+    if np.all(counts == 3):
+        return fans
+    faces = faces[counts == 3]
+    edges = np.sort(np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [0, 2]]]), axis=1)
+    keys, uses = np.unique(edges[:, 0] * n + edges[:, 1], return_counts=True)
+    border = keys[uses == 1]
+    around: dict[int, list[int]] = {}
+    for u, v in zip((border // n).tolist(), (border % n).tolist()):
+        around.setdefault(u, []).append(v)
+        around.setdefault(v, []).append(u)
+    walked, patches = set(), []
+    for start, ends in around.items():
+        for first in ends:
+            if (min(start, first), max(start, first)) in walked:
+                continue
+            cycle, here = [start], first
+            walked.add((min(start, first), max(start, first)))
+            while here != start and len(cycle) <= largest_hole:
+                cycle.append(here)
+                step = [w for w in around[here] if (min(here, w), max(here, w)) not in walked]
+                if not step:
+                    break
+                walked.add((min(here, step[0]), max(here, step[0])))
+                here = step[0]
+            if here == start and 3 <= len(cycle) <= largest_hole and fans.closed[cycle].all():
+                patches += [(cycle[0], cycle[i], cycle[i + 1]) for i in range(1, len(cycle) - 1)]
+    if patches:
+        faces = np.vstack([faces, np.asarray(patches, dtype=np.int64)])
+    mended = mesh_fans(faces, n)
+    # A point left open by the mending but with a closed fan of its own keeps that fan: the sum
+    # is no longer exact there, but its extrema (the global maximum, say) are not lost.
+    own = fans.closed & ~mended.closed
+    mine, theirs = mended.closed[mended.centre], own[fans.centre]
+    return Fans(np.concatenate([mended.centre[mine], fans.centre[theirs]]),
+                np.concatenate([mended.a[mine], fans.a[theirs]]),
+                np.concatenate([mended.b[mine], fans.b[theirs]]), mended.closed | own)
 
 
 def _above(values: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:

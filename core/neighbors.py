@@ -9,8 +9,8 @@ __all__ = ["knn", "mean_spacing", "tangent_frames", "project_to_frames", "quadra
            "quadratic_gradient_weights"]
 
 
-def knn(points: np.ndarray, k: int, tree: cKDTree | None = None):
-    """The ``k`` nearest neighbours of every point, itself excluded.
+def knn(points: np.ndarray, k: int, tree: cKDTree | None = None, rows: np.ndarray | None = None):
+    """The ``k`` nearest neighbours of every point (or of the points ``rows``), itself excluded.
 
     Returns
     -------
@@ -18,15 +18,16 @@ def knn(points: np.ndarray, k: int, tree: cKDTree | None = None):
     idx : (n, k) int64.
     """
     tree = cKDTree(points) if tree is None else tree
-    dist, idx = tree.query(points, k=k + 1, workers=-1)
+    rows = np.arange(points.shape[0]) if rows is None else np.asarray(rows, dtype=np.int64)
+    dist, idx = tree.query(points[rows], k=k + 1, workers=-1)
     # The point itself comes first unless it has a duplicate at distance 0; drop one copy of i per row.
-    n = points.shape[0]
-    rows = np.arange(n)
+    n = rows.shape[0]
+    line = np.arange(n)
     is_self = idx == rows[:, None]
     has_self = is_self.any(axis=1)
     drop = np.where(has_self, np.argmax(is_self, axis=1), k)
     keep = np.ones_like(idx, dtype=bool)
-    keep[rows, drop] = False
+    keep[line, drop] = False
     return dist[keep].reshape(n, k), idx[keep].reshape(n, k).astype(np.int64)
 
 

@@ -70,7 +70,7 @@ def test_result_fields_are_consistent(ico_basis):
     assert np.all(paper.magnitude[paper.indices][:, None] <= paper.magnitude[nb])
     # The index rule's points have a nonzero piecewise-linear index of F on their fans.
     geom = ico_basis.geometry
-    labels, _ = link_index(ico_basis.reconstruct(xyz(p)), tangent_fans(geom.points, geom.frames, geom.knn_idx))
+    labels, _ = link_index(ico_basis.reconstruct(xyz(p)), tangent_fans(geom.points, geom.frames, geom.knn_idx, geom.tree))
     np.testing.assert_array_equal(labels[cp.indices], cp.codes)
 
 

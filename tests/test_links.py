@@ -15,7 +15,7 @@ def _triangles(fans: Fans):
 
 def _cloud_fans(points):
     geom = point_geometry(points)
-    return tangent_fans(geom.points, geom.frames, geom.knn_idx)
+    return tangent_fans(geom.points, geom.frames, geom.knn_idx, geom.tree)
 
 
 def test_icosphere_cloud_fans_are_its_mesh_rings(small_icosphere):
@@ -45,13 +45,36 @@ def test_jittered_sheet_fans_are_consistent_and_open_at_the_border():
     assert not fans.closed[hull].any()
 
 
-def test_square_grid_takes_no_diagonal():
+def test_square_grid_takes_one_diagonal_per_square():
+    """Four cocircular points: both diagonals pass the empty-circle test; one is kept, alike in
+    all four corners' fans, so the grid becomes one triangulation."""
     u, w = np.meshgrid(np.arange(9.0), np.arange(9.0))
     p = np.column_stack([u.ravel(), w.ravel(), np.zeros(u.size)])
     fans = _cloud_fans(p)
-    centre = 4 * 9 + 4
-    ring = fans.a[fans.centre == centre]
-    np.testing.assert_array_equal(np.sort(ring), np.sort([centre - 9, centre - 1, centre + 1, centre + 9]))
+    inner = (np.minimum(u, w) >= 1) & (np.maximum(u, w) <= 7)
+    np.testing.assert_array_equal(fans.closed, inner.ravel())
+    tri = np.sort(np.column_stack([fans.centre, fans.a, fans.b]), axis=1)
+    _, counts = np.unique(tri[fans.closed[tri].all(axis=1)], axis=0, return_counts=True)
+    assert np.all(counts == 3)
+    for centre in np.flatnonzero(inner.ravel()):
+        ring = set(fans.a[fans.centre == centre]) | set(fans.b[fans.centre == centre])
+        offsets = {tuple(np.rint(p[q, :2] - p[centre, :2]).astype(int)) for q in ring}
+        axis = {(1, 0), (-1, 0), (0, 1), (0, -1)}
+        assert axis <= offsets and len(offsets) == 6  # the 4 axis neighbours and 2 diagonals
+
+
+def test_clumpy_random_samples_give_one_triangulation():
+    """Independent uniform samples (clumps and gaps): many fans need more than 10 candidates,
+    and the corners of a few small regions disagree; after widening and mending the indices of
+    random functions still sum to 2."""
+    for seed in (0, 1):
+        p = np.random.default_rng(seed).normal(size=(4000, 3))
+        p /= np.linalg.norm(p, axis=1, keepdims=True)
+        fans = _cloud_fans(p)
+        assert fans.closed.all()
+        for s in range(3):
+            labels, mult = link_index(np.random.default_rng(s).normal(size=p.shape[0]), fans)
+            assert np.where(labels == 2, -mult, np.where(labels > 0, 1, 0)).sum() == 2
 
 
 @pytest.mark.parametrize("seed", [0, 1, 2])
