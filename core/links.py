@@ -29,12 +29,11 @@ __all__ = ["Fans", "mesh_edges", "mesh_fans", "tangent_fans", "link_index"]
 _BLOCK = 32768
 #: Rounds of removing crossing edges (at most three were needed on the clouds measured).
 _PASSES = 8
-#: Points whose k candidates were not enough are redone from this many times k.
-_WIDEN = 4
+#: Points whose k candidates were not enough are redone from 2 k, then 4 k candidates.
+_WIDEN = (2, 4)
 #: Slack of the empty-circle test (the circle centre's offset along the bisector, in units of
 #: the edge length) below which a tie is taken as Delaunay.
 _TIE = 1e-9
-_EDGES = 'or'
 
 
 @dataclass
@@ -152,13 +151,15 @@ def _crossing_edges(points, frames, neighbor_idx, ring, angle) -> np.ndarray:
     rows = np.arange(n)[:, None]
     centre = np.broadcast_to(rows, ring.shape)
     edges = np.unique((np.minimum(centre, neighbor_idx) * n + np.maximum(centre, neighbor_idx))[ring])
-    c = neighbor_idx[rows, order]
-    b = neighbor_idx[rows, previous]
-    d = neighbor_idx[rows, following]
-    cand = used & (m[:, None] >= 3) & (b != d) & np.isin(np.minimum(b, d) * n + np.maximum(b, d), edges)
+    slot = used & (m[:, None] >= 3)
+    p = centre[slot]
+    c = neighbor_idx[rows, order][slot]
+    b = neighbor_idx[rows, previous][slot]
+    d = neighbor_idx[rows, following][slot]
+    cand = (b != d) & np.isin(np.minimum(b, d) * n + np.maximum(b, d), edges)
     if not cand.any():
         return np.zeros(0, dtype=np.int64)
-    p, b, c, d = centre[cand], b[cand], c[cand], d[cand]
+    p, b, c, d = p[cand], b[cand], c[cand], d[cand]
     uv = project_to_frames(points[np.stack([b, c, d], axis=1)] - points[p][:, None, :], frames[p])
     line = uv[:, 2] - uv[:, 0]
 
@@ -226,7 +227,7 @@ def tangent_fans(points: np.ndarray, frames: np.ndarray, neighbor_idx: np.ndarra
     neighbor_idx : (n, k) the candidates for each point's link, nearest first.
     tree : cKDTree of ``points``; with it, the points whose k candidates were not enough (their
         fan is open, or one of its empty circles reaches beyond the k-th neighbour, as in clumpy
-        random samplings) are redone from ``4 k`` candidates.
+        random samplings) are redone from ``2 k``, and those still unsure from ``4 k``.
 
     Returns
     -------
@@ -239,26 +240,27 @@ def tangent_fans(points: np.ndarray, frames: np.ndarray, neighbor_idx: np.ndarra
     between consecutive ones is below pi.
     """
     n, k = neighbor_idx.shape
+    first = k
     ring, angle, sure = _rings(points, frames, np.arange(n), neighbor_idx)
-    redo = np.flatnonzero(~sure)
-    if tree is not None and redo.size and k < n - 1:
-        wide = min(_WIDEN * k, n - 1)
+    for widen in _WIDEN:
+        redo = np.flatnonzero(~sure)
+        wide = min(widen * first, n - 1)
+        if tree is None or redo.size == 0 or wide <= k:
+            break
         _, found = knn(points, wide, tree, rows=redo)
-        ring_r, angle_r, _ = _rings(points, frames, redo, found)
-        candidates = np.full((n, wide), -1, dtype=np.int64)
-        candidates[:, :k] = neighbor_idx
-        candidates[redo] = found
+        ring_r, angle_r, sure[redo] = _rings(points, frames, redo, found)
+        neighbor_idx = np.pad(neighbor_idx, ((0, 0), (0, wide - k)), constant_values=-1)
         ring = np.pad(ring, ((0, 0), (0, wide - k)))
         angle = np.pad(angle, ((0, 0), (0, wide - k)))
-        ring[redo], angle[redo] = ring_r, angle_r
-        neighbor_idx, k = candidates, wide
+        neighbor_idx[redo], ring[redo], angle[redo] = found, ring_r, angle_r
+        k = wide
     centre = np.broadcast_to(np.arange(n, dtype=np.int64)[:, None], (n, k))
-    back = neighbor_idx * n + centre
-    if _EDGES == "and":
-        ring &= np.isin(back, (centre * n + neighbor_idx)[ring])
-    else:
-        forward = centre * n + neighbor_idx
-        ring = (ring | np.isin(back, forward[ring])) & np.isin(back, forward[neighbor_idx >= 0])
+    # An edge either end sees, between two points that are each other's candidates: where two
+    # tangent planes split a quad differently, each diagonal may be seen from one end only.
+    valid = neighbor_idx >= 0
+    forward = (centre * n + neighbor_idx)[valid]
+    back = (neighbor_idx * n + centre)[valid]
+    ring[valid] = (ring[valid] | np.isin(back, forward[ring[valid]])) & np.isin(back, forward)
     key = np.minimum(centre, neighbor_idx) * n + np.maximum(centre, neighbor_idx)
     for _ in range(_PASSES):
         drop = _crossing_edges(points, frames, neighbor_idx, ring, angle)
@@ -282,7 +284,12 @@ def _mend(fans: Fans, n: int, largest_hole: int) -> Fans:
     combinatorics). Points on other holes keep their own fans.
     """
     tri = np.sort(np.column_stack([fans.centre, fans.a, fans.b]), axis=1)
-    faces, counts = np.unique(tri, axis=0, return_counts=True)
+    if n < 2**20:  # one integer per triangle: a 1-d unique, several times faster
+        keys, first, counts = np.unique((tri[:, 0] * n + tri[:, 1]) * n + tri[:, 2], return_index=True,
+                                        return_counts=True)
+        faces = tri[first]
+    else:
+        faces, counts = np.unique(tri, axis=0, return_counts=True)
     if np.all(counts == 3):
         return fans
     faces = faces[counts == 3]
