@@ -367,37 +367,47 @@ def simplification(v, basis, f7, ref, polar, p):
 
 
 def noise_levels(v, faces, basis):
-    emit("Held out (not used to choose the rule): other noise levels and a sampling not seen above. Figure 7's "
+    emit("Held out (not used to choose the rule): other noise levels and samplings not seen above (the last "
+         "one independent uniform samples, whose clumps and gaps made the fans' candidates widen). Figure 7's "
          "function + s N(0,1), three seeds each (100-102), K1 = 250, 200, 150, 100, 64, 49, 36, 25, 16, 9, 4 "
-         "(33 cases per cell): cases whose Euler sum is not 2 / sequences (of 3) in which the count grows as K1 "
+         "(33 cases per cell; s = 0 is the clean function, its three sequences alike, and on the icosphere its "
+         "reconstruction from 9 or 4 terms is zero to rounding, so those cases are left out): cases whose Euler "
+         "sum is not 2 / sequences (of 3) in which the count grows as K1 "
          "falls. On the icosphere the piecewise-linear reference of the same F (its mesh) is given too: where "
          "it grows, F itself gains critical points when a term is removed.")
     emit()
     ks = (250, 200, 150, 100, 64, 49, 36, 25, 16, 9, 4)
     p = shapes.sample_sphere(4000, "patches", seed=7)
-    clouds = [("icosphere 2562", basis, v), ("patches 4000", eg.SpectralBasis.from_points(p, n_eigs=250), p)]
+    q = np.random.default_rng(5).normal(size=(4000, 3))
+    q /= np.linalg.norm(q, axis=1, keepdims=True)  # independent uniform samples: clumps and gaps
+    clouds = [("icosphere 2562", basis, v), ("patches 4000", eg.SpectralBasis.from_points(p, n_eigs=250), p),
+              ("independent uniform 4000", eg.SpectralBasis.from_points(q, n_eigs=250), q)]
     rows = []
     for name, b, pts in clouds:
         f7, _ = shapes.spherical_function_fig7(pts)
-        for sd in (0.05, 0.2, 0.3):
+        for sd in (0.0, 0.05, 0.2, 0.3):
             row = [name, sd]
             for rule in ("index", "magnitude", "reference"):
                 if rule == "reference" and b is not basis:
                     row.append("-")
                     continue
-                off = grows = 0
+                off = grows = cases = 0
                 for seed in (100, 101, 102):
                     g = f7 + sd * np.random.default_rng(seed).normal(size=f7.size)
                     sizes = []
                     for k1 in ks:
+                        recon = b.reconstruct(g, k1)
+                        if np.ptp(recon) <= 1e-9 * np.ptp(g):
+                            continue  # constant to rounding: no critical point is the answer
                         if rule == "reference":
-                            cp = eg.mesh_critical_points(v, faces, b.reconstruct(g, k1))
+                            cp = eg.mesh_critical_points(v, faces, recon)
                         else:
                             cp = eg.critical_points(b, g, n_function=k1, rule=rule)
                         off += cp.euler_characteristic != 2
+                        cases += 1
                         sizes.append(len(cp))
                     grows += any(y > x for x, y in zip(sizes, sizes[1:]))
-                row.append(f"{off}/33, {grows}/3")
+                row.append(f"{off}/{cases}, {grows}/3")
             rows.append(row)
     table(["cloud", "noise s", "index", "magnitude", "mesh reference of F"], rows)
 

@@ -272,7 +272,7 @@ def tangent_fans(points: np.ndarray, frames: np.ndarray, neighbor_idx: np.ndarra
     wedge = np.mod(angle[rows, following] - angle[rows, order], 2 * np.pi)
     closed = (m >= 3) & np.all(~used | ((wedge > 0) & (wedge < np.pi - _TIE)), axis=1)
     fans = Fans(centre[used], neighbor_idx[rows, order][used], neighbor_idx[rows, following][used], closed)
-    return _mend(fans, n, 3 * neighbor_idx.shape[1])
+    return _mend(fans, n, 3 * first)
 
 
 def _mend(fans: Fans, n: int, largest_hole: int) -> Fans:
@@ -281,7 +281,7 @@ def _mend(fans: Fans, n: int, largest_hole: int) -> Fans:
     Where the corners disagree (a few small regions of clumpy clouds) the agreed triangles leave
     holes; a hole whose corners all have closed fans and that has at most ``largest_hole`` sides
     is triangulated from one corner, which closes the surface there (the index only needs the
-    combinatorics). Points on other holes keep their own fans.
+    combinatorics).
     """
     tri = np.sort(np.column_stack([fans.centre, fans.a, fans.b]), axis=1)
     if n < 2**20:  # one integer per triangle: a 1-d unique, several times faster
@@ -318,14 +318,11 @@ def _mend(fans: Fans, n: int, largest_hole: int) -> Fans:
                 patches += [(cycle[0], cycle[i], cycle[i + 1]) for i in range(1, len(cycle) - 1)]
     if patches:
         faces = np.vstack([faces, np.asarray(patches, dtype=np.int64)])
-    mended = mesh_fans(faces, n)
-    # A point left open by the mending but with a closed fan of its own keeps that fan: the sum
-    # is no longer exact there, but its extrema (the global maximum, say) are not lost.
-    own = fans.closed & ~mended.closed
-    mine, theirs = mended.closed[mended.centre], own[fans.centre]
-    return Fans(np.concatenate([mended.centre[mine], fans.centre[theirs]]),
-                np.concatenate([mended.a[mine], fans.a[theirs]]),
-                np.concatenate([mended.b[mine], fans.b[theirs]]), mended.closed | own)
+    # Points on holes that could not be patched stay open, never critical. Keeping their own fans
+    # instead was measured on PyMeshLab's cow (height + noise, K1 = 100, 25, 3): Euler sums -40,
+    # -32, -47 against -6, -2, -8 without them (the reference: 1); the price is that the tip of a
+    # thin part can be left open on a coarse cloud (the ears of a 2000-point bunny).
+    return mesh_fans(faces, n)
 
 
 def _above(values: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:

@@ -419,13 +419,15 @@ def test_example_runs_and_draws(tmp_path):
     pytest.importorskip("matplotlib")
     example = _load_example()
     png, ply = str(tmp_path / "bunny.png"), str(tmp_path / "bunny.ply")
-    result = example.run(output=png, n_points=1000, n_eigs=30, n_function=12, ply_output=ply)
+    # The example's own sizes: on coarser clouds (2000 points) the ears' tips have no reliable
+    # fan and are left open, so the height's maxima there are not reported.
+    result = example.run(output=png, n_points=3000, n_eigs=60, n_function=20, ply_output=ply)
     points = result.cloud.point.positions.numpy()
-    assert points.shape == (1000, 3)
+    assert points.shape == (3000, 3)
     # The example's numbers are the core's on the same cloud.
-    core = eg.SpectralBasis.from_points(points, n_eigs=30)
+    core = eg.SpectralBasis.from_points(points, n_eigs=60)
     np.testing.assert_allclose(result.gradient, eg.eigen_gradient(core, points[:, 1]), rtol=1e-9, atol=1e-12)
-    np.testing.assert_array_equal(result.critical.indices, core_critical_points(core, points[:, 1], n_function=12).indices)
+    np.testing.assert_array_equal(result.critical.indices, core_critical_points(core, points[:, 1], n_function=20).indices)
     assert result.critical.count("minimum") >= 1 and result.critical.count("maximum") >= 1
     # The picture is a real PNG with something drawn on it.
     with open(png, "rb") as fh:
