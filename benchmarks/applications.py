@@ -417,16 +417,17 @@ def noise_levels(v, faces, basis):
 def fan_diagnostics(geom, faces, k=10):
     """How far a cloud's fans are from one triangulation, and neighbours across gaps.
 
-    Returns (fraction of fan triangles in the fans of all three corners, fraction of open fans,
-    fraction of k-NN pairs more than 3 mesh edges apart).
+    Returns (fraction of the points' own fan triangles in the fans of all three corners, fraction
+    of points left open after mending, fraction of k-NN pairs more than 3 mesh edges apart).
     """
     import scipy.sparse as sp
     from eigengrad.links import mesh_edges, tangent_fans
 
-    fans = tangent_fans(geom.points, geom.frames, geom.knn_idx[:, :k])
-    tri = np.sort(np.column_stack([fans.centre, fans.a, fans.b]), axis=1)
+    own = tangent_fans(geom.points, geom.frames, geom.knn_idx[:, :k], geom.tree, mend=False)
+    tri = np.sort(np.column_stack([own.centre, own.a, own.b]), axis=1)
     _, inverse, counts = np.unique(tri, axis=0, return_inverse=True, return_counts=True)
     agree = float(np.mean(counts[inverse.ravel()] == 3))
+    fans = tangent_fans(geom.points, geom.frames, geom.knn_idx[:, :k], geom.tree)
     n = geom.points.shape[0]
     edges, _, _ = mesh_edges(faces)
     adj = sp.coo_matrix((np.ones(2 * len(edges)), (edges.ravel(), edges[:, ::-1].ravel())), shape=(n, n)).tocsr()
@@ -494,21 +495,22 @@ def real_meshes():
     table(["mesh", "K1", "mesh reference of F", "cloud, index", "reference points with a cloud point of the same "
            "kind within 2 spacings", "cloud, magnitude", "mesh basis, index vs its reference"], rows)
     emit("Why the cloud fails on the cow. The index rule's sum is exact when the cloud's fans form one "
-         "triangulation; these columns measure how far they are from one: the share of fan triangles that are in "
-         "the fans of all three of their corners, the share of points whose fan is open (a gap of half a turn or "
-         "more among their Delaunay neighbours), the share of 10-nearest-neighbour pairs more than 3 mesh edges "
-         "apart (neighbours across a thin part or a crease), and the ratio of the 95th to the 5th percentile of "
-         "the local spacing.")
+         "triangulation; these columns measure how far they are from one: the share of the points' own fan "
+         "triangles that are in the fans of all three of their corners, the share of points left open after the "
+         "disagreeing regions are mended (never critical), the share of 10-nearest-neighbour pairs more than 3 "
+         "mesh edges apart (neighbours across a thin part or a crease), and the ratio of the 95th to the 5th "
+         "percentile of the local spacing.")
     emit()
-    emit("| mesh | fan triangles in all three fans | open fans | 10-NN pairs > 3 edges apart | spacing p95 / p5 |")
+    emit("| mesh | own fan triangles in all three fans | points left open | 10-NN pairs > 3 edges apart | spacing p95 / p5 |")
     emit("|---|---|---|---|---|")
     for line in diagnostics:
         emit(line)
     emit()
     emit("The bone is sampled finely for its shape and the cloud agrees with the reference at every scale. The "
          "cow's 2903 vertices are coarse for its ears, horns, legs and tail: its neighbourhoods reach across "
-         "thin parts, and many of its fan triangles are not shared by their corners' fans and many fans are open "
-         "(table), so no local rule on the cloud alone sees its surface; both rules miss its Euler sum. With its faces "
+         "thin parts, its points' own fans disagree over large regions, and mending leaves a large share of its "
+         "points open (table), so no local rule on the cloud alone sees its surface; both rules miss its Euler "
+         "sum. With its faces "
          "(a mesh basis) the index rule follows the mesh's own rings and keeps the reference's sum at every K1.")
     emit()
 

@@ -12,8 +12,9 @@ as eigenvectors were removed (``benchmarks/results_applications.md``). The defau
 
 1. Index. Around every point, its fan of tangent-plane Delaunay neighbours (or, for a mesh basis,
    its mesh 1-ring; :mod:`eigengrad.links`), count the sign changes of ``F - F(p)``: none for a
-   minimum or maximum, ``2 m >= 4`` for a saddle of multiplicity ``m - 1``. Where the fans form
-   one triangulation the indices add up exactly to the Euler characteristic.
+   minimum or maximum, ``2 m >= 4`` for a saddle of multiplicity ``m - 1``. The fans are made
+   one triangulation (regions where neighbouring fans disagree are mended), so that the indices
+   add up exactly to the Euler characteristic.
 2. Scale. Critical points of one k-neighbourhood (linked when one is among the other's k nearest
    neighbours) are one feature seen at the scale of the samples: a cluster is replaced by its
    net index, so a saddle-extremum pair made by sampling jitter or leftover noise cancels, and a
@@ -24,14 +25,15 @@ as eigenvectors were removed (``benchmarks/results_applications.md``). The defau
 Measured on spheres (icosphere, non-uniform samplings, figure 7's function and xyz with and
 without noise, K1 from 250 down to 2): the Euler sum was 2 in all 160 noisy cases (``magnitude``:
 145), the count never grew as K1 fell, and on the clean function every one of the 46 critical
-points was found with the right kind within 0.095 of the truth and none spurious. On 198 held-out
-cases (other noise levels, another sampling) the sum was 2 in all; the count grew by one pair in
-2 of 18 sequences, both times because merging cancelled more of F's pairs (those within one
-neighbourhood) at one K1 than at the next. It compares
-values only, so no unit and no threshold enters. Its limit is the sampling: where k-neighbourhoods
-are far from flat disks (coarse meshes with sharp creases, thin parts whose two sides are
-neighbours) the local fans disagree and the sum is not kept; a mesh basis then uses the mesh's
-own rings.
+points was found with the right kind within 0.095 of the truth and none spurious. On 390 held-out
+cases (other noise levels, other samplings, among them independent uniform samples, where the
+literal rule is off in 69 of 132) the sum was 2 in all; the count grew by one pair in 2 of 36
+sequences, both times because merging cancelled more of F's pairs (those within one
+neighbourhood) at one K1 than at the next. It compares values only, so no unit and no threshold
+enters. Its limit is the sampling: where k-neighbourhoods are far from flat disks (coarse meshes
+with sharp creases, thin parts whose two sides are neighbours) the fans disagree over regions
+too large to mend, their points are left open (never critical) and the sum is not kept; a mesh
+basis then uses the mesh's own rings.
 
 ``rule="magnitude"``: candidates are the local minima of the magnitude among the k neighbours;
 one qualifies when the critical point of the local quadratic fit of ``F``, one Newton step

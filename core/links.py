@@ -4,9 +4,12 @@ A fan is a list of triangles ``(centre, a, b)``; the edge ``(a, b)`` is in the l
 On a triangle mesh every face gives one triangle to each of its corners. On a point cloud each
 point gets the fan of its tangent-plane Delaunay neighbours: its k nearest neighbours projected
 on its tangent plane, kept when they share a Delaunay edge with it there and it with them in
-theirs, joined in angular order (where two such edges cross, the Delaunay flip rule keeps one).
-Where a cloud samples its surface well these local fans agree with each other (on the
-icosphere's vertices they are its mesh's 1-rings), so together they form one triangulation.
+theirs (or in either's, if each is among the other's candidates), joined in angular order;
+where two such edges cross, the Delaunay flip rule keeps one. Points whose k nearest neighbours
+do not settle their fan get wider candidates, and the few regions where neighbouring fans still
+disagree are mended, so that the fans form one triangulation (on the icosphere's vertices they
+are its mesh's 1-rings; on every sampling of the sphere tested, clumpy random ones included,
+the indices of random functions sum to 2).
 
 The index (Banchoff 1967): walking around the link of ``p``, ``f - f(p)`` changes sign ``2 m``
 times; ``m = 0`` is a minimum or a maximum, ``m = 1`` a regular point, ``m >= 2`` a saddle of
@@ -218,7 +221,8 @@ def _rings(points, frames, rows, candidates):
     return ring, angle, sure
 
 
-def tangent_fans(points: np.ndarray, frames: np.ndarray, neighbor_idx: np.ndarray, tree=None) -> Fans:
+def tangent_fans(points: np.ndarray, frames: np.ndarray, neighbor_idx: np.ndarray, tree=None,
+                 mend: bool = True) -> Fans:
     """The fans of a point cloud from tangent-plane Delaunay neighbours (module docstring).
 
     Parameters
@@ -228,6 +232,7 @@ def tangent_fans(points: np.ndarray, frames: np.ndarray, neighbor_idx: np.ndarra
     tree : cKDTree of ``points``; with it, the points whose k candidates were not enough (their
         fan is open, or one of its empty circles reaches beyond the k-th neighbour, as in clumpy
         random samplings) are redone from ``2 k``, and those still unsure from ``4 k``.
+    mend : make the fans one triangulation (:func:`_mend`); False gives each point's own fan.
 
     Returns
     -------
@@ -272,7 +277,7 @@ def tangent_fans(points: np.ndarray, frames: np.ndarray, neighbor_idx: np.ndarra
     wedge = np.mod(angle[rows, following] - angle[rows, order], 2 * np.pi)
     closed = (m >= 3) & np.all(~used | ((wedge > 0) & (wedge < np.pi - _TIE)), axis=1)
     fans = Fans(centre[used], neighbor_idx[rows, order][used], neighbor_idx[rows, following][used], closed)
-    return _mend(fans, n, 3 * first)
+    return _mend(fans, n, 3 * first) if mend else fans
 
 
 def _mend(fans: Fans, n: int, largest_hole: int) -> Fans:
