@@ -55,7 +55,7 @@ from scipy.spatial import cKDTree
 from . import validation
 from .gradient import eigen_gradient, pose_neighbourhoods
 from .links import link_index, mesh_fans, tangent_fans
-from .neighbors import project_to_frames, quadratic_design
+from .neighbors import project_to_frames, quadratic_normal_equations
 
 __all__ = ["CriticalPoints", "critical_points", "merge_clusters", "classify_points", "KINDS", "CODES", "RULES",
            "NEWTON_RADIUS", "local_quadratic"]
@@ -125,11 +125,6 @@ class CriticalPoints:
         return int(self.indices.shape[0])
 
 
-def _above(values_a, values_b, a, b):
-    """``values_a > values_b``, ties broken by index (a simulated perturbation)."""
-    return (values_a > values_b) | ((values_a == values_b) & (a > b))
-
-
 def local_quadratic(points, frames, neighbor_idx, values, candidates):
     """Least-squares quadratic of ``values`` over each candidate and its neighbours.
 
@@ -147,16 +142,8 @@ def local_quadratic(points, frames, neighbor_idx, values, candidates):
     c = np.asarray(candidates, dtype=np.int64)
     nb = neighbor_idx[c]
     uv = project_to_frames(points[nb] - points[c][:, None, :], frames[c])
-    u, v = uv[..., 0], uv[..., 1]
-    scale = np.sqrt((u * u + v * v).mean(axis=1))
-    scale = np.where(scale > 0, scale, 1.0)
-    X = quadratic_design(u, v, constant=True)
-    centre = np.zeros((c.shape[0], 1, X.shape[-1]))
-    centre[:, 0, 0] = 1.0
-    X = np.concatenate([centre, X], axis=1)  # the point itself samples (0, 0)
+    X, XtX, scale = quadratic_normal_equations(uv)
     y = np.concatenate([values[c][:, None], values[nb]], axis=1)
-    XtX = np.einsum("nki,nkj->nij", X, X)
-    XtX += 1e-12 * np.trace(XtX, axis1=1, axis2=2)[:, None, None] * np.eye(X.shape[-1])
     coef = np.linalg.solve(XtX, np.einsum("nki,nk->ni", X, y)[..., None])[..., 0]
     grad = coef[:, 1:3] / scale[:, None]
     s2 = scale**2

@@ -6,7 +6,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 __all__ = ["knn", "mean_spacing", "tangent_frames", "project_to_frames", "quadratic_design", "quadratic_gradient",
-           "quadratic_gradient_weights"]
+           "quadratic_gradient_weights", "quadratic_normal_equations"]
 
 
 def knn(points: np.ndarray, k: int, tree: cKDTree | None = None, rows: np.ndarray | None = None):
@@ -101,6 +101,31 @@ def quadratic_design(u: np.ndarray, v: np.ndarray, constant: bool = True) -> np.
     return np.stack(cols, axis=-1)
 
 
+def quadratic_normal_equations(uv: np.ndarray):
+    """The least-squares quadratic through a point (at the origin) and its neighbours.
+
+    Parameters
+    ----------
+    uv : (n, k, 2) neighbour offsets in tangent coordinates.
+
+    Returns
+    -------
+    X : (n, k + 1, 6) design, the point itself first, in offsets divided by ``scale``.
+    XtX : (n, 6, 6) its normal matrix, with a ridge of 1e-12 of its trace.
+    scale : (n,) the RMS neighbour distance (coefficients of degree d are in units of scale^-d).
+    """
+    u, v = uv[..., 0], uv[..., 1]
+    scale = np.sqrt((u * u + v * v).mean(axis=1))
+    scale = np.where(scale > 0, scale, 1.0)
+    X = quadratic_design(u, v, constant=True)
+    centre_row = np.zeros((uv.shape[0], 1, X.shape[-1]))
+    centre_row[:, 0, 0] = 1.0
+    X = np.concatenate([centre_row, X], axis=1)  # the point itself samples (0, 0)
+    XtX = np.matmul(np.swapaxes(X, 1, 2), X)
+    XtX += 1e-12 * np.trace(XtX, axis1=1, axis2=2)[:, None, None] * np.eye(X.shape[-1])
+    return X, XtX, scale
+
+
 def quadratic_gradient_weights(uv: np.ndarray) -> np.ndarray:
     """Weights of the linear part of the least-squares quadratic through a point and its neighbours.
 
@@ -113,17 +138,9 @@ def quadratic_gradient_weights(uv: np.ndarray) -> np.ndarray:
     (n, 2, k + 1) ``W`` such that the gradient in tangent coordinates is ``W @ [f(p), f(q_1), ...,
     f(q_k)]``: it depends on the geometry only, so it is computed once for any number of functions.
     """
-    u, v = uv[..., 0], uv[..., 1]
-    scale = np.sqrt((u * u + v * v).mean(axis=1))
-    scale = np.where(scale > 0, scale, 1.0)
-    X = quadratic_design(u, v, constant=True)
+    X, XtX, scale = quadratic_normal_equations(uv)
     n = uv.shape[0]
-    centre_row = np.zeros((n, 1, X.shape[-1]))
-    centre_row[:, 0, 0] = 1.0
-    X = np.concatenate([centre_row, X], axis=1)  # the point itself samples (0, 0)
     Xt = np.swapaxes(X, 1, 2)
-    XtX = np.matmul(Xt, X)
-    XtX += 1e-12 * np.trace(XtX, axis1=1, axis2=2)[:, None, None] * np.eye(X.shape[-1])
     # Rows 1 and 2 of the normal equations' inverse are the linear coefficients' weights.
     unit = np.zeros((n, X.shape[-1], 2))
     unit[:, 1, 0] = unit[:, 2, 1] = 1.0
