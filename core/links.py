@@ -30,7 +30,7 @@ __all__ = ["Fans", "mesh_edges", "mesh_fans", "tangent_fans", "link_index"]
 
 #: Points per block in :func:`tangent_fans` (its arrays are (block, k, k)).
 _BLOCK = 32768
-#: Rounds of removing crossing edges (at most three were needed on the clouds measured).
+#: Rounds of removing crossing edges (one settled the spheres and the bone, four the cow).
 _PASSES = 8
 #: Points whose k candidates were not enough are redone from 2 k, then 4 k candidates.
 _WIDEN = (2, 4)
@@ -120,6 +120,11 @@ def _delaunay_neighbours(uv: np.ndarray) -> np.ndarray:
     return (lower <= upper + _TIE) & ~blocked
 
 
+def _edge_keys(a: np.ndarray, b: np.ndarray, n: int) -> np.ndarray:
+    """One integer per undirected edge ``a - b`` of an ``n``-point set: ``min * n + max``."""
+    return np.minimum(a, b) * n + np.maximum(a, b)
+
+
 def _angle_at(apex: np.ndarray, x: np.ndarray, y: np.ndarray) -> np.ndarray:
     """Angle at ``apex`` between the directions to ``x`` and ``y`` (rows of (c, 3) arrays)."""
     a, b = x - apex, y - apex
@@ -153,13 +158,13 @@ def _crossing_edges(points, frames, neighbor_idx, ring, angle) -> np.ndarray:
     order, following, previous, used, m = _angular_order(ring, angle)
     rows = np.arange(n)[:, None]
     centre = np.broadcast_to(rows, ring.shape)
-    edges = np.unique((np.minimum(centre, neighbor_idx) * n + np.maximum(centre, neighbor_idx))[ring])
+    edges = np.unique(_edge_keys(centre, neighbor_idx, n)[ring])
     slot = used & (m[:, None] >= 3)
     p = centre[slot]
     c = neighbor_idx[rows, order][slot]
     b = neighbor_idx[rows, previous][slot]
     d = neighbor_idx[rows, following][slot]
-    cand = (b != d) & np.isin(np.minimum(b, d) * n + np.maximum(b, d), edges)
+    cand = (b != d) & np.isin(_edge_keys(b, d, n), edges)
     if not cand.any():
         return np.zeros(0, dtype=np.int64)
     p, b, c, d = p[cand], b[cand], c[cand], d[cand]
@@ -237,19 +242,19 @@ def tangent_fans(points: np.ndarray, frames: np.ndarray, neighbor_idx: np.ndarra
     Returns
     -------
     Fans with one triangle per pair of angularly consecutive neighbours. ``q`` is a neighbour of
-    ``p`` when each is a Delaunay neighbour of the other in its own tangent plane; of two such
-    edges that cross (the diagonals of a nearly cocircular quad, split differently in different
-    planes) the Delaunay flip rule keeps one. On every sampling of the sphere tested
-    (``tests/test_links.py``) the fans then form one triangulation, each triangle in the fans of
-    its three corners. A point is closed when it has at least three neighbours and every angle
-    between consecutive ones is below pi.
+    ``p`` when the two are each other's candidates and either is a Delaunay neighbour of the
+    other in its own tangent plane; of two such edges that cross (the diagonals of a nearly
+    cocircular quad, split differently in different planes) the Delaunay flip rule keeps one.
+    A point is closed when it has at least three neighbours and every angle between consecutive
+    ones is below pi. With ``mend``, the result is one triangulation (each triangle in the fans
+    of its three corners; ``tests/test_links.py`` checks it on samplings of the sphere).
     """
     n, k = neighbor_idx.shape
-    first = k
+    k_nearest = k
     ring, angle, sure = _rings(points, frames, np.arange(n), neighbor_idx)
     for widen in _WIDEN:
         redo = np.flatnonzero(~sure)
-        wide = min(widen * first, n - 1)
+        wide = min(widen * k_nearest, n - 1)
         if tree is None or redo.size == 0 or wide <= k:
             break
         _, found = knn(points, wide, tree, rows=redo)
@@ -266,7 +271,7 @@ def tangent_fans(points: np.ndarray, frames: np.ndarray, neighbor_idx: np.ndarra
     forward = (centre * n + neighbor_idx)[valid]
     back = (neighbor_idx * n + centre)[valid]
     ring[valid] = (ring[valid] | np.isin(back, forward[ring[valid]])) & np.isin(back, forward)
-    key = np.minimum(centre, neighbor_idx) * n + np.maximum(centre, neighbor_idx)
+    key = _edge_keys(centre, neighbor_idx, n)
     for _ in range(_PASSES):
         drop = _crossing_edges(points, frames, neighbor_idx, ring, angle)
         if drop.size == 0:
@@ -277,7 +282,7 @@ def tangent_fans(points: np.ndarray, frames: np.ndarray, neighbor_idx: np.ndarra
     wedge = np.mod(angle[rows, following] - angle[rows, order], 2 * np.pi)
     closed = (m >= 3) & np.all(~used | ((wedge > 0) & (wedge < np.pi - _TIE)), axis=1)
     fans = Fans(centre[used], neighbor_idx[rows, order][used], neighbor_idx[rows, following][used], closed)
-    return _mend(fans, n, 3 * first) if mend else fans
+    return _mend(fans, n, 3 * k_nearest) if mend else fans
 
 
 def _mend(fans: Fans, n: int, largest_hole: int) -> Fans:
@@ -290,9 +295,9 @@ def _mend(fans: Fans, n: int, largest_hole: int) -> Fans:
     """
     tri = np.sort(np.column_stack([fans.centre, fans.a, fans.b]), axis=1)
     if n < 2**20:  # one integer per triangle: a 1-d unique, several times faster
-        keys, first, counts = np.unique((tri[:, 0] * n + tri[:, 1]) * n + tri[:, 2], return_index=True,
-                                        return_counts=True)
-        faces = tri[first]
+        _, rows, counts = np.unique((tri[:, 0] * n + tri[:, 1]) * n + tri[:, 2], return_index=True,
+                                    return_counts=True)
+        faces = tri[rows]
     else:
         faces, counts = np.unique(tri, axis=0, return_counts=True)
     if np.all(counts == 3):
@@ -307,11 +312,11 @@ def _mend(fans: Fans, n: int, largest_hole: int) -> Fans:
         around.setdefault(v, []).append(u)
     walked, patches = set(), []
     for start, ends in around.items():
-        for first in ends:
-            if (min(start, first), max(start, first)) in walked:
+        for end in ends:
+            if (min(start, end), max(start, end)) in walked:
                 continue
-            cycle, here = [start], first
-            walked.add((min(start, first), max(start, first)))
+            cycle, here = [start], end
+            walked.add((min(start, end), max(start, end)))
             while here != start and len(cycle) <= largest_hole:
                 cycle.append(here)
                 step = [w for w in around[here] if (min(here, w), max(here, w)) not in walked]
