@@ -191,6 +191,24 @@ def _sequences_and_cases(bases):
     return seqs
 
 
+def euler_and_growth(sequences, find):
+    """Over (basis, f, K1 list) sequences: the cases with Euler sum 2, the cases, and the
+    sequences whose count grows as K1 falls. ``find(basis, f, k1)`` gives the critical points,
+    or None to leave the case out."""
+    ok = cases = grows = 0
+    for basis, f, ks in sequences:
+        sizes = []
+        for k1 in ks:
+            cp = find(basis, f, k1)
+            if cp is None:
+                continue
+            ok += cp.euler_characteristic == 2
+            cases += 1
+            sizes.append(len(cp))
+        grows += any(y > x for x, y in zip(sizes, sizes[1:]))
+    return ok, cases, grows
+
+
 def rule_and_classifier(basis, f, ref):
     emit("## The rule and the classifier")
     emit()
@@ -241,15 +259,8 @@ def rule_and_classifier(basis, f, ref):
             cp2 = eg.critical_points(polar, xyz, rule=rule)
             d2, j2 = cKDTree(cp2.positions).query(xyz_truth)
             xyz_ok = int(np.sum((cp2.codes[j2] == xyz_codes) & (d2 < 0.14)))
-            euler_ok = cases = grows = 0
-            for b, g, ks in seqs:
-                sizes = []
-                for k1 in ks:
-                    cp = eg.critical_points(b, g, n_function=k1, rule=rule)
-                    euler_ok += cp.euler_characteristic == 2
-                    cases += 1
-                    sizes.append(len(cp))
-                grows += any(b2 > a2 for a2, b2 in zip(sizes, sizes[1:]))
+            euler_ok, cases, grows = euler_and_growth(
+                seqs, lambda b, g, k1: eg.critical_points(b, g, n_function=k1, rule=rule))
             name = rule if method is None else f"{rule}, {method}"
             if rule == "index":
                 name += " (default)"
@@ -391,23 +402,18 @@ def noise_levels(v, faces, basis):
                 if rule == "reference" and b is not basis:
                     row.append("-")
                     continue
-                off = grows = cases = 0
-                for seed in (100, 101, 102):
-                    g = f7 + sd * np.random.default_rng(seed).normal(size=f7.size)
-                    sizes = []
-                    for k1 in ks:
-                        recon = b.reconstruct(g, k1)
-                        if np.ptp(recon) <= 1e-9 * np.ptp(g):
-                            continue  # constant to rounding: no critical point is the answer
-                        if rule == "reference":
-                            cp = eg.mesh_critical_points(v, faces, recon)
-                        else:
-                            cp = eg.critical_points(b, g, n_function=k1, rule=rule)
-                        off += cp.euler_characteristic != 2
-                        cases += 1
-                        sizes.append(len(cp))
-                    grows += any(y > x for x, y in zip(sizes, sizes[1:]))
-                row.append(f"{off}/{cases}, {grows}/3")
+                def find(b, g, k1):
+                    recon = b.reconstruct(g, k1)
+                    if np.ptp(recon) <= 1e-9 * np.ptp(g):
+                        return None  # constant to rounding: no critical point is the answer
+                    if rule == "reference":
+                        return eg.mesh_critical_points(v, faces, recon)
+                    return eg.critical_points(b, g, n_function=k1, rule=rule)
+
+                seqs = [(b, f7 + sd * np.random.default_rng(seed).normal(size=f7.size), ks)
+                        for seed in (100, 101, 102)]
+                ok, cases, grows = euler_and_growth(seqs, find)
+                row.append(f"{cases - ok}/{cases}, {grows}/3")
             rows.append(row)
     table(["cloud", "noise s", "index", "magnitude", "mesh reference of F"], rows)
 
