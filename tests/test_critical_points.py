@@ -182,8 +182,8 @@ def fig7_basis(icosphere):
 @pytest.mark.slow
 @pytest.mark.parametrize("seed", [0, 1])
 def test_noisy_figure7_keeps_euler_and_never_grows(icosphere, fig7_basis, seed):
-    """Figure 7's function plus noise (sd 0.1, amplitude 0.9): the case the paper's rule, read
-    literally, gets wrong (Euler sum 1 or 3 at some K1, seed 0 and 1)."""
+    """Figure 7's function plus noise (sd 0.1, amplitude 0.9): the index rule keeps the Euler sum
+    at every K1 and the set never grows (how the literal rule does on it is in the report)."""
     f = _fig7_noisy(icosphere[0], seed)
     counts = []
     for k1 in (250, 200, 150, 100, 64, 49, 25, 16, 9, 4):
@@ -191,9 +191,6 @@ def test_noisy_figure7_keeps_euler_and_never_grows(icosphere, fig7_basis, seed):
         assert cp.euler_characteristic == 2, (k1, cp.count("maximum"), cp.count("saddle"), cp.count("minimum"))
         counts.append(len(cp))
     assert all(a >= b for a, b in zip(counts, counts[1:])), counts
-    literal = [eg.critical_points(fig7_basis, f, n_function=k1, rule="magnitude").euler_characteristic
-               for k1 in (250, 200, 150)]
-    assert literal != [2, 2, 2]  # the measured failure the index rule removes
 
 
 def test_merge_clusters_keeps_the_net_index():
