@@ -33,6 +33,8 @@ _DELEGATED = {
     "demo": ("eigengrad.demo", "run the built-in demonstration (its own options follow)"),
     "reproduce": ("eigengrad.reproduce", "reproduce the paper's tables and write the report "
                                          "(its own options follow)"),
+    "batch": ("eigengrad.batch", "run gradient, critical or jacobi over many files on Dask "
+                                 "(its own options follow)"),
 }
 
 
