@@ -15,15 +15,13 @@ import numpy as np
 from . import validation
 from .fileio import atomic_output
 from .pipeline import gradient_segments
+from .schema import KIND_HEX, Kind
 
 __all__ = ["render_result", "view_frame", "MARKERS"]
 
 #: How each kind of critical point is drawn: (marker, colour).
-MARKERS = {
-    "minimum": ("v", "#1f77b4"),
-    "saddle": ("X", "#2ca02c"),
-    "maximum": ("^", "#d62728"),
-}
+MARKERS = {kind.label: (marker, KIND_HEX[kind])
+           for kind, marker in ((Kind.MINIMUM, "v"), (Kind.SADDLE, "X"), (Kind.MAXIMUM, "^"))}
 _JACOBI_STYLE = ("o", "black")
 #: Camera angles (degrees) in the frame of :func:`view_frame`.
 ELEVATION, AZIMUTH = 35.0, -60.0

@@ -1,6 +1,8 @@
 """What every front end (command line, Blender, PyMeshLab, Open3D) needs around the numerical
-steps: choosing the operator, caching a basis per geometry, naming a source function, and
-turning a gradient field into drawable segments. Adapters call these instead of repeating them.
+steps: choosing the operator, caching a basis per geometry, deciding whether a given basis is
+for these points or for another pose of them, naming a source function, turning a gradient
+field and a Jacobi set's polylines into drawable segments, and counting critical points by
+kind. Adapters call these instead of repeating them.
 """
 
 from __future__ import annotations
@@ -11,12 +13,17 @@ from collections import OrderedDict
 import numpy as np
 
 from . import validation
+from .schema import CRITICAL_KINDS, Kind
 from .spectrum import SpectralBasis, points_hash
 
 __all__ = [
     "LAPLACIANS",
     "build_basis",
     "BasisCache",
+    "resolve_basis",
+    "polyline_segments",
+    "kind_counts",
+    "critical_summary",
     "coordinate_source",
     "gradient_segments",
     "COORDINATE_NAMES",
@@ -125,3 +132,145 @@ def gradient_segments(points, gradient, scale: float | None = None):
     peak = mag.max()
     factor = scale / peak if peak > 0 else 0.0
     return p, p + g * factor, mag
+
+
+def resolve_basis(points, faces=None, basis=None, cache=None, n_eigs: int = 100,
+                  laplacian: str = "auto", h=None, progress=None):
+    """The basis to compute with, the pose to pass as ``points=``, and whether the cache had it.
+
+    Parameters
+    ----------
+    points : (n, 3) positions of the geometry as it is now.
+    faces : (m, 3) triangles or None.
+    basis : a :class:`~eigengrad.SpectralBasis` given by the caller, or None to take one from
+        ``cache`` (built when missing). A given basis with other positions than ``points`` (the
+        same count) is taken as another pose of the same shape: its spectrum is reused and
+        ``points`` is returned as the pose.
+    cache : a :class:`BasisCache`; None builds the basis without caching.
+    n_eigs, laplacian, h, progress : as in :func:`build_basis`, for a basis built here.
+
+    Returns
+    -------
+    basis : SpectralBasis with ``n_points == n``.
+    pose : (n, 3) positions to evaluate at, or None for the basis' own points.
+    cached : bool, the basis was found in ``cache`` (False for a given basis or a new one).
+
+    Examples
+    --------
+    >>> from eigengrad import shapes
+    >>> vertices, faces = shapes.icosphere(2)
+    >>> basis, pose, cached = resolve_basis(vertices, faces, n_eigs=10)
+    >>> pose is None, cached
+    (True, False)
+    >>> resolve_basis(2 * vertices, faces, basis=basis)[1] is not None
+    True
+    """
+    p = np.asarray(points, dtype=np.float64)
+    if basis is None:
+        if cache is None:
+            return build_basis(p, faces, n_eigs, laplacian, h, progress), None, False
+        if not isinstance(cache, BasisCache):
+            raise ValueError(f"cache must be an eigengrad.pipeline.BasisCache or None, got {type(cache).__name__}")
+        hits = cache.hits
+        built = cache.get(p, faces, n_eigs, laplacian, h, progress)
+        return built, None, cache.hits > hits
+    if not isinstance(basis, SpectralBasis):
+        raise ValueError(f"basis must be an eigengrad.SpectralBasis or None, got {type(basis).__name__}")
+    if basis.n_points != p.shape[0]:
+        raise ValueError(f"basis was built on {basis.n_points} points, but the geometry has {p.shape[0]}")
+    if basis.points.shape == p.shape and np.array_equal(basis.points, p):
+        return basis, None, False
+    return basis, p, False
+
+
+def polyline_segments(polylines, indices) -> np.ndarray:
+    """The segments of a Jacobi set's polylines, as pairs of positions in ``indices``.
+
+    Parameters
+    ----------
+    polylines : sequence of (L,) point-index arrays (a closed one repeats its first index).
+    indices : (j,) the set's points; the segments index into this array, so that the points
+        ``positions[indices]`` and the segments together draw the set.
+
+    Returns
+    -------
+    (e, 2) int64, one row per pair of consecutive points of a polyline.
+
+    Raises
+    ------
+    ValueError when a polyline passes through a point that is not in ``indices``.
+
+    Examples
+    --------
+    >>> polyline_segments([[5, 7, 9], [2, 3]], [2, 3, 5, 7, 9]).tolist()
+    [[2, 3], [3, 4], [0, 1]]
+    """
+    idx = np.asarray(indices, dtype=np.int64).reshape(-1)
+    size = int(idx.max()) + 1 if idx.size else 0
+    pieces = [np.asarray(line, dtype=np.int64).reshape(-1) for line in polylines]
+    size = max([size] + [int(line.max()) + 1 for line in pieces if line.size])
+    position = np.full(size, -1, dtype=np.int64)
+    position[idx] = np.arange(idx.size)
+    segments = [np.column_stack([position[line[:-1]], position[line[1:]]]) for line in pieces if line.size > 1]
+    lines = np.vstack(segments) if segments else np.zeros((0, 2), dtype=np.int64)
+    if lines.size and lines.min() < 0:
+        raise ValueError("the Jacobi set's polylines pass through points outside its indices")
+    return lines
+
+
+def kind_counts(codes, multiplicity=None) -> dict:
+    """How many critical points of each kind, with and without multiplicity.
+
+    Parameters
+    ----------
+    codes : (c,) :class:`~eigengrad.schema.Kind` codes of the critical points.
+    multiplicity : (c,) ints (a monkey saddle counts 2), or None for all 1.
+
+    Returns
+    -------
+    dict with, for each kind in :data:`~eigengrad.schema.CRITICAL_KINDS`, ``counts[kind]`` the
+    points and ``weighted[kind]`` the sum of their multiplicities, and ``index_sum``
+    ``= minima - saddles + maxima`` counted with multiplicity (the Euler characteristic of a
+    closed surface when the set is right).
+
+    Examples
+    --------
+    >>> c = kind_counts([1, 2, 2, 3], [1, 1, 2, 1])
+    >>> c["counts"][Kind.SADDLE], c["weighted"][Kind.SADDLE], c["index_sum"]
+    (2, 3, -1)
+    """
+    c = np.asarray(codes, dtype=np.int64).reshape(-1)
+    m = np.ones(c.shape[0], dtype=np.int64) if multiplicity is None else np.asarray(multiplicity, dtype=np.int64)
+    if m.shape != c.shape:
+        raise ValueError(f"multiplicity must have the codes' shape {c.shape}, got {m.shape}")
+    counts = {kind: int(np.count_nonzero(c == kind)) for kind in CRITICAL_KINDS}
+    weighted = {kind: int(m[c == kind].sum()) for kind in CRITICAL_KINDS}
+    index_sum = weighted[Kind.MINIMUM] - weighted[Kind.SADDLE] + weighted[Kind.MAXIMUM]
+    return {"counts": counts, "weighted": weighted, "index_sum": int(index_sum)}
+
+
+def critical_summary(codes, multiplicity=None, surface_euler=None) -> str:
+    """The summary of a set of critical points that every command prints.
+
+    Says what is counted (points per kind, saddles also with their multiplicity where a
+    degenerate one is present), what is summed, and, for a mesh, its own ``V - E + F``.
+
+    Examples
+    --------
+    >>> critical_summary([1, 2, 2, 3], [1, 1, 2, 1], surface_euler=0)
+    '4 critical points (1 minimum, 2 saddles (3 with multiplicity), 1 maximum); index sum minima - saddles + maxima = -1; mesh V - E + F = 0'
+    """
+    c = kind_counts(codes, multiplicity)
+    parts = []
+    for kind in CRITICAL_KINDS:
+        count = c["counts"][kind]
+        text = f"{count} {kind.label if count == 1 else kind.plural}"
+        if c["weighted"][kind] != count:
+            text += f" ({c['weighted'][kind]} with multiplicity)"
+        parts.append(text)
+    total = sum(c["counts"].values())
+    text = (f"{total} critical point{'' if total == 1 else 's'} ({', '.join(parts)}); "
+            f"index sum minima - saddles + maxima = {c['index_sum']}")
+    if surface_euler is not None:
+        text += f"; mesh V - E + F = {int(surface_euler)}"
+    return text

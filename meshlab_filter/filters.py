@@ -16,9 +16,8 @@ import itertools
 
 import numpy as np
 
-from ..meshio import RESULT_PROPERTIES
-from ..pipeline import BasisCache, coordinate_source
-from ..spectrum import SpectralBasis
+from .. import schema
+from ..pipeline import BasisCache, coordinate_source, kind_counts, polyline_segments, resolve_basis
 from ..validation import check_function
 
 __all__ = [
@@ -41,18 +40,18 @@ __all__ = [
 ]
 
 #: Custom per-vertex point attribute: the eigen-gradient, (n, 3).
-GRADIENT_ATTRIBUTE = "eigengrad_gradient"
+GRADIENT_ATTRIBUTE = schema.GRADIENT
 #: The same as three custom scalar attributes, named as in the PLY files of the other front
 #: ends (Open3D and Blender read scalar PLY properties, not PyMeshLab's 3-lists).
-GRADIENT_COMPONENT_ATTRIBUTES = RESULT_PROPERTIES[:3]
+GRADIENT_COMPONENT_ATTRIBUTES = schema.GRADIENT_PROPERTIES
 #: Custom per-vertex scalar attribute: its magnitude, (n,); also copied into the vertex quality.
-MAGNITUDE_ATTRIBUTE = "eigengrad_magnitude"
+MAGNITUDE_ATTRIBUTE = schema.MAGNITUDE
 #: Custom per-vertex scalar attribute: 0 none, 1 minimum, 2 saddle, 3 maximum.
-CRITICAL_ATTRIBUTE = "eigengrad_critical"
+CRITICAL_ATTRIBUTE = schema.CRITICAL
 #: Custom per-vertex scalar attribute: 1 on the Jacobi set, else 0.
-JACOBI_ATTRIBUTE = "eigengrad_jacobi"
+JACOBI_ATTRIBUTE = schema.JACOBI
 #: Custom per-vertex scalar attribute: ``kappa = <grad f x grad g, n>`` of the Jacobi set.
-KAPPA_ATTRIBUTE = "eigengrad_kappa"
+KAPPA_ATTRIBUTE = schema.KAPPA
 
 _CACHE = BasisCache(max_entries=4)
 _scratch_counter = itertools.count()
@@ -262,27 +261,10 @@ def _add_point_mesh(ms, positions, name: str, scalar_name: str, scalars, edges=N
 
 
 def _basis(ms, n_eigs, laplacian, h, progress, cache, basis):
+    """The basis, the pose to evaluate at (None for the basis' own points) and whether it was reused."""
     vertices, faces = mesh_arrays(ms)
-    if basis is not None:
-        if not isinstance(basis, SpectralBasis):
-            raise ValueError(f"basis must be an eigengrad.SpectralBasis or None, got {type(basis).__name__}")
-        if basis.n_points != vertices.shape[0]:
-            raise ValueError(
-                f"basis was built on {basis.n_points} points, the current mesh has {vertices.shape[0]} vertices")
-        return basis, vertices, False
-    cache = _CACHE if cache is None else cache
-    if not isinstance(cache, BasisCache):
-        raise ValueError(f"cache must be an eigengrad.pipeline.BasisCache or None, got {type(cache).__name__}")
-    hits = cache.hits
-    built = cache.get(vertices, faces, n_eigs, laplacian, h, progress)
-    return built, vertices, cache.hits > hits
-
-
-def _pose(basis, vertices):
-    """The mesh's own positions when they differ from the basis' (a deformed pose), else None."""
-    if basis.points.shape == vertices.shape and np.array_equal(basis.points, vertices):
-        return None
-    return vertices
+    return resolve_basis(vertices, faces, basis, _CACHE if cache is None else cache, n_eigs,
+                         laplacian, h, progress)
 
 
 def _mesh_label(ms) -> str:
@@ -327,9 +309,9 @@ def eigen_gradient(ms, source="quality", n_eigs: int = 100, n_function=None, n_e
     from ..gradient import eigen_gradient as core_eigen_gradient
 
     f = vertex_function(ms, source)
-    spectral, vertices, reused = _basis(ms, n_eigs, laplacian, h, progress, cache, basis)
+    spectral, pose, reused = _basis(ms, n_eigs, laplacian, h, progress, cache, basis)
     gradient = core_eigen_gradient(spectral, f, n_function=n_function, n_embed=n_embed, t=t, k=k,
-                                   points=_pose(spectral, vertices), method=method)
+                                   points=pose, method=method)
     magnitude = np.linalg.norm(gradient, axis=1)
     set_vertex_point_attribute(ms, GRADIENT_ATTRIBUTE, gradient)
     for column, name in enumerate(GRADIENT_COMPONENT_ATTRIBUTES):
@@ -340,7 +322,7 @@ def eigen_gradient(ms, source="quality", n_eigs: int = 100, n_function=None, n_e
     if colorize:
         ms.compute_color_from_scalar_per_vertex(minval=float(magnitude.min()), maxval=float(magnitude.max()))
     return {
-        "vertex_number": int(vertices.shape[0]),
+        "vertex_number": int(gradient.shape[0]),
         "n_eigs": int(spectral.n_eigs),
         "laplacian": spectral.kind,
         "basis_reused": bool(reused),
@@ -374,9 +356,9 @@ def critical_points(ms, source="quality", n_eigs: int = 100, n_function=None, k:
     from .. import critical as core_critical
 
     f = vertex_function(ms, source)
-    spectral, vertices, reused = _basis(ms, n_eigs, laplacian, h, progress, cache, basis)
-    found = core_critical.critical_points(spectral, f, n_function=n_function, k=k,
-                                          points=_pose(spectral, vertices), rule=rule)
+    spectral, pose, reused = _basis(ms, n_eigs, laplacian, h, progress, cache, basis)
+    found = core_critical.critical_points(spectral, f, n_function=n_function, k=k, points=pose,
+                                          rule=rule)
     labels = np.asarray(found.labels, dtype=np.float64)
     set_vertex_scalar_attribute(ms, CRITICAL_ATTRIBUTE, labels)
     if select:
@@ -385,12 +367,16 @@ def critical_points(ms, source="quality", n_eigs: int = 100, n_function=None, k:
     if new_mesh:
         new_id = _add_point_mesh(ms, found.positions, f"{_mesh_label(ms)} critical points",
                                  CRITICAL_ATTRIBUTE, found.codes)
-    codes = np.asarray(found.codes)
+    counts = kind_counts(found.codes, found.multiplicity)
     return {
-        "critical_number": int(codes.size),
-        "minimum_number": int(np.count_nonzero(codes == 1)),
-        "saddle_number": int(np.count_nonzero(codes == 2)),
-        "maximum_number": int(np.count_nonzero(codes == 3)),
+        "critical_number": int(len(found)),
+        "minimum_number": counts["counts"][schema.Kind.MINIMUM],
+        "saddle_number": counts["counts"][schema.Kind.SADDLE],
+        "maximum_number": counts["counts"][schema.Kind.MAXIMUM],
+        "saddle_multiplicity": counts["weighted"][schema.Kind.SADDLE],
+        "index_sum": counts["index_sum"],
+        "codes": np.asarray(found.codes, dtype=np.int64),
+        "multiplicity": np.asarray(found.multiplicity, dtype=np.int64),
         "n_eigs": int(spectral.n_eigs),
         "laplacian": spectral.kind,
         "basis_reused": bool(reused),
@@ -423,10 +409,9 @@ def jacobi_set(ms, source="quality", second_source="x", n_eigs: int = 100, n_fun
 
     f = vertex_function(ms, source)
     g = vertex_function(ms, second_source)
-    spectral, vertices, reused = _basis(ms, n_eigs, laplacian, h, progress, cache, basis)
+    spectral, pose, reused = _basis(ms, n_eigs, laplacian, h, progress, cache, basis)
     # Normals: the core's (from the faces of a mesh basis, else oriented by propagation).
-    found = core_jacobi.jacobi_set(spectral, f, g, n_function=n_function, k=k,
-                                   points=_pose(spectral, vertices))
+    found = core_jacobi.jacobi_set(spectral, f, g, n_function=n_function, k=k, points=pose)
     mask = np.asarray(found.mask, dtype=bool)
     set_vertex_scalar_attribute(ms, JACOBI_ATTRIBUTE, mask.astype(np.float64))
     set_vertex_scalar_attribute(ms, KAPPA_ATTRIBUTE, np.asarray(found.kappa, dtype=np.float64))
@@ -435,12 +420,8 @@ def jacobi_set(ms, source="quality", second_source="x", n_eigs: int = 100, n_fun
     new_id = None
     if new_mesh:
         indices = np.asarray(found.indices, dtype=np.int64)
-        position_of = {int(v): i for i, v in enumerate(indices)}
-        edges = [(position_of[int(a)], position_of[int(b)])
-                 for line in found.polylines for a, b in zip(line[:-1], line[1:])
-                 if int(a) in position_of and int(b) in position_of]
         new_id = _add_point_mesh(ms, found.positions, f"{_mesh_label(ms)} Jacobi set", JACOBI_ATTRIBUTE,
-                                 np.ones(indices.size), np.array(edges, dtype=np.int64).reshape(-1, 2))
+                                 np.ones(indices.size), polyline_segments(found.polylines, indices))
     return {
         "jacobi_number": int(mask.sum()),
         "polyline_number": int(len(found.polylines)),

@@ -12,8 +12,7 @@ from __future__ import annotations
 import numpy as np
 
 import eigengrad as eg
-from eigengrad import pipeline
-from eigengrad.figures import MARKERS
+from eigengrad import pipeline, schema
 from eigengrad.spectrum import SpectralBasis
 
 from .convert import Host, open3d, read_geometry, read_values, to_tensor
@@ -33,15 +32,15 @@ __all__ = [
     "JACOBI_COLOR",
 ]
 
-#: Tensor point attribute holding the ``(n, 3)`` gradient (PLY: ``eigengrad_gradient_0/1/2``).
-GRADIENT_ATTRIBUTE = "eigengrad_gradient"
+#: Tensor point attribute holding the ``(n, 3)`` gradient (Open3D writes it to PLY as
+#: ``eigengrad_gradient_0/1/2``; the command writes ``eigengrad_gradient_x/y/z``).
+GRADIENT_ATTRIBUTE = schema.GRADIENT
 #: Tensor point attribute holding the ``(n, 1)`` gradient magnitude.
-MAGNITUDE_ATTRIBUTE = "eigengrad_magnitude"
-#: RGB of each kind of critical point, the colours of eigengrad's own pictures.
-KIND_COLORS = {kind: tuple(int(colour[i:i + 2], 16) / 255.0 for i in (1, 3, 5))
-               for kind, (_, colour) in MARKERS.items()}
+MAGNITUDE_ATTRIBUTE = schema.MAGNITUDE
+#: RGB of each kind of critical point (by its name), the colours of eigengrad's own pictures.
+KIND_COLORS = {kind.label: rgb for kind, rgb in schema.KIND_COLOURS.items()}
 #: RGB of the Jacobi set's points and lines.
-JACOBI_COLOR = (0.85, 0.1, 0.75)
+JACOBI_COLOR = schema.JACOBI_COLOUR
 
 # Samples of matplotlib's viridis at 0, 1/4, 1/2, 3/4, 1: the default ramp needs no matplotlib.
 _RAMP = np.array([
@@ -88,18 +87,9 @@ def clear_cache() -> None:
 
 def _resolve_basis(host: Host, basis, n_eigs, laplacian, h, progress):
     """The basis to use and the pose to pass as ``points=`` (None for the basis' own points)."""
-    if basis is None:
-        return _CACHE.get(host.points, host.faces, n_eigs, laplacian, h, progress), None
-    if not isinstance(basis, SpectralBasis):
-        raise ValueError(f"basis must be an eigengrad.SpectralBasis (see spectral_basis), got "
-                         f"{type(basis).__name__}")
-    if basis.n_points != host.n_points:
-        raise ValueError(f"basis was built on {basis.n_points} points, but the geometry has "
-                         f"{host.n_points}")
-    if np.array_equal(basis.points, host.points):
-        return basis, None
-    # Same number of points, other positions: a deformed pose of the basis' shape.
-    return basis, host.points
+    used, pose, _ = pipeline.resolve_basis(host.points, host.faces, basis, _CACHE, n_eigs, laplacian,
+                                           h, progress)
+    return used, pose
 
 
 # -- gradients -------------------------------------------------------------------------------
@@ -144,8 +134,9 @@ def eigen_gradient(geometry, values, n_eigs: int = 100, n_function=None, n_embed
 def stored_gradient(geometry) -> np.ndarray:
     """The gradient that :func:`eigen_gradient` stored on a tensor geometry: (n, 3) float64.
 
-    Reads ``eigengrad_gradient`` or, after a PLY round trip, its three columns
-    ``eigengrad_gradient_0``, ``_1``, ``_2``.
+    Reads ``eigengrad_gradient`` or, from a PLY file, its three columns: those the command and
+    the other front ends write (``eigengrad_gradient_x``, ``_y``, ``_z``) or those Open3D
+    writes for an ``(n, 3)`` attribute (``eigengrad_gradient_0``, ``_1``, ``_2``).
     """
     host = read_geometry(geometry)
     if not host.is_tensor:
@@ -154,10 +145,12 @@ def stored_gradient(geometry) -> np.ndarray:
     if GRADIENT_ATTRIBUTE in attrs:
         grad = attrs[GRADIENT_ATTRIBUTE].cpu().numpy()
     else:
-        columns = [f"{GRADIENT_ATTRIBUTE}_{i}" for i in range(3)]
-        if not all(c in attrs for c in columns):
+        choices = (list(schema.GRADIENT_PROPERTIES), [f"{GRADIENT_ATTRIBUTE}_{i}" for i in range(3)])
+        columns = next((names for names in choices if all(c in attrs for c in names)), None)
+        if columns is None:
             raise ValueError(f"the geometry has no {GRADIENT_ATTRIBUTE!r} attribute (nor its columns "
-                             f"{columns}); its attributes: {sorted(a for a in attrs if a != 'positions')}")
+                             f"{choices[0]} or {choices[1]}); its attributes: "
+                             f"{sorted(a for a in attrs if a != 'positions')}")
         grad = np.column_stack([attrs[c].cpu().numpy().reshape(-1) for c in columns])
     grad = np.asarray(grad, dtype=np.float64)
     if grad.shape != (host.n_points, 3):
@@ -338,12 +331,6 @@ def jacobi_set(geometry, f, g, n_eigs: int = 100, n_function=None, k: int = 10, 
     indices = np.asarray(result.indices, dtype=np.int64)
     cloud = _point_cloud(host.points[indices], np.tile(JACOBI_COLOR, (indices.size, 1)))
     # The LineSet holds the Jacobi points; polylines index the geometry's points.
-    position = np.full(host.n_points, -1, dtype=np.int64)
-    position[indices] = np.arange(indices.size)
-    segments = [np.column_stack([position[line[:-1]], position[line[1:]]])
-                for line in (np.asarray(p, dtype=np.int64) for p in result.polylines) if line.size > 1]
-    lines = np.vstack(segments) if segments else np.zeros((0, 2), dtype=np.int64)
-    if lines.size and lines.min() < 0:
-        raise RuntimeError("the Jacobi set's polylines pass through points outside its indices")
+    lines = pipeline.polyline_segments(result.polylines, indices)
     line_set = _line_set(host.points[indices], lines, np.tile(JACOBI_COLOR, (lines.shape[0], 1)))
     return _attach(result, point_cloud=cloud, line_set=line_set)

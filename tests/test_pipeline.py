@@ -221,3 +221,44 @@ def test_cache_size_must_be_a_non_negative_integer(max_entries):
 def test_coordinate_source_checks_the_points(mesh):
     with pytest.raises(ValueError, match=r"shape \(n, 3\)"):
         pipeline.coordinate_source(mesh[0][:, :2], "z")
+
+
+# -- shared decisions of the adapters ---------------------------------------------------------
+
+def test_resolve_basis_own_points_other_pose_and_cache(mesh):
+    vertices, faces = mesh
+    cache = pipeline.BasisCache()
+    basis, pose, cached = pipeline.resolve_basis(vertices, faces, cache=cache, n_eigs=10)
+    assert pose is None and not cached and basis.n_points == vertices.shape[0]
+    again, pose, cached = pipeline.resolve_basis(vertices, faces, cache=cache, n_eigs=10)
+    assert again is basis and pose is None and cached
+    moved = vertices + np.array([1.0, 2.0, 3.0])
+    given, pose, cached = pipeline.resolve_basis(moved, faces, basis=basis)
+    assert given is basis and not cached
+    np.testing.assert_array_equal(pose, moved)
+    with pytest.raises(ValueError, match=f"basis was built on {vertices.shape[0]} points, but the geometry has 5"):
+        pipeline.resolve_basis(vertices[:5], basis=basis)
+    with pytest.raises(ValueError, match="basis must be an eigengrad.SpectralBasis or None, got str"):
+        pipeline.resolve_basis(vertices, basis="basis.npz")
+
+
+def test_polyline_segments_index_the_set_and_refuse_strangers():
+    lines = pipeline.polyline_segments([[5, 7, 9, 5], [2], [2, 3]], [2, 3, 5, 7, 9])
+    assert lines.tolist() == [[2, 3], [3, 4], [4, 2], [0, 1]]
+    assert pipeline.polyline_segments([], np.zeros(0, int)).shape == (0, 2)
+    with pytest.raises(ValueError, match="outside its indices"):
+        pipeline.polyline_segments([[2, 4]], [2, 3])
+
+
+def test_kind_counts_and_summary_count_multiplicities():
+    # 7 minima, 17 saddles of which one monkey saddle (multiplicity 2), 7 maxima.
+    codes = [1] * 7 + [2] * 17 + [3] * 7
+    mult = [1] * 7 + [2] + [1] * 16 + [1] * 7
+    counts = pipeline.kind_counts(codes, mult)
+    assert counts["counts"] == {eg.schema.Kind.MINIMUM: 7, eg.schema.Kind.SADDLE: 17, eg.schema.Kind.MAXIMUM: 7}
+    assert counts["weighted"][eg.schema.Kind.SADDLE] == 18 and counts["index_sum"] == 7 - 18 + 7
+    text = pipeline.critical_summary(codes, mult, surface_euler=0)
+    assert text == ("31 critical points (7 minima, 17 saddles (18 with multiplicity), 7 maxima); "
+                    "index sum minima - saddles + maxima = -4; mesh V - E + F = 0")
+    assert pipeline.critical_summary([1], None) == ("1 critical point (1 minimum, 0 saddles, 0 maxima); "
+                                                   "index sum minima - saddles + maxima = 1")
