@@ -32,9 +32,9 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
 
     import eigengrad as eg
-    from eigengrad import multilevel
     from eigengrad.areas import voronoi_cells
     from eigengrad.laplacian import DEFAULT_TRUNCATION, default_h, point_geometry
+    from eigengrad.solvers import multilevel
 
     p, _ = bunny_points(args.points)
     f = (p[:, 2] - p[:, 2].mean()) / np.ptp(p[:, 2])

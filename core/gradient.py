@@ -55,12 +55,12 @@ def pose_neighbourhoods(basis, k: int, points=None) -> tuple[PointGeometry, np.n
             raise ValueError(
                 f"points (a deformed pose) must have the basis' shape {basis.points.shape}, got {p.shape}")
         key = points_hash(p)
-        cached = basis.__dict__.get("_pose_geometry")
+        cached = basis.pose_cache
         if cached is not None and cached[0] == key:
             geom = cached[1]
         else:
             geom = point_geometry(p, allow_duplicates=basis.faces is not None)
-            basis.__dict__["_pose_geometry"] = (key, geom)
+            basis.pose_cache = (key, geom)
     k = validation.check_k(k, geom.points.shape[0])
     idx = geom.knn_idx if k == geom.knn_idx.shape[1] else knn(geom.points, k, geom.tree)[1]
     return geom, idx

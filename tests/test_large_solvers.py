@@ -1,6 +1,6 @@
 """The solvers that ``solver="auto"`` uses on large clouds, against the exact dense solve of the
 same operator: Rayleigh-Ritz on the sparse companion's eigenvectors ("ritz") and the two-level
-scheme (eigengrad.multilevel). Both return an exactly D-orthonormal basis of the operator
+scheme (eigengrad.solvers.multilevel). Both return an exactly D-orthonormal basis of the operator
 restricted to a subspace; these tests bound how far that subspace is from the true eigenspaces."""
 
 import numpy as np
@@ -10,7 +10,7 @@ import eigengrad as eg
 from eigengrad import shapes
 from eigengrad.areas import voronoi_cells
 from eigengrad.laplacian import DEFAULT_TRUNCATION, default_h, gaussian_weights, point_geometry
-from eigengrad.multilevel import multilevel_spectrum, spread_subsample
+from eigengrad.solvers.multilevel import multilevel_spectrum, spread_subsample
 from eigengrad.spectrum import stiffness_product
 
 N_EIGS = 40

@@ -16,14 +16,17 @@ the full operator is applied in row blocks and never stored.
 from __future__ import annotations
 
 import os
+from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 import scipy.sparse as sp
 from scipy.spatial import cKDTree
 
-from .areas import voronoi_cells
-from .laplacian import PointGeometry, default_h, point_geometry
-from .progress import Progress
+from ..areas import voronoi_cells
+from ..laplacian import PointGeometry, default_h, gaussian_weights, point_geometry
+from ..progress import Progress
+from .direct import companion_operator, solve_spectrum
+from .subspace import canonical_signs, preconditioned_corrections, rayleigh_ritz
 
 __all__ = ["multilevel_spectrum", "spread_subsample", "kernel_row_blocks", "BlockedStiffness", "COARSE_POINTS"]
 
@@ -102,8 +105,6 @@ def kernel_row_blocks(tree: cKDTree, rows_points: np.ndarray, h: float, truncati
 def _over_row_blocks(n: int, work) -> None:
     """Run ``work(lo, hi)`` over row blocks of ``n`` rows, a block per core at a time (the
     kernel's exponentials and sparse products release the GIL)."""
-    from concurrent.futures import ThreadPoolExecutor
-
     workers = os.cpu_count() or 1
     # Blocks of at most _ROWS rows, as many as a multiple of the cores, of equal size: a short
     # last block would leave a core idle for a whole round.
@@ -161,7 +162,7 @@ def multilevel_spectrum(geom: PointGeometry, areas: np.ndarray, h: float, trunca
     ``companion``: the sparse weights of a semi-definite Laplacian on the same points (the
     Voronoi cells' finite-volume weights, a mesh's cotangent weights); with it, ``corrections``
     preconditioned correction steps follow the Rayleigh-Ritz step
-    (:func:`eigengrad.spectrum.preconditioned_corrections`).
+    (:func:`eigengrad.solvers.subspace.preconditioned_corrections`).
 
     Returns
     -------
@@ -169,9 +170,6 @@ def multilevel_spectrum(geom: PointGeometry, areas: np.ndarray, h: float, trunca
     stiffness_eigenvectors : (n, n_eigs), ``K`` times the eigenvectors (for the residual, so
     that the full operator is applied only once).
     """
-    from .laplacian import gaussian_weights
-    from .spectrum import _canonical_signs, companion_operator, preconditioned_corrections, rayleigh_ritz, solve_spectrum
-
     prog = Progress.wrap(progress)
     n = geom.points.shape[0]
     if np.ndim(h) != 0:
@@ -218,5 +216,5 @@ def multilevel_spectrum(geom: PointGeometry, areas: np.ndarray, h: float, trunca
                                                      step_done=lambda: prog.update(1))
     vals, phi, Kphi = vals[:n_eigs], phi[:, :n_eigs], Kphi[:, :n_eigs]
     prog.close()
-    signs = _canonical_signs(phi, areas)
+    signs = canonical_signs(phi, areas)
     return np.maximum(vals, 0.0), phi * signs, Kphi * signs

@@ -1,0 +1,118 @@
+"""Which eigensolver ``solver="auto"`` uses, by problem size, and the checks on a solver's
+arguments that cost nothing (made before any eigensolve).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .. import validation
+from .factorization import FACTORIZATIONS, default_factor
+
+__all__ = ["SOLVERS", "DENSE_LIMIT", "DENSE_MANY_LIMIT", "RITZ_LIMIT", "MULTILEVEL_LIMIT", "auto_solver",
+           "check_solver", "check_n_eigs", "check_truncation"]
+
+#: Every solver name a basis accepts; the single-level ones solve one given operator.
+SINGLE_LEVEL = ("dense",) + FACTORIZATIONS + ("ritz",)
+SOLVERS = ("auto",) + SINGLE_LEVEL + ("multilevel",)
+#: Below this many points the dense symmetric solver is faster and exact; it is also used up
+#: to DENSE_MANY_LIMIT points when more than a tenth of the spectrum is asked for.
+DENSE_LIMIT = 1500
+DENSE_MANY_LIMIT = 4000
+#: From this many points on, ``solver="auto"`` uses the Rayleigh-Ritz solver ("ritz"), whose
+#: eigenpairs are those of the Gaussian operator restricted to a subspace (residual reported
+#: in ``SpectralBasis.residual``); below it, the exact shift-invert solver.
+RITZ_LIMIT = 5000
+#: From this many points on, ``solver="auto"`` uses the two-level solver
+#: (:mod:`eigengrad.solvers.multilevel`), trading some accuracy for speed (benchmarks/RESULTS.md).
+MULTILEVEL_LIMIT = 50000
+
+
+def auto_solver(n: int, n_eigs: int, companion: bool = True, multilevel: bool = True) -> str:
+    """The solver ``solver="auto"`` picks for ``n`` points and ``n_eigs`` eigenpairs.
+
+    Parameters
+    ----------
+    n, n_eigs : int
+        Points and eigenpairs.
+    companion : bool
+        Whether a sparse companion operator is at hand (needed by "ritz").
+    multilevel : bool
+        Whether the two-level solver may be used (it needs a single kernel width).
+
+    Returns
+    -------
+    str
+        One of ``"dense"``, ``"cholespy"``, ``"superlu"``, ``"ritz"``, ``"multilevel"``.
+
+    Examples
+    --------
+    >>> auto_solver(1000, 100)
+    'dense'
+    >>> auto_solver(20000, 100)
+    'ritz'
+    >>> auto_solver(100000, 100)
+    'multilevel'
+    """
+    if multilevel and n >= MULTILEVEL_LIMIT:
+        return "multilevel"
+    if n <= DENSE_LIMIT or (n <= DENSE_MANY_LIMIT and n_eigs > 0.1 * n):
+        return "dense"
+    if companion and n >= RITZ_LIMIT:
+        return "ritz"
+    return default_factor()
+
+
+def check_solver(solver, allowed=SOLVERS) -> str:
+    """``solver`` if it is one of ``allowed``, else a ValueError naming the choices.
+
+    Examples
+    --------
+    >>> check_solver("ritz")
+    'ritz'
+    >>> check_solver("lanczos")
+    Traceback (most recent call last):
+    ...
+    ValueError: solver must be one of 'auto', 'dense', 'cholespy', 'superlu', 'ritz', 'multilevel', got 'lanczos'
+    """
+    if not isinstance(solver, str) or solver not in allowed:
+        names = ", ".join(repr(s) for s in allowed)
+        raise ValueError(f"solver must be one of {names}, got {solver!r}")
+    return solver
+
+
+def check_n_eigs(n_eigs, n: int) -> int:
+    """``n_eigs`` as an int, if ``2 <= n_eigs < n``; else a ValueError echoing it.
+
+    Examples
+    --------
+    >>> check_n_eigs(10, 100)
+    10
+    >>> check_n_eigs(100, 100)
+    Traceback (most recent call last):
+    ...
+    ValueError: n_eigs must be between 2 and n - 1 = 99 for 100 points, got 100
+    """
+    if isinstance(n_eigs, (bool, np.bool_)) or not isinstance(n_eigs, (int, np.integer)):
+        raise ValueError(f"n_eigs must be an integer, got {n_eigs!r}")
+    if not 2 <= int(n_eigs) < n:
+        raise ValueError(f"n_eigs must be between 2 and n - 1 = {n - 1} for {n} points, got {n_eigs}")
+    return int(n_eigs)
+
+
+def check_truncation(truncation) -> float:
+    """``truncation`` as a float if it is in (0, 1); else a ValueError echoing it.
+
+    Examples
+    --------
+    >>> check_truncation(1e-4)
+    0.0001
+    >>> check_truncation(2)
+    Traceback (most recent call last):
+    ...
+    ValueError: truncation must be in (0, 1), got 2
+    """
+    value = validation.check_positive(truncation, "truncation")
+    if value >= 1:
+        raise ValueError(f"truncation must be in (0, 1), got {truncation}")
+    return value

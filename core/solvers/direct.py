@@ -1,0 +1,205 @@
+"""Single-level eigensolvers of ``-L phi = lambda phi`` for one given Gaussian operator.
+
+``L = G D`` with ``G`` symmetric and ``D = diag(A)`` positive, so the problem is solved as the
+symmetric ``S psi = lambda psi`` with ``S = D^{1/2} (-G) D^{1/2}`` and ``phi = D^{-1/2} psi``:
+eigenvalues ascending and >= 0, eigenvectors D-orthonormal (``phi^T D phi = I``). ``S`` is
+positive semi-definite (a weighted graph Laplacian in disguise), so shift-invert uses a shift
+just below zero and a Cholesky factorisation. The "ritz" solver instead solves a sparse
+companion operator on the same points and refines its eigenvectors with the Gaussian operator.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.sparse as sp
+
+from ..progress import Progress
+from .choice import SINGLE_LEVEL, auto_solver, check_n_eigs, check_solver
+from .factorization import default_factor, shift_invert_operator, unit_free_shift
+from .lanczos import eigsh_smallest
+from .subspace import canonical_signs, preconditioned_corrections, rayleigh_ritz, stiffness_product
+
+__all__ = ["solve_spectrum", "solve_spectrum_products", "companion_operator", "symmetric_form",
+           "graph_symmetric_form", "RITZ_OVERSAMPLE", "RITZ_CORRECTIONS"]
+
+#: Extra eigenpairs of the sparse companion kept for the Rayleigh-Ritz step, as a fraction.
+RITZ_OVERSAMPLE = 0.1
+#: Preconditioned corrections after the first Rayleigh-Ritz step (each costs one product with
+#: the Gaussian operator and one solve with the companion's factor).
+RITZ_CORRECTIONS = 4
+
+
+def symmetric_form(W: sp.spmatrix, areas: np.ndarray) -> sp.csc_matrix:
+    """``S = D^1/2 (-G) D^1/2`` of the Gaussian operator with weights ``W``.
+
+    Off-diagonal ``-sqrt(A_i A_j) W_ij``, diagonal ``sum_j W_ij A_j``.
+
+    Parameters
+    ----------
+    W : (n, n) sparse matrix
+        Symmetric non-negative weights, zero diagonal.
+    areas : (n,) array
+
+    Returns
+    -------
+    (n, n) scipy.sparse.csc_matrix
+        Symmetric positive semi-definite.
+
+    Examples
+    --------
+    >>> import numpy as np, scipy.sparse as sp
+    >>> W = sp.csr_matrix(np.array([[0.0, 1.0], [1.0, 0.0]]))
+    >>> symmetric_form(W, np.ones(2)).toarray().tolist()
+    [[1.0, -1.0], [-1.0, 1.0]]
+    """
+    sqrt_a = np.sqrt(areas)
+    off = sp.diags(sqrt_a) @ W @ sp.diags(sqrt_a)
+    return (sp.diags(W @ areas) - off).tocsc()
+
+
+def graph_symmetric_form(W: sp.spmatrix, areas: np.ndarray) -> sp.csc_matrix:
+    """Symmetric form ``D^-1/2 (diag(W 1) - W) D^-1/2`` of the graph Laplacian of ``W`` over ``D``.
+
+    Parameters
+    ----------
+    W : (n, n) sparse matrix
+        Symmetric non-negative weights (a companion's).
+    areas : (n,) array
+
+    Returns
+    -------
+    (n, n) scipy.sparse.csc_matrix
+
+    Examples
+    --------
+    >>> import numpy as np, scipy.sparse as sp
+    >>> W = sp.csr_matrix(np.array([[0.0, 1.0], [1.0, 0.0]]))
+    >>> graph_symmetric_form(W, np.full(2, 4.0)).toarray().tolist()
+    [[0.25, -0.25], [-0.25, 0.25]]
+    """
+    inv = 1.0 / np.sqrt(areas)
+    return (sp.diags(np.asarray(W.sum(axis=1)).ravel() / areas) - sp.diags(inv) @ W @ sp.diags(inv)).tocsc()
+
+
+def companion_operator(companion: sp.spmatrix, areas: np.ndarray, progress=None):
+    """``(S + shift I)^-1`` for the symmetric form ``S`` of a companion's graph Laplacian over D.
+
+    Parameters
+    ----------
+    companion : (n, n) sparse matrix
+    areas : (n,) array
+    progress : Progress, optional
+
+    Returns
+    -------
+    LinearOperator
+        With ``solve_many``; the preconditioner of :func:`preconditioned_corrections`.
+
+    Examples
+    --------
+    >>> import numpy as np, scipy.sparse as sp
+    >>> W = sp.csr_matrix(np.array([[0.0, 1.0], [1.0, 0.0]]))
+    >>> companion_operator(W, np.ones(2)).shape
+    (2, 2)
+    """
+    return shift_invert_operator(graph_symmetric_form(companion, areas), unit_free_shift(areas),
+                                 default_factor(), progress)
+
+
+def solve_spectrum(W: sp.spmatrix, areas: np.ndarray, n_eigs: int, solver: str = "auto",
+                   progress=None, companion: sp.spmatrix | None = None):
+    """The ``n_eigs`` smallest eigenpairs of ``-G D``, with ``G`` from the weights ``W``.
+
+    Parameters
+    ----------
+    W : (n, n) sparse matrix
+        Symmetric Gaussian weights, zero diagonal.
+    areas : (n,) array
+        Positive area weights.
+    n_eigs : int
+        ``2 <= n_eigs < n``.
+    solver : str
+        ``"dense"``, ``"cholespy"`` or ``"superlu"`` solve the Gaussian operator itself
+        (shift-invert with that factorisation); ``"ritz"`` solves the sparse ``companion``
+        operator (about 6 non-zeros a row) for a few more eigenpairs than asked and takes the
+        Rayleigh-Ritz eigenpairs of the Gaussian operator in their span; ``"auto"`` picks the
+        dense solver for small problems, else ``"ritz"`` when a companion is given, else
+        cholespy when installed, else SuperLU (:func:`~eigengrad.solvers.choice.auto_solver`).
+    progress : callable or Progress, optional
+    companion : (n, n) sparse matrix, optional
+        Symmetric weights of a sparse Laplacian on the same points whose graph Laplacian is
+        semi-definite (the Voronoi cells' finite-volume weights, or a mesh's cotangent weights).
+
+    Returns
+    -------
+    eigenvalues : (n_eigs,) array
+        Ascending, >= 0, in 1 / length^2.
+    eigenvectors : (n, n_eigs) array
+        D-orthonormal, sign-fixed (:func:`~eigengrad.solvers.subspace.canonical_signs`).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from eigengrad import shapes
+    >>> from eigengrad.laplacian import point_geometry, gaussian_weights, resolve_h
+    >>> from eigengrad.areas import voronoi_cells
+    >>> geom = point_geometry(shapes.icosphere(3)[0])
+    >>> areas, _ = voronoi_cells(geom.points, geom.tree, geom.frames)
+    >>> W = gaussian_weights(geom, resolve_h(None, geom))
+    >>> vals, phi = solve_spectrum(W, areas, 4)
+    >>> vals.round(0).tolist()                    # the unit sphere's 0, 2, 2, 2
+    [0.0, 2.0, 2.0, 2.0]
+    """
+    vals, phi, _ = solve_spectrum_products(W, areas, n_eigs, solver, progress, companion)
+    return vals, phi
+
+
+def solve_spectrum_products(W, areas, n_eigs, solver="auto", progress=None, companion=None):
+    """:func:`solve_spectrum`, and ``K`` times the eigenvectors where the solver has them.
+
+    Returns
+    -------
+    eigenvalues : (n_eigs,) array
+    eigenvectors : (n, n_eigs) array
+    stiffness_eigenvectors : (n, n_eigs) array or None
+        ``K @ eigenvectors`` for "ritz" (so that the residual needs no further product), else None.
+
+    Examples
+    --------
+    See :func:`solve_spectrum`.
+    """
+    n = areas.shape[0]
+    n_eigs = check_n_eigs(n_eigs, n)
+    solver = check_solver(solver, ("auto",) + SINGLE_LEVEL)
+    if solver == "ritz" and companion is None:
+        raise ValueError("solver='ritz' needs the sparse companion weights")
+    prog = Progress.wrap(progress)
+    shift = unit_free_shift(areas)
+    factor = default_factor()
+    if solver == "auto":
+        solver = auto_solver(n, n_eigs, companion is not None, multilevel=False)
+    prog.start("eigensolve", total=100)
+    sqrt_a = np.sqrt(areas)
+    if solver == "ritz":
+        k_s = min(n - 1, n_eigs + max(10, int(RITZ_OVERSAMPLE * n_eigs)))
+        # The Rayleigh-Ritz steps below absorb a missed copy; no recovery pass is needed here.
+        _, psi, op = eigsh_smallest(graph_symmetric_form(companion, areas), k_s, shift, factor, prog,
+                                    recover=False)
+
+        def apply_K(Q):
+            return stiffness_product(W, areas, Q)
+
+        # Iterate on all k_s pairs (the last few converge slowest) and keep the first n_eigs.
+        Q = psi / sqrt_a[:, None]
+        vals, phi, Kphi = rayleigh_ritz(Q, areas, k_s, apply_K(Q))
+        vals, phi, Kphi = preconditioned_corrections(vals, phi, Kphi, areas, op, apply_K, RITZ_CORRECTIONS)
+        vals, phi, Kphi = vals[:n_eigs], phi[:, :n_eigs], Kphi[:, :n_eigs]
+    else:
+        vals, vecs, _ = eigsh_smallest(symmetric_form(W, areas), n_eigs, shift, solver, prog)
+        order = np.argsort(vals)
+        vals, phi, Kphi = vals[order], vecs[:, order] / sqrt_a[:, None], None
+    prog.update(100)
+    prog.close()
+    signs = canonical_signs(phi, areas)
+    # Round-off below zero on the kernel.
+    return np.maximum(vals, 0.0), phi * signs, None if Kphi is None else Kphi * signs

@@ -1,0 +1,282 @@
+"""Subspace steps on the generalized problem ``K phi = lambda D phi`` (``K = D (-G) D``, the
+Gaussian operator's stiffness; ``D = diag(A)``): the Rayleigh-Ritz step, preconditioned block
+corrections, D-orthonormalisation, the residual and a canonical choice of signs.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.linalg as sla
+import scipy.sparse as sp
+
+__all__ = ["stiffness_product", "rayleigh_ritz", "preconditioned_corrections", "d_gram",
+           "d_orthonormal_complement", "relative_residual", "canonical_signs"]
+
+
+def stiffness_product(W: sp.spmatrix, areas: np.ndarray, Q: np.ndarray) -> np.ndarray:
+    """``K Q`` with ``K = D (-G) D = diag(A * (W A)) - D W D``.
+
+    Parameters
+    ----------
+    W : (n, n) sparse matrix
+        Symmetric Gaussian weights, zero diagonal.
+    areas : (n,) array
+        Positive area weights ``A``.
+    Q : (n, m) array
+
+    Returns
+    -------
+    (n, m) array
+
+    Examples
+    --------
+    >>> import numpy as np, scipy.sparse as sp
+    >>> W = sp.csr_matrix(np.array([[0.0, 1.0], [1.0, 0.0]]))
+    >>> stiffness_product(W, np.ones(2), np.ones((2, 1))).ravel().tolist()   # constants: kernel
+    [0.0, 0.0]
+    """
+    return areas[:, None] * ((W @ areas)[:, None] * Q - W @ (areas[:, None] * Q))
+
+
+def d_gram(A: np.ndarray, B: np.ndarray, areas: np.ndarray, rows: int = 65536) -> np.ndarray:
+    """``A^T D B``, in row blocks so that no (n, m) temporary is made.
+
+    Parameters
+    ----------
+    A : (n, p) array
+    B : (n, q) array
+    areas : (n,) array
+    rows : int
+        Rows per block.
+
+    Returns
+    -------
+    (p, q) array
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> d_gram(np.ones((3, 1)), np.ones((3, 1)), np.array([1.0, 2.0, 3.0])).tolist()
+    [[6.0]]
+    """
+    out = np.zeros((A.shape[1], B.shape[1]))
+    for lo in range(0, A.shape[0], rows):
+        hi = lo + rows
+        out += A[lo:hi].T @ (areas[lo:hi, None] * B[lo:hi])
+    return out
+
+
+def d_orthonormal_complement(X: np.ndarray, basis: np.ndarray, areas: np.ndarray, drop: float = 1e-10):
+    """D-orthonormal columns spanning the part of span(X) D-orthogonal to ``basis``.
+
+    Block Gram-Schmidt and an eigen-decomposition of the Gram matrix, twice (for round-off),
+    dropping directions below ``drop`` of the largest: a few products with tall matrices
+    instead of a QR of ``[basis, X]``.
+
+    Parameters
+    ----------
+    X : (n, p) array
+        Overwritten.
+    basis : (n, m) array
+        D-orthonormal.
+    areas : (n,) array
+    drop : float
+        Relative threshold below which a direction counts as already spanned.
+
+    Returns
+    -------
+    (n, r) array
+        ``r <= p`` D-orthonormal columns, D-orthogonal to ``basis``.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> basis = np.eye(3)[:, :1]
+    >>> d_orthonormal_complement(np.ones((3, 1)), basis, np.ones(3)).ravel().round(4).tolist()
+    [0.0, 0.7071, 0.7071]
+    """
+    for _ in range(2):
+        X -= basis @ d_gram(basis, X, areas)
+        gram = d_gram(X, X, areas)
+        s, V = np.linalg.eigh(0.5 * (gram + gram.T))
+        if s.size == 0 or s[-1] <= 0:
+            return X[:, :0]
+        keep = s > drop * s[-1]
+        X = X @ (V[:, keep] / np.sqrt(s[keep]))
+    return X
+
+
+def rayleigh_ritz(Q: np.ndarray, areas: np.ndarray, n_eigs: int, KQ: np.ndarray):
+    """Ritz pairs of ``K phi = lambda D phi`` in the span of the columns of ``Q``.
+
+    Parameters
+    ----------
+    Q : (n, m) array
+        ``m >= n_eigs`` independent columns.
+    areas : (n,) array
+    n_eigs : int
+    KQ : (n, m) array
+        ``K @ Q``.
+
+    Returns
+    -------
+    vals : (n_eigs,) array
+        Ascending.
+    phi : (n, n_eigs) array
+        D-orthonormal.
+    Kphi : (n, n_eigs) array
+        ``K @ phi``.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> K = np.diag([0.0, 2.0, 1.0])
+    >>> vals, phi, _ = rayleigh_ritz(np.eye(3), np.ones(3), 2, K @ np.eye(3))
+    >>> vals.round(8).tolist()
+    [0.0, 1.0]
+    """
+    Kr = Q.T @ KQ
+    Mr = d_gram(Q, Q, areas)
+    vals, Y = sla.eigh(0.5 * (Kr + Kr.T), 0.5 * (Mr + Mr.T), subset_by_index=[0, n_eigs - 1])
+    return vals, Q @ Y, KQ @ Y
+
+
+def _combine(A: np.ndarray, B: np.ndarray, YA: np.ndarray, YB: np.ndarray) -> np.ndarray:
+    """``A YA + B YB`` with one temporary."""
+    out = A @ YA
+    out += B @ YB
+    return out
+
+
+def preconditioned_corrections(vals, phi, Kphi, areas, op, apply_K, steps: int, step_done=None):
+    """Block Davidson steps on Ritz pairs of ``K phi = lambda D phi``.
+
+    Each step adds the residuals, through the sparse companion's factorisation ``op``, to the
+    subspace and takes its Ritz pairs again: they recover what a subspace from the companion
+    or a subsample misses. ``K`` is applied once per step, to the corrections only, and no
+    (n, 2m) block is formed.
+
+    Parameters
+    ----------
+    vals : (m,) array
+    phi : (n, m) array
+        D-orthonormal Ritz vectors.
+    Kphi : (n, m) array
+        ``K @ phi``.
+    areas : (n,) array
+    op : LinearOperator
+        A preconditioner with ``solve_many`` (the companion's shift-inverted symmetric form).
+    apply_K : callable
+        ``Q -> K @ Q`` for (n, p) blocks.
+    steps : int
+        At most this many steps; fewer when the corrections add nothing new.
+    step_done : callable, optional
+        Called with no argument after each step.
+
+    Returns
+    -------
+    vals : (m,) array
+    phi : (n, m) array
+    Kphi : (n, m) array
+
+    Examples
+    --------
+    >>> import numpy as np, scipy.sparse as sp
+    >>> from eigengrad.solvers.factorization import shift_invert_operator
+    >>> K = np.diag(np.arange(6.0))
+    >>> op = shift_invert_operator(sp.csc_matrix(K), 0.1, "superlu")
+    >>> Q = np.eye(6)[:, :2] + 0.1        # a rough guess of the first two
+    >>> vals, phi, Kphi = rayleigh_ritz(Q, np.ones(6), 2, K @ Q)
+    >>> vals, _, _ = preconditioned_corrections(vals, phi, Kphi, np.ones(6), op, lambda X: K @ X, 3)
+    >>> (vals.round(6) + 0.0).tolist()
+    [0.0, 1.0]
+    """
+    sqrt_a = np.sqrt(areas)
+    m = phi.shape[1]
+    for _ in range(steps):
+        # The residual D phi diag(vals) - K phi, scaled for the symmetric form, in one buffer.
+        r = phi * vals[None, :]
+        r *= areas[:, None]
+        np.subtract(r, Kphi, out=r)
+        r /= sqrt_a[:, None]
+        correction = op.solve_many(r)
+        del r
+        correction /= sqrt_a[:, None]
+        correction = d_orthonormal_complement(correction, phi, areas)
+        if correction.shape[1] == 0:  # converged: nothing new to add
+            break
+        Kc = apply_K(correction)
+        # [phi, correction] is D-orthonormal: the projected problem is a standard one.
+        off = 0.5 * (phi.T @ Kc + (correction.T @ Kphi).T)
+        Kr = np.block([[0.5 * (phi.T @ Kphi + Kphi.T @ phi), off],
+                       [off.T, 0.5 * (correction.T @ Kc + Kc.T @ correction)]])
+        vals, Y = sla.eigh(Kr, subset_by_index=[0, m - 1])
+        phi = _combine(phi, correction, Y[:m], Y[m:])
+        del correction
+        Kphi = _combine(Kphi, Kc, Y[:m], Y[m:])
+        del Kc
+        if step_done is not None:
+            step_done()
+    return vals, phi, Kphi
+
+
+def relative_residual(Kvecs, vecs, vals, areas, rows: int = 65536) -> float:
+    """``max |K phi / A - lambda phi| / (lambda_max max |phi|)``, in row blocks.
+
+    Parameters
+    ----------
+    Kvecs : (n, m) array
+        ``K @ vecs``.
+    vecs : (n, m) array
+    vals : (m,) array
+        Ascending.
+    areas : (n,) array
+    rows : int
+
+    Returns
+    -------
+    float
+        0 for exact eigenpairs.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> relative_residual(np.diag([0.0, 2.0]), np.eye(2), np.array([0.0, 2.0]), np.ones(2))
+    0.0
+    """
+    worst = 0.0
+    for lo in range(0, vecs.shape[0], rows):
+        hi = lo + rows
+        block = Kvecs[lo:hi] / areas[lo:hi, None] - vecs[lo:hi] * vals[None, :]
+        worst = max(worst, float(np.abs(block).max()))
+    return worst / (max(vals[-1], 1e-300) * np.abs(vecs).max())
+
+
+def canonical_signs(phi: np.ndarray, areas: np.ndarray) -> np.ndarray:
+    """Signs (+-1 per column) that make repeated runs give the same eigenvectors.
+
+    The area-weighted third moment of each eigenvector is made positive, or its largest entry
+    where that moment vanishes.
+
+    Parameters
+    ----------
+    phi : (n, m) array
+    areas : (n,) array
+
+    Returns
+    -------
+    (m,) array of +1.0 and -1.0
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> canonical_signs(np.array([[-1.0], [-2.0], [1.0]]), np.ones(3)).tolist()
+    [-1.0]
+    """
+    m3 = (areas[:, None] * phi**3).sum(axis=0)
+    scale = np.abs(phi).max(axis=0)
+    weak = np.abs(m3) <= 1e-8 * scale**3 * areas.sum()
+    peak = phi[np.argmax(np.abs(phi), axis=0), np.arange(phi.shape[1])]
+    sign = np.where(weak, np.sign(peak), np.sign(m3))
+    sign[sign == 0] = 1.0
+    return sign
