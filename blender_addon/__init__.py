@@ -15,9 +15,11 @@ def register():
     for cls in classes:
         bpy.utils.register_class(cls)
     properties.register_properties()
+    operators.register_handlers()
 
 
 def unregister():
+    operators.unregister_handlers()
     properties.unregister_properties()
     for cls in reversed(classes):
         bpy.utils.unregister_class(cls)

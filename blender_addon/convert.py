@@ -5,11 +5,13 @@ Nothing here computes; the operators pass these arrays to eigengrad and write ba
 
 from __future__ import annotations
 
+import hashlib
 from contextlib import contextmanager
 from dataclasses import dataclass
 
 import bpy
 import numpy as np
+from eigengrad import schema
 
 #: Output attribute names (POINT domain).
 GRADIENT_ATTRIBUTE = "eigengrad_gradient"
@@ -20,12 +22,8 @@ JACOBI_ATTRIBUTE = "eigengrad_jacobi"
 OUTPUT_TAG = "eigengrad_output"
 COORDINATE_SOURCES = ("POSITION_X", "POSITION_Y", "POSITION_Z")
 SUPPORTED_TYPES = {"MESH", "POINTCLOUD"}
-#: Marker colours of the critical-point kinds (RGBA): minimum, saddle, maximum.
-KIND_COLOURS = {
-    "minimum": (0.10, 0.35, 1.00, 1.0),
-    "saddle": (0.10, 0.80, 0.20, 1.0),
-    "maximum": (1.00, 0.15, 0.10, 1.0),
-}
+#: Custom property of a mesh or point cloud that holds its stored spectral basis.
+BASIS_PROPERTY = "eigengrad_basis"
 
 
 @dataclass
@@ -279,7 +277,7 @@ def make_curves(name: str, parent, polylines: list[np.ndarray], radius: float, m
 def make_markers(name: str, parent, positions: np.ndarray, kinds, size: float) -> bpy.types.Object:
     """A mesh of small diamonds (octahedra), one at each critical point, coloured by kind
     through one material per kind; ``eigengrad_kind`` (INT, FACE) holds 1/2/3."""
-    order = ("minimum", "saddle", "maximum")
+    order = tuple(kind.label for kind in schema.CRITICAL_KINDS)
     corners = np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]], float)
     tris = np.array([[0, 2, 4], [2, 1, 4], [1, 3, 4], [3, 0, 4],
                      [2, 0, 5], [1, 2, 5], [3, 1, 5], [0, 3, 5]])
@@ -288,8 +286,8 @@ def make_markers(name: str, parent, positions: np.ndarray, kinds, size: float) -
     faces = (tris[None] + 6 * np.arange(positions.shape[0])[:, None, None]).reshape(-1, 3)
     mesh = bpy.data.meshes.new(name)
     mesh.from_pydata(verts.tolist(), [], faces.tolist())
-    for kind in order:
-        mesh.materials.append(_material(f"eigengrad_{kind}", KIND_COLOURS[kind]))
+    for kind in schema.CRITICAL_KINDS:
+        mesh.materials.append(_material(f"eigengrad_{kind.label}", (*schema.KIND_COLOURS[kind], 1.0)))
     kind_index = np.array([order.index(str(k)) for k in kinds], dtype=np.int32)
     per_face = np.repeat(kind_index, tris.shape[0])
     if per_face.size:
@@ -298,3 +296,86 @@ def make_markers(name: str, parent, positions: np.ndarray, kinds, size: float) -
         attr.data.foreach_set("value", per_face + 1)
     mesh.update()
     return _replace_output_object(name, mesh, parent)
+
+
+# -- the spectral basis stored with the file -------------------------------------------------
+
+def positions_hash(points: np.ndarray) -> str:
+    """A fingerprint of positions (exact bytes as float64)."""
+    return hashlib.sha1(np.ascontiguousarray(points, dtype=np.float64).tobytes()).hexdigest()
+
+
+def resolve_laplacian(laplacian: str, faces) -> str:
+    """``"mesh"`` or ``"points"`` for the panel's choice (AUTO: mesh when there are triangles)."""
+    lap = str(laplacian).lower()
+    if lap not in ("auto", "mesh", "points"):
+        raise ValueError(f"laplacian must be AUTO, MESH or POINTS, got {laplacian!r}")
+    if lap == "auto":
+        return "mesh" if faces is not None else "points"
+    if lap == "mesh" and faces is None:
+        raise ValueError("laplacian='mesh' needs triangles, but the geometry has no faces")
+    return lap
+
+
+def basis_key(points, faces, n_eigs: int, laplacian: str) -> str:
+    """What a basis depends on: positions, triangles (mesh-Laplace only), N and the operator."""
+    parts = [positions_hash(points), str(np.shape(points)), str(int(n_eigs)), laplacian]
+    if laplacian == "mesh":
+        parts.append(hashlib.sha1(np.ascontiguousarray(faces, dtype=np.int64).tobytes()).hexdigest())
+    return "|".join(parts)
+
+
+def store_basis(data, key: str, basis) -> None:
+    """Keep ``basis`` on a mesh or point cloud (``data[BASIS_PROPERTY]``), saved with the file.
+
+    The arrays are double (int for the triangles) ID-property arrays, so they read back exactly;
+    an earlier stored basis is replaced.
+    """
+    h = np.asarray(basis.h, dtype=np.float64)
+    blob = {
+        "key": key, "kind": basis.kind, "d0": float(basis.d0), "residual": float(basis.residual),
+        "n": int(basis.n_points), "n_eigs": int(basis.n_eigs),
+        "points": np.ascontiguousarray(basis.points, dtype=np.float64).ravel(),
+        "areas": np.ascontiguousarray(basis.areas, dtype=np.float64),
+        "eigenvalues": np.ascontiguousarray(basis.eigenvalues, dtype=np.float64),
+        "eigenvectors": np.ascontiguousarray(basis.eigenvectors, dtype=np.float64).ravel(),
+        "h": h.reshape(-1),
+        "h_scalar": int(h.ndim == 0),
+    }
+    if basis.faces is not None:
+        blob["faces"] = np.ascontiguousarray(basis.faces, dtype=np.int32).ravel()
+    data[BASIS_PROPERTY] = blob
+
+
+def _array(blob, name: str, dtype, size: int) -> np.ndarray:
+    values = np.frombuffer(blob[name], dtype=dtype)
+    if values.size != size:
+        raise ValueError(f"{name} has {values.size} values, expected {size}")
+    return values.copy()
+
+
+def stored_basis(data, key: str):
+    """The basis stored on ``data`` for ``key`` (see :func:`basis_key`), or None when there is
+    none, it belongs to other geometry or options, or it does not read back whole."""
+    from eigengrad import SpectralBasis
+
+    blob = data.get(BASIS_PROPERTY)
+    if blob is None or blob.get("key") != key:
+        return None
+    try:
+        n, n_eigs = int(blob["n"]), int(blob["n_eigs"])
+        points = _array(blob, "points", np.float64, 3 * n).reshape(n, 3)
+        areas = _array(blob, "areas", np.float64, n)
+        values = _array(blob, "eigenvalues", np.float64, n_eigs)
+        vectors = _array(blob, "eigenvectors", np.float64, n * n_eigs).reshape(n, n_eigs)
+        h = np.frombuffer(blob["h"], dtype=np.float64).copy()
+        faces = None
+        if "faces" in blob:
+            faces = np.frombuffer(blob["faces"], dtype=np.int32).astype(np.int64).reshape(-1, 3)
+        kind = str(blob["kind"])
+    except (KeyError, TypeError, ValueError):
+        return None
+    if positions_hash(points) != key.split("|", 1)[0]:
+        return None
+    return SpectralBasis(points, areas, values, vectors, faces, float(h[0]) if blob["h_scalar"] else h,
+                         kind, float(blob["d0"]), float(blob["residual"]))

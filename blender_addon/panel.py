@@ -35,6 +35,9 @@ class VIEW3D_PT_eigengrad(bpy.types.Panel):
         col.prop(scene_settings, "n_function")
         col.prop(scene_settings, "n_embed")
         col.prop(scene_settings, "k")
+        stored = obj.data.get(convert.BASIS_PROPERTY)
+        if stored is not None:
+            col.label(text=f"Basis in file: {stored.get('n_eigs', '?')} eigenpairs", icon="FILE_BLEND")
 
         col = layout.column(align=True)
         col.prop(scene_settings, "use_deformed")
@@ -43,6 +46,7 @@ class VIEW3D_PT_eigengrad(bpy.types.Panel):
         sub.prop(scene_settings, "reuse_rest_basis")
         col.prop(scene_settings, "as_curves")
         col.prop(scene_settings, "length_scale")
+        col.prop(scene_settings, "keep_basis_in_file")
 
         col = layout.column(align=True)
         col.operator("eigengrad.gradient", icon="FORCE_MAGNETIC")
@@ -54,6 +58,9 @@ class VIEW3D_PT_eigengrad(bpy.types.Panel):
             box.label(text=f"{settings.last_operation}: {settings.last_seconds:.2f} s "
                            f"(basis {settings.last_basis})")
             box.label(text=settings.last_summary)
+            if settings.last_scale:
+                # What the adaptive default (K1 = 0) inferred: noise, K1, kept fraction.
+                box.label(text=settings.last_scale)
 
 
 classes = (VIEW3D_PT_eigengrad,)

@@ -82,6 +82,13 @@ class EigengradSceneSettings(bpy.types.PropertyGroup):
                                             "(0: 1.5 times the mean point spacing)")
 
 
+    keep_basis_in_file: BoolProperty(
+        name="Keep Basis in File", default=True,
+        description="Store each computed spectral basis on the object's data, saved with the "
+                    ".blend file, so that a reopened file reuses it (N x points doubles: "
+                    "80 MB for 100,000 points and N = 100)")
+
+
 class EigengradObjectSettings(bpy.types.PropertyGroup):
     source: EnumProperty(name="Function", items=_source_items, default=0,
                          description="The scalar function: a coordinate, a float point attribute "
@@ -92,6 +99,9 @@ class EigengradObjectSettings(bpy.types.PropertyGroup):
     last_seconds: FloatProperty(name="Seconds", default=0.0)
     last_summary: StringProperty(name="Result", default="")
     last_basis: StringProperty(name="Basis", default="")
+    last_scale: StringProperty(name="Inferred Scale", default="",
+                               description="The noise and scale the adaptive default (K1 = 0) "
+                                           "inferred for the function of the last run")
 
 
 classes = (EigengradSceneSettings, EigengradObjectSettings)

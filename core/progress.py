@@ -44,6 +44,14 @@ class Progress:
         if self.callback is not None and self.stage is not None:
             self.callback(self.stage, self.done, self.total)
 
+    def remaining(self) -> float | None:
+        """Seconds left in the current stage at its mean rate so far; None before the first
+        step or without a stage."""
+        if self.stage is None or self.done <= 0 or self.done >= self.total:
+            return None
+        elapsed = time.perf_counter() - self._t0
+        return elapsed * (self.total - self.done) / self.done
+
     def close(self) -> None:
         if self.stage is not None:
             self.timings[self.stage] = self.timings.get(self.stage, 0.0) + time.perf_counter() - self._t0
@@ -66,7 +74,7 @@ def tqdm_progress(disable: bool = False):
             for other in bars.values():
                 other.close()
             bar = bars[stage] = tqdm(total=total, desc=f"{stage:<11}", leave=True, disable=disable,
-                                     bar_format="{desc} {percentage:3.0f}%|{bar:20}| {elapsed}")
+                                     bar_format="{desc} {percentage:3.0f}%|{bar:20}| {elapsed}<{remaining}")
         bar.n = done
         bar.refresh()
         if done >= total:

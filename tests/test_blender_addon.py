@@ -6,6 +6,9 @@ import json
 import os
 import subprocess
 import sys
+import threading
+import time
+import types
 from pathlib import Path
 
 import numpy as np
@@ -22,7 +25,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import blender_addon  # noqa: E402
 import blender_helpers as bh  # noqa: E402
-from blender_addon import operators  # noqa: E402
+from blender_addon import convert, operators  # noqa: E402
 
 N_EIGS = 40
 
@@ -267,7 +270,7 @@ def test_basis_is_cached_per_object_and_geometry(sphere):
     bpy.ops.eigengrad.jacobi_set(source="POSITION_X", second_source="POSITION_Y", n_eigs=N_EIGS)
     assert obj.eigengrad.last_basis == "cached"
     cache = operators.basis_cache(obj)
-    assert (cache.misses, cache.hits) == (1, 2)
+    assert (cache.misses, cache.hits, cache.stored) == (1, 2, 0)
     # Another N, or moved geometry, is another basis.
     bpy.ops.eigengrad.gradient(source="POSITION_X", n_eigs=N_EIGS - 10, as_curves=False)
     assert obj.eigengrad.last_basis == "computed"
@@ -535,6 +538,155 @@ def test_panel_draws_the_controls_and_the_last_run(sphere):
     labels = [name for kind, name in layout.log if kind == "label"]
     assert any(text.startswith("Eigen-Gradient:") and "basis computed" in text for text in labels)
     assert "gradient of POSITION_X at 642 points" in labels
+    assert f"Basis in file: {N_EIGS} eigenpairs" in labels
+    # K1 = 0 (the adaptive default): the panel shows what was inferred for the function.
+    if hasattr(eigengrad, "infer_scale"):
+        points, faces = bh.positions(obj), sphere[2]
+        assert eigengrad.infer_scale(_core_basis(points, faces), points[:, 0]).summary() in labels
+    else:
+        assert obj.eigengrad.last_scale == ""
+
+
+# -- the modal run, Esc, and the basis kept in the file ----------------------------------------
+
+class _Reports(list):
+    """Stands in for an operator's report()."""
+
+    def __call__(self, level, message):
+        self.append((set(level), message))
+
+
+def _drive(solve, limit_s=120.0):
+    """The window's timer loop: one TIMER event every TIMER_SECONDS until the run ends."""
+    deadline = time.monotonic() + limit_s
+    while True:
+        status = solve.step(bpy.context, "TIMER")
+        if status != {"RUNNING_MODAL"}:
+            return status
+        assert time.monotonic() < deadline, "the run did not end"
+        time.sleep(operators.TIMER_SECONDS)
+
+
+def _held_in_eigensolve(solve):
+    """Hold the worker at its first eigensolve report until released, so that the main thread
+    sees the run in that stage whatever the machine's speed."""
+    reached, release = threading.Event(), threading.Event()
+    forward = solve.progress.callback
+
+    def callback(stage, done, total):
+        if stage == "eigensolve" and not release.is_set():
+            reached.set()
+            release.wait(60)
+        forward(stage, done, total)
+
+    solve.progress.callback = callback
+    return reached, release
+
+
+def test_modal_run_solves_on_a_worker_thread_and_keeps_the_handler_running(sphere, monkeypatch):
+    obj, points, faces = sphere
+    solver_threads = []
+    real_build = pipeline.build_basis
+
+    def recording_build(*args, **kwargs):
+        solver_threads.append(threading.get_ident())
+        return real_build(*args, **kwargs)
+
+    monkeypatch.setattr(pipeline, "build_basis", recording_build)
+    reports = _Reports()
+    solve = operators.Solve.prepare(operators.EIGENGRAD_OT_gradient, bpy.context, report=reports,
+                                    source="POSITION_Z", n_eigs=N_EIGS, as_curves=False)
+    reached, release = _held_in_eigensolve(solve)
+    solve.start(bpy.context)
+    assert reached.wait(60)
+    # The operator's own modal method, on events while the worker is busy.
+    operator = types.SimpleNamespace(_solve=solve)
+    modal = operators.EIGENGRAD_OT_gradient.modal
+    assert modal(operator, bpy.context, types.SimpleNamespace(type="MOUSEMOVE")) == {"PASS_THROUGH"}
+    for _ in range(3):
+        assert modal(operator, bpy.context, types.SimpleNamespace(type="TIMER")) == {"RUNNING_MODAL"}
+    assert solve.calls_during_eigensolve == 3
+    assert all("eigensolve" in text and "Esc to cancel" in text for text in solve.status_history)
+    assert "eigengrad_gradient" not in obj.data.attributes  # nothing written while running
+    release.set()
+    assert _drive(solve) == {"FINISHED"}
+    assert solver_threads and threading.get_ident() not in solver_threads
+    _float32_close(bh.attribute(obj.data, "eigengrad_gradient"), _core_gradient(points, faces, points[:, 2]))
+    assert obj.eigengrad.last_basis == "computed"
+    assert any("INFO" in level and "gradient of POSITION_Z" in text for level, text in reports)
+
+
+def test_escape_cancels_and_leaves_the_object_as_it_was(sphere):
+    obj, points, _ = sphere
+    bpy.ops.eigengrad.critical_points(source="POSITION_X", n_eigs=N_EIGS)  # earlier results to keep
+    before = _snapshot(obj)
+    stored_before = obj.data[convert.BASIS_PROPERTY]["key"]
+    solve = operators.Solve.prepare(operators.EIGENGRAD_OT_gradient, bpy.context, report=_Reports(),
+                                    source="POSITION_Y", n_eigs=N_EIGS - 5)
+    reached, release = _held_in_eigensolve(solve)
+    solve.start(bpy.context)
+    assert reached.wait(60)
+    assert solve.step(bpy.context, "TIMER") == {"RUNNING_MODAL"}
+    assert solve.step(bpy.context, "ESC") == {"CANCELLED"}
+    release.set()
+    solve.thread.join(60)
+    assert not solve.thread.is_alive()
+    assert solve.result is None and solve.error is None  # the worker stopped at its next report
+    _assert_unchanged(before, _snapshot(obj))
+    assert obj.data[convert.BASIS_PROPERTY]["key"] == stored_before
+    assert len(operators.basis_cache(obj)) == 1  # only the earlier run's basis
+
+
+def test_geometry_edited_during_the_run_is_not_overwritten(sphere):
+    obj, _, _ = sphere
+    reports = _Reports()
+    solve = operators.Solve.prepare(operators.EIGENGRAD_OT_gradient, bpy.context, report=reports,
+                                    source="POSITION_Y", n_eigs=N_EIGS)
+    reached, release = _held_in_eigensolve(solve)
+    solve.start(bpy.context)
+    assert reached.wait(60)
+    obj.data.vertices[3].co.z += 0.05
+    before = _snapshot(obj)
+    release.set()
+    assert _drive(solve) == {"CANCELLED"}
+    _assert_unchanged(before, _snapshot(obj))
+    assert any("ERROR" in level and "changed or removed" in text for level, text in reports)
+
+
+def test_a_saved_file_reuses_its_stored_basis(sphere, tmp_path, monkeypatch):
+    obj, points, faces = sphere
+    assert bpy.ops.eigengrad.gradient(source="POSITION_Z", n_eigs=N_EIGS, as_curves=False) == {"FINISHED"}
+    first = bh.attribute(obj.data, "eigengrad_gradient")
+    path = str(tmp_path / "scene.blend")
+    bpy.ops.wm.save_as_mainfile(filepath=path)
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    bpy.ops.wm.open_mainfile(filepath=path)
+    assert operators._basis_caches == {}  # a loaded file starts with no bases in memory
+    builds = []
+    real_build = pipeline.build_basis
+    monkeypatch.setattr(pipeline, "build_basis", lambda *a, **k: builds.append(a[2]) or real_build(*a, **k))
+    obj = bpy.data.objects["sphere"]
+    bpy.context.view_layer.objects.active = obj
+    obj.data.attributes.remove(obj.data.attributes["eigengrad_gradient"])
+    assert bpy.ops.eigengrad.gradient(source="POSITION_Z", n_eigs=N_EIGS, as_curves=False) == {"FINISHED"}
+    assert builds == [] and obj.eigengrad.last_basis == "from file"
+    # The same result up to round-off (the reloaded basis rebuilds its neighbourhoods).
+    np.testing.assert_allclose(bh.attribute(obj.data, "eigengrad_gradient"), first, rtol=0, atol=1e-12)
+    # The stored basis is the core's, exactly.
+    key = convert.basis_key(points, faces, N_EIGS, "mesh")
+    stored, reference = convert.stored_basis(obj.data, key), _core_basis(points, faces)
+    np.testing.assert_array_equal(stored.eigenvectors, reference.eigenvectors)
+    np.testing.assert_array_equal(stored.areas, reference.areas)
+    np.testing.assert_array_equal(stored.faces, reference.faces)
+    # Another N, or edited geometry, does not match it: a new eigensolve.
+    bpy.ops.eigengrad.gradient(source="POSITION_Z", n_eigs=N_EIGS - 10, as_curves=False)
+    assert builds == [N_EIGS - 10] and obj.eigengrad.last_basis == "computed"
+    assert convert.stored_basis(obj.data, key) is None  # replaced by the newer basis
+    # Without "Keep Basis in File" nothing is stored.
+    bpy.context.scene.eigengrad.keep_basis_in_file = False
+    obj.data.vertices[0].co.x += 0.01
+    bpy.ops.eigengrad.gradient(source="POSITION_Z", n_eigs=N_EIGS - 10, as_curves=False)
+    assert convert.stored_basis(obj.data, convert.basis_key(bh.positions(obj), faces, N_EIGS - 10, "mesh")) is None
 
 
 # -- packaging ---------------------------------------------------------------------------------
