@@ -1,27 +1,34 @@
 """Reading point clouds and meshes, and writing results as PLY vertex properties.
 
-Files are read and written by well-kept libraries, imported only when needed:
+One file layer for the command line and the front ends, with no host application needed:
 
-- PyMeshLab reads PLY, OBJ, OFF, STL, XYZ and PTS (triangulating polygons and, for STL,
-  merging the copies of each vertex), and writes PLY with custom per-vertex properties.
-- Open3D reads PCD, and the extra per-vertex properties of PLY and PCD files (PyMeshLab keeps
-  only the ``quality`` one). Without PyMeshLab, Open3D reads PLY, XYZ, PTS and PCD and writes
-  point clouds; OBJ, OFF and STL then need PyMeshLab (Open3D reorders or duplicates their
-  vertices, or rejects MeshLab's OFF variants).
+- PLY (read and write, every per-vertex property) through ``plyfile``;
+- XYZ and PTS (one point per line, ``x y z`` and more columns) through numpy;
+- OBJ, OFF and STL through ``trimesh`` (vertices in file order; STL's per-triangle corners
+  merged where their positions are equal);
+- PCD through Open3D, imported only for that format; an OBJ whose texture seams ``trimesh``
+  cannot read in file order goes to PyMeshLab when it is installed.
 
-Results go into the PLY as double properties named in :data:`RESULT_PROPERTIES`; the command's
-main result is also written as the vertex ``quality``, the one scalar MeshLab shows (Render >
-Color > Per Vertex Quality), while Open3D and Blender's PLY importer read every property.
+Input is read exactly or refused: a vertex with NaN or Inf, a line that is not numbers, rows
+of different lengths are a ``ValueError`` naming the rows, never a vertex silently dropped (that
+would shift the indices of the rest). A first line of an XYZ/PTS file that is a header
+(``x y z nx ny nz``) is skipped, and its names label the extra columns.
+
+Results go into the PLY as double properties named in :data:`RESULT_PROPERTIES`, laid out as
+:mod:`eigengrad.schema` says; the command's main result is also written as the vertex
+``quality``, the one scalar MeshLab shows (Render > Color > Per Vertex Quality), while Open3D
+and Blender's PLY importer read every property.
 """
 
 from __future__ import annotations
 
+import io
 import os
 from dataclasses import dataclass, field
 
 import numpy as np
 
-from . import validation
+from . import schema, validation
 from .fileio import atomic_output
 from .pipeline import COORDINATE_NAMES, coordinate_source
 
@@ -36,18 +43,12 @@ __all__ = [
 
 #: File extensions :func:`read_geometry` understands.
 READ_FORMATS = ("ply", "obj", "off", "stl", "xyz", "pts", "pcd")
-_MESHLAB_FORMATS = ("ply", "obj", "off", "stl", "xyz", "pts")
-_OPEN3D_FORMATS = ("ply", "xyz", "pts", "pcd")
+_TEXT_FORMATS = ("xyz", "pts")
+_TRIMESH_FORMATS = ("obj", "off", "stl")
 #: Per-vertex properties written by the command line and the front ends.
-RESULT_PROPERTIES = (
-    "eigengrad_gradient_x",
-    "eigengrad_gradient_y",
-    "eigengrad_gradient_z",
-    "eigengrad_magnitude",
-    "eigengrad_critical",
-    "eigengrad_jacobi",
-    "eigengrad_kappa",
-)
+RESULT_PROPERTIES = schema.RESULT_PROPERTIES
+# PLY vertex properties that are geometry or colour, not functions.
+_PLY_GEOMETRY = {"x", "y", "z", "nx", "ny", "nz", "red", "green", "blue", "alpha"}
 # Open3D maps these PLY/PCD properties onto its own attributes; they are not functions.
 _OPEN3D_STANDARD = {"positions", "normals", "colors"}
 
@@ -58,12 +59,13 @@ class Geometry:
 
     Attributes
     ----------
-    points : (n, 3) float64 positions.
-    faces : (m, 3) int64 triangles, or None for a point cloud.
+    points : (n, 3) float64 positions, one per vertex of the file, in file order.
+    faces : (m, 3) int64 triangles (polygons split into fans), or None for a point cloud.
     scalars : per-vertex functions found in the file, name -> (n,) float64 (PLY and PCD
-        properties, and the vertex ``quality``).
+        properties, the vertex ``quality``, named extra columns of XYZ/PTS).
     path : the file it was read from.
-    notes : why some of the file's properties could not be read, for error messages.
+    notes : what the reader did that the user should know (a skipped header line, ...).
+    normals : (n, 3) float64 normals stored in the file, or None.
     """
 
     points: np.ndarray
@@ -71,6 +73,7 @@ class Geometry:
     scalars: dict[str, np.ndarray] = field(default_factory=dict)
     path: str = ""
     notes: list[str] = field(default_factory=list)
+    normals: np.ndarray | None = None
 
     @property
     def n_points(self) -> int:
@@ -83,6 +86,24 @@ class Geometry:
 
 def _extension(path: str) -> str:
     return os.path.splitext(path)[1].lower().lstrip(".")
+
+
+def _import_plyfile():
+    try:
+        import plyfile
+    except ImportError:
+        raise ImportError("reading and writing PLY files needs plyfile (pip install plyfile), "
+                          "a dependency of eigengrad") from None
+    return plyfile
+
+
+def _import_trimesh():
+    try:
+        import trimesh
+    except ImportError:
+        raise ImportError("reading OBJ, OFF and STL files needs trimesh (pip install trimesh), "
+                          "a dependency of eigengrad") from None
+    return trimesh
 
 
 def _import_pymeshlab():
@@ -110,14 +131,26 @@ def read_geometry(path) -> Geometry:
 
     Returns
     -------
-    Geometry with points (n, 3), faces (m, 3) or None, and the per-vertex scalars of the file.
+    Geometry with points (n, 3) in file order, faces (m, 3) or None, and the per-vertex
+    scalars of the file.
 
     Raises
     ------
     ValueError
-        The file is missing, empty, corrupt or of an unknown format.
+        The file is missing, empty, corrupt or of an unknown format, or a vertex holds NaN
+        or Inf (the message names the rows).
     ImportError
-        Neither PyMeshLab nor Open3D (as the format needs) is installed.
+        The format needs a library that is not installed (PCD: Open3D).
+
+    Examples
+    --------
+    >>> import os, tempfile
+    >>> folder = tempfile.mkdtemp()
+    >>> path = os.path.join(folder, "scan.xyz")
+    >>> _ = open(path, "w").write("x y z\\n0 0 0\\n1 0 0\\n0 1 0\\n")
+    >>> g = read_geometry(path)
+    >>> g.points.shape, g.notes
+    ((3, 3), ["skipped the header line 1 ('x y z')"])
     """
     path = os.fspath(path)
     ext = _extension(path)
@@ -128,132 +161,105 @@ def read_geometry(path) -> Geometry:
         raise ValueError(f"input file not found: {path!r}")
     if os.path.getsize(path) == 0:
         raise ValueError(f"cannot read {path!r}: the file is empty")
-    pymeshlab = _import_pymeshlab() if ext in _MESHLAB_FORMATS else None
-    open3d = _import_open3d()
-    if pymeshlab is not None:
-        geometry = _read_pymeshlab(pymeshlab, path)
-        if ext in ("ply",) and open3d is not None:
-            _add_open3d_scalars(open3d, path, geometry)
-    elif open3d is not None and ext in _OPEN3D_FORMATS:
-        geometry = _read_open3d(open3d, path, ext)
+    if ext == "ply":
+        geometry = _read_ply(path)
+    elif ext in _TEXT_FORMATS:
+        geometry = _read_text_points(path, ext)
+    elif ext in _TRIMESH_FORMATS:
+        geometry = _read_trimesh(path, ext)
     else:
-        needed = {"pcd": "Open3D (pip install open3d)",
-                  "obj": "PyMeshLab (pip install pymeshlab)", "off": "PyMeshLab (pip install pymeshlab)",
-                  "stl": "PyMeshLab (pip install pymeshlab)"}.get(ext, "PyMeshLab (pip install pymeshlab) or Open3D")
-        raise ImportError(f"reading .{ext} files needs {needed}")
+        geometry = _read_pcd(path)
     if geometry.n_points == 0:
         raise ValueError(f"cannot read {path!r}: it holds no points")
+    _refuse_non_finite(geometry.points, path)
+    if geometry.faces is not None:
+        f = geometry.faces
+        if f.size and (f.min() < 0 or f.max() >= geometry.n_points):
+            raise ValueError(f"cannot read {path!r}: its faces index vertices out of range "
+                             f"[0, {geometry.n_points}): min {int(f.min())}, max {int(f.max())}")
+        if f.shape[0] == 0:
+            geometry.faces = None
     return geometry
 
 
-def _read_pymeshlab(pymeshlab, path: str) -> Geometry:
-    ms = pymeshlab.MeshSet()
+def _refuse_non_finite(points: np.ndarray, path: str, lines=None) -> None:
+    """Raise naming the vertices with NaN or Inf (dropping them would renumber the rest)."""
+    rows = np.flatnonzero(~np.isfinite(points).all(axis=1))
+    if rows.size:
+        where = f"rows {rows[:8].tolist()}" + (" ..." if rows.size > 8 else "")
+        if lines is not None:
+            where += f" (file lines {[int(lines[r]) for r in rows[:8]]})"
+        raise ValueError(f"cannot read {path!r}: {rows.size} of its {points.shape[0]} vertices hold NaN "
+                         f"or Inf at {where} (0-based); fix or remove them in the file: eigengrad does "
+                         "not drop vertices, which would renumber the others")
+
+
+# -- PLY -------------------------------------------------------------------------------------
+
+def _read_ply(path: str) -> Geometry:
+    plyfile = _import_plyfile()
+    with open(path, "rb") as stream:
+        if stream.read(3) != b"ply":
+            raise ValueError(f"cannot read {path!r}: not a PLY file (it does not start with 'ply')")
     try:
-        ms.load_new_mesh(path)
-    except pymeshlab.PyMeshLabException as exc:
-        detail = " ".join(str(exc).split())
-        # PyMeshLab repeats the file name before the cause; keep the cause.
-        detail = detail.split("Error details:")[-1].strip() or detail
-        raise ValueError(f"cannot read {path!r}: {detail}") from None
-    mesh = ms.current_mesh()
-    points = np.ascontiguousarray(mesh.vertex_matrix(), dtype=np.float64)
-    faces = None
-    if mesh.face_number() > 0:
-        faces = np.ascontiguousarray(mesh.face_matrix(), dtype=np.int64)
+        data = plyfile.PlyData.read(path)
+        names = [element.name for element in data.elements]
+        if schema.PLY_VERTEX not in names:
+            raise ValueError("the file has no vertex element")
+        vertex = data[schema.PLY_VERTEX].data
+        missing = [c for c in schema.PLY_POSITIONS if c not in vertex.dtype.names]
+        if missing:
+            raise ValueError(f"its vertices have no {'/'.join(missing)} property")
+        points = np.column_stack([np.asarray(vertex[c], dtype=np.float64) for c in schema.PLY_POSITIONS])
+        faces = _ply_faces(data[schema.PLY_FACE].data) if schema.PLY_FACE in names else None
+    except ValueError as exc:
+        raise ValueError(f"cannot read {path!r}: {exc}") from None
+    except Exception as exc:  # plyfile's parse errors have several types
+        raise ValueError(f"cannot read {path!r}: {type(exc).__name__}: {exc}") from None
     scalars = {}
-    if mesh.has_vertex_scalar():
-        scalars["quality"] = np.asarray(mesh.vertex_scalar_array(), dtype=np.float64).copy()
-    return Geometry(points, faces, scalars, path)
-
-
-def _open3d_scalars(point_attributes, n: int) -> dict[str, np.ndarray]:
-    scalars = {}
-    for name in list(point_attributes):
-        if name in _OPEN3D_STANDARD:
+    for name in vertex.dtype.names:
+        if name in _PLY_GEOMETRY:
             continue
-        values = np.asarray(point_attributes[name].numpy(), dtype=np.float64)
-        if values.shape[0] != n:
-            continue
-        values = values.reshape(n, -1)
-        if values.shape[1] == 1:
-            scalars[name] = values[:, 0].copy()
+        values = vertex[name]
+        if values.dtype == object:  # a list property: keep it when every row has one length
+            lengths = {len(row) for row in values}
+            if len(lengths) != 1:
+                continue
+            table = np.vstack(values).astype(np.float64) if len(values) else np.zeros((0, 0))
+            for column in range(table.shape[1]):
+                scalars[f"{name}_{column}"] = table[:, column].copy()
         else:
-            for column in range(values.shape[1]):
-                scalars[f"{name}_{column}"] = values[:, column].copy()
-    return scalars
+            scalars[name] = np.asarray(values, dtype=np.float64).copy()
+    normals = None
+    if all(c in vertex.dtype.names for c in ("nx", "ny", "nz")):
+        normals = np.column_stack([np.asarray(vertex[c], dtype=np.float64) for c in ("nx", "ny", "nz")])
+    return Geometry(np.ascontiguousarray(points), faces, scalars, path, normals=normals)
 
 
-def _quiet(open3d):
-    """Open3D reports read failures on stdout; the caller reports them as errors instead."""
-    return open3d.utility.VerbosityContextManager(open3d.utility.VerbosityLevel.Error)
+def _ply_faces(face) -> np.ndarray | None:
+    names = face.dtype.names or ()
+    prop = next((p for p in ("vertex_indices", "vertex_index") if p in names), None)
+    if prop is None:
+        raise ValueError(f"its faces have no vertex_indices property (found: {list(names)})")
+    return _fans(face[prop])
 
 
-def _read_open3d_points(open3d, path: str):
-    with _quiet(open3d):
-        cloud = open3d.t.io.read_point_cloud(path)
-    if "positions" not in cloud.point:
-        return np.zeros((0, 3)), {}
-    points = np.asarray(cloud.point["positions"].numpy(), dtype=np.float64)
-    return points, _open3d_scalars(cloud.point, points.shape[0])
-
-
-def _add_open3d_scalars(open3d, path: str, geometry: Geometry) -> None:
-    """Add the PLY vertex properties that PyMeshLab does not keep, read by Open3D.
-
-    They are used only when Open3D reads the same vertices; otherwise the geometry keeps
-    PyMeshLab's reading and a note says why the other properties are missing."""
-    points, scalars = _read_open3d_points(open3d, path)
-    if points.shape != geometry.points.shape:
-        geometry.notes.append(f"Open3D read {points.shape[0]} vertices where PyMeshLab read "
-                              f"{geometry.n_points}, so only 'quality' was taken from the file")
-        return
-    extent = float(np.ptp(geometry.points, axis=0).max())
-    # Open3D may keep float32 coordinates as they are; PyMeshLab widens them.
-    if np.abs(points - geometry.points).max(initial=0.0) > 1e-6 * max(extent, 1e-300):
-        geometry.notes.append("Open3D and PyMeshLab read different vertex positions, so only "
-                              "'quality' was taken from the file")
-        return
-    for name, values in scalars.items():
-        geometry.scalars.setdefault(name, values)
-
-
-def _read_open3d(open3d, path: str, ext: str) -> Geometry:
-    faces = None
-    if ext == "ply":
-        with _quiet(open3d):
-            mesh = open3d.io.read_triangle_mesh(path)
-        if len(mesh.triangles) > 0:
-            faces = np.asarray(mesh.triangles, dtype=np.int64)
-    points, scalars = _read_open3d_points(open3d, path)
-    if points.shape[0] == 0:
-        raise ValueError(f"cannot read {path!r}: no points found (is the file corrupt?)")
-    return Geometry(np.ascontiguousarray(points), faces, scalars, path)
-
-
-def source_function(geometry: Geometry, name: str) -> np.ndarray:
-    """The function named ``name``: a coordinate (``x``, ``y``, ``z``, any case) or one of the
-    file's per-vertex scalars (exact name first, then ignoring case).
-
-    Returns
-    -------
-    (n,) float64 values at the points.
-    """
-    name = str(name)
-    values = coordinate_source(geometry.points, name)
-    if values is not None:
-        return values
-    if name in geometry.scalars:
-        return geometry.scalars[name].copy()
-    matches = [key for key in geometry.scalars if key.lower() == name.lower()]
-    if len(matches) == 1:
-        return geometry.scalars[matches[0]].copy()
-    coordinates = ", ".join(k for k in COORDINATE_NAMES if len(k) == 1)
-    found = ", ".join(sorted(geometry.scalars)) or "none"
-    notes = "".join(f"; {note}" for note in geometry.notes)
-    if _import_open3d() is None and _extension(geometry.path) == "ply":
-        notes += "; PLY properties other than quality need Open3D (pip install open3d)"
-    raise ValueError(f"unknown source {name!r} for {geometry.path or 'the input'}: choose a coordinate "
-                     f"({coordinates}) or a per-vertex scalar of the file (found: {found}){notes}")
+def _fans(rows) -> np.ndarray:
+    """Polygons (index lists) split into triangle fans, in file order."""
+    rows = list(rows)
+    if not rows:
+        return np.zeros((0, 3), dtype=np.int64)
+    lengths = np.fromiter((len(r) for r in rows), dtype=np.int64, count=len(rows))
+    if np.all(lengths == 3):
+        return np.asarray(np.vstack(rows), dtype=np.int64)
+    if lengths.min() < 3:
+        bad = np.flatnonzero(lengths < 3)
+        raise ValueError(f"{bad.size} faces have fewer than 3 corners (first: {bad[:5].tolist()})")
+    triangles = []
+    for row in rows:
+        row = np.asarray(row, dtype=np.int64)
+        triangles.append(np.column_stack([np.full(row.size - 2, row[0]), row[1:-1], row[2:]]))
+    return np.vstack(triangles)
 
 
 def write_ply(path, points, faces=None, properties=None, quality: str | None = None) -> None:
@@ -262,13 +268,24 @@ def write_ply(path, points, faces=None, properties=None, quality: str | None = N
     Parameters
     ----------
     path : destination, ending in ``.ply``; written only when everything succeeded.
-    points : (n, 3) positions.
+    points : (n, 3) positions, written as doubles.
     faces : (m, 3) triangles or None for a point cloud.
     properties : name -> (n,) values, written as ``property double name``.
     quality : name of one of ``properties`` to write also as the vertex ``quality``.
 
-    The file is binary little-endian, so every double reads back exactly (PyMeshLab's ASCII PLY
-    keeps custom properties to six digits only).
+    The file is binary little-endian in the layout of :mod:`eigengrad.schema`, so every double
+    reads back exactly.
+
+    Examples
+    --------
+    >>> import os, tempfile
+    >>> import numpy as np
+    >>> p = np.eye(4, 3)
+    >>> path = os.path.join(tempfile.mkdtemp(), "out.ply")
+    >>> write_ply(path, p, [[0, 1, 2], [0, 2, 3]], {"eigengrad_magnitude": np.arange(4.0)},
+    ...           quality="eigengrad_magnitude")
+    >>> read_geometry(path).scalars["quality"].tolist()
+    [0.0, 1.0, 2.0, 3.0]
     """
     path = os.fspath(path)
     if _extension(path) != "ply":
@@ -279,6 +296,8 @@ def write_ply(path, points, faces=None, properties=None, quality: str | None = N
     for name, values in (properties or {}).items():
         if not str(name).isidentifier():
             raise ValueError(f"property names must be identifiers, got {name!r}")
+        if str(name) in _PLY_GEOMETRY or str(name) == schema.QUALITY:
+            raise ValueError(f"property name {name!r} is reserved for the geometry or the quality")
         v = np.asarray(values, dtype=np.float64)
         if v.shape != (p.shape[0],):
             raise ValueError(f"property {name!r} must have shape ({p.shape[0]},), got {v.shape}")
@@ -287,45 +306,215 @@ def write_ply(path, points, faces=None, properties=None, quality: str | None = N
         props[str(name)] = np.ascontiguousarray(v)
     if quality is not None and quality not in props:
         raise ValueError(f"quality must name one of the properties {sorted(props)}, got {quality!r}")
-    pymeshlab = _import_pymeshlab()
+    plyfile = _import_plyfile()
+    columns = [*schema.PLY_POSITIONS, *props] + ([schema.QUALITY] if quality is not None else [])
+    vertex = np.empty(p.shape[0], dtype=[(name, "<f8") for name in columns])
+    for axis, name in enumerate(schema.PLY_POSITIONS):
+        vertex[name] = p[:, axis]
+    for name, values in props.items():
+        vertex[name] = values
+    if quality is not None:
+        vertex[schema.QUALITY] = props[quality]
+    elements = [plyfile.PlyElement.describe(vertex, schema.PLY_VERTEX)]
+    if f is not None:
+        face = np.empty(f.shape[0], dtype=[(schema.PLY_FACE_INDICES, "<i4", (3,))])
+        face[schema.PLY_FACE_INDICES] = f
+        elements.append(plyfile.PlyElement.describe(face, schema.PLY_FACE,
+                                                    len_types={schema.PLY_FACE_INDICES: "u1"},
+                                                    val_types={schema.PLY_FACE_INDICES: "i4"}))
     with atomic_output(path) as tmp:
-        if pymeshlab is not None:
-            _write_pymeshlab(pymeshlab, tmp, p, f, props, quality)
-        else:
-            open3d = _import_open3d()
-            if open3d is None or f is not None:
-                raise ImportError("writing PLY results needs PyMeshLab (pip install pymeshlab)"
-                                  + ("" if f is not None else " or Open3D"))
-            _write_open3d(open3d, tmp, p, props, quality)
+        _write_plyfile(plyfile, tmp, elements)
 
 
-def _write_pymeshlab(pymeshlab, path, points, faces, props, quality) -> None:
-    ms = pymeshlab.MeshSet()
-    kwargs = {"vertex_matrix": points}
-    if faces is not None:
-        kwargs["face_matrix"] = faces.astype(np.int32)
-    if quality is not None:
-        kwargs["v_scalar_array"] = props[quality]
-    ms.add_mesh(pymeshlab.Mesh(**kwargs))
-    # Attributes go on the MeshSet's own copy: PyMeshLab does not carry them through add_mesh.
-    mesh = ms.current_mesh()
-    save_flags = {}
-    for name, values in props.items():
-        mesh.add_vertex_custom_scalar_attribute(values, name)
-        save_flags[f"__ca_vs__{name}"] = True
+def _write_plyfile(plyfile, path: str, elements) -> None:
     try:
-        ms.save_current_mesh(path, binary=True, save_vertex_color=False,
-                             save_vertex_quality=quality is not None, save_vertex_normal=False,
-                             save_face_color=False, save_face_quality=False, **save_flags)
+        plyfile.PlyData(elements, text=False, byte_order="<").write(path)
+    except OSError as exc:
+        raise ValueError(f"cannot write {path!r}: {exc.strerror or exc}") from None
+
+
+# -- XYZ and PTS -----------------------------------------------------------------------------
+
+def _numbers(tokens) -> bool:
+    try:
+        [float(t) for t in tokens]
+    except ValueError:
+        return False
+    return True
+
+
+def _read_text_points(path: str, ext: str) -> Geometry:
+    with open(path, "rb") as stream:
+        raw = stream.read()
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError:
+        raise ValueError(f"cannot read {path!r}: not a text file (an .{ext} file holds one point per "
+                         "line: x y z, then optional columns)") from None
+    text = text.replace(",", " ").replace(";", " ")
+    lines = [(number, line.split("#", 1)[0].split()) for number, line in enumerate(text.splitlines(), 1)]
+    lines = [(number, tokens) for number, tokens in lines if tokens]
+    if not lines:
+        raise ValueError(f"cannot read {path!r}: it holds no points (only blank or comment lines)")
+    notes, names = [], []
+    first_number, first = lines[0]
+    if not _numbers(first):
+        if any(_numbers([t]) for t in first):
+            raise ValueError(f"cannot read {path!r}: line {first_number} mixes numbers and words: "
+                             f"{' '.join(first)!r}")
+        names = [t for t in first]
+        notes.append(f"skipped the header line {first_number} ({' '.join(first)!r})")
+        lines = lines[1:]
+    elif ext == "pts" and len(first) == 1 and float(first[0]) == len(lines) - 1:
+        lines = lines[1:]  # a PTS file may start with its point count
+    if not lines:
+        raise ValueError(f"cannot read {path!r}: it holds no points after its header")
+    widths = np.fromiter((len(tokens) for _, tokens in lines), dtype=np.int64, count=len(lines))
+    if np.any(widths != widths[0]):
+        bad = int(np.flatnonzero(widths != widths[0])[0])
+        number, tokens = lines[bad]
+        raise ValueError(f"cannot read {path!r}: line {number} has {widths[bad]} numbers where line "
+                         f"{lines[0][0]} has {widths[0]}: {' '.join(tokens)!r}")
+    if widths[0] < 3:
+        raise ValueError(f"cannot read {path!r}: {widths[0]} column{'s' if widths[0] != 1 else ''} per line; "
+                         f"an .{ext} file needs x y z on each line (line {lines[0][0]}: "
+                         f"{' '.join(lines[0][1])!r})")
+    try:
+        table = np.loadtxt(io.StringIO("\n".join(" ".join(tokens) for _, tokens in lines)),
+                           dtype=np.float64, ndmin=2)
+    except ValueError:
+        number, tokens = next((n, t) for n, t in lines if not _numbers(t))
+        raise ValueError(f"cannot read {path!r}: line {number} is not numbers: {' '.join(tokens)!r}") from None
+    line_numbers = np.array([number for number, _ in lines])
+    _refuse_non_finite(table[:, :3], path, line_numbers)
+    scalars = {}
+    if len(names) == table.shape[1]:
+        for column, name in enumerate(names[3:], start=3):
+            if name.isidentifier() and name not in _PLY_GEOMETRY:
+                scalars[name] = table[:, column].copy()
+    normals = None
+    if len(names) == table.shape[1] and {"nx", "ny", "nz"} <= set(names):
+        normals = np.column_stack([table[:, names.index(c)] for c in ("nx", "ny", "nz")])
+    return Geometry(np.ascontiguousarray(table[:, :3]), None, scalars, path, notes, normals)
+
+
+# -- OBJ, OFF, STL ---------------------------------------------------------------------------
+
+def _obj_vertex_count(path: str) -> int:
+    with open(path, "rb") as stream:
+        return sum(1 for line in stream if line[:2] in (b"v ", b"v\t"))
+
+
+def _read_trimesh(path: str, ext: str) -> Geometry:
+    trimesh = _import_trimesh()
+    try:
+        loaded = trimesh.load(path, file_type=ext, process=False, force="mesh", maintain_order=True,
+                              skip_materials=True)
+        points = np.asarray(loaded.vertices, dtype=np.float64)
+        faces = np.asarray(loaded.faces, dtype=np.int64).reshape(-1, 3)
+        if points.shape[0] == 0 and ext == "obj":  # an OBJ of vertices only: a point cloud
+            cloud = trimesh.load(path, file_type=ext, process=False, maintain_order=True,
+                                 skip_materials=True)
+            points = np.asarray(getattr(cloud, "vertices", np.zeros((0, 3))), dtype=np.float64)
+    except Exception as exc:  # trimesh's parse errors have many types
+        if ext == "obj":
+            return _read_obj_fallback(path, f"{type(exc).__name__}: {exc}")
+        raise ValueError(f"cannot read {path!r}: {type(exc).__name__}: {exc}") from None
+    if ext == "obj" and points.shape[0] != _obj_vertex_count(path):
+        return _read_obj_fallback(path, f"trimesh read {points.shape[0]} vertices where the file has "
+                                        f"{_obj_vertex_count(path)} (texture seams)")
+    if ext == "stl":
+        points, faces = _merge_corners(points, faces, path)
+    return Geometry(np.ascontiguousarray(points), faces if faces.size else None, {}, path)
+
+
+def _merge_corners(points: np.ndarray, faces: np.ndarray, path: str):
+    """One vertex per position, in order of first appearance (STL stores every corner)."""
+    _refuse_non_finite(points, path)
+    _, first, inverse = np.unique(points, axis=0, return_index=True, return_inverse=True)
+    order = np.argsort(first)
+    rank = np.empty_like(order)
+    rank[order] = np.arange(order.size)
+    return points[first[order]], rank[inverse.reshape(-1)][faces]
+
+
+def _read_obj_fallback(path: str, why: str) -> Geometry:
+    pymeshlab = _import_pymeshlab()
+    if pymeshlab is None:
+        raise ValueError(f"cannot read {path!r} in file order ({why}); PyMeshLab reads it "
+                         "(pip install pymeshlab)")
+    ms = pymeshlab.MeshSet()
+    try:
+        ms.load_new_mesh(path)
     except pymeshlab.PyMeshLabException as exc:
-        raise ValueError(f"cannot write {path!r}: {' '.join(str(exc).split())}") from None
+        detail = " ".join(str(exc).split())
+        raise ValueError(f"cannot read {path!r}: {detail.split('Error details:')[-1].strip() or detail}") from None
+    mesh = ms.current_mesh()
+    points = np.ascontiguousarray(mesh.vertex_matrix(), dtype=np.float64)
+    faces = np.ascontiguousarray(mesh.face_matrix(), dtype=np.int64) if mesh.face_number() else None
+    return Geometry(points, faces, {}, path)
 
 
-def _write_open3d(open3d, path, points, props, quality) -> None:
-    cloud = open3d.t.geometry.PointCloud(open3d.core.Tensor(points))
-    for name, values in props.items():
-        cloud.point[name] = open3d.core.Tensor(values.reshape(-1, 1))
-    if quality is not None:
-        cloud.point["quality"] = open3d.core.Tensor(props[quality].reshape(-1, 1))
-    if not open3d.t.io.write_point_cloud(path, cloud, write_ascii=False):
-        raise ValueError(f"cannot write {path!r}: Open3D failed to write it")
+# -- PCD -------------------------------------------------------------------------------------
+
+def _read_pcd(path: str) -> Geometry:
+    open3d = _import_open3d()
+    if open3d is None:
+        raise ImportError("reading .pcd files needs Open3D (pip install open3d)")
+    with open3d.utility.VerbosityContextManager(open3d.utility.VerbosityLevel.Error):
+        cloud = open3d.t.io.read_point_cloud(path)
+    if "positions" not in cloud.point:
+        raise ValueError(f"cannot read {path!r}: no points found (is the file corrupt?)")
+    points = np.asarray(cloud.point["positions"].numpy(), dtype=np.float64)
+    scalars = {}
+    for name in list(cloud.point):
+        if name in _OPEN3D_STANDARD:
+            continue
+        values = np.asarray(cloud.point[name].numpy(), dtype=np.float64).reshape(points.shape[0], -1)
+        if values.shape[1] == 1:
+            scalars[name] = values[:, 0].copy()
+        else:
+            for column in range(values.shape[1]):
+                scalars[f"{name}_{column}"] = values[:, column].copy()
+    normals = None
+    if "normals" in cloud.point:
+        normals = np.asarray(cloud.point["normals"].numpy(), dtype=np.float64)
+    return Geometry(np.ascontiguousarray(points), None, scalars, path, normals=normals)
+
+
+# -- functions -------------------------------------------------------------------------------
+
+def source_function(geometry: Geometry, name: str) -> np.ndarray:
+    """The function named ``name``: a coordinate (``x``, ``y``, ``z``, any case) or one of the
+    file's per-vertex scalars (exact name first, then ignoring case).
+
+    Returns
+    -------
+    (n,) float64 values at the points.
+
+    Raises
+    ------
+    ValueError when no such function exists (the message lists the file's scalars), or when
+    its values hold NaN or Inf.
+    """
+    name = str(name)
+    values = coordinate_source(geometry.points, name)
+    if values is not None:
+        return values
+    if name in geometry.scalars:
+        found = name
+    else:
+        matches = [key for key in geometry.scalars if key.lower() == name.lower()]
+        found = matches[0] if len(matches) == 1 else None
+    if found is None:
+        coordinates = ", ".join(k for k in COORDINATE_NAMES if len(k) == 1)
+        listed = ", ".join(sorted(geometry.scalars)) or "none"
+        notes = "".join(f"; {note}" for note in geometry.notes)
+        raise ValueError(f"unknown source {name!r} for {geometry.path or 'the input'}: choose a coordinate "
+                         f"({coordinates}) or a per-vertex scalar of the file (found: {listed}){notes}")
+    values = geometry.scalars[found].copy()
+    bad = np.flatnonzero(~np.isfinite(values))
+    if bad.size:
+        raise ValueError(f"source {found!r} of {geometry.path or 'the input'} holds NaN or Inf at "
+                         f"{bad.size} vertices (first rows: {bad[:8].tolist()})")
+    return values

@@ -118,16 +118,20 @@ def test_unknown_source_names_the_choices(tmp_path, sphere):
         meshio.source_function(g, "pressure")
 
 
-def test_disagreeing_readers_keep_the_geometry_and_say_why(tmp_path, sphere, monkeypatch):
+def test_reads_pymeshlab_point_attributes_as_columns(tmp_path, sphere):
+    """A custom point attribute saved by PyMeshLab (a 3-list per vertex) comes back as three
+    scalars, and the reader keeps the file's vertex order and quality."""
     v, f = sphere
-    path = tmp_path / "quality.ply"
-    _save_pymeshlab(path, v, f, quality=v[:, 0])
-    monkeypatch.setattr(meshio, "_read_open3d_points", lambda open3d, p: (v[:10], {"temp": v[:10, 0]}))
+    ms = pymeshlab.MeshSet()
+    ms.add_mesh(pymeshlab.Mesh(vertex_matrix=v, face_matrix=f.astype(np.int32), v_scalar_array=v[:, 0]))
+    ms.current_mesh().add_vertex_custom_point_attribute(2.0 * v, "eigengrad_gradient")
+    path = str(tmp_path / "points.ply")
+    ms.save_current_mesh(path, binary=True, save_vertex_quality=True, __ca_vp__eigengrad_gradient=True)
     g = meshio.read_geometry(path)
-    np.testing.assert_array_equal(g.points, v)
-    assert sorted(g.scalars) == ["quality"]
-    with pytest.raises(ValueError, match="Open3D read 10 vertices where PyMeshLab read 162"):
-        meshio.source_function(g, "temp")
+    np.testing.assert_allclose(g.points, v, atol=1e-6)
+    for column in range(3):
+        np.testing.assert_allclose(g.scalars[f"eigengrad_gradient_{column}"], 2.0 * v[:, column], atol=1e-6)
+    np.testing.assert_allclose(g.scalars["quality"], v[:, 0], atol=1e-6)
 
 
 def test_read_errors(tmp_path):
@@ -247,50 +251,63 @@ def test_failed_write_keeps_the_previous_file(tmp_path, sphere, monkeypatch):
     def broken(*args, **kwargs):
         raise ValueError("disk full")
 
-    monkeypatch.setattr(meshio, "_write_pymeshlab", broken)
+    monkeypatch.setattr(meshio, "_write_plyfile", broken)
     with pytest.raises(ValueError, match="disk full"):
         meshio.write_ply(path, v, f, _properties(v))
     assert path.read_bytes() == before
     assert os.listdir(tmp_path) == ["out.ply"]
 
 
-# -- without PyMeshLab: Open3D reads everything and writes point clouds -------------------------
+# -- without PyMeshLab and Open3D: the core's own file layer ---------------------------------
 
 @pytest.fixture
-def without_pymeshlab(monkeypatch):
-    monkeypatch.setattr(meshio, "_import_pymeshlab", lambda: None)
+def without_hosts(monkeypatch):
+    """As in a base install: importing pymeshlab or open3d fails."""
+    import builtins
+
+    real_import = builtins.__import__
+
+    def refuse(name, *args, **kwargs):
+        if name.split(".")[0] in ("pymeshlab", "open3d"):
+            raise ImportError(f"No module named {name!r}")
+        return real_import(name, *args, **kwargs)
+
+    monkeypatch.setattr(builtins, "__import__", refuse)
 
 
-def test_open3d_reads_ply_without_pymeshlab(tmp_path, sphere, without_pymeshlab):
-    v, f = sphere
-    path = tmp_path / "sphere.ply"
-    _save_pymeshlab(path, v, f, quality=v[:, 1])
-    g = meshio.read_geometry(path)
-    np.testing.assert_array_equal(g.points, v)
-    np.testing.assert_array_equal(g.faces, f)
-    np.testing.assert_array_equal(meshio.source_function(g, "quality"), v[:, 1])
-
-
-@pytest.mark.parametrize("ext", ["obj", "off", "stl"])
-def test_other_mesh_formats_need_pymeshlab(tmp_path, sphere, ext, without_pymeshlab):
+@pytest.mark.parametrize("ext", ["ply", "obj", "off"])
+def test_meshes_read_without_host_libraries(tmp_path, sphere, ext, without_hosts):
     v, f = sphere
     path = tmp_path / f"sphere.{ext}"
-    _save_pymeshlab(path, v, f)
-    with pytest.raises(ImportError, match="PyMeshLab"):
+    ms = pymeshlab.MeshSet()  # the module was imported before the hosts were hidden
+    ms.add_mesh(pymeshlab.Mesh(vertex_matrix=v, face_matrix=f.astype(np.int32), v_scalar_array=v[:, 1]))
+    ms.save_current_mesh(str(path), **({"save_vertex_quality": True} if ext == "ply" else {}))
+    g = meshio.read_geometry(path)
+    np.testing.assert_allclose(g.points, v, atol=1e-6)
+    np.testing.assert_array_equal(g.faces, f)
+    if ext == "ply":
+        np.testing.assert_allclose(meshio.source_function(g, "quality"), v[:, 1], atol=1e-6)
+
+
+def test_pcd_needs_open3d(tmp_path, sphere, without_hosts):
+    path = tmp_path / "scan.pcd"
+    path.write_text("# .PCD v0.7\n")
+    with pytest.raises(ImportError, match="Open3D"):
         meshio.read_geometry(path)
 
 
-def test_open3d_writes_point_clouds_without_pymeshlab(tmp_path, sphere, without_pymeshlab):
+def test_results_written_without_host_libraries(tmp_path, sphere, without_hosts):
     v, f = sphere
     props = _properties(v)
-    path = tmp_path / "cloud.ply"
-    meshio.write_ply(path, v, None, props, quality="eigengrad_magnitude")
-    g = meshio.read_geometry(path)
-    assert g.faces is None
-    np.testing.assert_array_equal(g.points, v)
-    for name, values in props.items():
-        np.testing.assert_array_equal(g.scalars[name], values)
-    np.testing.assert_array_equal(g.scalars["quality"], props["eigengrad_magnitude"])
-    with pytest.raises(ImportError, match="PyMeshLab"):
-        meshio.write_ply(tmp_path / "mesh.ply", v, f, props)
-    assert sorted(os.listdir(tmp_path)) == ["cloud.ply"]
+    for faces, name in ((None, "cloud.ply"), (f, "mesh.ply")):
+        meshio.write_ply(tmp_path / name, v, faces, props, quality="eigengrad_magnitude")
+        g = meshio.read_geometry(tmp_path / name)
+        np.testing.assert_array_equal(g.points, v)
+        if faces is None:
+            assert g.faces is None
+        else:
+            np.testing.assert_array_equal(g.faces, f)
+        for key, values in props.items():
+            np.testing.assert_array_equal(g.scalars[key], values)
+        np.testing.assert_array_equal(g.scalars["quality"], props["eigengrad_magnitude"])
+    assert sorted(os.listdir(tmp_path)) == ["cloud.ply", "mesh.ply"]
