@@ -97,6 +97,10 @@ def _add_input(parser, output_help: str) -> None:
     parser.add_argument("-o", "--output", metavar="OUTPUT", required=True, help=output_help)
     parser.add_argument("--quiet", "-q", action="store_true",
                         help="no progress bars and no summary line (errors are still shown)")
+    parser.add_argument("--clean", action="store_true",
+                        help="compute on the cleaned mesh and write it: repeated vertices merged, "
+                             "triangles without area and vertices on no triangle left out (without "
+                             "it, every input row is kept and repeated rows get their twin's result)")
 
 
 def _add_basis_options(parser) -> None:
@@ -254,18 +258,63 @@ def _read(run: _Run, path: str):
     return geometry
 
 
+def _prepare(geometry, args):
+    """The distinct points and the triangles with area to compute on (see eigengrad.cleaning)."""
+    from .cleaning import prepare_input
+    from .pipeline import resolve_laplacian
+
+    mesh_operator = resolve_laplacian(args.laplacian, geometry.faces) == "mesh"
+    return prepare_input(geometry.points, geometry.faces, mesh_operator=mesh_operator,
+                         clean=getattr(args, "clean", False))
+
+
+def _check_sizes(args, n_points: int, n_eigs: int | None) -> None:
+    """The checks that need no eigensolve, before it: eigenpairs, K1/K2 and k against the points."""
+    from .validation import check_counts
+
+    if n_eigs is None:
+        n_eigs = args.n_eigs
+        if not 2 <= n_eigs < n_points:
+            raise ValueError(f"n_eigs (--n-eigs) must be between 2 and {n_points - 1} for {n_points} "
+                             f"distinct points, got {n_eigs}")
+    if hasattr(args, "n_function"):
+        try:
+            check_counts(args.n_function, getattr(args, "n_embed", None), n_eigs)
+        except ValueError as exc:
+            text = str(exc).replace("n_embed", "n_embed (--n-embed)").replace("n_function", "n_function (--n-function)")
+            raise ValueError(f"{text}; the basis has {n_eigs} eigenpairs (--n-eigs)") from None
+    if hasattr(args, "k") and args.k >= n_points:
+        raise ValueError(f"k={args.k} (--k) neighbours need more than {args.k} points, got {n_points}")
+
+
+def _input_summary(prepared, n_eigs: int, kind: str, surface: bool = True) -> str:
+    """The input part of every summary: points as read (with their multiplicities), what was
+    merged or dropped, the basis, and a mesh's own V - E + F."""
+    from .mesh_topology import euler_characteristic
+
+    n = prepared.output_points.shape[0]
+    text = f"{n} points"
+    if prepared.points.shape[0] != n:
+        text += f" ({prepared.points.shape[0]} distinct)"
+    if prepared.faces is not None and surface:
+        text += f", mesh V - E + F = {euler_characteristic(prepared.points, prepared.faces)}"
+    text += f", {n_eigs} eigenpairs ({_kind_name(kind)})"
+    return text + "".join(f"; {note}" for note in prepared.notes)
+
+
 def _kind_name(kind: str) -> str:
     return {"mesh": "mesh-Laplace", "points": "Voronoi-Laplace"}.get(kind, kind)
 
 
-def _check_cache(basis, geometry, args, cache: str) -> None:
+def _check_cache(basis, prepared, args, cache: str) -> None:
     """Raise unless the cached basis was built on this input with the options given."""
     rebuild = f"rebuild it with: eigengrad basis {args.input} -o {cache}"
-    if basis.n_points != geometry.n_points or not np.array_equal(basis.points, geometry.points):
+    n_points = prepared.points.shape[0]
+    if basis.n_points != n_points or not np.array_equal(basis.points, prepared.points):
         raise ValueError(f"basis cache {cache!r} does not belong to {args.input!r}: it was built on "
                          f"{basis.n_points} points (fingerprint {basis.fingerprint()}), the input has "
-                         f"{geometry.n_points} points with other positions; {rebuild}")
-    if basis.kind == "mesh" and geometry.is_mesh and not np.array_equal(basis.faces, geometry.faces):
+                         f"{n_points} distinct points with other positions; {rebuild}")
+    if basis.kind == "mesh" and prepared.faces is not None and not np.array_equal(basis.faces, prepared.faces):
         raise ValueError(f"basis cache {cache!r} was built on other triangles than {args.input!r}; {rebuild}")
     explicit = getattr(args, "explicit", None) or set()
     if "n_eigs" in explicit and args.n_eigs != basis.n_eigs:
@@ -283,18 +332,21 @@ def _same_kernel_width(cached, asked: float) -> bool:
     return np.ndim(cached) == 0 and bool(np.isclose(float(cached), asked, rtol=1e-9, atol=0.0))
 
 
-def _basis(run: _Run, geometry, args):
+def _basis(run: _Run, prepared, args):
     from .pipeline import build_basis
     from .spectrum import SpectralBasis
 
     cache = getattr(args, "basis", None)
+    n_points = prepared.points.shape[0]
     if cache is not None and os.path.exists(cache):
         run.stage("load basis")
         basis = SpectralBasis.load(cache)
         run.done()
-        _check_cache(basis, geometry, args, cache)
+        _check_cache(basis, prepared, args, cache)
+        _check_sizes(args, n_points, basis.n_eigs)
         return basis
-    basis = build_basis(geometry.points, geometry.faces, n_eigs=args.n_eigs,
+    _check_sizes(args, n_points, None)
+    basis = build_basis(prepared.points, prepared.faces, n_eigs=args.n_eigs,
                         laplacian=args.laplacian, h=args.h, progress=run.progress)
     run.progress.close()
     if cache is not None:
@@ -304,18 +356,24 @@ def _basis(run: _Run, geometry, args):
     return basis
 
 
-def _write_results(run: _Run, args, geometry, properties: dict, quality: str, picture: dict) -> None:
-    """Write the PLY and the optional PNG; neither is left behind when one of them fails."""
+def _write_results(run: _Run, args, prepared, properties: dict, quality: str, picture: dict) -> None:
+    """Write the PLY and the optional PNG; neither is left behind when one of them fails.
+    ``properties`` are on the distinct points; every output row gets its point's values."""
     from .fileio import atomic_output
     from . import meshio
 
     run.stage("write")
+    rows = prepared.rows
+    properties = {name: np.asarray(values)[rows] for name, values in properties.items()}
+    for key in ("values", "gradient"):
+        if picture.get(key) is not None:
+            picture[key] = np.asarray(picture[key])[rows]
     with atomic_output(args.output) as ply_tmp:
-        meshio.write_ply(ply_tmp, geometry.points, geometry.faces, properties, quality=quality)
+        meshio.write_ply(ply_tmp, prepared.output_points, prepared.output_faces, properties, quality=quality)
         if args.png:
             from .figures import render_result
 
-            render_result(args.png, geometry.points, faces=geometry.faces,
+            render_result(args.png, prepared.output_points, faces=prepared.output_faces,
                           title=os.path.basename(args.input), **picture)
     run.done()
 
@@ -329,39 +387,41 @@ def _prepare_outputs(args) -> None:
 
 
 def _gradient_properties(gradient: np.ndarray, magnitude: np.ndarray) -> dict:
-    return {
-        "eigengrad_gradient_x": gradient[:, 0],
-        "eigengrad_gradient_y": gradient[:, 1],
-        "eigengrad_gradient_z": gradient[:, 2],
-        "eigengrad_magnitude": magnitude,
-    }
+    from . import schema
+
+    properties = {name: gradient[:, axis] for axis, name in enumerate(schema.GRADIENT_PROPERTIES)}
+    properties[schema.MAGNITUDE] = magnitude
+    return properties
 
 
 def _start(args, *sources: str):
-    """Check the outputs, read the input, its source functions and its basis."""
+    """Check the outputs, read the input, its source functions (on the distinct points) and
+    its basis."""
     from .meshio import source_function
 
     _prepare_outputs(args)
     run = _Run(args.quiet)
     geometry = _read(run, args.input)
-    functions = [source_function(geometry, name) for name in sources]
-    return run, geometry, functions, _basis(run, geometry, args)
+    prepared = _prepare(geometry, args)
+    functions = [source_function(geometry, name)[prepared.source_rows] for name in sources]
+    return run, prepared, functions, _basis(run, prepared, args)
 
 
 def _cmd_gradient(args) -> int:
     from .gradient import eigen_gradient
 
-    run, geometry, (f,), basis = _start(args, args.source)
+    from . import schema
+
+    run, prepared, (f,), basis = _start(args, args.source)
     run.stage("gradient")
     gradient = eigen_gradient(basis, f, n_function=args.n_function, n_embed=args.n_embed, t=args.t,
                               k=args.k, method=args.method)
     magnitude = np.linalg.norm(gradient, axis=1)
     run.done()
-    _write_results(run, args, geometry, _gradient_properties(gradient, magnitude), "eigengrad_magnitude",
+    _write_results(run, args, prepared, _gradient_properties(gradient, magnitude), schema.MAGNITUDE,
                    dict(values=magnitude, gradient=gradient))
-    run.summary(f"gradient of {args.source}: {geometry.n_points} points, {basis.n_eigs} eigenpairs "
-                f"({_kind_name(basis.kind)}), |grad| {magnitude.min():.3g}..{magnitude.max():.3g} "
-                f"-> {args.output}")
+    run.summary(f"gradient of {args.source}: {_input_summary(prepared, basis.n_eigs, basis.kind, False)}; "
+                f"|grad| {magnitude.min():.3g}..{magnitude.max():.3g} -> {args.output}")
     return EXIT_OK
 
 
@@ -369,38 +429,39 @@ def _cmd_critical(args) -> int:
     from .critical import critical_points
     from .gradient import eigen_gradient
 
-    run, geometry, (f,), basis = _start(args, args.source)
+    from . import schema
+    from .pipeline import critical_summary
+
+    run, prepared, (f,), basis = _start(args, args.source)
     run.stage("critical")
     found = critical_points(basis, f, n_function=args.n_function, k=args.k, rule=args.rule)
     gradient = eigen_gradient(basis, f, n_function=args.n_function, k=args.k)
     run.done()
     properties = _gradient_properties(gradient, found.magnitude)
-    properties["eigengrad_critical"] = found.labels.astype(np.float64)
-    _write_results(run, args, geometry, properties, "eigengrad_critical",
+    properties[schema.CRITICAL] = found.labels.astype(np.float64)
+    _write_results(run, args, prepared, properties, schema.CRITICAL,
                    dict(values=found.magnitude, gradient=gradient, critical=found))
-    counts = ", ".join(f"{found.count(kind)} {kind if found.count(kind) == 1 else plural}"
-                       for kind, plural in (("minimum", "minima"), ("saddle", "saddles"),
-                                            ("maximum", "maxima")))
-    run.summary(f"critical points of {args.source}: {len(found)} ({counts}; Euler characteristic "
-                f"{found.euler_characteristic}); {geometry.n_points} points, "
-                f"{basis.n_eigs} eigenpairs ({_kind_name(basis.kind)}) -> {args.output}")
+    run.summary(f"critical points of {args.source}: {critical_summary(found.codes, found.multiplicity)}; "
+                f"{_input_summary(prepared, basis.n_eigs, basis.kind)} -> {args.output}")
     return EXIT_OK
 
 
 def _cmd_jacobi(args) -> int:
     from .jacobi import jacobi_set
 
-    run, geometry, (f, g), basis = _start(args, args.source, args.second_source)
+    from . import schema
+
+    run, prepared, (f, g), basis = _start(args, args.source, args.second_source)
     run.stage("jacobi")
     found = jacobi_set(basis, f, g, n_function=args.n_function, k=args.k)
     run.done()
-    properties = {"eigengrad_jacobi": found.mask.astype(np.float64), "eigengrad_kappa": found.kappa}
-    _write_results(run, args, geometry, properties, "eigengrad_jacobi",
+    properties = {schema.JACOBI: found.mask.astype(np.float64), schema.KAPPA: found.kappa}
+    _write_results(run, args, prepared, properties, schema.JACOBI,
                    dict(values=found.kappa, value_label="kappa = <grad f x grad g, n>", signed=True,
                         jacobi=found.positions))
     run.summary(f"Jacobi set of {args.source} and {args.second_source}: {len(found)} points in "
-                f"{len(found.polylines)} polylines; {geometry.n_points} points, {basis.n_eigs} eigenpairs "
-                f"({_kind_name(basis.kind)}) -> {args.output}")
+                f"{len(found.polylines)} polylines; {_input_summary(prepared, basis.n_eigs, basis.kind, False)} "
+                f"-> {args.output}")
     return EXIT_OK
 
 
@@ -408,15 +469,17 @@ def _cmd_basis(args) -> int:
     _check_output(args.output, ".npz", "-o/--output")
     run = _Run(args.quiet)
     geometry = _read(run, args.input)
+    prepared = _prepare(geometry, args)
     from .pipeline import build_basis
 
-    basis = build_basis(geometry.points, geometry.faces, n_eigs=args.n_eigs, laplacian=args.laplacian,
+    _check_sizes(args, prepared.points.shape[0], None)
+    basis = build_basis(prepared.points, prepared.faces, n_eigs=args.n_eigs, laplacian=args.laplacian,
                         h=args.h, progress=run.progress)
     run.progress.close()
     run.stage("save basis")
     basis.save(args.output)
     run.done()
-    run.summary(f"basis: {geometry.n_points} points, {basis.n_eigs} eigenpairs ({_kind_name(basis.kind)}), "
+    run.summary(f"basis: {_input_summary(prepared, basis.n_eigs, basis.kind)}, "
                 f"eigenvalues {basis.eigenvalues[1]:.4g}..{basis.eigenvalues[-1]:.4g} -> {args.output}")
     return EXIT_OK
 

@@ -18,6 +18,7 @@ from .spectrum import SpectralBasis, points_hash
 
 __all__ = [
     "LAPLACIANS",
+    "resolve_laplacian",
     "build_basis",
     "BasisCache",
     "resolve_basis",
@@ -34,7 +35,8 @@ LAPLACIANS = ("auto", "mesh", "points")
 COORDINATE_NAMES = {"x": 0, "y": 1, "z": 2, "position_x": 0, "position_y": 1, "position_z": 2}
 
 
-def _resolve_laplacian(laplacian: str, faces) -> str:
+def resolve_laplacian(laplacian: str, faces) -> str:
+    """The operator to use: ``"mesh"`` or ``"points"`` (``"auto"``: mesh-Laplace when there are faces)."""
     lap = str(laplacian).lower()
     if lap not in LAPLACIANS:
         raise ValueError(f"laplacian must be one of {LAPLACIANS}, got {laplacian!r}")
@@ -50,7 +52,7 @@ def build_basis(points, faces=None, n_eigs: int = 100, laplacian: str = "auto", 
                 progress=None) -> SpectralBasis:
     """A spectral basis for a geometry: the mesh-Laplace one when it has triangles (``"auto"``,
     as in the paper), the Voronoi-Laplace one for a point cloud."""
-    kind = _resolve_laplacian(laplacian, faces)
+    kind = resolve_laplacian(laplacian, faces)
     if kind == "mesh":
         return SpectralBasis.from_mesh(points, faces, n_eigs=n_eigs, h=h, progress=progress)
     return SpectralBasis.from_points(points, n_eigs=n_eigs, h=h, progress=progress)
@@ -59,7 +61,7 @@ def build_basis(points, faces=None, n_eigs: int = 100, laplacian: str = "auto", 
 def _geometry_key(points, faces, n_eigs, laplacian, h) -> str:
     p = np.ascontiguousarray(points, dtype=np.float64)
     h_key = "default" if h is None else hashlib.sha1(np.ascontiguousarray(h, dtype=np.float64).tobytes()).hexdigest()[:16]
-    parts = [points_hash(p), str(p.shape), str(int(n_eigs)), _resolve_laplacian(laplacian, faces), h_key]
+    parts = [points_hash(p), str(p.shape), str(int(n_eigs)), resolve_laplacian(laplacian, faces), h_key]
     if faces is not None and np.asarray(faces).size:
         parts.append(hashlib.sha1(np.ascontiguousarray(faces, dtype=np.int64).tobytes()).hexdigest()[:16])
     return "|".join(parts)

@@ -88,8 +88,11 @@ def check_distinct(points: np.ndarray, nn_dist: np.ndarray, name: str = "points"
         )
 
 
-def check_faces(faces, n_vertices: int, name: str = "faces") -> np.ndarray:
-    """Return ``faces`` as an ``(m, 3)`` int64 array of valid vertex indices, or raise."""
+def check_faces(faces, n_vertices: int, name: str = "faces", allow_degenerate: bool = False) -> np.ndarray:
+    """Return ``faces`` as an ``(m, 3)`` int64 array of valid vertex indices, or raise.
+
+    Triangles with a repeated vertex are refused unless ``allow_degenerate`` (for code that
+    drops them itself, e.g. :func:`eigengrad.cleaning.prepare_input`)."""
     f = np.asarray(faces)
     if f.ndim != 2 or f.shape[1] != 3:
         raise ValueError(f"{name} must have shape (m, 3) (triangles), got {_describe(f)}")
@@ -106,7 +109,7 @@ def check_faces(faces, n_vertices: int, name: str = "faces") -> np.ndarray:
             f"{name} index vertices out of range [0, {n_vertices}): min {int(f.min())}, max {int(f.max())}"
         )
     degenerate = (f[:, 0] == f[:, 1]) | (f[:, 1] == f[:, 2]) | (f[:, 0] == f[:, 2])
-    if degenerate.any():
+    if degenerate.any() and not allow_degenerate:
         idx = np.flatnonzero(degenerate)
         raise ValueError(f"{name} contain {idx.size} triangles with a repeated vertex (first: {idx[:5].tolist()})")
     return np.ascontiguousarray(f)

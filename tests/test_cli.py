@@ -182,7 +182,8 @@ def test_critical_points_on_a_closed_scan_obey_morse_theory(files, tmp_path, cap
     assert 3 * f == 2 * edges.shape[0] and v - edges.shape[0] + f == 2  # closed, a topological sphere
     out = tmp_path / "bone.ply"
     assert run("critical", files["bone"], "-o", out, "--n-eigs", N_EIGS) == 0
-    assert "Euler characteristic 2" in capsys.readouterr().out
+    summary = capsys.readouterr().out
+    assert "index sum minima - saddles + maxima = 2" in summary and "mesh V - E + F = 2" in summary
     labels = meshio.read_geometry(out).scalars["eigengrad_critical"]
     minima, saddles, maxima = (int(np.count_nonzero(labels == code)) for code in (1, 2, 3))
     assert minima >= 1 and maxima >= 1
