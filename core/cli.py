@@ -264,8 +264,10 @@ def _prepare(geometry, args):
     from .pipeline import resolve_laplacian
 
     mesh_operator = resolve_laplacian(args.laplacian, geometry.faces) == "mesh"
-    return prepare_input(geometry.points, geometry.faces, mesh_operator=mesh_operator,
-                         clean=getattr(args, "clean", False))
+    prepared = prepare_input(geometry.points, geometry.faces, mesh_operator=mesh_operator,
+                             clean=getattr(args, "clean", False))
+    prepared.notes[:0] = geometry.notes
+    return prepared
 
 
 def _check_sizes(args, n_points: int, n_eigs: int | None) -> None:
