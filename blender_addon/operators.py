@@ -22,6 +22,8 @@ from collections import OrderedDict
 import bpy
 from bpy.props import BoolProperty, EnumProperty, FloatProperty, StringProperty
 
+from eigengrad.progress import ProcessRun, Progress
+
 from . import convert, properties
 
 #: Seconds between two wake-ups of the modal handler while the worker computes.
@@ -133,7 +135,10 @@ class Solve:
         self.cancelled = False
         self.result = self.error = self.scale = None
         self.thread: threading.Thread | None = None
-        self.solver_thread: int | None = None
+        #: The eigensolve runs in a child process on the modal path (see start()).
+        self.in_process = False
+        self.process_run = None
+        self.solver_pid: int | None = None
         self.timer = None
         self.window_manager = None
         self.started = time.perf_counter()
@@ -141,8 +146,6 @@ class Solve:
         self.timer_calls = self.calls_during_eigensolve = 0
         #: Every status-bar text shown, in order.
         self.status_history: list[str] = []
-        from eigengrad.progress import Progress
-
         self._inline_progress = None
         self.progress = Progress(self._on_progress)
 
@@ -163,19 +166,29 @@ class Solve:
         try:
             basis = self.basis
             if basis is None:
-                self.solver_thread = threading.get_ident()
-                basis = pipeline.build_basis(self.positions, self.geometry.faces, self.options["n_eigs"],
-                                             self.laplacian, progress=self.progress)
+                arguments = (self.positions, self.geometry.faces, self.options["n_eigs"], self.laplacian)
+                if self.in_process:
+                    # Its own interpreter: a solver holding the interpreter lock cannot starve
+                    # the window, and Esc stops it at once.
+                    self.process_run = ProcessRun(pipeline.build_basis, arguments, progress=self.progress)
+                    if self.cancelled:
+                        raise Cancelled()
+                    self.process_run.start()
+                    self.solver_pid = self.process_run.pid
+                    basis = self.process_run.wait()
+                else:
+                    basis = pipeline.build_basis(*arguments, progress=self.progress)
             self.progress.start(self.kind.stage, total=1)
             result = self.kind.compute(self.options, self.geometry, self.functions, basis, self.pose)
             self.scale = _inferred_scale(basis, self.functions[0], self.options, self.pose)
             self.progress.update(1)
             self.progress.close()
             self.result = (basis, result)
-        except Cancelled:
-            self.result = None
         except Exception as exc:  # reported on the main thread
-            self.error = exc
+            if self.cancelled or isinstance(exc, Cancelled):
+                self.result = None
+            else:
+                self.error = exc
 
     def run_here(self, window_manager=None) -> None:
         """Compute on this thread (scripts, the redo panel)."""
@@ -191,6 +204,7 @@ class Solve:
     # -- the main thread's side ---------------------------------------------------------------
     def start(self, context=None) -> None:
         """Start the worker; with a window, also the timer that wakes the modal handler."""
+        self.in_process = True
         self.thread = threading.Thread(target=self._work, name=f"eigengrad {self.label}", daemon=True)
         self.thread.start()
         if context is not None and context.window is not None:
@@ -235,6 +249,8 @@ class Solve:
     def cancel(self, context) -> None:
         """Esc: the worker stops at its next progress report; nothing is written."""
         self.cancelled = True
+        if self.process_run is not None:
+            self.process_run.terminate()
         self.end(context)
         self.report({"INFO"}, f"{self.label}: cancelled, nothing changed")
 

@@ -11,7 +11,7 @@ from __future__ import annotations
 import time
 from typing import Callable
 
-__all__ = ["Progress", "tqdm_progress"]
+__all__ = ["Progress", "ProcessRun", "tqdm_progress"]
 
 
 class Progress:
@@ -81,3 +81,88 @@ def tqdm_progress(disable: bool = False):
             bar.close()
 
     return callback
+
+
+def _relay(queue):
+    def callback(stage: str, done: int, total: int) -> None:
+        queue.put(("progress", stage, int(done), int(total)))
+
+    return callback
+
+
+def _child_main(queue, function, args, kwargs) -> None:
+    """The child's side of :class:`ProcessRun`."""
+    try:
+        result = function(*args, progress=_relay(queue), **kwargs)
+    except Exception as exc:  # sent to the parent, which raises it
+        queue.put(("error", exc))
+    else:
+        queue.put(("result", result))
+
+
+class ProcessRun:
+    """``function(*args, progress=..., **kwargs)`` in a child process, its progress reports
+    relayed to a :class:`Progress` of this process.
+
+    A child has an interpreter of its own: a solver that holds the interpreter lock for seconds
+    (compiled code that does not release it) cannot starve this process's event loop, and
+    :meth:`terminate` stops it at once. ``function`` and its arguments must be picklable (a
+    module-level function of an importable module).
+
+    Examples
+    --------
+    >>> from eigengrad import pipeline, shapes                       # doctest: +SKIP
+    >>> run = ProcessRun(pipeline.build_basis, (shapes.icosphere(3)[0], None, 40))  # doctest: +SKIP
+    >>> run.start(); basis = run.wait()                             # doctest: +SKIP
+    """
+
+    def __init__(self, function, args=(), kwargs=None, progress=None):
+        import multiprocessing
+
+        self.function, self.args, self.kwargs = function, tuple(args), dict(kwargs or {})
+        self.progress = Progress.wrap(progress)
+        self._context = multiprocessing.get_context("spawn")
+        self._queue = self._context.Queue()
+        self.process = None
+
+    def start(self) -> None:
+        self.process = self._context.Process(target=_child_main, daemon=True,
+                                             args=(self._queue, self.function, self.args, self.kwargs))
+        self.process.start()
+
+    @property
+    def pid(self) -> int | None:
+        return None if self.process is None else self.process.pid
+
+    def wait(self, poll_seconds: float = 0.1):
+        """Relay progress until the child is done; its result, or its exception raised here.
+        An exception raised by the progress callback terminates the child and propagates."""
+        import queue as queues
+
+        try:
+            while True:
+                try:
+                    message = self._queue.get(timeout=poll_seconds)
+                except queues.Empty:
+                    if not self.process.is_alive():
+                        raise RuntimeError(f"the computation's process ended without a result "
+                                           f"(exit code {self.process.exitcode})") from None
+                    continue
+                if message[0] == "progress":
+                    _, stage, done, total = message
+                    if stage != self.progress.stage:
+                        self.progress.start(stage, total)
+                    self.progress.update(done - self.progress.done)
+                elif message[0] == "error":
+                    raise message[1]
+                else:
+                    self.progress.close()
+                    return message[1]
+        finally:
+            self.terminate()
+
+    def terminate(self) -> None:
+        if self.process is not None and self.process.is_alive():
+            self.process.terminate()
+        if self.process is not None:
+            self.process.join(5)

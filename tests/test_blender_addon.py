@@ -583,16 +583,8 @@ def _held_in_eigensolve(solve):
     return reached, release
 
 
-def test_modal_run_solves_on_a_worker_thread_and_keeps_the_handler_running(sphere, monkeypatch):
+def test_modal_run_solves_off_the_main_thread_and_keeps_the_handler_running(sphere):
     obj, points, faces = sphere
-    solver_threads = []
-    real_build = pipeline.build_basis
-
-    def recording_build(*args, **kwargs):
-        solver_threads.append(threading.get_ident())
-        return real_build(*args, **kwargs)
-
-    monkeypatch.setattr(pipeline, "build_basis", recording_build)
     reports = _Reports()
     solve = operators.Solve.prepare(operators.EIGENGRAD_OT_gradient, bpy.context, report=reports,
                                     source="POSITION_Z", n_eigs=N_EIGS, as_curves=False)
@@ -610,7 +602,9 @@ def test_modal_run_solves_on_a_worker_thread_and_keeps_the_handler_running(spher
     assert "eigengrad_gradient" not in obj.data.attributes  # nothing written while running
     release.set()
     assert _drive(solve) == {"FINISHED"}
-    assert solver_threads and threading.get_ident() not in solver_threads
+    # The eigensolve ran in a process of its own, the rest on the worker thread.
+    assert solve.solver_pid is not None and solve.solver_pid != os.getpid()
+    assert not solve.thread.is_alive() and not solve.process_run.process.is_alive()
     _float32_close(bh.attribute(obj.data, "eigengrad_gradient"), _core_gradient(points, faces, points[:, 2]))
     assert obj.eigengrad.last_basis == "computed"
     assert any("INFO" in level and "gradient of POSITION_Z" in text for level, text in reports)
@@ -628,10 +622,11 @@ def test_escape_cancels_and_leaves_the_object_as_it_was(sphere):
     assert reached.wait(60)
     assert solve.step(bpy.context, "TIMER") == {"RUNNING_MODAL"}
     assert solve.step(bpy.context, "ESC") == {"CANCELLED"}
+    assert not solve.process_run.process.is_alive()  # the eigensolve was stopped at once
     release.set()
     solve.thread.join(60)
     assert not solve.thread.is_alive()
-    assert solve.result is None and solve.error is None  # the worker stopped at its next report
+    assert solve.result is None and solve.error is None
     _assert_unchanged(before, _snapshot(obj))
     assert obj.data[convert.BASIS_PROPERTY]["key"] == stored_before
     assert len(operators.basis_cache(obj)) == 1  # only the earlier run's basis
