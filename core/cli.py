@@ -139,6 +139,12 @@ def _add_analysis_options(parser, embed: bool) -> None:
                              "INPUT, otherwise computed and written there")
     parser.add_argument("--png", metavar="PICTURE", default=None,
                         help="also write a picture of the result (.png)")
+    parser.add_argument("--view", default=None, metavar="VIEW",
+                        help="the picture's view: front, side, top, or AZIMUTH,ELEVATION in degrees "
+                             "(default: 30,20, a three-quarter view from the front)")
+    parser.add_argument("--up", choices=("x", "y", "z", "-x", "-y", "-z"), default=None,
+                        help="the input's up axis, kept up in the picture (default: y for OBJ, PLY, "
+                             "OFF; z for STL, XYZ, PTS, PCD)")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -375,8 +381,11 @@ def _write_results(run: _Run, args, prepared, properties: dict, quality: str, pi
         if args.png:
             from .figures import render_result
 
+            from .figures import default_up
+
             render_result(args.png, prepared.output_points, faces=prepared.output_faces,
-                          title=os.path.basename(args.input), **picture)
+                          title=os.path.basename(args.input), view=args.view,
+                          up=default_up(args.input, args.up), **picture)
     run.done()
 
 
@@ -384,6 +393,9 @@ def _prepare_outputs(args) -> None:
     _check_output(args.output, ".ply", "-o/--output")
     if getattr(args, "png", None):
         _check_output(args.png, ".png", "--png")
+        from .figures import view_angles
+
+        view_angles(args.view)  # a bad --view fails before the computation
     if getattr(args, "basis", None) and not os.path.exists(args.basis):
         _check_output(args.basis, ".npz", "--basis")
 
