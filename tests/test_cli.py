@@ -240,12 +240,12 @@ def test_picture_checks_its_inputs(tmp_path):
     with pytest.raises(ValueError, match="does not exist"):
         render_result(tmp_path / "no" / "x.png", v, values=v[:, 0], faces=f)
     assert os.listdir(tmp_path) == []
-    # The view frame is a rotation whose last axis is the thinnest direction.
+    # The view frame is a rotation whose last axis is the data's up axis.
     flat = np.column_stack([v[:, 0] * 3.0, v[:, 1] * 2.0, v[:, 2] * 0.5])
-    rotation, centre = view_frame(flat)
+    rotation, centre = view_frame(flat, up="z")
     np.testing.assert_allclose(rotation.T @ rotation, np.eye(3), atol=1e-12)
     assert np.linalg.det(rotation) == pytest.approx(1.0)
-    np.testing.assert_allclose(np.abs(rotation[:, 2]), [0.0, 0.0, 1.0], atol=1e-9)
+    np.testing.assert_allclose(rotation[:, 2], [0.0, 0.0, 1.0], atol=1e-9)
 
 
 # -- the basis cache ---------------------------------------------------------------------------
