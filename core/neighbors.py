@@ -1,12 +1,21 @@
-"""Nearest neighbours, point spacing and local tangent frames (batched PCA)."""
+"""Nearest neighbours, point spacing and local tangent frames (batched PCA).
+
+A mesh has neighbourhoods of its own: :func:`mesh_ring_neighbours` takes them along its edges
+(rings), so that they never reach across a thin part to the other side, and
+:func:`normal_frames` puts the tangent plane across the normal from its faces;
+:func:`mesh_stencil_weights` blends the quadratic fit over the rings with the faces'
+piecewise-linear gradient, by how exactly each reproduces the linear functions of the position.
+"""
 
 from __future__ import annotations
 
 import numpy as np
+import scipy.sparse as sp
 from scipy.spatial import cKDTree
 
 __all__ = ["knn", "mean_spacing", "tangent_frames", "project_to_frames", "quadratic_design", "quadratic_gradient",
-           "quadratic_gradient_weights", "quadratic_normal_equations"]
+           "quadratic_gradient_weights", "quadratic_normal_equations", "mesh_ring_neighbours", "normal_frames", "refine_normals",
+           "mesh_gradient_weights", "mesh_stencil_weights", "linear_precision_error"]
 
 
 def knn(points: np.ndarray, k: int, tree: cKDTree | None = None, rows: np.ndarray | None = None):
@@ -58,12 +67,12 @@ def tangent_frames(points: np.ndarray, neighbor_idx: np.ndarray, center: str = "
     _, vecs = np.linalg.eigh(cov)
     frames = vecs[:, :, ::-1]
     if points.shape[1] == 3 and neighbor_idx.shape[1] >= 6:
-        frames = _refine_normals(offsets, frames)
+        frames = refine_normals(offsets, frames)
     return frames
 
 
-def _refine_normals(offsets: np.ndarray, frames: np.ndarray) -> np.ndarray:
-    """Tilt each PCA frame to the normal of a quadratic height fit through the point.
+def refine_normals(offsets: np.ndarray, frames: np.ndarray) -> np.ndarray:
+    """Tilt each frame (a PCA or a mesh frame) to the normal of a quadratic height fit through the point.
 
     PCA of a lopsided neighbourhood on a curved surface tilts the plane by an angle of the
     order of spacing / radius; the slope of the fitted ``w = a u + b v + c u^2 + d uv + e v^2``
@@ -186,3 +195,195 @@ def quadratic_gradient(uv: np.ndarray, values_center: np.ndarray, values_nbrs: n
 def project_to_frames(offsets: np.ndarray, frames: np.ndarray, dims: int = 2) -> np.ndarray:
     """Coordinates of ``offsets`` (n, k, D) in the first ``dims`` columns of ``frames``: (n, k, dims)."""
     return np.einsum("nkd,ndj->nkj", offsets, frames[:, :, :dims])
+
+
+def _edge_graph(faces: np.ndarray, n: int) -> sp.csr_matrix:
+    """Boolean vertex adjacency of a triangle mesh (its edges), symmetric, zero diagonal."""
+    e = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]])
+    e = e[e[:, 0] != e[:, 1]]
+    A = sp.coo_matrix((np.ones(e.shape[0], dtype=np.int8), (e[:, 0], e[:, 1])), shape=(n, n)).tocsr()
+    A = ((A + A.T) > 0).astype(np.int8)
+    A.setdiag(0)
+    A.eliminate_zeros()
+    return A.tocsr()
+
+
+def mesh_ring_neighbours(vertices: np.ndarray, faces: np.ndarray, k: int, tree: cKDTree | None = None,
+                         max_rings: int = 4) -> np.ndarray:
+    """Each vertex's neighbours along the mesh: its whole one-ring, then the nearest of the next rings.
+
+    The rings follow the edges, so a neighbourhood stays on its own sheet of the surface where 3-D
+    nearest neighbours would take points across a thin part (a rim, a limb, a fin).
+
+    Parameters
+    ----------
+    vertices : (n, 3) positions; faces : (m, 3) vertex indices.
+    k : neighbours at least; the width is ``max(k, largest valence)`` so that every one-ring is whole.
+    tree : optional k-d tree of the vertices, for vertices whose piece of mesh has too few rings
+        (a stray triangle): their missing slots are filled with 3-D nearest neighbours.
+    max_rings : rings searched (each ring costs a sparse product).
+
+    Returns
+    -------
+    (n, w) int64, ``w = max(k, largest valence)``: the one-ring first (by distance), then the
+    second, third... ring, each by distance.
+    """
+    v = np.asarray(vertices, dtype=np.float64)
+    n = v.shape[0]
+    A = _edge_graph(np.asarray(faces, dtype=np.int64), n)
+    valence = np.diff(A.indptr)
+    width = int(max(k, valence.max()))
+    reach = A.astype(np.int32) + sp.identity(n, dtype=np.int32, format="csr")
+    level = A.astype(np.int32)  # ring number of each vertex within reach; 0 on the diagonal only
+    front = reach
+    for ring in range(2, max_rings + 1):
+        if np.diff(level.indptr).min() >= width:
+            break
+        front = (front @ reach).astype(bool).astype(np.int32)
+        new = front - (front.multiply(level.astype(bool)) + sp.identity(n, dtype=np.int32, format="csr")).astype(bool)
+        new = new.astype(bool).astype(np.int32)
+        new.eliminate_zeros()
+        level = (level + ring * new).tocsr()
+    lv = level.tocoo()
+    rows, cols, ring_of = lv.row, lv.col, lv.data
+    dist = np.linalg.norm(v[rows] - v[cols], axis=1)
+    order = np.lexsort((dist, ring_of, rows))
+    rows, cols = rows[order], cols[order]
+    count = np.bincount(rows, minlength=n)
+    start = np.concatenate([[0], np.cumsum(count)[:-1]])
+    slot = np.arange(rows.size) - start[rows]
+    keep = slot < width
+    idx = np.full((n, width), -1, dtype=np.int64)
+    idx[rows[keep], slot[keep]] = cols[keep]
+    short = np.flatnonzero(count < width)
+    if short.size:
+        # A piece of mesh with too few vertices: 3-D nearest neighbours fill the slots left.
+        _, near = knn(v, min(n - 1, width + int(count.max(initial=0))), tree, rows=short)
+        for r, i in enumerate(short):
+            have = idx[i, : count[i]]
+            extra = near[r][~np.isin(near[r], have)][: width - count[i]]
+            idx[i, count[i]: count[i] + extra.size] = extra
+        if (idx < 0).any():
+            raise ValueError(f"vertices: the mesh has {n} vertices, too few for {width} neighbours each")
+    return idx
+
+
+def normal_frames(normals: np.ndarray, offsets: np.ndarray | None = None) -> np.ndarray:
+    """Orthonormal frames whose third column is the given unit normal.
+
+    Parameters
+    ----------
+    normals : (n, 3) unit normals (a mesh's, from its faces).
+    offsets : optional (n, k, 3) neighbour offsets; the first tangent axis is then their direction
+        of largest spread in the tangent plane (as :func:`tangent_frames` sorts its axes), else
+        the coordinate axis farthest from the normal, projected.
+
+    Returns
+    -------
+    (n, 3, 3) frames: columns 0 and 1 span the tangent plane, column 2 is ``normals``.
+    """
+    nrm = np.asarray(normals, dtype=np.float64)
+    n = nrm.shape[0]
+    axis = np.zeros((n, 3))
+    axis[np.arange(n), np.argmin(np.abs(nrm), axis=1)] = 1.0
+    if offsets is not None:
+        tang = offsets - np.einsum("nkd,nd->nk", offsets, nrm)[..., None] * nrm[:, None, :]
+        _, vecs = np.linalg.eigh(np.einsum("nki,nkj->nij", tang, tang))
+        axis = np.where(np.linalg.norm(tang, axis=(1, 2))[:, None] > 0, vecs[:, :, -1], axis)
+    t1 = axis - np.einsum("nd,nd->n", axis, nrm)[:, None] * nrm
+    length = np.linalg.norm(t1, axis=1)
+    fallback = np.zeros((n, 3))
+    fallback[np.arange(n), np.argmin(np.abs(nrm), axis=1)] = 1.0
+    fallback -= np.einsum("nd,nd->n", fallback, nrm)[:, None] * nrm
+    t1 = np.where((length > 1e-8)[:, None], t1, fallback)
+    t1 /= np.linalg.norm(t1, axis=1, keepdims=True)
+    t2 = np.cross(nrm, t1)
+    return np.stack([t1, t2, nrm], axis=2)
+
+
+def mesh_gradient_weights(vertices: np.ndarray, faces: np.ndarray, frames: np.ndarray,
+                          idx: np.ndarray) -> np.ndarray:
+    """The piecewise-linear vertex gradient (area-weighted mean of its faces') as per-vertex stencils.
+
+    Parameters
+    ----------
+    vertices : (n, 3); faces : (m, 3); frames : (n, 3, 3) tangent frames of the vertices.
+    idx : (n, w) neighbours holding each vertex's whole one-ring (:func:`mesh_ring_neighbours`).
+
+    Returns
+    -------
+    (n, 2, w + 1) weights ``W``: ``W @ [f(p), f(q_1), ..., f(q_w)]`` is the mean gradient of the
+    faces around the vertex, in its tangent coordinates (so projected on its tangent plane).
+    """
+    v = np.asarray(vertices, dtype=np.float64)
+    f = np.asarray(faces, dtype=np.int64)
+    n, w = idx.shape
+    p0, p1, p2 = v[f[:, 0]], v[f[:, 1]], v[f[:, 2]]
+    normal = np.cross(p1 - p0, p2 - p0)
+    area2 = np.linalg.norm(normal, axis=1)
+    ok = area2 > 1e-14 * np.ptp(v, axis=0).max() ** 2
+    f, p0, p1, p2, normal, area2 = f[ok], p0[ok], p1[ok], p2[ok], normal[ok], area2[ok]
+    unit = normal / area2[:, None]
+    # Gradient of the hat function of each corner: (n_f x opposite edge) / (2 area).
+    hat = np.stack([np.cross(unit, p2 - p1), np.cross(unit, p0 - p2), np.cross(unit, p1 - p0)], axis=1)
+    hat /= area2[:, None, None]
+    wsum = np.bincount(f.ravel(), weights=np.repeat(area2, 3), minlength=n)
+    wsum = np.where(wsum > 0, wsum, 1.0)
+    # Slot of each neighbour in its vertex's row (0 is the vertex itself).
+    rows = np.repeat(np.arange(n), w)
+    slot_of = sp.csr_matrix((np.tile(np.arange(1, w + 1), n), (rows, idx.ravel())), shape=(n, n))
+    out = np.zeros((n, 2, w + 1))
+    for c in range(3):
+        i = f[:, c]
+        share = (area2 / wsum[i])[:, None]
+        for cc in range(3):
+            j = f[:, cc]
+            slot = np.zeros(f.shape[0], dtype=np.int64) if cc == c else np.asarray(slot_of[i, j]).ravel()
+            g = np.einsum("fd,fdt->ft", hat[:, cc], frames[i][:, :, :2]) * share
+            good = (slot > 0) | (cc == c)
+            for t in range(2):
+                np.add.at(out[:, t, :], (i[good], slot[good]), g[good, t])
+    return out
+
+
+def linear_precision_error(weights: np.ndarray, points: np.ndarray, idx: np.ndarray,
+                           frames: np.ndarray) -> np.ndarray:
+    """How far gradient stencils are from exact on the linear functions of the position.
+
+    The gradient of the coordinate ``x_c`` on the surface is ``e_c`` projected on the tangent plane,
+    in tangent coordinates ``frames[:, c, :2]``; a stencil ``W`` gives ``W @ x_c``.
+
+    Returns
+    -------
+    (n,) the Frobenius norm of the (2, 3) difference (unit-free: a gradient of a coordinate is a
+    number).
+    """
+    stacked = np.concatenate([points[:, None, :], points[idx]], axis=1)  # (n, w + 1, 3)
+    est = np.matmul(weights, stacked)  # (n, 2, 3)
+    return np.linalg.norm(est - np.swapaxes(frames[:, :, :2], 1, 2), axis=(1, 2))
+
+
+def mesh_stencil_weights(vertices: np.ndarray, faces: np.ndarray, frames: np.ndarray,
+                         idx: np.ndarray) -> np.ndarray:
+    """Gradient stencils of a mesh: the quadratic fit over the rings and the faces' piecewise-linear
+    gradient, blended at each vertex by their exactness on linear functions.
+
+    Where the mesh is fine for its curvature the quadratic fit is exact on the coordinates to
+    second order and gets the larger share; where it is coarse (a thin rim a few edges round, a
+    sharp crease) the surface is no height function over the tangent plane across the rings, the
+    fit's error on the coordinates grows and the faces' gradient, exact per face, takes over.
+    The shares are ``e_pl^2 / (e_q^2 + e_pl^2)`` and its complement, with ``e`` the
+    :func:`linear_precision_error` of each stencil.
+
+    Returns
+    -------
+    (n, 2, w + 1) weights, as :func:`quadratic_gradient_weights` for the offsets of ``idx``.
+    """
+    v = np.asarray(vertices, dtype=np.float64)
+    quad = quadratic_gradient_weights(project_to_frames(v[idx] - v[:, None, :], frames))
+    linear = mesh_gradient_weights(v, faces, frames, idx)
+    e_q = linear_precision_error(quad, v, idx, frames) ** 2
+    e_pl = linear_precision_error(linear, v, idx, frames) ** 2
+    total = e_q + e_pl
+    share = np.divide(e_pl, total, out=np.full_like(total, 0.5), where=total > 0)
+    return share[:, None, None] * quad + (1.0 - share)[:, None, None] * linear

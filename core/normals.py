@@ -16,9 +16,13 @@ import scipy.sparse as sp
 from scipy.sparse import csgraph
 
 from . import validation
-from .neighbors import knn
+from .neighbors import knn, normal_frames, refine_normals
 
-__all__ = ["orient_normals", "mesh_vertex_normals", "orientation_agreement"]
+__all__ = ["orient_normals", "mesh_vertex_normals", "mesh_frames", "orientation_agreement", "MAX_REFINE_TILT_DEG"]
+
+#: A mesh normal is tilted to the quadratic height fit over its rings only up to this angle;
+#: beyond it the rings fold over the tangent plane (a rim, a crease) and the fit's slope means nothing.
+MAX_REFINE_TILT_DEG = 1.0
 
 
 def _unit_normals(normals, n: int, name: str = "normals") -> np.ndarray:
@@ -108,18 +112,100 @@ def mesh_vertex_normals(vertices, faces) -> np.ndarray:
     """
     v = validation.check_points(vertices, "vertices", min_points=3)
     f = validation.check_faces(faces, v.shape[0])
+    acc, length, sign = _area_weighted_normals(v, f)
+    if np.any(length == 0):
+        idx = np.flatnonzero(length == 0)
+        raise ValueError(f"vertices: {idx.size} vertices have no oriented face area (first: {idx[:5].tolist()})")
+    return acc / length[:, None] * sign
+
+
+def _area_weighted_normals(v: np.ndarray, f: np.ndarray):
+    """Sum of the faces' area vectors at each vertex, its length, and the sign turning it outwards."""
     p0, p1, p2 = v[f[:, 0]], v[f[:, 1]], v[f[:, 2]]
     face_n = np.cross(p1 - p0, p2 - p0)  # length: twice the area
     acc = np.zeros_like(v)
     for c in range(3):
         np.add.at(acc, f[:, c], face_n)
-    length = np.linalg.norm(acc, axis=1)
-    if np.any(length == 0):
-        idx = np.flatnonzero(length == 0)
-        raise ValueError(f"vertices: {idx.size} vertices have no oriented face area (first: {idx[:5].tolist()})")
     centre = v.mean(axis=0)
     volume = np.einsum("ij,ij->i", p0 - centre, np.cross(p1 - centre, p2 - centre)).sum()
-    return acc / length[:, None] * (1.0 if volume >= 0 else -1.0)
+    return acc, np.linalg.norm(acc, axis=1), 1.0 if volume >= 0 else -1.0
+
+
+def _mixed_winding_vertices(faces: np.ndarray, n: int) -> np.ndarray:
+    """(n,) bool: vertices on an edge that two of its faces run the same way (inconsistent winding)."""
+    e = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [2, 0]]])
+    _, inverse, count = np.unique(e[:, 0] * np.int64(n) + e[:, 1], return_inverse=True, return_counts=True)
+    bad = count[inverse] > 1
+    out = np.zeros(n, dtype=bool)
+    out[e[bad].ravel()] = True
+    return out
+
+
+def mesh_frames(vertices, faces, neighbor_idx) -> np.ndarray:
+    """Tangent frames of a mesh's vertices, across the normals from its faces.
+
+    The normal is the area-weighted mean of the faces' (:func:`mesh_vertex_normals`): it belongs
+    to the surface the mesh stands for, where a plane fitted to 3-D neighbours tilts on a coarse
+    mesh and turns across a thin part. A vertex whose faces cancel (no net area) gets the
+    normal of the plane fitted to its neighbours. Faces wound either way are summed on one side.
+
+    Parameters
+    ----------
+    vertices : (n, 3); faces : (m, 3).
+    neighbor_idx : (n, k) neighbours along the mesh (:func:`eigengrad.neighbors.mesh_ring_neighbours`).
+
+    Returns
+    -------
+    (n, 3, 3) frames: columns 0 and 1 span the tangent plane (column 0 the neighbours' direction
+    of largest spread), column 2 the unit normal, outwards where the faces are wound consistently.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from eigengrad.shapes import icosphere
+    >>> from eigengrad.neighbors import mesh_ring_neighbours
+    >>> v, f = icosphere(2)
+    >>> frames = mesh_frames(v, f, mesh_ring_neighbours(v, f, 10))
+    >>> bool(np.all(np.einsum("ij,ij->i", frames[:, :, 2], v) > 0.99))
+    True
+    """
+    v = validation.check_points(vertices, "vertices", min_points=3)
+    f = validation.check_faces(faces, v.shape[0])
+    idx = np.asarray(neighbor_idx, dtype=np.int64)
+    offsets = v[idx] - v[:, None, :]
+    p0, p1, p2 = v[f[:, 0]], v[f[:, 1]], v[f[:, 2]]
+    face_n = np.cross(p1 - p0, p2 - p0)
+    acc, length, sign = _area_weighted_normals(v, f)
+    mixed = _mixed_winding_vertices(f, v.shape[0])
+    if mixed.any():
+        # Where neighbouring faces are wound both ways (a convex hull's, a flipped patch), each
+        # face's area vector is turned to the side of the largest face at the vertex first.
+        corner = f.ravel()
+        area = np.repeat(np.linalg.norm(face_n, axis=1), 3)
+        order = np.lexsort((-area, corner))
+        first = order[np.r_[True, corner[order][1:] != corner[order][:-1]]]
+        reference = np.zeros_like(v)
+        reference[corner[first]] = face_n[first // 3]
+        fixed = np.zeros_like(v)
+        for c in range(3):
+            side = np.sign(np.einsum("fd,fd->f", face_n, reference[f[:, c]]))
+            np.add.at(fixed, f[:, c], face_n * side[:, None])
+        acc[mixed] = fixed[mixed]
+        length = np.linalg.norm(acc, axis=1)
+    bad = length <= 1e-12 * max(float(length.max()), 1e-300)
+    nrm = acc / np.where(bad, 1.0, length)[:, None] * sign
+    if bad.any():
+        off = offsets[bad]
+        nrm[bad] = np.linalg.eigh(np.einsum("nki,nkj->nij", off, off))[1][:, :, 0]
+    frames = normal_frames(nrm, offsets)
+    if idx.shape[1] < 6:
+        return frames
+    # The faces' mean normal is first-order; the slope of a quadratic height fit over the rings
+    # tilts it to second order where the rings are a height field over the plane (small tilt).
+    refined = refine_normals(offsets, frames)
+    cos = np.einsum("ni,ni->n", refined[:, :, 2], nrm)
+    keep = cos >= np.cos(np.radians(MAX_REFINE_TILT_DEG))
+    return np.where(keep[:, None, None], refined, frames)
 
 
 def orientation_agreement(normals, reference) -> float:
