@@ -4,11 +4,23 @@ PYTHON ?= python3
 VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.eigengrad-installed
+# A second environment with the core's dependencies only (numpy >= 2, scipy, the file layer)
+# and pytest: `pip install eigengrad` must work without Blender, PyMeshLab or Open3D.
+CORE_VENV := .venv-core
+CORE_PY := $(CORE_VENV)/bin/python
+CORE_STAMP := $(CORE_VENV)/.eigengrad-installed
+# The tests that need nothing beyond the core (the command line on files included).
+CORE_TESTS := tests/test_bad_input.py tests/test_schema.py tests/test_validation.py tests/test_areas.py \
+	tests/test_laplacian.py tests/test_shapes.py tests/test_links.py tests/test_baselines.py \
+	tests/test_jacobi_set.py tests/test_isometric_reuse.py tests/test_pipeline.py
 
-.PHONY: test demo reproduce benchmark clean system-deps blender-extension
+.PHONY: test test-core demo reproduce benchmark clean system-deps blender-extension
 
-test: $(STAMP)
+test: $(STAMP) test-core
 	$(PY) -m pytest -q
+
+test-core: $(CORE_STAMP)
+	$(CORE_PY) -m pytest -q -p no:cacheprovider $(CORE_TESTS)
 
 demo: $(STAMP)
 	$(VENV)/bin/eigengrad demo
@@ -36,5 +48,15 @@ $(STAMP): pyproject.toml | system-deps
 	$(PY) -m pip install -q -e ".[test]"
 	touch $(STAMP)
 
+$(CORE_STAMP): pyproject.toml
+	test -x $(CORE_PY) || $(PYTHON) -m venv $(CORE_VENV)
+	$(CORE_PY) -m pip install -q --upgrade pip
+	$(CORE_PY) -m pip install -q "numpy>=2" "pytest>=7"
+	$(CORE_PY) -m pip install -q -e .
+	$(CORE_PY) -c "import importlib.util as u, sys; \
+		extra = [m for m in ('pymeshlab', 'open3d', 'bpy', 'matplotlib') if u.find_spec(m)]; \
+		sys.exit(f'the core environment must not hold {extra}' if extra else 0)"
+	touch $(CORE_STAMP)
+
 clean:
-	rm -rf $(VENV) build dist *.egg-info
+	rm -rf $(VENV) $(CORE_VENV) build dist *.egg-info

@@ -266,3 +266,22 @@ def test_options_that_cannot_work_are_refused_before_the_eigensolve(tmp_path, ca
     path = _mesh_file(tmp_path / "mesh.ply", *sphere)
     status, out, err = run(capsys, "gradient", path, "-o", tmp_path / "out.ply", *options, "-q")
     assert_refused(status, out, err, tmp_path, message)
+
+
+def test_the_command_reads_and_writes_ply_without_importing_host_libraries(tmp_path, sphere):
+    """`pip install eigengrad` then `eigengrad gradient scan.ply -o out.ply`: the file layer
+    needs neither PyMeshLab nor Open3D, and does not load them."""
+    import subprocess
+    import sys
+
+    v, f = sphere
+    path = tmp_path / "scan.ply"
+    meshio.write_ply(path, v, f)
+    script = ("import sys; from eigengrad.cli import main; "
+              f"status = main(['gradient', {str(path)!r}, '-o', {str(tmp_path / 'out.ply')!r}, '--n-eigs', '20', '-q']); "
+              "print(status, sorted(m for m in ('pymeshlab', 'open3d', 'bpy', 'trimesh') if m in sys.modules))")
+    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=300,
+                          env={**os.environ, "OPENBLAS_NUM_THREADS": "1"})
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.split("\n")[0] == "0 []"
+    assert meshio.read_geometry(tmp_path / "out.ply").scalars["eigengrad_magnitude"].shape == (162,)
