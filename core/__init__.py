@@ -8,12 +8,13 @@ meshes, by the eigen-gradients of Luo, Safa and Wang (SGP 2009).
 
 from .baselines import fit_gradient, laplace_smoothing, mesh_gradient, smoothness
 from .critical import CriticalPoints, critical_points
-from .gradient import eigen_gradient, eigen_gradient_magnitude
+from .gradient import adaptive_reconstruction, eigen_gradient, eigen_gradient_magnitude, estimate_noise, infer_scale
 from .jacobi import JacobiSet, jacobi_set
 from .laplacian import mesh_laplacian, pcd_laplacian, voronoi_laplacian
 from .mesh_topology import mesh_critical_points, mesh_jacobi_set
 from .normals import mesh_vertex_normals, orient_normals
 from .progress import Progress
+from .scale import ScaleEstimate
 from .spectrum import SpectralBasis
 
 __version__ = "0.1.0"
@@ -25,6 +26,10 @@ __all__ = [
     "SpectralBasis",
     "eigen_gradient",
     "eigen_gradient_magnitude",
+    "estimate_noise",
+    "infer_scale",
+    "ScaleEstimate",
+    "adaptive_reconstruction",
     "fit_gradient",
     "mesh_gradient",
     "laplace_smoothing",

@@ -1,46 +1,36 @@
 """Critical points of a function on a point cloud from its eigen-gradient (paper section 4).
 
-Everything is computed on ``F``, the low-pass reconstruction ``sum_{i < K1} alpha_i phi_i`` whose
-gradient the eigen-gradient is, so that fewer eigenvectors (``n_function``) simplify the set.
+Everything is computed on ``F``, the function the eigen-gradient differentiates: with
+``n_function=K1`` the low-pass reconstruction ``sum_{i < K1} alpha_i phi_i`` (fewer eigenvectors
+simplify the set, as in the paper), by default the adaptive reconstruction of
+:mod:`eigengrad.scale`, whose scale follows the noise in f.
 
 The paper's rule is that a point is critical when its eigen-gradient magnitude is near zero and
-the smallest among its k nearest neighbours. Read literally (``rule="magnitude"``) it needs a
-threshold for "near zero" and a classifier, and both rest on local fits that noise tilts: on
-figure 7's function plus noise the Euler sum came out 1 or 3 in 8 of 48 cases, and the count grew
-as eigenvectors were removed (``benchmarks/results_applications.md``). The default
-(``rule="index"``) gives "near zero" a topological meaning instead:
+the smallest among its k nearest neighbours. The default (``rule="index"``) gives "near zero" a
+topological meaning:
 
 1. Index. Around every point, its fan of tangent-plane Delaunay neighbours (or, for a mesh basis,
    its mesh 1-ring; :mod:`eigengrad.links`), count the sign changes of ``F - F(p)``: none for a
-   minimum or maximum, ``2 m >= 4`` for a saddle of multiplicity ``m - 1``. The fans are made
-   one triangulation (regions where neighbouring fans disagree are mended), so that the indices
-   add up exactly to the Euler characteristic.
-2. Scale. Critical points of one k-neighbourhood (linked when one is among the other's k nearest
-   neighbours) are one feature seen at the scale of the samples: a cluster is replaced by its
-   net index, so a saddle-extremum pair made by sampling jitter or leftover noise cancels, and a
-   cluster of net index +1 or -1 is one extremum or one saddle. That keeps the Euler sum.
+   minimum or maximum, ``2 m >= 4`` for a saddle of multiplicity ``m - 1``. The fans form one
+   triangulation, so the indices add up exactly to the Euler characteristic.
+2. Scale. Critical points of one k-neighbourhood are one feature seen at the scale of the
+   samples: a cluster is replaced by its net index (a saddle-extremum pair made by sampling
+   jitter or leftover noise cancels), which keeps the Euler sum.
 3. The paper's choice of the point: a cluster is represented by its member with the smallest
    eigen-gradient magnitude (of the kind its net index calls for).
 
-Measured on spheres (icosphere, non-uniform samplings, figure 7's function and xyz with and
-without noise, K1 from 250 down to 2): the Euler sum was 2 in all 160 noisy cases (``magnitude``:
-145), the count never grew as K1 fell, and on the clean function every one of the 46 critical
-points was found with the right kind within 0.095 of the truth and none spurious. On 390 held-out
-cases (other noise levels, other samplings, among them independent uniform samples, where the
-literal rule is off in 69 of 132) the sum was 2 in all; the count grew by one pair in 2 of 36
-sequences, both times because merging cancelled more of F's pairs (those within one
-neighbourhood) at one K1 than at the next. It compares values only, so no unit and no threshold
-enters. Its limit is the sampling: where k-neighbourhoods are far from flat disks (coarse meshes
-with sharp creases, thin parts whose two sides are neighbours) the fans disagree over regions
-too large to mend, their points are left open (never critical) and the sum is not kept; a mesh
-basis then uses the mesh's own rings.
+It compares values only, so no unit and no threshold enters. Where k-neighbourhoods are far from
+flat disks (coarse meshes with sharp creases, thin parts whose two sides are neighbours) the fans
+disagree over regions too large to mend; their points are left open (never critical) and the sum
+is not kept; a mesh basis then uses the mesh's own rings. ``benchmarks/results_applications.md``
+has the measurements.
 
-``rule="magnitude"``: candidates are the local minima of the magnitude among the k neighbours;
-one qualifies when the critical point of the local quadratic fit of ``F``, one Newton step
-``-H^{-1} grad F`` away, lies within ``NEWTON_RADIUS`` (1.5) mean neighbour spacings; of two of one
-kind whose fitted points lie within a spacing, the one with the shorter step is kept. Types from
-the signs of the determinant and trace of the fit's Hessian; where that Hessian is degenerate
-(a monkey saddle) the ring rule of :func:`classify_points` decides.
+``rule="magnitude"`` reads the paper's rule literally: candidates are the local minima of the
+magnitude among the k neighbours; one qualifies when the critical point of the local quadratic
+fit of ``F``, one Newton step away, lies within ``NEWTON_RADIUS`` (1.5) mean neighbour spacings;
+of two of one kind whose fitted points lie within a spacing, the one with the shorter step is
+kept. Types from the signs of the determinant and trace of the fit's Hessian; where that Hessian
+is degenerate (a monkey saddle) the ring rule of :func:`classify_points` decides.
 """
 
 from __future__ import annotations
@@ -53,7 +43,8 @@ from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
 from . import validation
-from .gradient import eigen_gradient, pose_neighbourhoods
+from .gradient import adaptive_gradient, eigen_gradient, pose_neighbourhoods
+from .scale import ScaleEstimate
 from .links import link_index, mesh_fans, tangent_fans
 from .neighbors import project_to_frames, quadratic_normal_equations
 
@@ -88,6 +79,7 @@ class CriticalPoints:
     magnitude : (n,) gradient magnitude at every point.
     labels : (n,) int, the code of every point (0 for regular points).
     multiplicity : (c,) int, 1 except for saddles of index below -1 (a monkey saddle: 2).
+    scale : the ScaleEstimate the adaptive default inferred (None for an explicit K1).
     """
 
     indices: np.ndarray
@@ -97,6 +89,7 @@ class CriticalPoints:
     magnitude: np.ndarray
     labels: np.ndarray
     multiplicity: np.ndarray = field(default=None)
+    scale: ScaleEstimate | None = None
 
     def __post_init__(self):
         if self.multiplicity is None:
@@ -216,7 +209,9 @@ def critical_points(basis, f, n_function=None, k: int = 10, points=None, rule: s
     ----------
     basis : SpectralBasis of the shape.
     f : (n,) function values at the basis' points.
-    n_function : K1, eigenvectors of the function (default all N); fewer simplify the set.
+    n_function : K1, eigenvectors of the function: F is the K1-term reconstruction (fewer
+        simplify the set). Default ``None``: the adaptive reconstruction
+        (:func:`eigengrad.adaptive_reconstruction`), whose scale follows the noise in f.
     k : neighbours for the fans, the clusters and the local fits (paper: 10).
     points : (n, 3) positions of a deformed (isometric) pose; the basis is reused.
     rule : ``"index"`` (default) or ``"magnitude"`` (the paper's rule read literally), see the
@@ -228,7 +223,7 @@ def critical_points(basis, f, n_function=None, k: int = 10, points=None, rule: s
 
     Notes
     -----
-    With ``F`` the K1-term reconstruction of f (the function the eigen-gradient differentiates),
+    With ``F`` the function the eigen-gradient differentiates (see ``n_function``),
     ``rule="index"`` reports, for every cluster of points of nonzero piecewise-linear index of F
     within one k-neighbourhood, the cluster's net index at its point of smallest
     ``|grad F|``. Points on an open boundary are never critical.
@@ -239,17 +234,24 @@ def critical_points(basis, f, n_function=None, k: int = 10, points=None, rule: s
     if not single:
         raise ValueError(f"f must be one function of shape ({basis.n_points},), got shape {np.shape(f)}")
     values = a[:, 0]
-    k1, _ = validation.check_counts(n_function, None, basis.n_eigs)
+    if n_function is not None:
+        validation.check_counts(n_function, None, basis.n_eigs)
     geom, idx = pose_neighbourhoods(basis, k, points)
     if idx.shape[1] < 5:
         raise ValueError(f"k must be at least 5 (a local quadratic needs six samples), got {k}")
-    recon = basis.reconstruct(values, k1)
-    grad = eigen_gradient(basis, values, n_function=k1, k=k, points=points)
+    scale = None
+    if n_function is None:
+        grad, recon, scale = adaptive_gradient(basis, values, k=k, points=points)
+    else:
+        recon = basis.reconstruct(values, n_function)
+        grad = eigen_gradient(basis, values, n_function=n_function, k=k, points=points)
     magnitude = np.linalg.norm(grad, axis=1)
     spread = np.ptp(values)
     # Constant input, or a reconstruction flat to rounding (K1 = 1 keeps only the mean).
     if spread == 0 or np.ptp(recon) <= 1e-9 * spread:
-        return CriticalPoints.empty(magnitude)
+        empty = CriticalPoints.empty(magnitude)
+        empty.scale = scale
+        return empty
     if rule == "index":
         fans = (mesh_fans(basis.faces, basis.n_points) if basis.faces is not None
                 else tangent_fans(geom.points, geom.frames, idx, geom.tree))
@@ -260,7 +262,7 @@ def critical_points(basis, f, n_function=None, k: int = 10, points=None, rule: s
         cand, codes, mult = _magnitude_rule(geom, idx, recon, magnitude)
     labels = np.zeros(values.shape[0], dtype=np.int64)
     labels[cand] = codes
-    return CriticalPoints(cand, geom.points[cand], KINDS[codes], codes, magnitude, labels, mult)
+    return CriticalPoints(cand, geom.points[cand], KINDS[codes], codes, magnitude, labels, mult, scale)
 
 
 def merge_clusters(indices, codes, multiplicity, neighbor_idx, magnitude):

@@ -17,6 +17,12 @@ Two estimators of Step 3 are offered:
   C, and K2 does not enter.
 
 ``benchmarks/RESULTS.md`` compares the two; the default is the more accurate.
+
+The scale: an explicit ``n_function=K1`` gives the gradient of the K1-term reconstruction (the
+paper's smoothing). Without it (``"adaptive"``, the default of ``method="chain"``) K1 and the
+part of f beyond the reconstruction that is kept are inferred from the noise in f
+(:mod:`eigengrad.scale`): clean data keep the quadratic fit of f itself, noisy data its
+reconstruction.
 """
 
 from __future__ import annotations
@@ -25,12 +31,16 @@ import numpy as np
 
 from . import validation
 from .laplacian import PointGeometry, point_geometry
+from .scale import (SMOOTHING_ROUNDS, ScaleEstimate, choose_n_function, coefficient_variance, fit_residual_weights,
+                    noise_sd, select_smoothing, smoothed, smoothing_noise_ratios)
 from .spectrum import points_hash
 from .neighbors import (knn, mean_spacing, mesh_ring_neighbours, mesh_stencil_weights, project_to_frames,
                         quadratic_gradient_weights, tangent_frames)
 from .normals import mesh_frames
 
-__all__ = ["eigen_gradient", "eigen_gradient_magnitude", "pose_neighbourhoods", "DEFAULT_METHOD", "METHODS", "DEFAULT_T_FACTOR"]
+__all__ = ["eigen_gradient", "eigen_gradient_magnitude", "estimate_noise", "infer_scale", "adaptive_reconstruction",
+           "adaptive_gradient",
+           "pose_neighbourhoods", "DEFAULT_METHOD", "METHODS", "DEFAULT_T_FACTOR"]
 
 METHODS = ("chain", "paper")
 DEFAULT_METHOD = "chain"
@@ -182,6 +192,175 @@ def _chain(basis, geom, idx, alpha, k1):
     return out
 
 
+def _fit_residual_weights(geom: PointGeometry, idx: np.ndarray) -> np.ndarray:
+    """(n, k + 1) standardised quadratic-fit residual weights of the pose, kept on its geometry per k."""
+    key = ("fit residual", idx.shape[1])
+    weights = geom.cache.get(key)
+    if weights is None:
+        n = geom.points.shape[0]
+        weights = np.empty((n, idx.shape[1] + 1))
+        for lo in range(0, n, _CHUNK):
+            rows = slice(lo, min(n, lo + _CHUNK))
+            weights[rows] = fit_residual_weights(_tangent_offsets(geom, idx, rows))
+        geom.cache[key] = weights
+    return weights
+
+
+def _apply(weights: np.ndarray, idx: np.ndarray, values: np.ndarray) -> np.ndarray:
+    """Per-point stencils (n, [2,] k + 1) applied to values (n, m) at each point and its neighbours."""
+    n = values.shape[0]
+    out = np.empty(weights.shape[:-1] + values.shape[1:])
+    for lo in range(0, n, _CHUNK):
+        rows = slice(lo, min(n, lo + _CHUNK))
+        stacked = np.concatenate([values[rows][:, None, :], values[idx[rows]]], axis=1)
+        out[rows] = np.matmul(weights[rows], stacked) if weights.ndim == 3 else np.einsum(
+            "rk,rkm->rm", weights[rows], stacked)
+    return out
+
+
+def _adaptive(basis, f, k, points, n_embed, smooth_geometry):
+    """The adaptive default (:mod:`eigengrad.scale`): tangent gradients (n, 2, m) of the
+    reconstruction and of the residual, weights w (n, m), the frames, and the ScaleEstimate."""
+    a, single = validation.check_function(f, basis.n_points)
+    _, k2 = validation.check_counts(None, n_embed, basis.n_eigs)
+    geom, idx = _neighbourhoods(basis, k, points, bool(smooth_geometry), k2, "chain")
+    phi = basis.eigenvectors[:, :k2]
+    alpha = phi.T @ (basis.areas[:, None] * a)  # (K2, m)
+    sigma = noise_sd(_apply(_fit_residual_weights(geom, idx), idx, a - phi @ alpha))
+    k1 = choose_n_function(basis.eigenvalues[:k2], coefficient_variance(basis)[:k2], alpha, sigma)
+    recon = phi @ np.where(np.arange(k2)[:, None] < k1[None, :], alpha, 0.0)
+    m = a.shape[1]
+    weights = _chain_weights(geom, idx)
+    low = _apply(weights, idx, recon)
+    key = ("smoothing noise", idx.shape[1])
+    if key not in geom.cache:
+        geom.cache[key] = smoothing_noise_ratios(lambda v: _apply(weights, idx, v), idx, a.shape[0])
+    c, d = geom.cache[key]
+    levels = smoothed(a - recon, idx)  # J arrays (n, m)
+    h = [_apply(weights, idx, v) for v in levels]
+    noise_power = np.einsum("nij,nij->n", weights, weights)[:, None] * sigma[None, :] ** 2
+    choice, w = select_smoothing(h, noise_power, c, d, idx)
+    pick = np.maximum(choice, 0)
+    high = np.take_along_axis(np.stack(h), pick[None, :, None, :], axis=0)[0]
+    kept_values = np.take_along_axis(np.stack(levels), pick[None], axis=0)[0]
+    rounds = np.where(choice < 0, -1, np.asarray(SMOOTHING_ROUNDS)[pick])
+    spread = np.ptp(a, axis=0)
+    rel = np.divide(sigma, spread, out=np.zeros_like(sigma), where=spread > 0)
+    kept = w.mean(axis=0)
+    if single:
+        est = ScaleEstimate(float(sigma[0]), float(rel[0]), int(k1[0]), float(kept[0]), w[:, 0], rounds[:, 0])
+    else:
+        est = ScaleEstimate(sigma, rel, k1.astype(np.int64), kept, w, rounds)
+    return a, single, geom, idx, recon, low, high, w, est, kept_values
+
+
+def adaptive_gradient(basis, f, k: int = 10, points=None, n_embed=None, smooth_geometry: bool = False):
+    """The adaptive default's gradient, the function it differentiates and the scale, in one pass.
+
+    Returns
+    -------
+    grad : (n, 3) or (n, m, 3), as :func:`eigen_gradient` with ``n_function=None``.
+    F : same shape as f, as :func:`adaptive_reconstruction`.
+    scale : ScaleEstimate.
+    """
+    _, single, geom, _, recon, low, high, w, est, residual = _adaptive(basis, f, k, points, n_embed, smooth_geometry)
+    g = _to_ambient(geom.frames, low + w[:, None, :] * high)
+    F = recon + w * residual
+    return (g[:, 0, :], F[:, 0], est) if single else (g, F, est)
+
+
+def adaptive_reconstruction(basis, f, k: int = 10, points=None, n_embed=None, smooth_geometry: bool = False):
+    """The function the adaptive default differentiates, and the scale it inferred.
+
+    ``F = sum_{i<K1} alpha_i phi_i + w (f - sum_{i<K1} alpha_i phi_i)`` with K1 and the local
+    weights w of :func:`infer_scale` (see :mod:`eigengrad.scale`).
+
+    Parameters
+    ----------
+    basis, f, k, points, n_embed, smooth_geometry : as for :func:`eigen_gradient`.
+
+    Returns
+    -------
+    F : same shape as f.
+    scale : ScaleEstimate.
+
+    Examples
+    --------
+    >>> import eigengrad as eg
+    >>> from eigengrad import shapes
+    >>> p = shapes.sample_sphere(1000, "polar", seed=0)
+    >>> basis = eg.SpectralBasis.from_points(p, n_eigs=30)
+    >>> F, scale = eg.adaptive_reconstruction(basis, p[:, 2])
+    >>> F.shape, scale.n_function <= 30
+    ((1000,), True)
+    """
+    _, F, est = adaptive_gradient(basis, f, k, points, n_embed, smooth_geometry)
+    return F, est
+
+
+def estimate_noise(basis, f, k: int = 10, points=None):
+    """Standard deviation of the noise in ``f``, estimated from the data.
+
+    The scaled median absolute deviation of the residuals of local quadratic fits to the part of
+    f the basis does not represent (:mod:`eigengrad.scale`, step 1).
+
+    Parameters
+    ----------
+    basis : SpectralBasis of the shape.
+    f : (n,) or (n, m) function values at the basis' points.
+    k : neighbours of the local quadratic fits (at least 5).
+    points : (n, 3) positions of a deformed pose; the basis' own by default.
+
+    Returns
+    -------
+    float, or (m,) for m functions, in the units of f; 0 for a constant f.
+
+    Examples
+    --------
+    >>> import numpy as np, eigengrad as eg
+    >>> from eigengrad import shapes
+    >>> p = shapes.sample_sphere(1500, "polar", seed=0)
+    >>> basis = eg.SpectralBasis.from_points(p, n_eigs=40)
+    >>> f = p[:, 0] + 0.05 * np.random.default_rng(0).standard_normal(len(p))
+    >>> abs(eg.estimate_noise(basis, f) / 0.05 - 1) < 0.1
+    True
+    """
+    a, single = validation.check_function(f, basis.n_points)
+    geom, idx = _neighbourhoods(basis, k, points, False, basis.n_eigs, "chain")
+    phi = basis.eigenvectors
+    r = a - phi @ (phi.T @ (basis.areas[:, None] * a))
+    sigma = noise_sd(_apply(_fit_residual_weights(geom, idx), idx, r))
+    return float(sigma[0]) if single else sigma
+
+
+def infer_scale(basis, f, k: int = 10, points=None, n_embed=None, smooth_geometry: bool = False) -> ScaleEstimate:
+    """The scale the default eigen-gradient (``n_function=None``) infers for ``f``.
+
+    Parameters
+    ----------
+    basis, f, k, points, n_embed, smooth_geometry : as for :func:`eigen_gradient`; K1 is at most
+        ``n_embed`` (default all N).
+
+    Returns
+    -------
+    ScaleEstimate: the noise, K1 and the kept fraction of the residual, per function; its
+    ``summary()`` is one line for a front end.
+
+    Examples
+    --------
+    >>> import numpy as np, eigengrad as eg
+    >>> from eigengrad import shapes
+    >>> p = shapes.sample_sphere(1500, "polar", seed=0)
+    >>> basis = eg.SpectralBasis.from_points(p, n_eigs=40)
+    >>> eg.infer_scale(basis, p[:, 0] * p[:, 1]).kept > 0.9
+    True
+    >>> noisy = p[:, 0] + 0.1 * np.random.default_rng(0).standard_normal(len(p))
+    >>> eg.infer_scale(basis, noisy).kept < 0.5
+    True
+    """
+    return _adaptive(basis, f, k, points, n_embed, smooth_geometry)[-2]
+
+
 def _paper(basis, geom, idx, alpha, k1, k2, t, magnitude_only):
     lam = basis.eigenvalues[:k2]
     embed = np.exp(-0.5 * t * lam)  # Step 2 scaling
@@ -225,7 +404,11 @@ def eigen_gradient(basis, f, n_function=None, n_embed=None, t=None, k: int = 10,
     ----------
     basis : SpectralBasis
     f : (n,) or (n, m) function values at the basis' points.
-    n_function : K1, eigenvectors used for the function (default: all N).
+    n_function : K1, eigenvectors used for the function: the gradient of the K1-term
+        reconstruction, the paper's. Default ``None``, "adaptive" (``method="chain"``): K1 and how
+        much of f beyond the reconstruction to keep, point by point, are inferred from the noise
+        in f (:mod:`eigengrad.scale`; :func:`infer_scale` tells what was inferred). With
+        ``method="paper"`` the default is all N (K2).
     n_embed : K2 >= K1, eigenvectors of the embedding (default: all N); ``method="paper"`` only.
     t : diffusion time (default ``30 d0^2``, d0 the mean distance to the k nearest neighbours).
     k : neighbours of the tangent-plane fits (paper: 10).
@@ -239,6 +422,8 @@ def eigen_gradient(basis, f, n_function=None, n_embed=None, t=None, k: int = 10,
     -------
     grad : (n, 3) for one function, (n, m, 3) for m functions; tangent to the (smoothed) surface.
     """
+    if method == "chain" and n_function is None:
+        return adaptive_gradient(basis, f, k, points, n_embed, smooth_geometry)[0]
     a, single, k1, k2, geom, idx, alpha = _prepare(basis, f, n_function, n_embed, k, points, method,
                                                    smooth_geometry)
     if method == "chain":

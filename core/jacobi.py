@@ -199,7 +199,8 @@ def jacobi_set(basis, f, g, n_function=None, k: int = 10, points=None, normals=N
     ----------
     basis : SpectralBasis of the shape.
     f, g : (n,) function values at the basis' points.
-    n_function : K1 for both functions (default all N); fewer simplify the set.
+    n_function : K1 for both functions; fewer simplify the set. Default ``None``: the adaptive
+        scale of :func:`eigengrad.eigen_gradient`, inferred for each function from its noise.
     k : neighbours of the gradient fits and of the sign-change test (paper: 10).
     points : (n, 3) positions of a deformed (isometric) pose; the basis is reused.
     normals : (n, 3) consistently oriented normals; default: from the faces of a mesh basis,
@@ -214,10 +215,12 @@ def jacobi_set(basis, f, g, n_function=None, k: int = 10, points=None, normals=N
     ga, g_single = validation.check_function(g, n, "g")
     if not (f_single and g_single):
         raise ValueError(f"f and g must each be one function of shape ({n},), got {np.shape(f)} and {np.shape(g)}")
-    k1, _ = validation.check_counts(n_function, None, basis.n_eigs)
+    if n_function is not None:
+        validation.check_counts(n_function, None, basis.n_eigs)
 
     geom, idx = pose_neighbourhoods(basis, k, points)
-    grads = eigen_gradient(basis, np.concatenate([fa, ga], axis=1), n_function=k1, k=k, points=points)
+    # Default: each function's adaptive scale (eigengrad.scale), as eigen_gradient's.
+    grads = eigen_gradient(basis, np.concatenate([fa, ga], axis=1), n_function=n_function, k=k, points=points)
     nrm = _resolve_normals(basis, geom.points, normals)
     if nrm is None:
         nrm = orient_normals(geom.points, geom.frames[:, :, 2], neighbor_idx=geom.knn_idx)

@@ -68,10 +68,19 @@ def test_result_fields_are_consistent(ico_basis):
     paper = eg.critical_points(ico_basis, xyz(p), rule="magnitude")
     nb = ico_basis.geometry.knn_idx[paper.indices]
     assert np.all(paper.magnitude[paper.indices][:, None] <= paper.magnitude[nb])
-    # The index rule's points have a nonzero piecewise-linear index of F on their fans.
+    # The index rule's points have a nonzero piecewise-linear index of F on their fans; F is the
+    # adaptive reconstruction by default, the K1-term one for an explicit K1.
     geom = ico_basis.geometry
-    labels, _ = link_index(ico_basis.reconstruct(xyz(p)), tangent_fans(geom.points, geom.frames, geom.knn_idx, geom.tree))
+    fans = tangent_fans(geom.points, geom.frames, geom.knn_idx, geom.tree)
+    F, scale = eg.adaptive_reconstruction(ico_basis, xyz(p))
+    labels, _ = link_index(F, fans)
     np.testing.assert_array_equal(labels[cp.indices], cp.codes)
+    assert cp.scale.summary() == scale.summary()
+    np.testing.assert_array_equal(cp.scale.weights, scale.weights)
+    explicit = eg.critical_points(ico_basis, xyz(p), n_function=40)
+    labels, _ = link_index(ico_basis.reconstruct(xyz(p), 40), fans)
+    np.testing.assert_array_equal(labels[explicit.indices], explicit.codes)
+    assert explicit.scale is None
 
 
 def test_matches_the_mesh_reference_on_the_icosphere(small_icosphere, ico_basis):

@@ -41,7 +41,11 @@ def ellipsoid_functions(ellipsoid):
 
 
 def angles_deg(g, truth):
-    cos = np.einsum("ij,ij->i", g, truth) / (np.linalg.norm(g, axis=1) * np.linalg.norm(truth, axis=1))
+    """Angles (degrees) between fields; the angle to or of a zero vector is undefined, so callers
+    pass only points where both are non-zero."""
+    norms = np.linalg.norm(g, axis=1) * np.linalg.norm(truth, axis=1)
+    assert np.all(norms > 0), f"{np.count_nonzero(norms == 0)} zero vectors: no angle"
+    cos = np.einsum("ij,ij->i", g, truth) / norms
     return np.degrees(np.arccos(np.clip(cos, -1.0, 1.0)))
 
 
@@ -49,13 +53,15 @@ def angles_deg(g, truth):
 
 # Measured on the 2562-vertex icosphere, 60 eigenpairs, default h and t
 # (magnitude error %, median angle, mean angle in degrees):
-#   chain, Voronoi-L: x 0.233 / 0.0665 / 0.152, f2 0.905 / 0.196 / 0.379 (0.907 / 0.2105 / 0.393
-#   once the solver stopped missing copies of repeated eigenvalues)
-#   chain, mesh-L:    x 0.299 / 0.0903 / 0.169, f2 0.973 / 0.254 / 0.704
+#   chain, adaptive default, Voronoi-L: x 0.00086 / 0.0041 / 0.074, f2 0.769 / 0.179 / 0.600
+#   chain, adaptive default, mesh-L:    x 0.00082 / 0.0013 / 0.072, f2 0.768 / 0.180 / 0.599
+#   (clean data: the default is the quadratic fit of f itself; at K1 = N, the previous default,
+#   x 0.233 / 0.0665 / 0.152 and f2 0.907 / 0.2105 / 0.393 (Voronoi-L): the fit of f2 is better in
+#   magnitude and median but worse in mean angle, from the points beside its critical points)
 #   paper, Voronoi-L: x 3.41 / 0.397 / 1.14,    f2 4.83 / 0.894 / 2.16
 SPHERE_BOUNDS = {
-    ("chain", "points", "x"): (0.25, 0.072, 0.165), ("chain", "points", "f2"): (0.95, 0.22, 0.40),
-    ("chain", "mesh", "x"): (0.32, 0.097, 0.18), ("chain", "mesh", "f2"): (1.02, 0.27, 0.74),
+    ("chain", "points", "x"): (0.0012, 0.0055, 0.085), ("chain", "points", "f2"): (0.85, 0.20, 0.66),
+    ("chain", "mesh", "x"): (0.0012, 0.0025, 0.085), ("chain", "mesh", "f2"): (0.85, 0.20, 0.66),
     ("paper", "points", "x"): (3.6, 0.42, 1.2), ("paper", "points", "f2"): (5.1, 0.95, 2.3),
 }
 
@@ -80,7 +86,7 @@ def test_sphere_gradient_of_x_pointwise(icosphere, sphere_basis):
     g = eg.eigen_gradient(sphere_basis, v[:, 0])
     truth = shapes.surface_gradient(shapes.FUNCTIONS["x"], v)
     at_poles = np.linalg.norm(truth, axis=1) < 0.05  # x = +-1: the gradient vanishes
-    assert angles_deg(g, truth)[~at_poles].max() <= 0.35
+    assert angles_deg(g[~at_poles], truth[~at_poles]).max() <= 0.35
     assert np.abs(np.linalg.norm(g, axis=1) - np.linalg.norm(truth, axis=1)).max() <= 0.013
     assert np.abs(np.einsum("ij,ij->i", g, v)).max() <= 2e-4 * np.linalg.norm(g, axis=1).max()
 
@@ -148,9 +154,11 @@ def test_gradient_stays_in_a_tilted_plane(plane):
 # -- linearity -------------------------------------------------------------------------------
 
 def test_chain_gradient_is_linear_in_f(ellipsoid_basis, ellipsoid_functions):
+    """At a given K1; the adaptive default is not linear (its scale follows f's noise), only
+    homogeneous and shift-invariant (next test)."""
     F = ellipsoid_functions
-    g = eg.eigen_gradient(ellipsoid_basis, F)
-    combo = eg.eigen_gradient(ellipsoid_basis, 2.5 * F[:, 0] - 4.0 * F[:, 1] + 7.0)
+    g = eg.eigen_gradient(ellipsoid_basis, F, n_function=25)
+    combo = eg.eigen_gradient(ellipsoid_basis, 2.5 * F[:, 0] - 4.0 * F[:, 1] + 7.0, n_function=25)
     np.testing.assert_allclose(combo, 2.5 * g[:, 0] - 4.0 * g[:, 1], atol=1e-10 * np.abs(combo).max())
 
 
@@ -221,7 +229,8 @@ def test_n_function_is_the_gradient_of_the_reconstruction(ellipsoid_basis, ellip
     for k1 in (1, 5, 17):
         low = ellipsoid_basis.reconstruct(f, n_function=k1)
         np.testing.assert_allclose(eg.eigen_gradient(ellipsoid_basis, f, n_function=k1),
-                                   eg.eigen_gradient(ellipsoid_basis, low), atol=1e-10)
+                                   eg.eigen_gradient(ellipsoid_basis, low, n_function=ellipsoid_basis.n_eigs),
+                                   atol=1e-10)
     # K1 = 1 keeps only the constant: no gradient.
     assert np.abs(eg.eigen_gradient(ellipsoid_basis, f, n_function=1)).max() <= 1e-10
 

@@ -1,0 +1,217 @@
+"""How much to smooth, inferred from the data: the noise in f and the adaptive reconstruction.
+
+The default eigen-gradient (``n_function=None``, named ``"adaptive"``) asks for no scale. It
+
+1. estimates the standard deviation ``sigma`` of the noise in f: at every point, the residual of
+   the least-squares quadratic through it and its k neighbours, applied to ``f - sum_{i<N}
+   alpha_i phi_i`` (what the basis does not represent) and divided by its standard deviation
+   under unit white noise; ``sigma`` is the scaled median absolute deviation of those residuals.
+   The quadratic removes f's smooth local part and the reconstruction its smooth global part, so
+   a clean smooth f gives a noise near 0 and white noise its own standard deviation;
+2. picks K1 minimising Stein's unbiased estimate of the Dirichlet-norm error of the
+   reconstruction, ``sum_{i<K1} lambda_i (2 sigma^2 v_i - alpha_i^2)``, with ``v_i = sum_j A_j^2
+   phi_i(p_j)^2`` the variance of ``alpha_i`` under unit white noise (:func:`choose_n_function`);
+3. adds back, point by point, what the K1-term reconstruction leaves, ``r = f - sum_{i<K1}
+   alpha_i phi_i``: the quadratic-fit gradient of r after 0, 1, 2, 4, 8 or 16 rounds of
+   neighbour averaging, or none, whichever has the least estimated squared error (the
+   unsmoothed fit as the unbiased reference, the noise each smoothing leaves measured once per
+   geometry with white-noise probes), weighted by a positive-part Wiener factor ``w``
+   (:func:`select_smoothing`). Where r is signal (clean data, fine detail) the unsmoothed fit is
+   kept whole and the gradient is the quadratic fit of f itself, exact for linear functions;
+   where r is noise it is dropped and the gradient is that of the reconstruction.
+
+The adaptive reconstruction ``F = sum_{i<K1} alpha_i phi_i + w S r`` (S the chosen smoothing) is
+what :func:`eigengrad.critical_points` and :func:`eigengrad.jacobi_set` work on by default.
+Every quantity is a ratio of values of f or of lengths, so no unit enters.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .neighbors import quadratic_normal_equations
+
+__all__ = ["ScaleEstimate", "ADAPTIVE", "MAD_TO_SD", "fit_residual_weights", "noise_sd", "coefficient_variance",
+           "choose_n_function", "neighbour_mean", "smoothed", "smoothing_noise_ratios",
+           "select_smoothing", "SMOOTHING_ROUNDS"]
+
+#: Name of the default choice of scale (``n_function=None``), shown in summaries.
+ADAPTIVE = "adaptive"
+#: Median absolute deviation to the standard deviation of a Gaussian.
+MAD_TO_SD = 1.482602218505602
+#: The residual's gradient is kept where its power exceeds this many times the noise's.
+NOISE_MARGIN = 3.0
+#: Rounds of neighbour averaging of the residual tried before its quadratic-fit gradient (0: none).
+SMOOTHING_ROUNDS = (0, 1, 2, 4, 8, 16)
+#: Rounds of neighbour averaging of the estimated errors before the choice (fewer: noisier choice).
+RISK_ROUNDS = 6
+#: White-noise probes that measure how much each smoothing leaves of the noise (fixed seed).
+PROBES = 8
+
+
+@dataclass(frozen=True)
+class ScaleEstimate:
+    """The scale inferred from a function (or m functions) on a basis.
+
+    Attributes
+    ----------
+    noise : float or (m,) standard deviation of the noise in f, in the units of f.
+    relative_noise : float or (m,) ``noise / (max f - min f)`` (0 for a constant f).
+    n_function : int or (m,) the K1 chosen (eigenvectors of the low-pass reconstruction).
+    kept : float or (m,) mean over the points of ``w``, the fraction of the residual beyond the
+        K1-term reconstruction that is kept (1: the data as given, 0: the reconstruction only).
+    weights : (n,) or (n, m) ``w`` at every point.
+    rounds : (n,) or (n, m) int, the rounds of neighbour averaging of the residual chosen at
+        every point (-1 where it was dropped).
+    """
+
+    noise: float | np.ndarray
+    relative_noise: float | np.ndarray
+    n_function: int | np.ndarray
+    kept: float | np.ndarray
+    weights: np.ndarray
+    rounds: np.ndarray
+
+    def summary(self) -> str:
+        """One line for front ends, e.g. ``"adaptive: noise 0.031 (2.9% of range), K1 = 41, kept 12%"``."""
+        parts = []
+        for s, r, k1, kept in zip(*(np.atleast_1d(x) for x in (self.noise, self.relative_noise,
+                                                               self.n_function, self.kept))):
+            parts.append(f"noise {s:.3g} ({100 * r:.2g}% of range), K1 = {int(k1)}, kept {100 * kept:.0f}%")
+        return f"{ADAPTIVE}: " + "; ".join(parts)
+
+
+def fit_residual_weights(uv: np.ndarray) -> np.ndarray:
+    """Weights of the residual at a point of the least-squares quadratic through it and its neighbours.
+
+    Parameters
+    ----------
+    uv : (n, k, 2) neighbour offsets in tangent coordinates.
+
+    Returns
+    -------
+    (n, k + 1) ``R`` such that ``R @ [f(p), f(q_1), ..., f(q_k)]`` is the residual at p divided by
+    its standard deviation under unit white noise (``R`` has unit norm per row).
+    """
+    X, XtX, _ = quadratic_normal_equations(uv)
+    unit = np.zeros((X.shape[0], X.shape[-1], 1))
+    unit[:, 0, 0] = 1.0
+    # Row 0 of the hat matrix: the fitted value at the point (its design row is e_0).
+    hat0 = np.matmul(X, np.linalg.solve(XtX, unit))[..., 0]
+    res = -hat0
+    res[:, 0] += 1.0
+    return res / np.linalg.norm(res, axis=1, keepdims=True)
+
+
+def noise_sd(residuals: np.ndarray) -> np.ndarray:
+    """(m,) robust standard deviation (scaled MAD) of standardised residuals (n, m)."""
+    centre = np.median(residuals, axis=0)
+    return MAD_TO_SD * np.median(np.abs(residuals - centre), axis=0)
+
+
+def coefficient_variance(basis) -> np.ndarray:
+    """(N,) ``v_i = sum_j A_j^2 phi_i(p_j)^2``: the variance of ``alpha_i`` under unit white noise."""
+    v = basis.__dict__.get("_coefficient_variance")
+    if v is None:
+        v = (basis.areas ** 2) @ (basis.eigenvectors ** 2)
+        basis.__dict__["_coefficient_variance"] = v
+    return v
+
+
+def choose_n_function(eigenvalues: np.ndarray, variance: np.ndarray, alpha: np.ndarray,
+                      sigma: np.ndarray) -> np.ndarray:
+    """(m,) K1 minimising Stein's unbiased estimate of the Dirichlet error of the reconstruction.
+
+    Parameters
+    ----------
+    eigenvalues, variance : (K,) the first K eigenvalues and :func:`coefficient_variance`.
+    alpha : (K, m) coefficients of f; sigma : (m,) noise standard deviations.
+
+    Returns
+    -------
+    (m,) int in [1, K]: adding term i changes the estimated error by
+    ``lambda_i (2 sigma^2 v_i - alpha_i^2)`` (its noise against its signal, ``alpha_i^2 -
+    sigma^2 v_i``), and K1 is where the running sum is lowest.
+    """
+    step = eigenvalues[:, None] * (2.0 * variance[:, None] * sigma[None, :] ** 2 - alpha ** 2)
+    return np.argmin(np.cumsum(step, axis=0), axis=0) + 1
+
+
+def neighbour_mean(values: np.ndarray, idx: np.ndarray) -> np.ndarray:
+    """One round of averaging over each point and its k neighbours: (n, m) -> (n, m)."""
+    return (values + values[idx].sum(axis=1)) / (idx.shape[1] + 1)
+
+
+def smoothed(values: np.ndarray, idx: np.ndarray, rounds=None) -> list:
+    """``values`` (n, m) after each number of rounds of :func:`neighbour_mean` in ``rounds`` (ascending)."""
+    out, cur, done = [], values, 0
+    rounds = SMOOTHING_ROUNDS if rounds is None else rounds
+    for r in rounds:
+        for _ in range(r - done):
+            cur = neighbour_mean(cur, idx)
+        done = r
+        out.append(cur)
+    return out
+
+
+def smoothing_noise_ratios(gradient_of, idx: np.ndarray, n: int, rounds=None):
+    """How much noise each smoothing leaves in the gradient, relative to none.
+
+    ``gradient_of(values (n, m)) -> (n, 2, m)``. Returns ``c`` (J,) the noise power of the smoothed
+    gradients and ``d`` (J,) that of their differences from the unsmoothed one, both divided by the
+    unsmoothed gradient's noise power (white-noise probes with a fixed seed: no dependence on f).
+    """
+    z = np.random.default_rng(0).standard_normal((n, PROBES))
+    h = [gradient_of(s) for s in smoothed(z, idx, rounds)]
+    base = np.sum(h[0] ** 2)
+    c = np.array([np.sum(g ** 2) for g in h]) / base
+    d = np.array([np.sum((g - h[0]) ** 2) for g in h]) / base
+    return c, d
+
+
+def select_smoothing(h: list, noise_power: np.ndarray, c: np.ndarray, d: np.ndarray, idx: np.ndarray):
+    """Per point, the candidate gradient of the residual of least estimated error, and its weight.
+
+    Parameters
+    ----------
+    h : J arrays (n, 2, m), the residual's gradient after each smoothing (``h[0]`` none).
+    noise_power : (n, m) expected ``|h[0]|^2`` of the noise alone; c, d : (J,) from
+        :func:`smoothing_noise_ratios`.
+    idx : (n, k) neighbours (the estimates are summed over each neighbourhood).
+
+    Returns
+    -------
+    choice : (n, m) int, the candidate chosen, or -1 where dropping the residual is best.
+    weight : (n, m) in [0, 1], the positive-part Wiener weight of the chosen candidate (0 for -1).
+
+    Notes
+    -----
+    With ``h[0]`` as the unbiased reference, the squared error of candidate j is estimated as
+    ``max(|h_j - h_0|^2 - d_j N, 0) + c_j N`` and that of dropping the residual as
+    ``max(|h_0|^2 - N, 0)``, N the noise power.
+    """
+    def nsum(x):
+        for _ in range(RISK_ROUNDS):
+            x = neighbour_mean(x, idx)
+        return x
+
+    noise = nsum(noise_power)
+    ref = np.einsum("nim,nim->nm", h[0], h[0])
+    risks = [np.maximum(nsum(ref) - noise, 0.0)]
+    powers = []
+    for j, g in enumerate(h):
+        diff = g - h[0]
+        risks.append(np.maximum(nsum(np.einsum("nim,nim->nm", diff, diff)) - d[j] * noise, 0.0) + c[j] * noise)
+        powers.append(nsum(np.einsum("nim,nim->nm", g, g)))
+    choice = np.argmin(np.stack(risks), axis=0) - 1
+    power = np.take_along_axis(np.stack(powers), np.maximum(choice, 0)[None], axis=0)[0]
+    cn = c[np.maximum(choice, 0)] * noise
+    weight = np.ones_like(power)
+    has = power > 0
+    weight[has] = 1.0 - NOISE_MARGIN * cn[has] / power[has]
+    weight[~has & (cn > 0)] = 0.0
+    weight = np.clip(weight, 0.0, 1.0)
+    weight[choice < 0] = 0.0
+    return choice, weight
