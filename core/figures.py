@@ -2,8 +2,13 @@
 
 One figure shows the shape's points coloured by a per-point value (the gradient magnitude, or
 ``kappa`` for a Jacobi set), arrows along the gradient for a subsample of points, critical
-points marked by kind and Jacobi points. The view looks along the shape's thinnest principal
-direction, so the broadest side faces the camera whatever the file's axes are.
+points marked by kind and Jacobi points. The camera keeps the data's up axis up on the screen
+(``up``: ``"y"`` for OBJ, PLY and OFF files, ``"z"`` for STL and point-cloud formats, see
+:func:`default_up`), so a standing figure stands, and looks from a named side (``view``: front,
+side, top) or an azimuth/elevation pair. On a point cloud the points hidden behind the near
+side are drawn faint, so the near side's colours and arrows read.
+
+The command line, the demo and the examples all draw with :func:`draw_result`.
 """
 
 from __future__ import annotations
@@ -17,19 +22,68 @@ from .fileio import atomic_output
 from .pipeline import gradient_segments
 from .schema import KIND_HEX, Kind
 
-__all__ = ["render_result", "view_frame", "MARKERS"]
+__all__ = ["render_result", "draw_result", "view_frame", "view_angles", "default_up", "visible_points",
+           "VIEWS", "UP_AXES", "MARKERS"]
 
 #: How each kind of critical point is drawn: (marker, colour).
 MARKERS = {kind.label: (marker, KIND_HEX[kind])
            for kind, marker in ((Kind.MINIMUM, "v"), (Kind.SADDLE, "X"), (Kind.MAXIMUM, "^"))}
 _JACOBI_STYLE = ("o", "black")
-#: Camera angles (degrees) in the frame of :func:`view_frame`.
-ELEVATION, AZIMUTH = 35.0, -60.0
+#: Named views as (azimuth, elevation) in degrees: azimuth about the up axis from the front
+#: (90: the right side), elevation above the horizon.
+VIEWS = {"front": (0.0, 0.0), "side": (90.0, 0.0), "top": (0.0, 90.0), "default": (30.0, 20.0)}
+#: Up axes a picture can keep up on the screen.
+UP_AXES = ("x", "y", "z", "-x", "-y", "-z")
+# Conventions of the formats: OBJ, PLY (Stanford scans) and OFF are Y-up; STL and scanner point
+# clouds are Z-up, as is Blender.
+_FORMAT_UP = {"obj": "y", "ply": "y", "off": "y", "stl": "z", "xyz": "z", "pts": "z", "pcd": "z"}
 
 
-def _towards_camera() -> np.ndarray:
-    """Unit vector from the scene towards matplotlib's camera at ELEVATION, AZIMUTH."""
-    e, a = np.radians(ELEVATION), np.radians(AZIMUTH)
+def default_up(path=None, up: str | None = None) -> str:
+    """The up axis of a picture: ``up`` when given, else the convention of the file's format
+    (``"y"`` for OBJ, PLY, OFF; ``"z"`` for STL, XYZ, PTS, PCD), else ``"y"``."""
+    if up is not None:
+        return _check_up(up)
+    ext = os.path.splitext(os.fspath(path))[1].lower().lstrip(".") if path is not None else ""
+    return _FORMAT_UP.get(ext, "y")
+
+
+def _check_up(up) -> str:
+    text = str(up).lower()
+    if text not in UP_AXES:
+        raise ValueError(f"up must be one of {UP_AXES}, got {up!r}")
+    return text
+
+
+def view_angles(view=None) -> tuple[float, float]:
+    """(azimuth, elevation) in degrees of a view: a name of :data:`VIEWS`, an ``"az,el"``
+    string or an (azimuth, elevation) pair; None is the default three-quarter view."""
+    if view is None:
+        return VIEWS["default"]
+    if isinstance(view, str):
+        name = view.strip().lower()
+        if name in VIEWS:
+            return VIEWS[name]
+        parts = name.split(",")
+        try:
+            if len(parts) != 2:
+                raise ValueError
+            view = (float(parts[0]), float(parts[1]))
+        except ValueError:
+            raise ValueError(f"view must be one of {tuple(VIEWS)} or 'azimuth,elevation' in degrees, "
+                             f"got {view!r}") from None
+    try:
+        azimuth, elevation = (float(v) for v in view)
+    except (TypeError, ValueError):
+        raise ValueError(f"view must be a name or an (azimuth, elevation) pair, got {view!r}") from None
+    if not (np.isfinite(azimuth) and np.isfinite(elevation) and -90.0 <= elevation <= 90.0):
+        raise ValueError(f"view needs a finite azimuth and an elevation in [-90, 90], got {view!r}")
+    return azimuth, elevation
+
+
+def _towards_camera(azimuth: float, elevation: float) -> np.ndarray:
+    """Unit vector, in the view frame, from the scene towards the camera."""
+    e, a = np.radians(elevation), np.radians(azimuth - 90.0)  # matplotlib's azimuth
     return np.array([np.cos(e) * np.cos(a), np.cos(e) * np.sin(a), np.sin(e)])
 
 
@@ -44,28 +98,43 @@ def _import_pyplot():
     return plt
 
 
-def view_frame(points) -> tuple[np.ndarray, np.ndarray]:
-    """A right-handed orthonormal frame whose columns are the principal directions of the
-    points, broadest first, and their centroid.
+def view_frame(points, up: str = "y") -> tuple[np.ndarray, np.ndarray]:
+    """A rotation that puts the data's ``up`` axis on the view frame's z (screen-up), and the
+    centre of the points' bounding box.
+
+    The frame is (right, away from the front camera, up): for Y-up data x stays right and the
+    front camera looks along -z; for Z-up data x stays right and it looks along +y (Blender's
+    front view).
 
     Returns
     -------
-    rotation : (3, 3); ``(points - centre) @ rotation`` puts the thinnest direction on z.
+    rotation : (3, 3) proper rotation; ``(points - centre) @ rotation`` is in the view frame.
     centre : (3,)
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> rotation, _ = view_frame(np.eye(3), up="y")
+    >>> rotation.T @ [0.0, 1.0, 0.0]
+    array([0., 0., 1.])
     """
     p = validation.check_points(points, min_points=1)
-    centre = p.mean(axis=0)
-    _, _, vt = np.linalg.svd(p - centre, full_matrices=False)
-    rotation = vt.T.copy()
-    if np.linalg.det(rotation) < 0:
-        rotation[:, 2] *= -1.0
+    text = _check_up(up)
+    axis = "xyz".index(text[-1])
+    upward = np.zeros(3)
+    upward[axis] = -1.0 if text.startswith("-") else 1.0
+    right = np.zeros(3)
+    right[1 if axis == 0 else 0] = 1.0
+    away = np.cross(upward, right)
+    rotation = np.column_stack([right, away, upward])
+    centre = 0.5 * (p.min(axis=0) + p.max(axis=0))
     return rotation, centre
 
 
 def render_result(path, points, values=None, gradient=None, critical=None, jacobi=None, faces=None,
                   value_label: str = "gradient magnitude", title: str | None = None,
                   n_arrows: int = 200, size_px: tuple[int, int] = (1000, 800),
-                  signed: bool = False) -> None:
+                  signed: bool = False, view=None, up: str = "y") -> None:
     """Write a PNG of a result, atomically.
 
     Parameters
@@ -74,16 +143,61 @@ def render_result(path, points, values=None, gradient=None, critical=None, jacob
     points : (n, 3) positions.
     values : (n,) per-point values for the colours; default the gradient magnitude, else none.
     gradient : (n, 3) vectors, drawn as arrows at ``n_arrows`` points chosen at random (fixed
-        seed) on the half of the shape nearer the camera.
+        seed) among those the camera sees.
     critical : an object with ``positions`` (c, 3) and ``kinds`` (c,) (e.g. ``CriticalPoints``).
     jacobi : (j, 3) positions of Jacobi points.
     faces : (m, 3) triangles: the surface is drawn shaded instead of the points.
     value_label : colour-bar label.
     signed : colour ``values`` with a diverging map centred on zero.
+    view : ``"front"``, ``"side"``, ``"top"``, ``"az,el"`` or an (azimuth, elevation) pair in
+        degrees (see :func:`view_angles`); default a three-quarter view from the front.
+    up : the data's up axis (``"x"``, ``"y"``, ``"z"``, or negated), kept up on the screen.
+
+    Examples
+    --------
+    >>> from eigengrad import shapes
+    >>> p = shapes.sample_sphere(500, "uniform", seed=0)
+    >>> render_result("sphere.png", p, values=p[:, 2], view="front", up="z")  # doctest: +SKIP
     """
     path = os.fspath(path)
     if os.path.splitext(path)[1].lower() != ".png":
         raise ValueError(f"picture must be a .png file, got {path!r}")
+    view_angles(view)
+    _check_up(up)
+    p = validation.check_points(points, min_points=1)
+    if gradient is not None and np.shape(gradient) != (p.shape[0], 3):
+        raise ValueError(f"gradient must have shape ({p.shape[0]}, 3), got {np.shape(gradient)}")
+    folder = os.path.dirname(os.path.abspath(path))
+    if not os.path.isdir(folder):
+        raise ValueError(f"cannot write {path!r}: folder {folder!r} does not exist")
+    plt = _import_pyplot()
+    dpi = 100
+    fig = plt.figure(figsize=(size_px[0] / dpi, size_px[1] / dpi), dpi=dpi)
+    try:
+        ax = fig.add_subplot(projection="3d")
+        draw_result(ax, p, values=values, gradient=gradient, critical=critical, jacobi=jacobi,
+                    faces=faces, value_label=value_label, title=title, n_arrows=n_arrows,
+                    signed=signed, view=view, up=up)
+        with atomic_output(path) as tmp:
+            fig.savefig(tmp, format="png", dpi=dpi, bbox_inches="tight")
+    finally:
+        plt.close(fig)
+
+
+def draw_result(ax, points, values=None, gradient=None, critical=None, jacobi=None, faces=None,
+                value_label: str = "gradient magnitude", title: str | None = None,
+                n_arrows: int = 200, signed: bool = False, view=None, up: str = "y",
+                colorbar: bool = True):
+    """Draw a result on a matplotlib 3D axes (``projection="3d"``); the parameters are those
+    of :func:`render_result`. Returns the function that maps (k, 3) data positions into the
+    axes' frame.
+
+    Examples
+    --------
+    >>> import matplotlib.pyplot as plt                                     # doctest: +SKIP
+    >>> ax = plt.figure().add_subplot(projection="3d")                      # doctest: +SKIP
+    >>> to_view = draw_result(ax, points, gradient=g, view="side", up="z")  # doctest: +SKIP
+    """
     p = validation.check_points(points, min_points=1)
     n = p.shape[0]
     if gradient is not None:
@@ -98,71 +212,75 @@ def render_result(path, points, values=None, gradient=None, critical=None, jacob
             raise ValueError(f"values must have shape ({n},), got {values.shape}")
     if faces is not None:
         faces = validation.check_faces(faces, n)
-    rotation, centre = view_frame(p)
+    azimuth, elevation = view_angles(view)
+    rotation, centre = view_frame(p, up)
 
     def to_view(x):
         return (np.asarray(x, dtype=np.float64).reshape(-1, 3) - centre) @ rotation
 
     plt = _import_pyplot()
-    dpi = 100
-    fig = plt.figure(figsize=(size_px[0] / dpi, size_px[1] / dpi), dpi=dpi)
-    try:
-        ax = fig.add_subplot(projection="3d")
-        q = to_view(p)
-        # Markers and arrows are drawn over the surface, in the order given.
-        ax.computed_zorder = False
-        colours, norm, cmap = _colour_scale(values, signed, plt)
-        if faces is not None:
-            _draw_surface(ax, q, faces, colours)
-        else:
-            point_size = float(np.clip(12000.0 / n, 0.5, 20.0))
-            ax.scatter(q[:, 0], q[:, 1], q[:, 2], color=colours if values is not None else "0.6",
-                       s=point_size, linewidths=0)
-        if values is not None:
-            import matplotlib.cm
+    fig = ax.figure
+    q = to_view(p)
+    towards = _towards_camera(azimuth, elevation)
+    seen = visible_points(q, towards)
+    # Markers and arrows are drawn over the surface, in the order given.
+    ax.computed_zorder = False
+    colours, norm, cmap = _colour_scale(values, signed, plt)
+    if faces is not None:
+        _draw_surface(ax, q, faces, colours, towards)
+    else:
+        _draw_cloud(ax, q, colours, seen, towards)
+    if values is not None and colorbar:
+        import matplotlib.cm
 
-            mappable = matplotlib.cm.ScalarMappable(norm=norm, cmap=cmap)
-            mappable.set_array(values)
-            fig.colorbar(mappable, ax=ax, shrink=0.6, pad=0.02, label=value_label,
-                         extend=_extend(values, norm, signed))
-        if gradient is not None and n_arrows > 0:
-            _draw_arrows(ax, p, gradient, n_arrows, to_view, front=_visible(q))
-        if critical is not None and len(critical.positions):
-            kinds = np.asarray(critical.kinds)
-            c = to_view(critical.positions)
-            for kind, (marker, colour) in MARKERS.items():
-                chosen = kinds == kind
-                if chosen.any():
-                    ax.scatter(c[chosen, 0], c[chosen, 1], c[chosen, 2], marker=marker, color=colour,
-                               s=70, edgecolors="white", linewidths=0.6, depthshade=False,
-                               label=f"{kind} ({int(chosen.sum())})")
-        if jacobi is not None and len(jacobi):
-            j = to_view(jacobi)
-            marker, colour = _JACOBI_STYLE
-            ax.scatter(j[:, 0], j[:, 1], j[:, 2], marker=marker, color=colour, s=6, depthshade=False,
-                       label=f"Jacobi set ({j.shape[0]} points)")
-        if ax.get_legend_handles_labels()[0]:
-            ax.legend(loc="upper left", fontsize=9)
-        extent = np.ptp(q, axis=0)
-        ax.set_box_aspect(np.maximum(extent, 1e-3 * extent.max()))
-        low, high = q.min(axis=0), q.max(axis=0)
-        ax.set_xlim(low[0], high[0])
-        ax.set_ylim(low[1], high[1])
-        ax.set_zlim(low[2], high[2])
-        ax.view_init(elev=ELEVATION, azim=AZIMUTH)
-        ax.set_axis_off()
-        if title:
-            ax.set_title(title)
-        with atomic_output(path) as tmp:
-            fig.savefig(tmp, format="png", dpi=dpi, bbox_inches="tight")
-    finally:
-        plt.close(fig)
+        mappable = matplotlib.cm.ScalarMappable(norm=norm, cmap=cmap)
+        mappable.set_array(values)
+        fig.colorbar(mappable, ax=ax, shrink=0.6, pad=0.02, label=value_label,
+                     extend=_extend(values, norm, signed))
+    if gradient is not None and n_arrows > 0:
+        _draw_arrows(ax, p, gradient, n_arrows, to_view, front=seen)
+    if critical is not None and len(critical.positions):
+        kinds = np.asarray(critical.kinds)
+        c = to_view(critical.positions)
+        for kind, (marker, colour) in MARKERS.items():
+            chosen = kinds == kind
+            if chosen.any():
+                ax.scatter(c[chosen, 0], c[chosen, 1], c[chosen, 2], marker=marker, color=colour,
+                           s=70, edgecolors="white", linewidths=0.6, depthshade=False,
+                           label=f"{kind} ({int(chosen.sum())})")
+    if jacobi is not None and len(jacobi):
+        j = to_view(jacobi)
+        marker, colour = _JACOBI_STYLE
+        ax.scatter(j[:, 0], j[:, 1], j[:, 2], marker=marker, color=colour, s=6, depthshade=False,
+                   label=f"Jacobi set ({j.shape[0]} points)")
+    if ax.get_legend_handles_labels()[0]:
+        ax.legend(loc="upper left", fontsize=9)
+    extent = np.ptp(q, axis=0)
+    ax.set_box_aspect(np.maximum(extent, 1e-3 * extent.max()))
+    low, high = q.min(axis=0), q.max(axis=0)
+    ax.set_xlim(low[0], high[0])
+    ax.set_ylim(low[1], high[1])
+    ax.set_zlim(low[2], high[2])
+    ax.view_init(elev=elevation, azim=azimuth - 90.0)
+    ax.set_axis_off()
+    if title:
+        ax.set_title(title)
+    return to_view
 
 
-def _visible(q: np.ndarray, cells: int = 48) -> np.ndarray:
-    """(n,) bool: points not hidden behind others, by a coarse depth buffer seen from the camera
-    (orthographic), so arrows are drawn where the surface faces the viewer."""
-    towards = _towards_camera()
+def visible_points(q: np.ndarray, towards: np.ndarray, cells: int | None = None) -> np.ndarray:
+    """(n,) bool: the points not hidden behind others as the camera sees them (orthographic),
+    by a coarse depth buffer of several points of the near side per cell.
+
+    Parameters
+    ----------
+    q : (n, 3) positions in the view frame.
+    towards : (3,) unit vector towards the camera.
+    cells : cells across the buffer (default from n, 16 to 256).
+    """
+    n = q.shape[0]
+    if cells is None:
+        cells = int(np.clip(np.sqrt(n / 8.0), 16, 256))
     depth = q @ towards
     # Two screen axes perpendicular to the viewing direction.
     u = np.cross(towards, [0.0, 0.0, 1.0])
@@ -171,13 +289,45 @@ def _visible(q: np.ndarray, cells: int = 48) -> np.ndarray:
     screen = np.column_stack([q @ u, q @ v])
     low, size = screen.min(axis=0), np.ptp(screen, axis=0).max()
     if size <= 0:
-        return np.ones(q.shape[0], dtype=bool)
+        return np.ones(n, dtype=bool)
     cell = np.minimum(((screen - low) / size * cells).astype(np.int64), cells - 1)
     key = cell[:, 0] * cells + cell[:, 1]
     nearest = np.full(cells * cells, -np.inf)
     np.maximum.at(nearest, key, depth)
-    tolerance = 0.02 * float(np.ptp(depth)) + 1e-300
-    return depth >= nearest[key] - tolerance
+    # Seen: within a cell's width of the nearest depth in its cell, plus how much the nearest
+    # depth changes to the next cells, since a surface seen at a slant spans that much depth
+    # within one cell.
+    # Per axis the smaller of the two sides' steps, so that one cell that only far points
+    # reach (a gap in the near side) does not widen its neighbours' tolerance.
+    grid = nearest.reshape(cells, cells)
+    slant = np.zeros_like(grid)
+    for axis in (0, 1):
+        with np.errstate(invalid="ignore"):  # empty cells: -inf - -inf
+            step = np.abs(np.diff(grid, axis=axis))
+        step[~np.isfinite(step)] = np.inf
+        pad = [(0, 0), (0, 0)]
+        pad[axis] = (1, 0)
+        before = np.pad(step, pad, constant_values=np.inf)
+        pad[axis] = (0, 1)
+        after = np.pad(step, pad, constant_values=np.inf)
+        side = np.minimum(before, after)
+        slant = np.maximum(slant, np.where(np.isfinite(side), side, 0.0))
+    tolerance = 1.5 * size / cells + slant.ravel()
+    return depth >= nearest[key] - tolerance[key]
+
+
+def _draw_cloud(ax, q, colours, seen, towards) -> None:
+    """Hidden points faint and small, behind; seen points far to near, so near ones cover."""
+    n = q.shape[0]
+    point_size = float(np.clip(24000.0 / n, 1.0, 30.0))
+    hidden = ~seen
+    if hidden.any():
+        ax.scatter(q[hidden, 0], q[hidden, 1], q[hidden, 2], color="0.82", alpha=0.25,
+                   s=0.5 * point_size, linewidths=0, depthshade=False)
+    order = np.flatnonzero(seen)[np.argsort(q[seen] @ towards)]
+    shown = colours[order] if colours is not None else "0.55"
+    ax.scatter(q[order, 0], q[order, 1], q[order, 2], color=shown, s=point_size, linewidths=0,
+               depthshade=False)
 
 
 def _colour_scale(values, signed, plt):
@@ -206,7 +356,7 @@ def _extend(values, norm, signed) -> str:
     return "both" if over and under else "max" if over else "min" if under else "neither"
 
 
-def _draw_surface(ax, q, faces, colours) -> None:
+def _draw_surface(ax, q, faces, colours, towards) -> None:
     from mpl_toolkits.mplot3d.art3d import Poly3DCollection
 
     triangles = q[faces]
@@ -214,7 +364,7 @@ def _draw_surface(ax, q, faces, colours) -> None:
     length = np.linalg.norm(normals, axis=1, keepdims=True)
     normals = normals / np.where(length > 0, length, 1.0)
     # Two-sided Lambert shading from a light above the camera: shows the shape's relief.
-    light = np.array([0.3, -0.5, 0.8])
+    light = towards + np.array([0.0, 0.0, 0.6])
     shade = 0.45 + 0.55 * np.abs(normals @ (light / np.linalg.norm(light)))
     if colours is None:
         base = np.full((faces.shape[0], 4), [0.75, 0.75, 0.75, 1.0])
