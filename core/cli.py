@@ -22,7 +22,8 @@ import time
 
 import numpy as np
 
-__all__ = ["main", "build_parser", "EXIT_OK", "EXIT_ERROR", "EXIT_USAGE"]
+__all__ = ["main", "build_parser", "OPTIONS", "add_options", "add_version", "check_sizes", "operator_name",
+           "EXIT_OK", "EXIT_ERROR", "EXIT_USAGE"]
 
 EXIT_OK = 0
 EXIT_ERROR = 1
@@ -89,72 +90,113 @@ def _positive(text: str) -> float:
     return value
 
 
+# -- the options table, shared with eigengrad-meshlab ----------------------------------------
+
+#: Every option of the analysis commands, by destination: (flags, argparse keywords). The
+#: ``eigengrad`` subcommands and ``eigengrad-meshlab`` both take theirs from here, so a name,
+#: a default or a help text is written once.
+OPTIONS = {
+    "source": (("--source",), dict(
+        default="z", metavar="NAME",
+        help="the function: a coordinate (x, y, z) or a per-vertex scalar of the file (a PLY or "
+             "PCD property, or quality)")),
+    "n_eigs": (("--n-eigs",), dict(
+        type=_count, default=100, action=_StoreExplicit, metavar="N",
+        help="eigenpairs of the Laplace operator")),
+    "laplacian": (("--laplacian",), dict(
+        choices=("auto", "mesh", "points"), default="auto", action=_StoreExplicit,
+        help="operator: mesh-Laplace for triangles, Voronoi-Laplace for points; auto picks "
+             "mesh-Laplace when the input has triangles")),
+    "h": (("--h",), dict(
+        type=_positive, default=None, action=_StoreExplicit, metavar="H",
+        help="Gaussian kernel width, in squared units of the coordinates; None uses 2 d0^2, d0 the "
+             "mean distance to the 10 nearest neighbours")),
+    "n_function": (("--n-function",), dict(
+        type=_count, default=None, metavar="K1",
+        help="eigenvectors used for the function; fewer give a smoother, coarser-scale result "
+             "(None: all N)")),
+    "n_embed": (("--n-embed",), dict(
+        type=_count, default=None, metavar="K2",
+        help="eigenvectors of the embedding, K1 <= K2 <= N (None: all N; used by --method paper)")),
+    "method": (("--method",), dict(
+        choices=("chain", "paper"), default="chain",
+        help="chain: gradient of the truncated expansion; paper: the paper's step 3 with the "
+             "constant C")),
+    "t": (("--t",), dict(
+        type=_positive, default=None, metavar="T",
+        help="diffusion time for --method paper (None: 30 d0^2)")),
+    "k": (("-k", "--neighbours", "--k"), dict(
+        dest="k", type=_count, default=10, metavar="K",
+        help="nearest neighbours of the local fits")),
+    "basis": (("--basis",), dict(
+        metavar="CACHE", default=None,
+        help="spectral basis cache (.npz): reused when it exists and belongs to INPUT, otherwise "
+             "computed and written there")),
+    "png": (("--png",), dict(
+        metavar="PICTURE", default=None, help="also write a picture of the result (.png)")),
+    "view": (("--view",), dict(
+        default=None, metavar="VIEW",
+        help="the picture's view: front, side, top, or AZIMUTH,ELEVATION in degrees (default: "
+             "30,20, a three-quarter view from the front)")),
+    "up": (("--up",), dict(
+        choices=("x", "y", "z", "-x", "-y", "-z"), default=None,
+        help="the input's up axis, kept up in the picture (default: y for OBJ, PLY, OFF; z for "
+             "STL, XYZ, PTS, PCD)")),
+    "clean": (("--clean",), dict(
+        action="store_true",
+        help="compute on the cleaned mesh and write it: repeated vertices merged, triangles "
+             "without area and vertices on no triangle left out (without it, every input row is "
+             "kept and repeated rows get their twin's result)")),
+    "quiet": (("--quiet", "-q"), dict(
+        action="store_true", help="no progress bars and no summary line (errors are still shown)")),
+}
+#: The options of the basis, of the gradient (all), of critical points and Jacobi sets, and of
+#: the picture.
+BASIS_OPTIONS = ("n_eigs", "laplacian", "h")
+GRADIENT_OPTIONS = ("n_function", "n_embed", "method", "t", "k")
+SET_OPTIONS = ("n_function", "k")
+PICTURE_OPTIONS = ("png", "view", "up")
+
+
+def add_options(parser, *names: str) -> None:
+    """Add the options ``names`` (keys of :data:`OPTIONS`) to an argparse parser or group."""
+    for name in names:
+        flags, keywords = OPTIONS[name]
+        parser.add_argument(*flags, **keywords)
+
+
+def add_version(parser, prog: str) -> None:
+    """``--version``, as every eigengrad command prints it."""
+    from . import __version__
+
+    parser.add_argument("--version", action="version", version=f"{prog} {__version__}")
+
+
 # -- the parser ---------------------------------------------------------------------------
 
 def _add_input(parser, output_help: str) -> None:
     parser.add_argument("input", metavar="INPUT",
                         help="point cloud or mesh: .ply .obj .off .stl .xyz .pts .pcd")
     parser.add_argument("-o", "--output", metavar="OUTPUT", required=True, help=output_help)
-    parser.add_argument("--quiet", "-q", action="store_true",
-                        help="no progress bars and no summary line (errors are still shown)")
-    parser.add_argument("--clean", action="store_true",
-                        help="compute on the cleaned mesh and write it: repeated vertices merged, "
-                             "triangles without area and vertices on no triangle left out (without "
-                             "it, every input row is kept and repeated rows get their twin's result)")
+    add_options(parser, "quiet", "clean")
 
 
 def _add_basis_options(parser) -> None:
-    group = parser.add_argument_group("spectral basis")
-    group.add_argument("--n-eigs", type=_count, default=100, action=_StoreExplicit, metavar="N",
-                       help="eigenpairs of the Laplace operator")
-    group.add_argument("--laplacian", choices=("auto", "mesh", "points"), default="auto",
-                       action=_StoreExplicit,
-                       help="operator: mesh-Laplace for triangles, Voronoi-Laplace for points; "
-                            "auto picks mesh-Laplace when the input has triangles")
-    group.add_argument("--h", type=_positive, default=None, action=_StoreExplicit, metavar="H",
-                       help="Gaussian kernel width, in squared units of the coordinates; None uses "
-                            "2 d0^2, d0 the mean distance to the 10 nearest neighbours")
+    add_options(parser.add_argument_group("spectral basis"), *BASIS_OPTIONS)
 
 
 def _add_analysis_options(parser, embed: bool) -> None:
-    parser.add_argument("--source", default="z", metavar="NAME",
-                        help="the function: a coordinate (x, y, z) or a per-vertex scalar of the "
-                             "file (a PLY or PCD property, or quality)")
-    group = parser.add_argument_group("eigen-gradient")
-    group.add_argument("--n-function", type=_count, default=None, metavar="K1",
-                       help="eigenvectors used for the function; fewer give a smoother, "
-                            "coarser-scale result (None: all N)")
-    if embed:
-        group.add_argument("--n-embed", type=_count, default=None, metavar="K2",
-                           help="eigenvectors of the embedding, K1 <= K2 <= N (None: all N; "
-                                "used by --method paper)")
-        group.add_argument("--method", choices=("chain", "paper"), default="chain",
-                           help="chain: gradient of the truncated expansion; paper: the paper's "
-                                "step 3 with the constant C")
-        group.add_argument("--t", type=_positive, default=None, metavar="T",
-                           help="diffusion time for --method paper (None: 30 d0^2)")
-    group.add_argument("--k", type=_count, default=10, help="nearest neighbours of the local fits")
-    parser.add_argument("--basis", metavar="CACHE", default=None,
-                        help="spectral basis cache (.npz): reused when it exists and belongs to "
-                             "INPUT, otherwise computed and written there")
-    parser.add_argument("--png", metavar="PICTURE", default=None,
-                        help="also write a picture of the result (.png)")
-    parser.add_argument("--view", default=None, metavar="VIEW",
-                        help="the picture's view: front, side, top, or AZIMUTH,ELEVATION in degrees "
-                             "(default: 30,20, a three-quarter view from the front)")
-    parser.add_argument("--up", choices=("x", "y", "z", "-x", "-y", "-z"), default=None,
-                        help="the input's up axis, kept up in the picture (default: y for OBJ, PLY, "
-                             "OFF; z for STL, XYZ, PTS, PCD)")
+    add_options(parser, "source")
+    add_options(parser.add_argument_group("eigen-gradient"), *(GRADIENT_OPTIONS if embed else SET_OPTIONS))
+    add_options(parser, "basis", *PICTURE_OPTIONS)
 
 
 def build_parser() -> argparse.ArgumentParser:
     """The ``eigengrad`` argument parser with its subcommands."""
-    from . import __version__
-
     parser = _Parser(prog="eigengrad", formatter_class=_Formatter,
                      description="Gradients, critical points and Jacobi sets of functions on point "
                                  "clouds and meshes, by eigen-gradients (Luo, Safa, Wang, SGP 2009).")
-    parser.add_argument("--version", action="version", version=f"eigengrad {__version__}")
+    add_version(parser, "eigengrad")
     commands = parser.add_subparsers(dest="command", metavar="COMMAND")
 
     gradient = commands.add_parser(
@@ -276,7 +318,7 @@ def _prepare(geometry, args):
     return prepared
 
 
-def _check_sizes(args, n_points: int, n_eigs: int | None) -> None:
+def check_sizes(args, n_points: int, n_eigs: int | None) -> None:
     """The checks that need no eigensolve, before it: eigenpairs, K1/K2 and k against the points."""
     from .validation import check_counts
 
@@ -306,11 +348,12 @@ def _input_summary(prepared, n_eigs: int, kind: str, surface: bool = True) -> st
         text += f" ({prepared.points.shape[0]} distinct)"
     if prepared.faces is not None and surface:
         text += f", mesh V - E + F = {euler_characteristic(prepared.points, prepared.faces)}"
-    text += f", {n_eigs} eigenpairs ({_kind_name(kind)})"
+    text += f", {n_eigs} eigenpairs ({operator_name(kind)})"
     return text + "".join(f"; {note}" for note in prepared.notes)
 
 
-def _kind_name(kind: str) -> str:
+def operator_name(kind: str) -> str:
+    """How summaries name a basis' operator."""
     return {"mesh": "mesh-Laplace", "points": "Voronoi-Laplace"}.get(kind, kind)
 
 
@@ -329,7 +372,7 @@ def _check_cache(basis, prepared, args, cache: str) -> None:
         raise ValueError(f"basis cache {cache!r} holds {basis.n_eigs} eigenpairs, --n-eigs asks for "
                          f"{args.n_eigs}; drop --n-eigs or {rebuild} --n-eigs {args.n_eigs}")
     if "laplacian" in explicit and args.laplacian != "auto" and args.laplacian != basis.kind:
-        raise ValueError(f"basis cache {cache!r} holds a {_kind_name(basis.kind)} basis, --laplacian "
+        raise ValueError(f"basis cache {cache!r} holds a {operator_name(basis.kind)} basis, --laplacian "
                          f"asks for {args.laplacian}; {rebuild} --laplacian {args.laplacian}")
     if "h" in explicit and not _same_kernel_width(basis.h, args.h):
         raise ValueError(f"basis cache {cache!r} was built with another kernel width than --h {args.h}; "
@@ -351,9 +394,9 @@ def _basis(run: _Run, prepared, args):
         basis = SpectralBasis.load(cache)
         run.done()
         _check_cache(basis, prepared, args, cache)
-        _check_sizes(args, n_points, basis.n_eigs)
+        check_sizes(args, n_points, basis.n_eigs)
         return basis
-    _check_sizes(args, n_points, None)
+    check_sizes(args, n_points, None)
     basis = build_basis(prepared.points, prepared.faces, n_eigs=args.n_eigs,
                         laplacian=args.laplacian, h=args.h, progress=run.progress)
     run.progress.close()
@@ -486,7 +529,7 @@ def _cmd_basis(args) -> int:
     prepared = _prepare(geometry, args)
     from .pipeline import build_basis
 
-    _check_sizes(args, prepared.points.shape[0], None)
+    check_sizes(args, prepared.points.shape[0], None)
     basis = build_basis(prepared.points, prepared.faces, n_eigs=args.n_eigs, laplacian=args.laplacian,
                         h=args.h, progress=run.progress)
     run.progress.close()
