@@ -20,6 +20,7 @@ from .solvers.choice import auto_solver
 from .solvers.direct import solve_spectrum
 from .solvers.dispatch import basis_spectrum, check_basis_arguments
 from .solvers.subspace import stiffness_product
+from .solvers.threads import with_limited_blas
 
 __all__ = ["SpectralBasis", "solve_spectrum", "auto_solver", "stiffness_product", "points_hash",
            "FORMAT_VERSION"]
@@ -83,6 +84,7 @@ class SpectralBasis:
 
     # -- construction -------------------------------------------------------------------
     @classmethod
+    @with_limited_blas
     def from_points(cls, points, n_eigs: int = 100, h=None, truncation: float = DEFAULT_TRUNCATION,
                     solver: str = "auto", progress=None) -> "SpectralBasis":
         """Voronoi-Laplace eigenbasis of a point cloud.
@@ -133,6 +135,7 @@ class SpectralBasis:
         return cls._build(geom, areas, None, "points", n_eigs, h_value, truncation, solver, prog, companion)
 
     @classmethod
+    @with_limited_blas
     def from_mesh(cls, vertices, faces, n_eigs: int = 100, h=None, truncation: float = DEFAULT_TRUNCATION,
                   solver: str = "auto", progress=None) -> "SpectralBasis":
         """Mesh-Laplace eigenbasis (Belkin-Sun-Wang 2008) of a triangle mesh's vertices.

@@ -456,3 +456,164 @@ def test_load_checks_every_field(tmp_path_factory, mesh_basis, field, word):
     np.savez(path, **data)
     with pytest.raises(ValueError, match=word):
         eg.SpectralBasis.load(path)
+
+
+# -- cheap checks first ----------------------------------------------------------------------
+def _refuse(*_args, **_kwargs):
+    raise AssertionError("a costly step ran before the arguments were checked")
+
+
+@pytest.fixture
+def nothing_costly(monkeypatch):
+    """The areas, the cotangent companion and every eigensolver replaced by a call that fails
+    the test: a ValueError raised below proves the bad argument was caught before them."""
+    from eigengrad import spectrum
+    from eigengrad.solvers import direct, multilevel
+
+    for module, name in [(spectrum, "voronoi_cells"), (spectrum, "cotan_weights"), (spectrum, "basis_spectrum"),
+                         (direct, "eigsh_smallest"), (multilevel, "spread_subsample"),
+                         (multilevel, "solve_spectrum")]:
+        monkeypatch.setattr(module, name, _refuse)
+
+
+BAD_BASIS_ARGUMENTS = [
+    ({"n_eigs": 162}, r"n_eigs must be between 2 and n - 1 = 161 .*got 162"),
+    ({"n_eigs": 2.5}, "n_eigs must be an integer"),
+    ({"solver": "lanczos"}, r"solver must be one of .*got 'lanczos'"),
+    ({"solver": None}, r"solver must be one of .*got None"),
+    ({"h": -1.0}, "h must be a finite positive number, got -1.0"),
+    ({"h": "wide"}, "h must be a positive number"),
+    ({"h": np.ones(5)}, r"per-point h must be \(162,\)"),
+    ({"h": np.full(162, 0.05), "solver": "multilevel"}, "multilevel solver needs a single kernel width"),
+    ({"truncation": 2.0}, r"truncation must be in \(0, 1\), got 2.0"),
+    ({"truncation": np.nan}, "truncation must be a finite positive number"),
+]
+
+
+@pytest.mark.parametrize("kwargs, message", BAD_BASIS_ARGUMENTS)
+@pytest.mark.parametrize("kind", ["points", "mesh"])
+def test_a_bad_argument_fails_before_the_areas_and_the_eigensolve(nothing_costly, kind, kwargs, message):
+    v, f = shapes.icosphere(2)
+    kwargs = {"n_eigs": 10, **kwargs}
+    with pytest.raises(ValueError, match=message):
+        if kind == "points":
+            eg.SpectralBasis.from_points(v, **kwargs)
+        else:
+            eg.SpectralBasis.from_mesh(v, f, **kwargs)
+
+
+def test_the_solver_entry_points_check_before_solving(nothing_costly):
+    from eigengrad.areas import voronoi_cells
+    from eigengrad.laplacian import DEFAULT_TRUNCATION, gaussian_weights
+    from eigengrad.solvers import multilevel_spectrum, solve_spectrum
+
+    geom = point_geometry(shapes.icosphere(2)[0])
+    areas, companion = voronoi_cells(geom.points, geom.tree, geom.frames)
+    W = gaussian_weights(geom, default_h(geom))
+    for kwargs, message in [({"n_eigs": 162}, "n_eigs must be between 2 and n - 1 = 161"),
+                            ({"solver": "multilevel"}, "solver must be one of 'auto', 'dense', 'cholespy', "
+                                                       "'superlu', 'ritz', got 'multilevel'"),
+                            ({"solver": "ritz"}, "solver='ritz' needs the sparse companion"),
+                            ({"companion": companion[:10, :10]}, r"companion must be \(162, 162\)")]:
+        with pytest.raises(ValueError, match=message):
+            solve_spectrum(W, areas, **{"n_eigs": 10, **kwargs})
+    with pytest.raises(ValueError, match=r"W must be \(161, 161\)"):
+        solve_spectrum(W, areas[:-1], 10)
+    h = default_h(geom)
+    for args, kwargs, message in [((h, DEFAULT_TRUNCATION, 500), {}, "n_eigs must be between"),
+                                  ((np.full(162, h), DEFAULT_TRUNCATION, 10), {}, "single kernel width"),
+                                  ((h, 1.5, 10), {}, r"truncation must be in \(0, 1\)"),
+                                  ((h, DEFAULT_TRUNCATION, 10), {"coarse_points": 5}, "coarse_points must be"),
+                                  ((h, DEFAULT_TRUNCATION, 10), {"corrections": -1}, "corrections must be")]:
+        with pytest.raises(ValueError, match=message):
+            multilevel_spectrum(geom, areas, *args, **kwargs)
+
+
+# -- threads ---------------------------------------------------------------------------------
+def _blas_threads():
+    from threadpoolctl import threadpool_info
+
+    return [pool["num_threads"] for pool in threadpool_info() if pool["user_api"] == "blas"]
+
+
+@pytest.fixture
+def threads_seen_by_the_eigensolve(monkeypatch):
+    """Records the BLAS pools' thread counts while the eigensolver runs."""
+    from eigengrad.solvers import direct
+
+    seen = []
+    solve = direct.eigsh_smallest
+
+    def spy(*args, **kwargs):
+        seen.append(_blas_threads())
+        return solve(*args, **kwargs)
+
+    monkeypatch.setattr(direct, "eigsh_smallest", spy)
+    return seen
+
+
+def _two_blas_threads():
+    """A context with every BLAS pool on two threads (as a library's default would have it)."""
+    from threadpoolctl import threadpool_limits
+
+    limits = threadpool_limits(limits=2, user_api="blas")
+    if not _blas_threads() or set(_blas_threads()) != {2}:
+        limits.restore_original_limits()
+        pytest.skip("the BLAS libraries here cannot be set to two threads")
+    return limits
+
+
+def test_blas_runs_on_one_thread_in_the_eigensolve(monkeypatch, small_icosphere, threads_seen_by_the_eigensolve):
+    from eigengrad.solvers import threads
+
+    for name in threads.USER_VARIABLES:
+        monkeypatch.delenv(name, raising=False)
+    with _two_blas_threads():
+        eg.SpectralBasis.from_points(small_icosphere[0], 10, solver="superlu")
+        after = _blas_threads()
+    assert threads_seen_by_the_eigensolve and all(set(t) == {1} for t in threads_seen_by_the_eigensolve)
+    assert set(after) == {2}  # restored for the caller's own work
+
+
+@pytest.mark.parametrize("name", ["OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"])
+def test_a_users_thread_setting_is_respected(monkeypatch, small_icosphere, threads_seen_by_the_eigensolve, name):
+    from eigengrad.solvers import threads
+
+    for other in threads.USER_VARIABLES:
+        monkeypatch.delenv(other, raising=False)
+    monkeypatch.setenv(name, "2")
+    with _two_blas_threads():
+        eg.SpectralBasis.from_points(small_icosphere[0], 10, solver="superlu")
+    assert threads_seen_by_the_eigensolve and all(set(t) == {2} for t in threads_seen_by_the_eigensolve)
+
+
+def test_own_workers_times_blas_threads_within_the_cores(monkeypatch):
+    """The two-level solver's row-block pool uses the available cores (or the user's
+    OMP_NUM_THREADS), with BLAS on one thread and single-threaded k-d tree queries inside it."""
+    from eigengrad.solvers import multilevel, threads
+
+    for name in threads.USER_VARIABLES:
+        monkeypatch.delenv(name, raising=False)
+    pools, inner = [], []
+
+    class Pool(multilevel.ThreadPoolExecutor):
+        def __init__(self, max_workers):
+            pools.append(max_workers)
+            super().__init__(max_workers=max_workers)
+
+    rows = multilevel.kernel_row_blocks
+
+    def spy(*args, **kwargs):
+        inner.append((kwargs.get("workers", -1), _blas_threads()))
+        return rows(*args, **kwargs)
+
+    monkeypatch.setattr(multilevel, "ThreadPoolExecutor", Pool)
+    monkeypatch.setattr(multilevel, "kernel_row_blocks", spy)
+    cloud = shapes.sample_sphere(3000, "polar", seed=3, spacing="blue")
+    eg.SpectralBasis.from_points(cloud, 10, solver="multilevel")
+    assert pools and all(1 <= p <= threads.available_cores() for p in pools)
+    assert inner and all(w == 1 and set(b) == {1} for w, b in inner)
+    monkeypatch.setenv("OMP_NUM_THREADS", "1")
+    assert threads.worker_count() == 1
+    monkeypatch.setenv("OMP_NUM_THREADS", str(10 * threads.available_cores()))
+    assert threads.worker_count() == threads.available_cores()

@@ -10,7 +10,7 @@ from .. import validation
 from .factorization import FACTORIZATIONS, default_factor
 
 __all__ = ["SOLVERS", "DENSE_LIMIT", "DENSE_MANY_LIMIT", "RITZ_LIMIT", "MULTILEVEL_LIMIT", "auto_solver",
-           "check_solver", "check_n_eigs", "check_truncation"]
+           "check_solver", "check_n_eigs", "check_truncation", "check_single_width"]
 
 #: Every solver name a basis accepts; the single-level ones solve one given operator.
 SINGLE_LEVEL = ("dense",) + FACTORIZATIONS + ("ritz",)
@@ -116,3 +116,21 @@ def check_truncation(truncation) -> float:
     if value >= 1:
         raise ValueError(f"truncation must be in (0, 1), got {truncation}")
     return value
+
+
+def check_single_width(h, solver: str = "multilevel"):
+    """``h`` if it is a single kernel width, as the two-level solver needs; else a ValueError.
+
+    Examples
+    --------
+    >>> check_single_width(0.01)
+    0.01
+    >>> check_single_width([0.01, 0.02])
+    Traceback (most recent call last):
+    ...
+    ValueError: the multilevel solver needs a single kernel width h, got a per-point array of shape (2,)
+    """
+    if np.ndim(h) != 0:
+        raise ValueError(f"the {solver} solver needs a single kernel width h, got a per-point array "
+                         f"of shape {np.shape(h)}")
+    return h

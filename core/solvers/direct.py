@@ -18,6 +18,7 @@ from .choice import SINGLE_LEVEL, auto_solver, check_n_eigs, check_solver
 from .factorization import default_factor, shift_invert_operator, unit_free_shift
 from .lanczos import eigsh_smallest
 from .subspace import canonical_signs, preconditioned_corrections, rayleigh_ritz, stiffness_product
+from .threads import with_limited_blas
 
 __all__ = ["solve_spectrum", "solve_spectrum_products", "companion_operator", "symmetric_form",
            "graph_symmetric_form", "RITZ_OVERSAMPLE", "RITZ_CORRECTIONS"]
@@ -106,6 +107,7 @@ def companion_operator(companion: sp.spmatrix, areas: np.ndarray, progress=None)
                                  default_factor(), progress)
 
 
+@with_limited_blas
 def solve_spectrum(W: sp.spmatrix, areas: np.ndarray, n_eigs: int, solver: str = "auto",
                    progress=None, companion: sp.spmatrix | None = None):
     """The ``n_eigs`` smallest eigenpairs of ``-G D``, with ``G`` from the weights ``W``.
@@ -171,6 +173,9 @@ def solve_spectrum_products(W, areas, n_eigs, solver="auto", progress=None, comp
     n = areas.shape[0]
     n_eigs = check_n_eigs(n_eigs, n)
     solver = check_solver(solver, ("auto",) + SINGLE_LEVEL)
+    for name, M in (("W", W), ("companion", companion)):
+        if M is not None and M.shape != (n, n):
+            raise ValueError(f"{name} must be ({n}, {n}) for {n} areas, got shape {M.shape}")
     if solver == "ritz" and companion is None:
         raise ValueError("solver='ritz' needs the sparse companion weights")
     prog = Progress.wrap(progress)

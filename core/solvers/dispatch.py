@@ -12,7 +12,7 @@ import scipy.sparse as sp
 
 from ..laplacian import PointGeometry, gaussian_weights, resolve_h
 from ..progress import Progress
-from .choice import auto_solver, check_n_eigs, check_solver, check_truncation
+from .choice import auto_solver, check_n_eigs, check_single_width, check_solver, check_truncation
 from .direct import solve_spectrum_products
 from .multilevel import multilevel_spectrum
 from .subspace import relative_residual, stiffness_product
@@ -59,9 +59,8 @@ def check_basis_arguments(geom: PointGeometry, n_eigs, solver, h, truncation) ->
     n_eigs = check_n_eigs(n_eigs, geom.points.shape[0])
     solver = check_solver(solver)
     h_value = resolve_h(h, geom)
-    if solver == "multilevel" and np.ndim(h_value) != 0:
-        raise ValueError("the multilevel solver needs a single kernel width h, got a per-point array "
-                         f"of shape {np.shape(h_value)}")
+    if solver == "multilevel":
+        check_single_width(h_value)
     check_truncation(truncation)
     return n_eigs, solver, h_value
 
@@ -122,9 +121,9 @@ def basis_spectrum(geom: PointGeometry, areas: np.ndarray, h_value, truncation: 
     Returns
     -------
     eigenvalues : (n_eigs,) array
-        Ascending, >= 0.
+        Ascending, >= 0, in 1 / length^2.
     eigenvectors : (n, n_eigs) array
-        D-orthonormal.
+        D-orthonormal, sign-fixed.
     residual : float
         ``max |-L phi - lambda phi| / (lambda_max max |phi|)``.
 

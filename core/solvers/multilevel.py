@@ -15,23 +15,25 @@ the full operator is applied in row blocks and never stored.
 
 from __future__ import annotations
 
-import os
 from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 import scipy.sparse as sp
 from scipy.spatial import cKDTree
 
+from .. import validation
 from ..areas import voronoi_cells
 from ..laplacian import PointGeometry, default_h, gaussian_weights, point_geometry
 from ..progress import Progress
+from .choice import check_n_eigs, check_single_width, check_truncation
 from .direct import companion_operator, solve_spectrum
 from .subspace import canonical_signs, preconditioned_corrections, rayleigh_ritz
+from .threads import with_limited_blas, worker_count
 
 __all__ = ["multilevel_spectrum", "spread_subsample", "kernel_row_blocks", "BlockedStiffness", "COARSE_POINTS"]
 
-#: Subsample size: this many points per eigenpair asked for, within the bounds below. With
-#: one correction step 60 per eigenpair is as accurate as 100 without (benchmarks/RESULTS.md).
+#: Subsample size: this many points per eigenpair asked for, within the bounds below (chosen
+#: with one correction step; benchmarks/RESULTS.md, "Two-level solver").
 COARSE_PER_EIG = 60
 COARSE_MIN, COARSE_MAX = 6000, 20000
 #: Extra coarse eigenpairs kept in the subspace, as a fraction of those asked for; the last
@@ -46,8 +48,29 @@ _ROWS = 32768
 
 
 def spread_subsample(points: np.ndarray, m: int) -> np.ndarray:
-    """Indices of about ``m`` well-spread points: one per occupied voxel, the one nearest its
-    voxel's centre, with the voxel size chosen so that about ``m`` voxels are occupied."""
+    """Indices of about ``m`` well-spread points.
+
+    One point per occupied voxel, the one nearest its voxel's centre, with the voxel size
+    chosen (bisected on a log scale) so that about ``m`` voxels are occupied.
+
+    Parameters
+    ----------
+    points : (n, 3) array
+    m : int
+        Points wanted; all ``n`` when ``m >= n``.
+
+    Returns
+    -------
+    (about m,) int array
+        Sorted indices into ``points``, within 2% of ``m`` when the bisection converges.
+
+    Examples
+    --------
+    >>> from eigengrad import shapes
+    >>> sub = spread_subsample(shapes.icosphere(4)[0], 500)
+    >>> bool(abs(sub.size - 500) <= 10)
+    True
+    """
     n = points.shape[0]
     if m >= n:
         return np.arange(n)
@@ -78,18 +101,42 @@ def spread_subsample(points: np.ndarray, m: int) -> np.ndarray:
 
 
 def kernel_row_blocks(tree: cKDTree, rows_points: np.ndarray, h: float, truncation: float,
-                      exclude_self_offset: int | None = None):
-    """Gaussian kernel ``exp(-r^2 / 4h) / (4 pi h^2)`` between ``rows_points`` and the tree's
-    points within the truncation radius, as a sparse (len(rows_points), tree.n) matrix.
+                      exclude_self_offset: int | None = None, workers: int = -1):
+    """Gaussian kernel ``exp(-r^2 / 4h) / (4 pi h^2)`` between ``rows_points`` and the tree's points.
 
-    ``exclude_self_offset``: when the rows are the tree's own points starting at that index,
-    drop the diagonal.
+    Only pairs within the truncation radius ``sqrt(4 h log(1 / truncation))`` are kept.
+
+    Parameters
+    ----------
+    tree : scipy.spatial.cKDTree
+        Over ``tree.n`` points.
+    rows_points : (r, 3) array
+    h : float
+        Kernel width, length^2.
+    truncation : float
+        In (0, 1).
+    exclude_self_offset : int, optional
+        When the rows are the tree's own points starting at that index: drop the diagonal.
+    workers : int
+        Threads of the k-d tree queries (1 inside a thread pool that already uses every core).
+
+    Returns
+    -------
+    (r, tree.n) scipy.sparse.csr_matrix
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from scipy.spatial import cKDTree
+    >>> p = np.array([[0.0, 0, 0], [0.1, 0, 0], [5.0, 0, 0]])
+    >>> kernel_row_blocks(cKDTree(p), p[:1], 0.01, 1e-4).nnz      # itself and its neighbour
+    2
     """
     cut = 4.0 * np.log(1.0 / truncation)
     radius = float(np.sqrt(cut * h))
-    counts = tree.query_ball_point(rows_points, radius, return_length=True, workers=-1)
+    counts = tree.query_ball_point(rows_points, radius, return_length=True, workers=workers)
     kmax = max(1, int(counts.max()))
-    dist, idx = tree.query(rows_points, k=kmax, distance_upper_bound=radius, workers=-1)
+    dist, idx = tree.query(rows_points, k=kmax, distance_upper_bound=radius, workers=workers)
     dist, idx = dist.reshape(len(rows_points), -1), idx.reshape(len(rows_points), -1)
     keep = idx < tree.n
     if exclude_self_offset is not None:
@@ -104,8 +151,9 @@ def kernel_row_blocks(tree: cKDTree, rows_points: np.ndarray, h: float, truncati
 
 def _over_row_blocks(n: int, work) -> None:
     """Run ``work(lo, hi)`` over row blocks of ``n`` rows, a block per core at a time (the
-    kernel's exponentials and sparse products release the GIL)."""
-    workers = os.cpu_count() or 1
+    kernel's exponentials and sparse products release the GIL). ``work`` must not start
+    threads of its own (:mod:`eigengrad.solvers.threads`)."""
+    workers = worker_count()
     # Blocks of at most _ROWS rows, as many as a multiple of the cores, of equal size: a short
     # last block would leave a core idle for a whole round.
     count = workers * int(np.ceil(n / (workers * _ROWS)))
@@ -117,9 +165,33 @@ def _over_row_blocks(n: int, work) -> None:
 
 
 class BlockedStiffness:
-    """``Q -> K Q`` with ``K = D (-G) D``, the Gaussian weights built in row blocks. The blocks
-    are kept for the next product while they fit in ``cache_bytes``, else rebuilt each time,
-    so that the full operator is never stored on large clouds."""
+    """``Q -> K Q`` with ``K = D (-G) D``, the Gaussian weights built in row blocks.
+
+    The blocks are kept for the next product while they fit in ``cache_bytes``, else rebuilt
+    each time, so that the full operator is never stored on large clouds.
+
+    Parameters
+    ----------
+    geom : PointGeometry
+        Of the n points.
+    areas : (n,) array
+    h : float
+    truncation : float
+    cache_bytes : float
+        Memory for kept blocks.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from eigengrad import shapes
+    >>> from eigengrad.laplacian import point_geometry, gaussian_weights
+    >>> from eigengrad.solvers.subspace import stiffness_product
+    >>> geom = point_geometry(shapes.icosphere(2)[0])
+    >>> areas, Q = np.full(162, 4 * np.pi / 162), np.random.default_rng(0).normal(size=(162, 3))
+    >>> K = BlockedStiffness(geom, areas, 0.05, 1e-4)
+    >>> bool(np.allclose(K(Q), stiffness_product(gaussian_weights(geom, 0.05, 1e-4), areas, Q)))
+    True
+    """
 
     def __init__(self, geom: PointGeometry, areas: np.ndarray, h: float, truncation: float,
                  cache_bytes: float = CACHE_BYTES):
@@ -132,7 +204,7 @@ class BlockedStiffness:
         if lo in self._blocks:
             return self._blocks[lo]
         W = kernel_row_blocks(self.geom.tree, self.geom.points[lo:hi], self.h, self.truncation,
-                              exclude_self_offset=lo)
+                              exclude_self_offset=lo, workers=1)
         entry = (W, W @ self.areas)
         size = W.data.nbytes + W.indices.nbytes + W.indptr.nbytes
         # Blocks are built a few at a time in threads: the budget is approximate.
@@ -154,26 +226,70 @@ class BlockedStiffness:
         return out
 
 
+@with_limited_blas
 def multilevel_spectrum(geom: PointGeometry, areas: np.ndarray, h: float, truncation: float,
                         n_eigs: int, coarse_points: int | None = None, progress=None,
                         companion=None, corrections: int = CORRECTIONS):
     """Eigenpairs of the Voronoi-Laplace operator of ``geom`` by the two-level scheme.
 
-    ``companion``: the sparse weights of a semi-definite Laplacian on the same points (the
-    Voronoi cells' finite-volume weights, a mesh's cotangent weights); with it, ``corrections``
-    preconditioned correction steps follow the Rayleigh-Ritz step
-    (:func:`eigengrad.solvers.subspace.preconditioned_corrections`).
+    Every argument is checked before the subsample and its eigensolve.
+
+    Parameters
+    ----------
+    geom : PointGeometry
+        The n points' neighbours and tangent frames.
+    areas : (n,) array
+        Positive area weights, length^2.
+    h : float
+        One kernel width, length^2.
+    truncation : float
+        Kernel cut-off in (0, 1).
+    n_eigs : int
+        ``2 <= n_eigs < n``.
+    coarse_points : int, optional
+        Subsample size; by default ``COARSE_PER_EIG`` per eigenpair within ``COARSE_POINTS``.
+    progress : callable or Progress, optional
+    companion : (n, n) sparse matrix, optional
+        Weights of a semi-definite Laplacian on the same points (the Voronoi cells'
+        finite-volume weights, a mesh's cotangent weights); with it, ``corrections``
+        preconditioned correction steps follow the Rayleigh-Ritz step
+        (:func:`eigengrad.solvers.subspace.preconditioned_corrections`).
+    corrections : int
+        Non-negative.
 
     Returns
     -------
-    eigenvalues : (n_eigs,) ascending, >= 0; eigenvectors : (n, n_eigs) D-orthonormal;
-    stiffness_eigenvectors : (n, n_eigs), ``K`` times the eigenvectors (for the residual, so
-    that the full operator is applied only once).
+    eigenvalues : (n_eigs,) array
+        Ascending, >= 0.
+    eigenvectors : (n, n_eigs) array
+        D-orthonormal.
+    stiffness_eigenvectors : (n, n_eigs) array
+        ``K`` times the eigenvectors (for the residual, so that the full operator is applied
+        only once).
+
+    Examples
+    --------
+    >>> from eigengrad import shapes
+    >>> from eigengrad.areas import voronoi_cells
+    >>> from eigengrad.laplacian import default_h, point_geometry
+    >>> geom = point_geometry(shapes.icosphere(4)[0])
+    >>> areas, companion = voronoi_cells(geom.points, geom.tree, geom.frames)
+    >>> vals, phi, _ = multilevel_spectrum(geom, areas, default_h(geom), 1e-4, 4, coarse_points=800,
+    ...                                    companion=companion)
+    >>> vals.round(1).tolist()                     # the unit sphere's 0, 2, 2, 2
+    [0.0, 2.0, 2.0, 2.0]
     """
     prog = Progress.wrap(progress)
     n = geom.points.shape[0]
-    if np.ndim(h) != 0:
-        raise ValueError("the multilevel solver needs a single kernel width h, got a per-point array")
+    # Every argument is checked before the subsample and its eigensolve.
+    n_eigs = check_n_eigs(n_eigs, n)
+    h = validation.check_positive(check_single_width(h), "h")
+    truncation = check_truncation(truncation)
+    if coarse_points is not None and (isinstance(coarse_points, bool) or not isinstance(coarse_points, (int, np.integer))
+                                      or coarse_points <= n_eigs + 1):
+        raise ValueError(f"coarse_points must be an integer above n_eigs + 1 = {n_eigs + 1}, got {coarse_points!r}")
+    if isinstance(corrections, bool) or not isinstance(corrections, (int, np.integer)) or corrections < 0:
+        raise ValueError(f"corrections must be a non-negative integer, got {corrections!r}")
     m = coarse_points or int(np.clip(COARSE_PER_EIG * n_eigs, COARSE_MIN, COARSE_MAX))
     prog.start("subsample", total=1)
     sub = spread_subsample(geom.points, m)
@@ -192,7 +308,7 @@ def multilevel_spectrum(geom: PointGeometry, areas: np.ndarray, h: float, trunca
     weighted = coarse_areas[:, None] * phi_c
 
     def block(lo, hi):
-        E = kernel_row_blocks(coarse.tree, geom.points[lo:hi], h_c, truncation)
+        E = kernel_row_blocks(coarse.tree, geom.points[lo:hi], h_c, truncation, workers=1)
         gap = (E @ coarse_areas)[:, None] - vals_c[None, :]
         smallest_gap[lo:hi] = gap.min(axis=1)
         Q[lo:hi] = E @ weighted
