@@ -63,23 +63,16 @@ def _figures(p, fields, rows, scales, output_dir):
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    from .figures import draw_result
     from .fileio import atomic_output
-    from .pipeline import gradient_segments
 
     shown = [k for k in (300, 20, 5) if k in fields] or list(fields)[:3]
     fig = plt.figure(figsize=(4.2 * len(shown), 4.4))
-    front = p[:, 0] + p[:, 1] > -0.2  # the visible hemisphere for the view below
     for i, k in enumerate(shown):
         ax = fig.add_subplot(1, len(shown), i + 1, projection="3d")
-        start, end, mag = gradient_segments(p, fields[k])
-        s = front
-        ax.scatter(*p[s].T, c=mag[s], cmap="viridis", s=6, depthshade=False)
-        d = (end - start)[s]
-        ax.quiver(*start[s].T, *d.T, color="k", linewidth=0.6, arrow_length_ratio=0.3)
-        ax.view_init(elev=20, azim=45)
-        ax.set_box_aspect((1, 1, 1))
-        ax.set_axis_off()
-        ax.set_title(f"{k} eigenvectors")
+        # The command's renderer: near hemisphere over a faint far one, arrows where seen.
+        draw_result(ax, p, gradient=fields[k], up="z", n_arrows=250, colorbar=False,
+                    title=f"{k} eigenvectors")
     fig.suptitle("eigen-gradient of (sin 5x + 5)(y^3 + 5) e^z, coloured by magnitude")
     field_png = os.path.join(output_dir, "eigengrad_demo_field.png")
     with atomic_output(field_png) as tmp:

@@ -319,7 +319,10 @@ def visible_points(q: np.ndarray, towards: np.ndarray, cells: int | None = None)
 def _draw_cloud(ax, q, colours, seen, towards) -> None:
     """Hidden points faint and small, behind; seen points far to near, so near ones cover."""
     n = q.shape[0]
-    point_size = float(np.clip(24000.0 / n, 1.0, 30.0))
+    # Marker area (points^2) shared out of the axes' area, so that subplots are not crowded.
+    box = ax.get_position()
+    area = float(np.prod(ax.figure.get_size_inches())) * box.width * box.height * 72.0 ** 2
+    point_size = float(np.clip(0.2 * area / n, 0.5, 30.0))
     hidden = ~seen
     if hidden.any():
         ax.scatter(q[hidden, 0], q[hidden, 1], q[hidden, 2], color="0.82", alpha=0.25,
