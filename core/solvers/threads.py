@@ -4,9 +4,9 @@ eigengrad runs two kinds of threads: its own workers (row blocks of the Gaussian
 :mod:`eigengrad.solvers.multilevel`, and the k-d tree queries), and the threads of the BLAS
 and OpenMP libraries under numpy and scipy. Its own workers use every core; while it builds a
 basis, BLAS runs on one thread, so that workers x BLAS threads <= cores. BLAS parallelism pays
-only on large dense products, and most of a basis' products are Lanczos' matrix-vector steps,
-small projected eigenproblems and sparse products; the thread synchronisation of a
-multi-threaded BLAS on many small calls is what made run times vary from run to run.
+only on large dense products, and most of a basis' work is Lanczos' matrix-vector steps, small
+projected eigenproblems and sparse products, where a multi-threaded BLAS mostly waits on its
+own threads (measured in benchmarks/RESULTS.md, "Threads").
 
 A user's own ``OMP_NUM_THREADS``, ``OPENBLAS_NUM_THREADS`` or ``MKL_NUM_THREADS`` is respected:
 where any of them is set, eigengrad leaves the BLAS and OpenMP threads as the user set them, and
