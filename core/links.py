@@ -7,9 +7,10 @@ on its tangent plane, kept when they share a Delaunay edge with it there and it 
 theirs (or in either's, if each is among the other's candidates), joined in angular order;
 where two such edges cross, the Delaunay flip rule keeps one. Points whose k nearest neighbours
 do not settle their fan get wider candidates, and the few regions where neighbouring fans still
-disagree are mended, so that the fans form one triangulation (on the icosphere's vertices they
-are its mesh's 1-rings; on every sampling of the sphere tested, clumpy random ones included,
-the indices of random functions sum to 2).
+disagree are mended, so that the fans form one triangulation (on points in a plane, the
+Delaunay triangulation away from the border; tests/test_links.py holds them to
+scipy.spatial.Delaunay and checks their invariants; benchmarks/results_links.md compares them
+with potpourri3d's local triangulation).
 
 The index (Banchoff 1967): walking around the link of ``p``, ``f - f(p)`` changes sign ``2 m``
 times; ``m = 0`` is a minimum or a maximum, ``m = 1`` a regular point, ``m >= 2`` a saddle of
@@ -30,7 +31,7 @@ __all__ = ["Fans", "mesh_edges", "mesh_fans", "tangent_fans", "link_index"]
 
 #: Points per block in :func:`tangent_fans` (its arrays are (block, k, k)).
 _BLOCK = 32768
-#: Rounds of removing crossing edges (one settled the spheres and the bone, four the cow).
+#: At most this many rounds of removing crossing edges (benchmarks/RESULTS.md, "Fans").
 _PASSES = 8
 #: Points whose k candidates were not enough are redone from 2 k, then 4 k candidates.
 _WIDEN = (2, 4)
@@ -45,9 +46,18 @@ class Fans:
 
     Attributes
     ----------
-    centre, a, b : (t,) int, triangle ``(centre, a, b)``; ``(a, b)`` is a link edge of ``centre``.
-    closed : (n,) bool, the link of the point is one closed cycle (False on a boundary, at a
-        non-manifold vertex, or where a cloud's neighbours leave a gap of half a turn or more).
+    centre, a, b : (t,) int arrays
+        Triangle ``(centre, a, b)``; ``(a, b)`` is a link edge of ``centre``.
+    closed : (n,) bool array
+        The link of the point is one closed cycle (False on a boundary, at a non-manifold
+        vertex, or where a cloud's neighbours leave a gap of half a turn or more).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> fans = mesh_fans(np.array([[0, 1, 2]]), 3)      # one triangle: three open fans
+    >>> fans.centre.tolist(), fans.closed.tolist()
+    ([0, 1, 2], [False, False, False])
     """
 
     centre: np.ndarray
@@ -59,12 +69,28 @@ class Fans:
 def mesh_edges(faces: np.ndarray):
     """Unique edges and, for each, the vertices opposite it.
 
+    Parameters
+    ----------
+    faces : (m, 3) int array
+
     Returns
     -------
-    edges : (e, 2) int, ``edges[:, 0] < edges[:, 1]``.
-    opposite : (e, 2) int, the opposite vertex in each of the (at most two) triangles; -1 where
-        the edge is on the boundary.
-    face_count : (e,) number of triangles on each edge.
+    edges : (e, 2) int array
+        ``edges[:, 0] < edges[:, 1]``, sorted.
+    opposite : (e, 2) int array
+        The opposite vertex in each of the (at most two) triangles; -1 where the edge is on
+        the boundary.
+    face_count : (e,) int array
+        Number of triangles on each edge.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> edges, opposite, count = mesh_edges(np.array([[0, 1, 2], [0, 2, 3]]))
+    >>> edges.tolist(), count.tolist()
+    ([[0, 1], [0, 2], [0, 3], [1, 2], [2, 3]], [1, 2, 1, 1, 1])
+    >>> sorted(opposite[1].tolist())               # edge 0-2 is opposite 1 and 3
+    [1, 3]
     """
     f = np.asarray(faces, dtype=np.int64)
     half = np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]])
@@ -83,7 +109,27 @@ def mesh_edges(faces: np.ndarray):
 
 
 def mesh_fans(faces: np.ndarray, n: int) -> Fans:
-    """The fans of a triangle mesh with ``n`` vertices; closed at interior 2-manifold vertices."""
+    """The fans of a triangle mesh with ``n`` vertices; closed at interior 2-manifold vertices.
+
+    Parameters
+    ----------
+    faces : (m, 3) int array
+    n : int
+        Number of vertices.
+
+    Returns
+    -------
+    Fans
+        Three triangles per face, one per corner.
+
+    Examples
+    --------
+    >>> from eigengrad import shapes
+    >>> v, f = shapes.icosphere(1)
+    >>> fans = mesh_fans(f, v.shape[0])
+    >>> fans.centre.shape, bool(fans.closed.all())
+    ((240,), True)
+    """
     tri = np.asarray(faces, dtype=np.int64)
     edges, _, counts = mesh_edges(tri)
     boundary = np.zeros(n, dtype=bool)
@@ -232,22 +278,41 @@ def tangent_fans(points: np.ndarray, frames: np.ndarray, neighbor_idx: np.ndarra
 
     Parameters
     ----------
-    points : (n, 3); frames : (n, 3, 3) tangent frames (columns 0, 1 span the plane).
-    neighbor_idx : (n, k) the candidates for each point's link, nearest first.
-    tree : cKDTree of ``points``; with it, the points whose k candidates were not enough (their
-        fan is open, or one of its empty circles reaches beyond the k-th neighbour, as in clumpy
+    points : (n, 3) array
+    frames : (n, 3, 3) array
+        Tangent frames (columns 0, 1 span the plane).
+    neighbor_idx : (n, k) int array
+        The candidates for each point's link, nearest first.
+    tree : scipy.spatial.cKDTree, optional
+        Of ``points``; with it, the points whose k candidates were not enough (their fan is
+        open, or one of its empty circles reaches beyond the k-th neighbour, as in clumpy
         random samplings) are redone from ``2 k``, and those still unsure from ``4 k``.
-    mend : make the fans one triangulation (:func:`_mend`); False gives each point's own fan.
+    mend : bool
+        Make the fans one triangulation (:func:`_mend`); False gives each point's own fan.
 
     Returns
     -------
-    Fans with one triangle per pair of angularly consecutive neighbours. ``q`` is a neighbour of
+    Fans
+        One triangle per pair of angularly consecutive neighbours. ``q`` is a neighbour of
     ``p`` when the two are each other's candidates and either is a Delaunay neighbour of the
     other in its own tangent plane; of two such edges that cross (the diagonals of a nearly
     cocircular quad, split differently in different planes) the Delaunay flip rule keeps one.
     A point is closed when it has at least three neighbours and every angle between consecutive
     ones is below pi. With ``mend``, the result is one triangulation (each triangle in the fans
     of its three corners; ``tests/test_links.py`` checks it on samplings of the sphere).
+
+    Examples
+    --------
+    >>> from eigengrad import shapes
+    >>> from eigengrad.laplacian import point_geometry
+    >>> v, f = shapes.icosphere(2)
+    >>> geom = point_geometry(v)
+    >>> fans = tangent_fans(geom.points, geom.frames, geom.knn_idx, geom.tree)
+    >>> mesh = mesh_fans(f, v.shape[0])               # the icosphere's own 1-rings
+    >>> def triangles(fans):
+    ...     return {(c, frozenset((a, b))) for c, a, b in zip(fans.centre.tolist(), fans.a.tolist(), fans.b.tolist())}
+    >>> triangles(fans) == triangles(mesh)
+    True
     """
     n, k = neighbor_idx.shape
     k_nearest = k
@@ -328,10 +393,9 @@ def _mend(fans: Fans, n: int, largest_hole: int) -> Fans:
                 patches += [(cycle[0], cycle[i], cycle[i + 1]) for i in range(1, len(cycle) - 1)]
     if patches:
         faces = np.vstack([faces, np.asarray(patches, dtype=np.int64)])
-    # Points on holes that could not be patched stay open, never critical. Keeping their own fans
-    # instead was measured on PyMeshLab's cow (height + noise, K1 = 100, 25, 3): Euler sums -40,
-    # -32, -47 against -6, -2, -8 without them (the reference: 1); the price is that the tip of a
-    # thin part can be left open on a coarse cloud (the ears of a 2000-point bunny).
+    # Points on holes that could not be patched stay open, never critical: keeping their own
+    # fans there breaks the Euler sums more (benchmarks/RESULTS.md, "Fans"), at the price that
+    # the tip of a thin part can be left open on a coarse cloud.
     return mesh_fans(faces, n)
 
 
@@ -344,10 +408,26 @@ def _above(values: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
 def link_index(values: np.ndarray, fans: Fans):
     """Piecewise-linear critical points of ``values`` from the sign changes around each link.
 
+    Parameters
+    ----------
+    values : (n,) array
+        Any units (only compared).
+    fans : Fans
+
     Returns
     -------
-    labels : (n,) int, 0 regular (or not closed), 1 minimum, 2 saddle, 3 maximum.
-    multiplicity : (n,) int, 1 for extrema and simple saddles, ``m - 1`` for ``2 m`` changes.
+    labels : (n,) int array
+        0 regular (or not closed), 1 minimum, 2 saddle, 3 maximum.
+    multiplicity : (n,) int array
+        1 for extrema and simple saddles, ``m - 1`` for ``2 m`` changes.
+
+    Examples
+    --------
+    >>> from eigengrad import shapes
+    >>> v, f = shapes.icosphere(2)
+    >>> labels, _ = link_index(v[:, 2], mesh_fans(f, v.shape[0]))   # the height on the sphere
+    >>> sorted(labels[labels > 0].tolist())                       # one minimum, one maximum
+    [1, 3]
     """
     n = values.shape[0]
     a_up = _above(values, fans.a, fans.centre)

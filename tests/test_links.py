@@ -105,3 +105,135 @@ def test_sphere_samplings_give_one_triangulation(sampler, seed):
     for s in range(4):
         labels, mult = link_index(np.random.default_rng(s).normal(size=p.shape[0]), fans)
         assert np.where(labels == 2, -mult, np.where(labels > 0, 1, 0)).sum() == 2
+
+
+# -- invariants as checked properties ---------------------------------------------------------
+def _link_shapes(fans: Fans, n: int):
+    """For each point, 'cycle', 'path' or what else its link edges form."""
+    kinds = []
+    order = np.argsort(fans.centre, kind="stable")
+    starts = np.searchsorted(fans.centre[order], np.arange(n + 1))
+    for c in range(n):
+        rows = order[starts[c]:starts[c + 1]]
+        a, b = fans.a[rows].tolist(), fans.b[rows].tolist()
+        around: dict[int, list[int]] = {}
+        for u, v in zip(a, b):
+            around.setdefault(u, []).append(v)
+            around.setdefault(v, []).append(u)
+        degree = [len(w) for w in around.values()]
+        if not around or max(degree) > 2 or c in around:
+            kinds.append("other")
+            continue
+        # Connected: a walk from one vertex reaches all.
+        seen, todo = set(), [next(iter(around))]
+        while todo:
+            u = todo.pop()
+            if u not in seen:
+                seen.add(u)
+                todo += around[u]
+        ends = degree.count(1)
+        if len(seen) != len(around) or ends not in (0, 2):
+            kinds.append("other")
+        else:
+            kinds.append("cycle" if ends == 0 else "path")
+    return np.array(kinds)
+
+
+def _unique_edges(fans: Fans) -> np.ndarray:
+    spokes = np.concatenate([np.column_stack([fans.centre, fans.a]), np.column_stack([fans.centre, fans.b]),
+                             np.column_stack([fans.a, fans.b])])
+    return np.unique(np.sort(spokes, axis=1), axis=0)
+
+
+def _crossings_in_tangent_planes(points, frames, fans: Fans) -> int:
+    """Pairs of edges, among those of each point's star, that cross properly in its tangent plane."""
+    from eigengrad.neighbors import project_to_frames
+
+    n = points.shape[0]
+    edges = _unique_edges(fans)
+    star = [set() for _ in range(n)]
+    for c, a, b in zip(fans.centre.tolist(), fans.a.tolist(), fans.b.tolist()):
+        star[c].update((a, b))
+    inside = np.zeros(n, dtype=bool)
+    crossings = 0
+    for p in range(n):
+        members = list(star[p] | {p})
+        inside[:] = False
+        inside[members] = True
+        e = edges[inside[edges[:, 0]] & inside[edges[:, 1]]]
+        if e.size == 0:
+            continue
+        uv = project_to_frames((points[e] - points[p]).reshape(1, -1, 3), frames[p][None]).reshape(-1, 2, 2)
+        s, t = uv[:, 0], uv[:, 1]  # (m, 2) each
+        d = t - s
+
+        def orient(o, dirn, x):
+            w = x[None, :, :] - o[:, None, :]
+            return dirn[:, None, 0] * w[..., 1] - dirn[:, None, 1] * w[..., 0]
+
+        o1, o2 = orient(s, d, s), orient(s, d, t)  # (i, j): edge j's ends against edge i's line
+        share = (e[:, None, :, None] == e[None, :, None, :]).any(axis=(2, 3))
+        cross = (o1 * o2 < 0) & (o1.T * o2.T < 0) & ~share
+        crossings += int(np.triu(cross, 1).sum())
+    return crossings
+
+
+def _check_fan_invariants(points, fans: Fans, frames, closed_surface: bool):
+    n = points.shape[0]
+    # Edges are symmetric: q in the star of p exactly when p is in the star of q.
+    directed = np.unique(np.concatenate([np.column_stack([fans.centre, fans.a]),
+                                         np.column_stack([fans.centre, fans.b])]), axis=0)
+    keys = directed[:, 0] * n + directed[:, 1]
+    assert np.isin(directed[:, 1] * n + directed[:, 0], keys).all()
+    # Each point's link is one cycle (closed) or one path (open).
+    kinds = _link_shapes(fans, n)
+    assert np.all(kinds != "other")
+    np.testing.assert_array_equal(kinds == "cycle", fans.closed)
+    assert _crossings_in_tangent_planes(points, frames, fans) == 0
+    if closed_surface:
+        faces = np.unique(np.sort(np.column_stack([fans.centre, fans.a, fans.b]), axis=1), axis=0)
+        assert n - _unique_edges(fans).shape[0] + faces.shape[0] == 2
+
+
+@pytest.mark.parametrize("sampler, spacing, seed", [("uniform", "random", 0), ("polar", "cvt", 2),
+                                                    ("patches", "blue", 7), ("waves", "random", 4)])
+def test_fan_invariants_on_sphere_samplings(sampler, spacing, seed):
+    p = shapes.sample_sphere(3000, sampler, seed=seed, spacing=spacing)
+    geom = point_geometry(p)
+    fans = tangent_fans(geom.points, geom.frames, geom.knn_idx, geom.tree)
+    assert fans.closed.all()
+    _check_fan_invariants(geom.points, fans, geom.frames, closed_surface=True)
+
+
+def _planar(uv: np.ndarray, seed: int) -> np.ndarray:
+    """Planar points rotated into 3-D, moved and scaled (the fans must not notice)."""
+    p = np.column_stack([uv, np.zeros(len(uv))])
+    return 7.5 * p @ Rotation.random(random_state=seed).as_matrix().T + [3.0, -1.0, 2.0]
+
+
+@pytest.mark.parametrize("sampling, seed", [("uniform", 0), ("uniform", 1), ("jittered grid", 2)])
+def test_planar_fans_are_scipys_delaunay_triangulation(sampling, seed):
+    """On points in a plane the tangent planes are that plane, and the fans must be the
+    Delaunay triangulation there (scipy.spatial.Delaunay, Qhull) away from the border, where
+    the convex hull's long edges are not local; the invariants hold everywhere."""
+    from scipy.spatial import Delaunay
+
+    rng = np.random.default_rng(seed)
+    if sampling == "uniform":
+        uv = rng.uniform(0.0, 1.0, (2000, 2))
+    else:
+        g = np.arange(45) / 44.0
+        uv = np.column_stack([a.ravel() for a in np.meshgrid(g, g)]) + rng.uniform(-0.3, 0.3, (45 * 45, 2)) / 44
+    p = _planar(uv, seed)
+    geom = point_geometry(p)
+    fans = tangent_fans(geom.points, geom.frames, geom.knn_idx, geom.tree)
+    _check_fan_invariants(geom.points, fans, geom.frames, closed_surface=False)
+
+    simplices = Delaunay(uv).simplices
+    expected = {(int(c), frozenset(int(x) for x in s if x != c)) for s in simplices for c in s}
+    far = np.all((uv > 0.12) & (uv < 0.88), axis=1)  # away from the hull's long edges
+    ours = {t for t in _triangles(fans) if far[t[0]]}
+    theirs = {t for t in expected if far[t[0]]}
+    assert far.sum() > 0.5 * len(uv)
+    assert ours == theirs
+    assert fans.closed[far].all()
