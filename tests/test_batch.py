@@ -4,6 +4,8 @@ results already there are skipped, and the summary CSV says what happened to eac
 
 import csv
 import os
+import shlex
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -140,16 +142,28 @@ def test_command_line_resumes_and_writes_the_summary(scans, tmp_path, cluster, c
     assert [r["jacobi_points"] for r in second] == [r["jacobi_points"] for r in first]
 
 
-def test_readme_example_on_the_default_local_cluster(scans, tmp_path):
-    """README.md's batch example, on the default local cluster."""
-    for name in ("broken.ply",):
-        os.remove(scans / name)
-    out = tmp_path / "results"
-    status = cli.main(["batch", "gradient", str(scans), "--out-dir", str(out), "--workers", "2",
-                       "--source", "z", "--n-eigs", N_EIGS, "--quiet"])
-    assert status == cli.EXIT_OK
-    assert sorted(os.listdir(out)) == ["eigengrad-batch-gradient.csv", "scan0.gradient.ply",
-                                       "scan1.gradient.ply", "scan2.gradient.ply"]
+def _readme_batch_line():
+    text = (Path(__file__).resolve().parents[1] / "README.md").read_text(encoding="utf-8")
+    section = text[text.index("### Many files"):]
+    block = section[section.index("```sh") + 5:]
+    return block[:block.index("```")].strip()
+
+
+def test_readme_example_on_the_default_local_cluster(scans, tmp_path, monkeypatch):
+    """README.md's batch example as written, on the default local cluster, in a folder that
+    holds its scans/ (the corrupt one left out)."""
+    os.remove(scans / "broken.ply")
+    monkeypatch.chdir(scans.parent)
+    line = _readme_batch_line()
+    argv = shlex.split(line)
+    assert argv[:3] == ["eigengrad", "batch", "critical"]
+    assert cli.main(argv[1:] + ["--workers", "2", "--quiet"]) == cli.EXIT_OK
+    out = scans.parent / "results"
+    assert sorted(os.listdir(out)) == ["eigengrad-batch-critical.csv", "scan0.critical.ply",
+                                       "scan1.critical.ply", "scan2.critical.ply"]
+    with open(out / "eigengrad-batch-critical.csv", newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    assert [(r["status"], r["minima"], r["maxima"]) for r in rows] == [("done", "1", "1")] * 3
 
 
 def test_missing_dask_is_a_helpful_error(monkeypatch, scans):
