@@ -684,6 +684,19 @@ def test_a_saved_file_reuses_its_stored_basis(sphere, tmp_path, monkeypatch):
     assert convert.stored_basis(obj.data, convert.basis_key(bh.positions(obj), faces, N_EIGS - 10, "mesh")) is None
 
 
+def test_readme_long_runs_example(tmp_path, capsys):
+    """blender_addon/README.md's script under "Long runs", as written: the reopened file's
+    critical points come from the stored basis."""
+    text = (REPO / "blender_addon" / "README.md").read_text(encoding="utf-8")
+    section = text[text.index("### Long runs"):]
+    block = section[section.index("```python") + len("```python"):]
+    code = block[:block.index("```")]
+    expected = code.strip().splitlines()[-1].lstrip("# ").strip()
+    exec(compile(code, "README.md", "exec"), {})
+    assert capsys.readouterr().out.strip().splitlines()[-1] == expected
+    assert bpy.data.objects["Icosphere"].eigengrad.last_basis == "from file"
+
+
 # -- packaging ---------------------------------------------------------------------------------
 
 def test_registration_and_manifest():
