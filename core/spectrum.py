@@ -182,10 +182,12 @@ class SpectralBasis:
     # -- helpers ------------------------------------------------------------------------
     @property
     def n_points(self) -> int:
+        """Number of points n."""
         return self.points.shape[0]
 
     @property
     def n_eigs(self) -> int:
+        """Number of eigenpairs N."""
         return self.eigenvalues.shape[0]
 
     @property
@@ -197,18 +199,71 @@ class SpectralBasis:
         return self._geometry
 
     def coefficients(self, f: np.ndarray, n_function: int | None = None) -> np.ndarray:
-        """Step 1: ``alpha = phi^T D f`` for the first ``n_function`` eigenvectors: (K1,) or (K1, m)."""
+        """Step 1: the spectral coefficients ``alpha = phi^T D f`` of ``f``.
+
+        Parameters
+        ----------
+        f : (n,) or (n, m) array
+            One function, or m functions as columns, at the points.
+        n_function : int, optional
+            K1, how many eigenvectors to use (all N by default).
+
+        Returns
+        -------
+        (K1,) or (K1, m) array
+            In the units of ``f`` times length.
+
+        Examples
+        --------
+        >>> import eigengrad as eg
+        >>> from eigengrad import shapes
+        >>> v = shapes.icosphere(3)[0]
+        >>> basis = eg.SpectralBasis.from_points(v, n_eigs=9)
+        >>> alpha = basis.coefficients(v[:, 2])          # z: a degree-1 harmonic
+        >>> bool(abs(alpha[0]) < 1e-8 and (alpha[4:] ** 2).sum() < 1e-6 * (alpha ** 2).sum())
+        True
+        """
         a, single = validation.check_function(f, self.n_points)
         k1 = self.n_eigs if n_function is None else validation.check_counts(n_function, None, self.n_eigs)[0]
         alpha = self.eigenvectors[:, :k1].T @ (self.areas[:, None] * a)
         return alpha[:, 0] if single else alpha
 
     def reconstruct(self, f: np.ndarray, n_function: int | None = None) -> np.ndarray:
-        """The low-pass reconstruction ``sum_{i < K1} alpha_i phi_i`` of ``f``: same shape as f."""
+        """The low-pass reconstruction ``sum_{i < K1} alpha_i phi_i`` of ``f``.
+
+        Parameters
+        ----------
+        f : (n,) or (n, m) array
+        n_function : int, optional
+            K1 (all N by default).
+
+        Returns
+        -------
+        array of the shape of ``f``
+
+        Examples
+        --------
+        >>> import numpy as np, eigengrad as eg
+        >>> from eigengrad import shapes
+        >>> v = shapes.icosphere(3)[0]
+        >>> basis = eg.SpectralBasis.from_points(v, n_eigs=9)
+        >>> float(np.abs(basis.reconstruct(v[:, 2]) - v[:, 2]).max()) < 0.01   # z is in the span
+        True
+        """
         alpha = self.coefficients(f, n_function)
         return self.eigenvectors[:, : alpha.shape[0]] @ alpha
 
     def fingerprint(self) -> str:
+        """:func:`eigengrad.basis_file.points_hash` of the basis' points (16 hexadecimal digits).
+
+        Examples
+        --------
+        >>> import eigengrad as eg
+        >>> from eigengrad import shapes
+        >>> basis = eg.SpectralBasis.from_points(shapes.icosphere(2)[0], n_eigs=4)
+        >>> len(basis.fingerprint())
+        16
+        """
         return points_hash(self.points)
 
     # -- persistence --------------------------------------------------------------------

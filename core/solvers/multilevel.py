@@ -33,7 +33,7 @@ from .threads import with_limited_blas, worker_count
 __all__ = ["multilevel_spectrum", "spread_subsample", "kernel_row_blocks", "BlockedStiffness", "COARSE_POINTS"]
 
 #: Subsample size: this many points per eigenpair asked for, within the bounds below (chosen
-#: with one correction step; benchmarks/RESULTS.md, "Two-level solver").
+#: with one correction step; benchmarks/RESULTS.md, "The solvers").
 COARSE_PER_EIG = 60
 COARSE_MIN, COARSE_MAX = 6000, 20000
 #: Extra coarse eigenpairs kept in the subspace, as a fraction of those asked for; the last
