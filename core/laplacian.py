@@ -32,18 +32,42 @@ __all__ = [
     "point_geometry",
     "gaussian_weights",
     "DEFAULT_H_FACTOR",
+    "default_h",
+    "global_h",
+    "adaptive_h",
+    "smoothed_spacing",
+    "sampling_irregularity",
     "DEFAULT_TRUNCATION",
 ]
 
-#: Default kernel width ``h = DEFAULT_H_FACTOR * s90^2``, with s90 the 90th percentile over the
-#: points of their mean distance to their 10 nearest neighbours: about d0^2 on evenly sampled
-#: data, and wide enough for the sparse parts of unevenly sampled data (benchmarks/RESULTS.md).
+#: The single-width rule ``h = DEFAULT_H_FACTOR * s90^2`` (:func:`global_h`), with s90 the 90th
+#: percentile over the points of their mean distance to their 10 nearest neighbours: about d0^2 on
+#: evenly sampled data. The paper's reproduction passes it as ``h=``.
 DEFAULT_H_FACTOR = 0.8
 DEFAULT_H_PERCENTILE = 90.0
 #: The Gaussian is cut where ``exp(-r^2 / 4h)`` falls below this fraction of its peak.
 DEFAULT_TRUNCATION = 1e-4
 #: Neighbours for spacing, tangent planes and the eigen-gradient.
 K_SPACING = 10
+#: Variable width ``h_i = c(q) s_ref^(2 - 2b) sbar_i^(2b)`` (:func:`adaptive_h`): ``sbar`` is the
+#: local spacing after SPACING_ROUNDS rounds of averaging over the 10 nearest neighbours, which
+#: makes it vary on a scale wider than the kernel (the symmetric widths cancel the first-order
+#: error only then), s_ref its geometric mean, b = SPACING_EXPONENT. b = 1 keeps the same number
+#: of points under every kernel; b < 1 widens the dense parts, where the quadrature error of a
+#: given number of points is larger, and narrows the sparse ones, where the curvature bias is.
+SPACING_ROUNDS = 300
+SPACING_EXPONENT = 1.0
+#: ``c(q) = C_REF (q / Q_REF)^C_EXPONENT``, clipped to C_RANGE, grows with the sampling's
+#: irregularity q (:func:`sampling_irregularity`): irregular samples need more points under the
+#: kernel to average out their quadrature error, regular ones a narrower kernel for less bias.
+#: Q_REF is the irregularity of a Poisson-disk sampling (benchmarks/results_uneven_sampling.md).
+C_REF = 3.0
+Q_REF = 0.072
+C_EXPONENT = 0.6
+C_RANGE = (0.9, 4.0)
+#: The adaptive width never puts more points under the kernel, on average, than this many times
+#: the single-width rule does on the same points (the eigensolve's cost grows with them).
+NEIGHBOUR_BUDGET = 1.4
 
 
 @dataclass
@@ -79,13 +103,125 @@ def point_geometry(points, name: str = "points", allow_duplicates: bool = False)
     return PointGeometry(p, tree, dist, idx, frames, mean_spacing(dist))
 
 
-def default_h(geometry: PointGeometry) -> float:
-    """``DEFAULT_H_FACTOR * s90^2`` (see the constant's note)."""
+def global_h(geometry: PointGeometry) -> float:
+    """The single kernel width ``DEFAULT_H_FACTOR * s90^2`` (see the constant's note).
+
+    Parameters
+    ----------
+    geometry : PointGeometry
+
+    Returns
+    -------
+    h : float, length^2.
+
+    Examples
+    --------
+    >>> from eigengrad import shapes
+    >>> geom = point_geometry(shapes.icosphere(3)[0])
+    >>> round(global_h(geom) / geom.d0**2, 2)
+    0.84
+    """
     return float(DEFAULT_H_FACTOR * np.percentile(geometry.local_spacing, DEFAULT_H_PERCENTILE) ** 2)
 
 
+def smoothed_spacing(geometry: PointGeometry, rounds: int = SPACING_ROUNDS) -> np.ndarray:
+    """Each point's mean distance to its 10 nearest neighbours, averaged ``rounds`` times.
+
+    One round replaces every value by the mean of itself and its neighbours' mean, a diffusion
+    step on the neighbour graph: after r rounds the spacing varies on about ``sqrt(r)`` spacings.
+
+    Parameters
+    ----------
+    geometry : PointGeometry
+    rounds : int, >= 0
+
+    Returns
+    -------
+    (n,) float array, length.
+
+    Examples
+    --------
+    >>> from eigengrad import shapes
+    >>> geom = point_geometry(shapes.icosphere(3)[0])
+    >>> s = smoothed_spacing(geom)
+    >>> bool(s.std() < geom.local_spacing.std())
+    True
+    """
+    n, k = geometry.knn_idx.shape
+    rows = np.repeat(np.arange(n), k)
+    M = sp.csr_matrix((np.full(n * k, 0.5 / k), (rows, geometry.knn_idx.ravel())), shape=(n, n))
+    M = (M + 0.5 * sp.identity(n, format="csr")).tocsr()
+    s = geometry.local_spacing.copy()
+    for _ in range(int(rounds)):
+        s = M @ s
+    return s
+
+
+def sampling_irregularity(geometry: PointGeometry) -> float:
+    """How irregular the sampling is: the median of ``|s_i^2 / mean_j s_j^2 - 1|`` over the points
+    (``s`` the local spacing, ``j`` over each point's 10 nearest neighbours).
+
+    Independent of the density's variation and of the units; about 0.01 on an icosphere, 0.02 on
+    a centroidal Voronoi sampling, 0.07 on a Poisson-disk sampling and 0.15 on independent samples.
+
+    Parameters
+    ----------
+    geometry : PointGeometry
+
+    Returns
+    -------
+    q : float, dimensionless.
+
+    Examples
+    --------
+    >>> from eigengrad import shapes
+    >>> round(sampling_irregularity(point_geometry(shapes.icosphere(3)[0])), 2)
+    0.01
+    """
+    s2 = geometry.local_spacing**2
+    return float(np.median(np.abs(s2 / s2[geometry.knn_idx].mean(axis=1) - 1.0)))
+
+
+def adaptive_h(geometry: PointGeometry, rounds: int = SPACING_ROUNDS, exponent: float = SPACING_EXPONENT,
+               c_ref: float = C_REF) -> np.ndarray:
+    """The per-point kernel width ``h_i = c(q) s_ref^(2 - 2b) sbar_i^(2b)`` (see SPACING_ROUNDS and
+    C_REF), scaled down where it would exceed NEIGHBOUR_BUDGET.
+
+    Parameters
+    ----------
+    geometry : PointGeometry
+    rounds, exponent, c_ref : the rule's constants (SPACING_ROUNDS, SPACING_EXPONENT, C_REF).
+
+    Returns
+    -------
+    h : (n,) float array, length^2, positive and smooth over the points.
+
+    Examples
+    --------
+    >>> from eigengrad import shapes
+    >>> h = adaptive_h(point_geometry(shapes.sample_sphere(2000, "polar", contrast=5.0, spacing="blue")))
+    >>> bool(h[:10].max() > h[:10].min() > 0)
+    True
+    """
+    q = sampling_irregularity(geometry)
+    c = float(np.clip(c_ref * (q / Q_REF) ** C_EXPONENT, *C_RANGE))
+    s = smoothed_spacing(geometry, rounds)
+    s_ref = float(np.exp(np.mean(np.log(s))))
+    h = c * s_ref**2 * (s / s_ref) ** (2.0 * exponent)
+    # Points under a kernel of width h at a point of spacing s: about h / s^2 times a constant.
+    inv_s2 = 1.0 / geometry.local_spacing**2
+    ratio = float(np.mean(h * inv_s2) / (global_h(geometry) * np.mean(inv_s2)))
+    return h * min(1.0, NEIGHBOUR_BUDGET / ratio)
+
+
+def default_h(geometry: PointGeometry) -> np.ndarray:
+    """The kernel width ``h=None`` stands for: :func:`global_h` (``h="adaptive"`` for :func:`adaptive_h`)."""
+    return global_h(geometry)
+
+
 def resolve_h(h, geometry: PointGeometry) -> np.ndarray | float:
-    """``h`` as given (a number, or an (n,) array for a per-point width), or :func:`default_h`.
+    """``h`` as given (a number, or an (n,) array for a per-point width), :func:`default_h` for
+    None, :func:`global_h` for ``"global"`` or :func:`adaptive_h` for ``"adaptive"``.
 
     A per-point width must vary smoothly on the kernel's scale: the pairwise widths
     ``(h_i + h_j) / 2`` only cancel the first-order error when they do.
@@ -93,7 +229,11 @@ def resolve_h(h, geometry: PointGeometry) -> np.ndarray | float:
     if h is None:
         return default_h(geometry)
     if isinstance(h, str):
-        raise ValueError(f"h must be a positive number, an (n,) array or None, got {h!r}")
+        if h == "global":
+            return global_h(geometry)
+        if h == "adaptive":
+            return adaptive_h(geometry)
+        raise ValueError(f"h must be a positive number, an (n,) array, 'global', 'adaptive' or None, got {h!r}")
     arr = np.asarray(h, dtype=np.float64)
     if arr.ndim == 0:
         return validation.check_positive(h, "h")
@@ -131,20 +271,25 @@ def gaussian_weights(geometry: PointGeometry, h, truncation: float = DEFAULT_TRU
     return (upper + upper.T).tocsr()
 
 
-def _pairs_within(tree: cKDTree, p: np.ndarray, radius: np.ndarray, chunk: int = 32768) -> np.ndarray:
-    """Unordered pairs (i < j) with |p_i - p_j| < max(radius_i, radius_j)."""
+def _pairs_within(tree: cKDTree, p: np.ndarray, radius: np.ndarray, chunk: int = 4096) -> np.ndarray:
+    """Unordered pairs (i < j) with |p_i - p_j| < max(radius_i, radius_j), each listed once."""
+    n = p.shape[0]
     counts = tree.query_ball_point(p, radius, return_length=True, workers=-1)
+    # Rows of similar neighbour counts together, so each chunk asks for few more than it needs.
+    order = np.argsort(counts, kind="stable")
     out = []
-    for lo in range(0, p.shape[0], chunk):
-        hi = min(p.shape[0], lo + chunk)
-        kmax = int(counts[lo:hi].max())
-        dist, idx = tree.query(p[lo:hi], k=kmax, workers=-1)
-        rows = np.arange(lo, hi)[:, None].repeat(kmax, axis=1)
-        m = (dist < radius[lo:hi, None]) & (idx != rows) & (idx < p.shape[0])
-        a, b = rows[m], idx[m]
+    for lo in range(0, n, chunk):
+        rows = order[lo : lo + chunk]
+        kmax = max(2, int(counts[rows].max()))  # k >= 2 keeps the result two-dimensional
+        dist, idx = tree.query(p[rows], k=kmax, distance_upper_bound=float(radius[rows].max()), workers=-1)
+        a = np.broadcast_to(rows[:, None], idx.shape)
+        m = (dist < radius[rows, None]) & (idx != a) & (idx < n)
+        a, b, d = a[m], idx[m], dist[m]
+        # A pair both ends see is kept from its smaller end only.
+        keep = (d >= radius[b]) | (a < b)
+        a, b = a[keep], b[keep]
         out.append(np.stack([np.minimum(a, b), np.maximum(a, b)], axis=1))
-    pairs = np.unique(np.concatenate(out), axis=0)
-    return pairs
+    return np.concatenate(out)
 
 
 def laplacian_from_weights(W: sp.csr_matrix, areas: np.ndarray) -> sp.csr_matrix:

@@ -80,15 +80,19 @@ def _mean_over(seeds, fn):
 
 
 def table2(seeds=(0, 1, 2), sampler: str = SAMPLER, with_pcd: bool = True, contrast: float = CONTRAST,
-           spacing: str = "cvt") -> dict:
-    """Table 2: L2 / Linf errors (%) of ``L f`` for x, x^2, e^x on the three spheres."""
+           spacing: str = "cvt", h=None) -> dict:
+    """Table 2: L2 / Linf errors (%) of ``L f`` for x, x^2, e^x on the three spheres.
+
+    ``h``: the kernel width of every operator (None: the default; ``"global"``: the single width).
+    """
     out = {}
     funcs = [shapes.FUNCTIONS[k] for k in ("x", "x^2", "e^x")]
     for sphere in ("uniform_2562", "nonuniform_5000", "nonuniform_10000"):
         use = (0,) if sphere.startswith("uniform") else seeds
-        ops = {"mesh-L": lambda p, f: mesh_laplacian(p, f)[0], "Voronoi-L": lambda p, f: voronoi_laplacian(p)[0]}
+        ops = {"mesh-L": lambda p, f: mesh_laplacian(p, f, h=h)[0],
+               "Voronoi-L": lambda p, f: voronoi_laplacian(p, h=h)[0]}
         if with_pcd:
-            ops["PCD-L"] = lambda p, f: pcd_laplacian(p)
+            ops["PCD-L"] = lambda p, f: pcd_laplacian(p, h=h)
         out[sphere] = {}
         for op_name, op in ops.items():
             def one(seed):
@@ -101,7 +105,7 @@ def table2(seeds=(0, 1, 2), sampler: str = SAMPLER, with_pcd: bool = True, contr
 
 
 def table3(seeds=(0, 1, 2), sampler: str = SAMPLER, n_eigs: int = 100, method: str | None = None,
-           contrast: float = CONTRAST, spacing: str = "cvt") -> dict:
+           contrast: float = CONTRAST, spacing: str = "cvt", h=None) -> dict:
     """Table 3: magnitude error (%) and median angle (deg) of eigen-gradients of f1 = x and f2."""
     kw = {} if method is None else {"method": method}
     out = {}
@@ -112,8 +116,8 @@ def table3(seeds=(0, 1, 2), sampler: str = SAMPLER, n_eigs: int = 100, method: s
         for op_name in ("Voronoi-L", "mesh-L"):
             def one(seed):
                 p, f = _sphere(sphere, seed, sampler, contrast, spacing)
-                basis = (SpectralBasis.from_points(p, n_eigs) if op_name == "Voronoi-L"
-                         else SpectralBasis.from_mesh(p, f, n_eigs))
+                basis = (SpectralBasis.from_points(p, n_eigs, h=h) if op_name == "Voronoi-L"
+                         else SpectralBasis.from_mesh(p, f, n_eigs, h=h))
                 vals = np.stack([fn.value(p) for fn in funcs.values()], axis=1)
                 g = eigen_gradient(basis, vals, **kw)
                 row = []
@@ -145,7 +149,7 @@ def noisy_sample(p: np.ndarray, f: np.ndarray, surface: float, function: float, 
 
 def figure3b(seeds=(0, 1, 2), sampler: str = SAMPLER, n: int = 2000, n_eigs: int = 100,
              method: str | None = None, contrast: float = CONTRAST, spacing: str = "cvt",
-             smooth_geometry: bool = False) -> dict:
+             smooth_geometry: bool = False, h=None) -> dict:
     """Figure 3(b): mean angle (deg) and length error (%) of the eigen-gradient and the
     quadratic fit of f3 = (sin 5x + 5)(y^3 + 5) e^z under noise."""
     kw = {} if method is None else {"method": method}
@@ -158,7 +162,7 @@ def figure3b(seeds=(0, 1, 2), sampler: str = SAMPLER, n: int = 2000, n_eigs: int
             p = shapes.sample_sphere(n, sampler, seed, spacing=spacing, contrast=contrast)
             truth = shapes.surface_gradient(fn, p)
             q, f = noisy_sample(p, fn.value(p), s_noise, f_noise, np.random.default_rng(1000 + seed))
-            basis = SpectralBasis.from_points(q, n_eigs)
+            basis = SpectralBasis.from_points(q, n_eigs, h=h)
             e = gradient_errors(eigen_gradient(basis, f, **kw), truth)
             qf = gradient_errors(fit_gradient(q, f, k=15), truth)
             return [e["mean_angle"], e["magnitude"], qf["mean_angle"], qf["magnitude"]]
@@ -299,6 +303,9 @@ def main(argv=None) -> int:
     parser.add_argument("--contrast", type=float, default=CONTRAST, help="density contrast of the non-uniform spheres")
     parser.add_argument("--spacing", default="cvt", choices=("cvt", "blue", "random"), help="how the non-uniform points are spaced")
     parser.add_argument("--smooth-geometry", action="store_true", help="figure 3(b) with smooth_geometry=True")
+    parser.add_argument("--h", default=None, choices=("global", "adaptive"),
+                        help="kernel width of every operator (default: the library's; 'global': the single "
+                             "width of earlier versions)")
     parser.add_argument("--no-real-shape", action="store_true", help="skip the bunny check (needs pymeshlab)")
     parser.add_argument("--method", default=None, choices=("chain", "paper"),
                         help="Step 3 estimator for Table 3 and figure 3(b) (default: eigen_gradient's)")
@@ -312,17 +319,17 @@ def main(argv=None) -> int:
     parts = set(args.only or ("table2", "table3", "figure3b"))
     results = {}
     if "table2" in parts:
-        results["table2"] = table2(seeds, args.sampler, not args.no_pcd, args.contrast, args.spacing)
+        results["table2"] = table2(seeds, args.sampler, not args.no_pcd, args.contrast, args.spacing, h=args.h)
     if "table3" in parts:
         results["table3"] = table3(seeds, args.sampler, method=args.method, contrast=args.contrast,
-                                   spacing=args.spacing)
+                                   spacing=args.spacing, h=args.h)
     if "figure3b" in parts:
         results["figure3b"] = figure3b(seeds, args.sampler, method=args.method, contrast=args.contrast,
-                                       spacing=args.spacing, smooth_geometry=args.smooth_geometry)
+                                       spacing=args.spacing, smooth_geometry=args.smooth_geometry, h=args.h)
     if not args.no_real_shape:
         results["real_shape"] = real_shape_check()
     text, misses = report(results, paper_tables())
-    header = (f"Sampler: {args.sampler}, contrast {args.contrast:g}, spacing {args.spacing}, "
+    header = (f"Sampler: {args.sampler}, contrast {args.contrast:g}, spacing {args.spacing}, h={args.h or 'default'}, "
               f"smooth_geometry={args.smooth_geometry}, method={args.method or 'default'}, seeds {list(seeds)}; "
               f"{platform.machine()}, Python "
               f"{platform.python_version()}, numpy {np.__version__}; {time.perf_counter() - t0:.0f} s\n")

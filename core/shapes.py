@@ -90,13 +90,37 @@ def sample_sphere(n: int, sampler: str = "polar", seed: int = 0, spacing: str = 
     """``n`` random points on the unit sphere, uniform (``sampler="uniform"``) or non-uniform.
 
     Points are drawn by rejection from one of the density profiles listed in the module
-    docstring, scaled to run from 1 to ``contrast`` (densest / sparsest area per point). With ``spacing="blue"`` (default) three times too many are drawn
-    and the ones closest to a neighbour, relative to the local spacing ``density^(-1/2)``, are
-    eliminated until ``n`` remain: the density is kept, but no two points nearly coincide, as
-    in a scan or a mesh's vertices. ``spacing="cvt"`` (default) then runs ``lloyd_iterations``
-    of Lloyd's algorithm towards a centroidal Voronoi tessellation of the density, the usual
-    way to make well-shaped non-uniform samplings and meshes. ``spacing="random"`` keeps
-    independent samples.
+    docstring, scaled to run from 1 to ``contrast`` (densest / sparsest area per point).
+
+    - ``spacing="random"``: independent (i.i.d.) samples of the density.
+    - ``spacing="blue"``: a variable-radius Poisson-disk sampling (an (eps, delta)-sampling in
+      the sense of the paper's appendix A), by sample elimination: three times too many are
+      drawn and the ones closest to a neighbour, relative to the local radius
+      ``density^(-1/2)``, are eliminated until ``n`` remain. The density is kept; no two
+      points come closer than a fixed fraction of the local radius, and no disk of a fixed
+      multiple of it is empty, as in a scan or a mesh's vertices.
+    - ``spacing="cvt"`` (default): the Poisson-disk points then run ``lloyd_iterations`` of
+      Lloyd's algorithm towards a centroidal Voronoi tessellation of the density, the usual way
+      to make well-shaped non-uniform samplings and meshes.
+
+    Parameters
+    ----------
+    n : int, number of points.
+    sampler : ``"uniform"`` or a density profile of :data:`SAMPLERS`.
+    seed : int, for ``numpy.random.default_rng``.
+    spacing : ``"cvt"``, ``"blue"`` or ``"random"``.
+    contrast : float >= 1, densest over sparsest density.
+    lloyd_iterations : int, for ``"cvt"``.
+
+    Returns
+    -------
+    (n, 3) float array on the unit sphere.
+
+    Examples
+    --------
+    >>> p = sample_sphere(500, "polar", seed=1, spacing="blue", contrast=10.0)
+    >>> p.shape
+    (500, 3)
     """
     if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
         raise ValueError(f"n must be a positive integer number of points, got {n!r}")

@@ -1,6 +1,8 @@
 """The Gaussian Laplace operators against the Laplace-Beltrami operator of the unit sphere, the
 kernel formula ``L_ij = G_h(i, j) A_j``, and the structure ``L = G D``."""
 
+import dataclasses
+
 import numpy as np
 import pytest
 import scipy.sparse as sp
@@ -9,7 +11,7 @@ from scipy.spatial.transform import Rotation
 
 import eigengrad as eg
 from eigengrad import shapes
-from eigengrad.laplacian import DEFAULT_TRUNCATION, default_h, point_geometry
+from eigengrad.laplacian import DEFAULT_TRUNCATION, default_h, point_geometry, resolve_h
 
 
 @pytest.fixture(scope="module")
@@ -167,3 +169,94 @@ def test_table2_uniform_sphere_at_or_under_the_paper(icosphere, operators, op, f
     l2, linf = relative_errors(operators[op][0], icosphere[0], shapes.FUNCTIONS[fname])
     assert 100 * l2 <= paper_l2 and 100 * linf <= paper_linf, (
         f"{op} {fname}: ours {100 * l2:.2f}/{100 * linf:.2f}, paper {paper_l2}/{paper_linf}")
+
+
+# -- the adaptive kernel width (uneven sampling) ---------------------------------------------
+
+from eigengrad.laplacian import (adaptive_h, global_h, laplacian_from_weights, gaussian_weights,  # noqa: E402
+                                 sampling_irregularity, smoothed_spacing)
+from eigengrad.areas import voronoi_areas  # noqa: E402
+
+
+@pytest.fixture(scope="module")
+def poisson_cloud():
+    """1500 Poisson-disk points of the polar density at contrast 5."""
+    return shapes.sample_sphere(1500, "polar", seed=2, spacing="blue", contrast=5.0)
+
+
+def test_adaptive_width_is_smooth_positive_and_follows_the_spacing(poisson_cloud):
+    g = point_geometry(poisson_cloud)
+    h = adaptive_h(g)
+    assert h.shape == (1500,) and np.all(np.isfinite(h)) and np.all(h > 0)
+    # Wider where the points are sparse (south), narrower where dense (north); the smoothing
+    # over about 13 spacings damps the 1:5 contrast on a cloud this small (measured ratio 1.38).
+    z = poisson_cloud[:, 2]
+    assert np.median(h[z < -0.7]) > 1.25 * np.median(h[z > 0.7])
+    # Smooth: neighbours' widths differ far less than their raw spacings do.
+    nbr = g.knn_idx
+    assert np.median(np.abs(h[nbr] / h[:, None] - 1)) < 0.2 * np.median(
+        np.abs(g.local_spacing[nbr] / g.local_spacing[:, None] - 1))
+
+
+def test_sampling_irregularity_orders_the_samplers():
+    """Icosphere < CVT < Poisson disk < independent samples, independent of the contrast."""
+    q = {name: sampling_irregularity(point_geometry(p)) for name, p in {
+        "ico": shapes.icosphere(4)[0],
+        "cvt": shapes.sample_sphere(2000, "polar", seed=1, contrast=3.0),
+        "poisson5": shapes.sample_sphere(2000, "polar", seed=1, spacing="blue", contrast=5.0),
+        "poisson10": shapes.sample_sphere(2000, "polar", seed=1, spacing="blue", contrast=10.0),
+        "random": shapes.sample_sphere(2000, "polar", seed=1, spacing="random", contrast=5.0)}.items()}
+    assert q["ico"] < q["cvt"] < q["poisson5"] < q["random"]
+    assert q["poisson10"] == pytest.approx(q["poisson5"], rel=0.25)
+
+
+def test_smoothed_spacing_keeps_a_constant_and_narrows_the_spread():
+    g = point_geometry(shapes.sample_sphere(800, "uniform", seed=3, spacing="random"))
+    s = smoothed_spacing(g, 50)
+    # Averaging leans towards the spacing of points that are often neighbours (clumps).
+    assert 0.8 * g.local_spacing.mean() < s.mean() <= g.local_spacing.mean()
+    assert s.std() < 0.25 * g.local_spacing.std()  # measured 0.20
+    np.testing.assert_array_equal(smoothed_spacing(g, 0), g.local_spacing)
+    flat = dataclasses.replace(g, knn_dist=np.full_like(g.knn_dist, 0.25))
+    np.testing.assert_allclose(smoothed_spacing(flat, 50), 0.25, rtol=1e-12)
+
+
+def test_h_global_and_adaptive_by_name(poisson_cloud):
+    g = point_geometry(poisson_cloud)
+    assert resolve_h("global", g) == pytest.approx(global_h(g), rel=1e-15)
+    np.testing.assert_array_equal(resolve_h("adaptive", g), adaptive_h(g))
+    with pytest.raises(ValueError, match="'global', 'adaptive' or None, got 'wide'"):
+        resolve_h("wide", g)
+
+
+@pytest.mark.parametrize("h", ["adaptive", "global"])
+def test_symmetry_and_rows_with_either_width(poisson_cloud, h):
+    L, areas = eg.voronoi_laplacian(poisson_cloud, h=h)
+    G = (L @ sp.diags(1.0 / areas)).tocsr()
+    assert abs(G - G.T).max() <= 1e-12 * abs(G).max()
+    assert np.abs(L @ np.ones(L.shape[0])).max() <= 1e-12 * np.abs(L.diagonal()).max()
+    assert (L - sp.diags(L.diagonal())).min() >= 0
+
+
+@pytest.mark.parametrize("h", ["adaptive", "global"])
+def test_rigid_motions_and_units_with_either_width(h):
+    """Scaling the coordinates by s scales the operator by 1/s^2; a rigid motion leaves it."""
+    v = shapes.sample_sphere(700, "polar", seed=5, spacing="blue", contrast=5.0) * [1.0, 0.8, 0.7]
+    ref = eg.voronoi_laplacian(v, h=h)[0]
+    tol = 1e-10 * abs(ref).max()
+    assert abs(eg.voronoi_laplacian(v @ ROTATION.T + [2.0, -3.0, 1.0], h=h)[0] - ref).max() <= tol
+    for s in (1e3, 1e-3):
+        assert abs(eg.voronoi_laplacian(v * s, h=h)[0] * s**2 - ref).max() <= tol
+
+
+def test_pairs_of_a_per_point_width_against_all_pairs():
+    """Every pair within max(r_i, r_j) once, and the weights with h_ij = (h_i + h_j) / 2."""
+    v = shapes.sample_sphere(400, "polar", seed=6, spacing="random", contrast=10.0)
+    g = point_geometry(v)
+    h = adaptive_h(g)
+    W = gaussian_weights(g, h).toarray()
+    d2 = ((v[:, None, :] - v[None, :, :]) ** 2).sum(-1)
+    hij = 0.5 * (h[:, None] + h[None, :])
+    inside = (d2 < 4 * np.log(1 / DEFAULT_TRUNCATION) * hij) & ~np.eye(len(v), dtype=bool)
+    expected = np.where(inside, np.exp(-d2 / (4 * hij)) / (4 * np.pi * hij**2), 0.0)
+    np.testing.assert_allclose(W, expected, rtol=1e-12, atol=0)

@@ -206,3 +206,29 @@ def test_figure7_function_and_gradient(sphere_points):
     for t in tangent_directions(p):
         np.testing.assert_allclose(np.einsum("ij,ij->i", g, t), great_circle_derivative(value, p, t),
                                    rtol=1e-6, atol=1e-7 * np.abs(g).max())
+
+
+def density_radius(p, contrast):
+    """The polar density's local radius density^(-1/2) at p."""
+    return 1.0 / np.sqrt(1.0 + (contrast - 1.0) * ((1.0 + p[:, 2]) / 2.0) ** 2)
+
+
+@pytest.mark.parametrize("contrast", [5.0, 10.0])
+def test_blue_spacing_is_a_variable_radius_poisson_disk_sampling(contrast):
+    """An (eps, delta)-sampling relative to the local radius r = density^(-1/2): no two points
+    closer than delta r, no empty disk wider than eps r. Measured on 4000 points (delta over the
+    median nearest-neighbour distance, eps over it): 0.82 / 1.9 (contrast 5), 0.81 / 1.7
+    (contrast 10); independent samples: 0.015 / 3.9 and 0.016 / 4.1."""
+    p = shapes.sample_sphere(4000, "polar", seed=3, spacing="blue", contrast=contrast)
+    tree = cKDTree(p)
+    nn = tree.query(p, k=2)[0][:, 1] / density_radius(p, contrast)
+    scale = np.median(nn)
+    assert nn.min() > 0.7 * scale
+    probes = np.random.default_rng(0).normal(size=(100000, 3))
+    probes /= np.linalg.norm(probes, axis=1, keepdims=True)
+    empty = tree.query(probes)[0] / density_radius(probes, contrast)
+    assert empty.max() < 2.5 * scale
+    # And the density is kept: the cap counts follow it.
+    north, south = (p[:, 2] > 0.8).sum(), (p[:, 2] < -0.8).sum()
+    expected = polar_cap_fraction(contrast) / (1 - polar_cap_fraction(contrast, -0.8))
+    assert 0.8 * expected < north / south < 1.2 * expected
