@@ -8,6 +8,7 @@ meshes, by the eigen-gradients of Luo, Safa and Wang (SGP 2009).
 
 from .baselines import fit_gradient, laplace_smoothing, mesh_gradient, smoothness
 from .critical import CriticalPoints, critical_points
+from .geometry_noise import GeometryNoise, estimate_geometry_noise
 from .gradient import adaptive_reconstruction, eigen_gradient, eigen_gradient_magnitude, estimate_noise, infer_scale
 from .jacobi import JacobiSet, jacobi_set
 from .laplacian import mesh_laplacian, pcd_laplacian, voronoi_laplacian
@@ -20,6 +21,8 @@ from .spectrum import SpectralBasis
 __version__ = "0.1.0"
 
 __all__ = [
+    "estimate_geometry_noise",
+    "GeometryNoise",
     "voronoi_laplacian",
     "mesh_laplacian",
     "pcd_laplacian",

@@ -37,6 +37,7 @@ from .spectrum import points_hash
 from .neighbors import (knn, mean_spacing, mesh_ring_neighbours, mesh_stencil_weights, project_to_frames,
                         quadratic_gradient_weights, tangent_frames)
 from .normals import mesh_frames
+from .geometry_noise import GeometryNoise, denoised_positions, estimate_geometry_noise
 
 __all__ = ["eigen_gradient", "eigen_gradient_magnitude", "estimate_noise", "infer_scale", "adaptive_reconstruction",
            "adaptive_gradient",
@@ -58,7 +59,18 @@ def pose_neighbourhoods(basis, k: int, points=None) -> tuple[PointGeometry, np.n
 
     ``points=None`` is the basis' own pose; a deformed pose of the same shape (same number of
     points) gets its own neighbourhoods, kept on the basis for the next call with that pose.
+    A mesh basis' neighbourhoods follow the mesh (:func:`_mesh_pose`).
     """
+    geom = _pose_geometry(basis, points)
+    k = validation.check_k(k, geom.points.shape[0])
+    if basis.faces is not None:
+        return _mesh_pose(geom, basis.faces, k)
+    idx = geom.knn_idx if k == geom.knn_idx.shape[1] else knn(geom.points, k, geom.tree)[1]
+    return geom, idx
+
+
+def _pose_geometry(basis, points) -> PointGeometry:
+    """The point geometry of the basis' own pose (``points=None``) or of a deformed pose."""
     if points is None:
         geom = basis.geometry
     else:
@@ -73,11 +85,7 @@ def pose_neighbourhoods(basis, k: int, points=None) -> tuple[PointGeometry, np.n
         else:
             geom = point_geometry(p, allow_duplicates=basis.faces is not None)
             basis.pose_cache = (key, geom)
-    k = validation.check_k(k, geom.points.shape[0])
-    if basis.faces is not None:
-        return _mesh_pose(geom, basis.faces, k)
-    idx = geom.knn_idx if k == geom.knn_idx.shape[1] else knn(geom.points, k, geom.tree)[1]
-    return geom, idx
+    return geom
 
 
 def _mesh_pose(geom: PointGeometry, faces: np.ndarray, k: int, idx: np.ndarray | None = None):
@@ -105,25 +113,71 @@ def _mesh_pose(geom: PointGeometry, faces: np.ndarray, k: int, idx: np.ndarray |
     return mesh_geom, idx
 
 
-def _neighbourhoods(basis, k: int, points, smooth_geometry: bool, k2: int, method: str) -> tuple[PointGeometry, np.ndarray]:
-    """:func:`pose_neighbourhoods`, with the method's smallest k checked.
+def _neighbourhoods(basis, k: int, points, smooth_geometry, k2: int, method: str) -> tuple[PointGeometry, np.ndarray]:
+    """:func:`pose_neighbourhoods`, with the method's smallest k checked and the geometry's noise handled.
 
-    With ``smooth_geometry`` the tangent planes are fitted to the pose's low-pass
+    ``smooth_geometry=True``: the tangent planes and offsets come from the pose's low-pass
     reconstruction from the first K2 eigenvectors (the paper's projection of M onto its K2
-    lowest modes), while the neighbours stay those of the pose itself.
+    lowest modes), while the neighbours stay those of the pose itself. ``False``: from the pose
+    as it is. ``None`` (the default): from the pose with its noise taken out as much as the
+    noise calls for (:func:`eigengrad.geometry_noise.denoised_positions`, with the noise from
+    :func:`eigengrad.estimate_geometry_noise`); clean positions, and a mesh's vertices, are used
+    as they are.
     """
+    if smooth_geometry is not None:
+        if not isinstance(smooth_geometry, (bool, np.bool_)):
+            raise ValueError(f"smooth_geometry must be None (adapt to the noise in the positions), True or "
+                             f"False, got {smooth_geometry!r}")
+        smooth_geometry = bool(smooth_geometry)
     geom, idx = pose_neighbourhoods(basis, k, points)
     if idx.shape[1] < MIN_K[method]:
         raise ValueError(f"k must be at least {MIN_K[method]} for method={method!r} "
                          f"({_MIN_K_WHY[method]}), got {idx.shape[1]}")
-    if smooth_geometry:
-        smooth = basis.reconstruct(geom.points, k2)
-        if basis.faces is not None:
-            return _mesh_pose(PointGeometry(smooth, geom.tree, geom.knn_dist, geom.knn_idx, geom.frames, geom.d0),
-                              basis.faces, k, idx)
-        geom = PointGeometry(smooth, geom.tree, geom.knn_dist, geom.knn_idx,
-                             tangent_frames(smooth, idx), geom.d0)
-    return geom, idx
+    # A mesh's vertices are kept under the default: on a coarse mesh the surface's own shape
+    # between neighbouring vertices cannot be told from noise (benchmarks/RESULTS.md).
+    if smooth_geometry is False or (smooth_geometry is None and basis.faces is not None):
+        return geom, idx
+    if smooth_geometry is None:
+        noise = pose_geometry_noise(basis, points)
+        if noise.clean:
+            return geom, idx
+    key = ("smoothed", smooth_geometry is None, k, k2)
+    cached = geom.cache.get(key)
+    if cached is not None:
+        return cached
+    lowpass = basis.reconstruct(geom.points, k2)
+    smooth = lowpass if smooth_geometry else denoised_positions(geom.points, lowpass, noise.sd, idx)
+    if basis.faces is not None:
+        out = _mesh_pose(PointGeometry(smooth, geom.tree, geom.knn_dist, geom.knn_idx, geom.frames, geom.d0),
+                         basis.faces, k, idx)
+    else:
+        out = (PointGeometry(smooth, geom.tree, geom.knn_dist, geom.knn_idx, tangent_frames(smooth, idx), geom.d0),
+               idx)
+    geom.cache[key] = out
+    return out
+
+
+def pose_geometry_noise(basis, points=None) -> GeometryNoise:
+    """The noise :func:`eigengrad.estimate_geometry_noise` finds in the positions of a basis'
+    pose (``points=None``: its own), kept with the pose's geometry; the default
+    ``smooth_geometry=None`` of the eigen-gradient takes it out of the positions.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> import eigengrad as eg
+    >>> from eigengrad.shapes import sample_sphere
+    >>> p = sample_sphere(2000, "uniform", seed=0)
+    >>> basis = eg.SpectralBasis.from_points(p, n_eigs=30)
+    >>> pose_geometry_noise(basis).clean
+    True
+    """
+    geom = _pose_geometry(basis, points)
+    noise = geom.cache.get("geometry noise")
+    if noise is None:
+        noise = estimate_geometry_noise(geom.points, tree=geom.tree)
+        geom.cache["geometry noise"] = noise
+    return noise
 
 
 def _resolve_t(t, geom: PointGeometry, idx: np.ndarray, lam_max: float) -> float:
@@ -138,12 +192,12 @@ def _resolve_t(t, geom: PointGeometry, idx: np.ndarray, lam_max: float) -> float
     return t
 
 
-def _prepare(basis, f, n_function, n_embed, k, points, method, smooth_geometry=False):
+def _prepare(basis, f, n_function, n_embed, k, points, method, smooth_geometry=None):
     if method not in METHODS:
         raise ValueError(f"method must be one of {METHODS}, got {method!r}")
     a, single = validation.check_function(f, basis.n_points)
     k1, k2 = validation.check_counts(n_function, n_embed, basis.n_eigs)
-    geom, idx = _neighbourhoods(basis, k, points, bool(smooth_geometry), k2, method)
+    geom, idx = _neighbourhoods(basis, k, points, smooth_geometry, k2, method)
     alpha = basis.eigenvectors[:, :k1].T @ (basis.areas[:, None] * a)  # (K1, m)
     return a, single, k1, k2, geom, idx, alpha
 
@@ -223,7 +277,7 @@ def _adaptive(basis, f, k, points, n_embed, smooth_geometry):
     reconstruction and of the residual, weights w (n, m), the frames, and the ScaleEstimate."""
     a, single = validation.check_function(f, basis.n_points)
     _, k2 = validation.check_counts(None, n_embed, basis.n_eigs)
-    geom, idx = _neighbourhoods(basis, k, points, bool(smooth_geometry), k2, "chain")
+    geom, idx = _neighbourhoods(basis, k, points, smooth_geometry, k2, "chain")
     phi = basis.eigenvectors[:, :k2]
     alpha = phi.T @ (basis.areas[:, None] * a)  # (K2, m)
     sigma = noise_sd(_apply(_fit_residual_weights(geom, idx), idx, a - phi @ alpha))
@@ -254,7 +308,7 @@ def _adaptive(basis, f, k, points, n_embed, smooth_geometry):
     return a, single, geom, idx, recon, low, high, w, est, kept_values
 
 
-def adaptive_gradient(basis, f, k: int = 10, points=None, n_embed=None, smooth_geometry: bool = False):
+def adaptive_gradient(basis, f, k: int = 10, points=None, n_embed=None, smooth_geometry=None):
     """The adaptive default's gradient, the function it differentiates and the scale, in one pass.
 
     Returns
@@ -269,7 +323,7 @@ def adaptive_gradient(basis, f, k: int = 10, points=None, n_embed=None, smooth_g
     return (g[:, 0, :], F[:, 0], est) if single else (g, F, est)
 
 
-def adaptive_reconstruction(basis, f, k: int = 10, points=None, n_embed=None, smooth_geometry: bool = False):
+def adaptive_reconstruction(basis, f, k: int = 10, points=None, n_embed=None, smooth_geometry=None):
     """The function the adaptive default differentiates, and the scale it inferred.
 
     ``F = sum_{i<K1} alpha_i phi_i + w (f - sum_{i<K1} alpha_i phi_i)`` with K1 and the local
@@ -333,7 +387,7 @@ def estimate_noise(basis, f, k: int = 10, points=None):
     return float(sigma[0]) if single else sigma
 
 
-def infer_scale(basis, f, k: int = 10, points=None, n_embed=None, smooth_geometry: bool = False) -> ScaleEstimate:
+def infer_scale(basis, f, k: int = 10, points=None, n_embed=None, smooth_geometry=None) -> ScaleEstimate:
     """The scale the default eigen-gradient (``n_function=None``) infers for ``f``.
 
     Parameters
@@ -397,7 +451,7 @@ def _paper(basis, geom, idx, alpha, k1, k2, t, magnitude_only):
 
 
 def eigen_gradient(basis, f, n_function=None, n_embed=None, t=None, k: int = 10, points=None,
-                   method: str = DEFAULT_METHOD, smooth_geometry: bool = False):
+                   method: str = DEFAULT_METHOD, smooth_geometry=None):
     """Eigen-gradient of ``f`` at every point.
 
     Parameters
@@ -415,8 +469,13 @@ def eigen_gradient(basis, f, n_function=None, n_embed=None, t=None, k: int = 10,
     points : (n, 3) positions of a deformed (isometric) pose of the same shape; the spectral
         part is reused and the tangent planes come from the pose.
     method : ``"chain"`` or ``"paper"`` (see the module docstring).
-    smooth_geometry : fit the tangent planes to the low-pass reconstruction of the positions
-        from K2 eigenvectors instead of the raw positions; robust to noise in the surface.
+    smooth_geometry : None (default), True or False. None: the noise in the positions is
+        estimated (:func:`eigengrad.estimate_geometry_noise`) and, where there is any, taken out
+        of them before the tangent planes and offsets are fitted, as much as it calls for
+        (:func:`eigengrad.geometry_noise.denoised_positions`); clean positions, and a mesh
+        basis' vertices, are used as they are. True: fit them to the low-pass reconstruction
+        of the positions from K2 eigenvectors (the paper's smoothing). False: to the raw positions.
+
 
     Returns
     -------
@@ -434,7 +493,7 @@ def eigen_gradient(basis, f, n_function=None, n_embed=None, t=None, k: int = 10,
 
 
 def eigen_gradient_magnitude(basis, f, n_function=None, n_embed=None, t=None, k: int = 10,
-                             points=None, method: str = DEFAULT_METHOD, smooth_geometry: bool = False):
+                             points=None, method: str = DEFAULT_METHOD, smooth_geometry=None):
     """``|grad f|`` at every point: (n,) or (n, m). With ``method="paper"`` the pull-back is skipped."""
     if method == "paper":
         a, single, k1, k2, geom, idx, alpha = _prepare(basis, f, n_function, n_embed, k, points, method,

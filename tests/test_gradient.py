@@ -315,7 +315,7 @@ def test_smooth_geometry_under_surface_noise():
     q, f = noisy_sample(p, fn.value(p), 0.01, 0.0, np.random.default_rng(5))
     basis = eg.SpectralBasis.from_points(q, n_eigs=60)
     truth = shapes.surface_gradient(fn, p)
-    raw = gradient_errors(eg.eigen_gradient(basis, f), truth)
+    raw = gradient_errors(eg.eigen_gradient(basis, f, smooth_geometry=False), truth)
     smooth = gradient_errors(eg.eigen_gradient(basis, f, smooth_geometry=True), truth)
     assert smooth["median_angle"] <= 3.3 and raw["median_angle"] > 1.5 * smooth["median_angle"]
     assert smooth["magnitude"] <= raw["magnitude"] * 1.01

@@ -1,0 +1,179 @@
+"""Noise in the positions: how much of it there is, and the positions with it taken out.
+
+The estimate. At every point a quadratic height field ``w = c + a u + b v + ...`` is fitted to
+the point and its k nearest neighbours, across the normal of the plane fitted to them. Gaussian
+noise of standard deviation ``sigma`` along the normal leaves a residual sum of squares of
+``sigma^2 (k + 1 - 6)`` on average (six coefficients); the surface itself leaves the terms of
+third order and beyond, which grow like ``r^3`` with the neighbourhood's radius ``r``. The median
+over the points of the per-point variance (divided by the chi-square median, so that it estimates
+the mean) is taken at a few k, and the smallest is kept: it is the scale where the surface's own
+shape adds least. A scale whose neighbours spread little more than the noise it finds is
+passed over (the fitted plane turns to take the noise up, and the residual underestimates it).
+Clean data give a small fraction of the spacing; sharp features and a few outliers move the
+median little.
+
+The denoised positions (:func:`denoised_positions`). A spectral basis' low-pass reconstruction of
+the positions holds the shape up to its finest eigenvector and almost none of the noise; the
+residual beyond it holds the finer detail and the rest of the noise. The residual is kept at each
+point in the proportion of its local energy above the noise's (a local Wiener weight): where
+it is detail it stays, where it is noise it goes, and with no noise the positions stay exactly
+as they are.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial import cKDTree
+from scipy.stats import chi2
+
+from . import validation
+from .neighbors import knn, quadratic_design
+
+__all__ = ["GeometryNoise", "estimate_geometry_noise", "denoised_positions", "NOISE_SCALES",
+           "CLEAN_FRACTION", "NOISE_SAMPLE", "MAX_NOISE_TO_RADIUS"]
+
+#: Neighbour counts at which the height-field residual is measured.
+NOISE_SCALES = (8, 16, 32, 64)
+#: A scale counts only where the noise it finds is at most this fraction of its neighbours' RMS distance.
+MAX_NOISE_TO_RADIUS = 0.25
+#: Points whose fits enter the median (a fixed random subset of larger sets).
+NOISE_SAMPLE = 2000
+#: Below this fraction of the mean spacing d0 the positions count as clean: the geometry is used
+#: as it is (an estimate this small is the surface's own unresolved shape, not noise).
+CLEAN_FRACTION = 0.02
+
+
+@dataclass(frozen=True)
+class GeometryNoise:
+    """The noise inferred in a point set's positions.
+
+    Attributes
+    ----------
+    sd : standard deviation of the noise along the normal, in the points' units (for isotropic
+        Gaussian noise, the standard deviation of each coordinate).
+    rms : ``sqrt(3) sd``, the RMS length of isotropic noise vectors.
+    relative : ``rms`` over the diameter (twice the largest distance from the centroid).
+    spacing : d0, the mean distance of a point to its 10 nearest neighbours.
+    k : the neighbour count whose residual gave the estimate.
+    clean : whether ``sd < CLEAN_FRACTION * spacing`` (the geometry is then used as it is).
+    """
+
+    sd: float
+    rms: float
+    relative: float
+    spacing: float
+    k: int
+    clean: bool
+
+    def __str__(self) -> str:
+        if self.clean:
+            return f"geometry noise: none found (sd {self.sd:.3g}, below {CLEAN_FRACTION:g} of the spacing {self.spacing:.3g})"
+        return (f"geometry noise: sd {self.sd:.3g} ({100 * self.relative:.2g}% of the diameter as RMS, "
+                f"{self.sd / self.spacing:.2g} of the spacing)")
+
+
+def _height_residual_variance(points: np.ndarray, rows: np.ndarray, idx: np.ndarray):
+    """Residual variance (r,) of the quadratic height field over each point of ``rows`` and its
+    neighbours ``idx`` (r, k), and its degrees of freedom."""
+    offsets = points[idx] - points[rows][:, None, :]
+    centred = offsets - offsets.mean(axis=1, keepdims=True)
+    # The plane of the neighbourhood (PCA); the fit's own linear terms absorb its tilt.
+    frames = np.linalg.eigh(np.matmul(np.swapaxes(centred, 1, 2), centred))[1][:, :, ::-1]
+    local = np.matmul(offsets, frames)
+    zero = np.zeros((rows.size, 1))  # the point itself samples (0, 0, 0)
+    u, v, w = (np.hstack([zero, local[..., c]]) for c in range(3))
+    X = quadratic_design(u, v, constant=True)  # (r, k + 1, 6)
+    Xt = np.swapaxes(X, 1, 2)
+    XtX = np.matmul(Xt, X)
+    XtX += 1e-12 * np.trace(XtX, axis1=1, axis2=2)[:, None, None] * np.eye(X.shape[-1])
+    coef = np.linalg.solve(XtX, np.matmul(Xt, w[..., None]))
+    resid = w - np.matmul(X, coef)[..., 0]
+    dof = u.shape[1] - X.shape[-1]
+    return np.einsum("nk,nk->n", resid, resid) / dof, dof
+
+
+def estimate_geometry_noise(points, scales=NOISE_SCALES, tree: cKDTree | None = None) -> GeometryNoise:
+    """Estimate the standard deviation of the noise in a point set's positions.
+
+    Parameters
+    ----------
+    points : (n, 3) positions (a point cloud or a mesh's vertices), n > the largest scale.
+    scales : neighbour counts of the local quadratic fits (see the module docstring).
+    tree : optional k-d tree of the points, to reuse.
+
+    Returns
+    -------
+    GeometryNoise
+        ``sd`` in the points' units; ``relative`` the RMS noise over the diameter. Unit-free
+        in the sense that scaling the points scales ``sd`` and keeps ``relative``.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> import eigengrad as eg
+    >>> from eigengrad.shapes import sample_sphere
+    >>> p = sample_sphere(4000, "uniform", seed=0)
+    >>> noisy = p + 0.01 * np.random.default_rng(0).standard_normal(p.shape)
+    >>> est = eg.estimate_geometry_noise(noisy)
+    >>> bool(abs(est.sd - 0.01) < 0.0025)
+    True
+    >>> eg.estimate_geometry_noise(p).clean
+    True
+    """
+    p = validation.check_points(points)
+    n = p.shape[0]
+    ks = sorted({validation.check_k(int(k), n, "scales") for k in scales})
+    if ks[0] < 6:
+        raise ValueError(f"scales must be at least 6 neighbours (a quadratic has six coefficients), got {list(scales)}")
+    tree = cKDTree(p) if tree is None else tree
+    # A median needs no more than a few thousand points; a fixed draw keeps it reproducible.
+    rows = np.arange(n) if n <= NOISE_SAMPLE else np.sort(np.random.default_rng(0).choice(n, NOISE_SAMPLE, replace=False))
+    dist, idx = knn(p, ks[-1], tree, rows=rows)
+    spacing = float(dist[:, :10].mean()) if dist.shape[1] >= 10 else float(dist.mean())
+    best, best_k = np.inf, ks[-1]
+    for k in ks:
+        var, dof = _height_residual_variance(p, rows, idx[:, :k])
+        # The median of a chi-square variable over its degrees of freedom is below 1; divide it out.
+        est = float(np.median(var)) / (chi2.median(dof) / dof)
+        radius = float(np.median(np.sqrt((dist[:, :k] ** 2).mean(axis=1))))
+        # A plane fitted to few points turns to take up noise comparable to their spread: such a
+        # scale underestimates, and the next one is asked.
+        if np.sqrt(est) <= MAX_NOISE_TO_RADIUS * radius and est < best:
+            best, best_k = est, k
+    if not np.isfinite(best):  # noise beyond every scale's reach: the largest one's residual
+        var, dof = _height_residual_variance(p, rows, idx)
+        best = float(np.median(var)) / (chi2.median(dof) / dof)
+    sd = float(np.sqrt(max(best, 0.0)))
+    diameter = 2.0 * float(np.max(np.linalg.norm(p - p.mean(axis=0), axis=1)))
+    rms = float(np.sqrt(3.0) * sd)
+    return GeometryNoise(sd=sd, rms=rms, relative=rms / diameter if diameter > 0 else 0.0, spacing=spacing,
+                         k=best_k, clean=bool(sd < CLEAN_FRACTION * spacing))
+
+
+def denoised_positions(points: np.ndarray, lowpass: np.ndarray, noise_sd: float, neighbor_idx: np.ndarray) -> np.ndarray:
+    """The positions with the noise taken out of their residual beyond a low-pass reconstruction.
+
+    Parameters
+    ----------
+    points : (n, 3) positions; lowpass : (n, 3) their low-pass reconstruction (e.g. a spectral
+        basis' :meth:`~eigengrad.SpectralBasis.reconstruct` of the positions).
+    noise_sd : standard deviation of the noise per coordinate (:func:`estimate_geometry_noise`).
+    neighbor_idx : (n, k) neighbours over which the residual's local energy is averaged.
+
+    Returns
+    -------
+    (n, 3) ``lowpass + w (points - lowpass)``, ``w = max(0, 1 - 3 sd^2 / e)`` per point, with e the
+    mean of ``|points - lowpass|^2`` over the point and its neighbours. ``noise_sd = 0`` returns
+    the points themselves.
+    """
+    p = np.asarray(points, dtype=np.float64)
+    if noise_sd <= 0:
+        return p.copy()
+    resid = p - lowpass
+    energy = np.einsum("nd,nd->n", resid, resid)
+    local = (energy + energy[neighbor_idx].sum(axis=1)) / (neighbor_idx.shape[1] + 1)
+    noise = 3.0 * noise_sd**2
+    w = np.clip(1.0 - np.divide(noise, local, out=np.full_like(local, np.inf), where=local > 0), 0.0, 1.0)
+    return lowpass + w[:, None] * resid
