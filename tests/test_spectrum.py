@@ -617,3 +617,24 @@ def test_own_workers_times_blas_threads_within_the_cores(monkeypatch):
     assert threads.worker_count() == 1
     monkeypatch.setenv("OMP_NUM_THREADS", str(10 * threads.available_cores()))
     assert threads.worker_count() == threads.available_cores()
+
+
+def test_bases_built_in_the_callers_threads_leave_blas_as_the_caller_set_it(monkeypatch, small_icosphere,
+                                                                              threads_seen_by_the_eigensolve):
+    """Only the main thread sets the (process-wide) limits; bases built in the caller's own
+    threads leave BLAS as the caller set it, and are the same bases."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    from eigengrad.solvers import threads
+
+    for name in threads.USER_VARIABLES:
+        monkeypatch.delenv(name, raising=False)
+    v = small_icosphere[0]
+    with _two_blas_threads():
+        with ThreadPoolExecutor(max_workers=3) as pool:
+            bases = list(pool.map(lambda s: eg.SpectralBasis.from_points(v * s, 10, solver="superlu"), [1, 2, 3]))
+        assert set(_blas_threads()) == {2}
+    assert len(threads_seen_by_the_eigensolve) == 3 and all(set(t) == {2} for t in threads_seen_by_the_eigensolve)
+    np.testing.assert_allclose(bases[1].eigenvalues * 4, bases[0].eigenvalues, rtol=1e-8, atol=1e-8)
+    np.testing.assert_allclose(bases[0].eigenvalues, eg.SpectralBasis.from_points(v, 10, solver="superlu").eigenvalues,
+                               rtol=1e-10, atol=1e-10)

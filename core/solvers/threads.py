@@ -3,7 +3,8 @@
 eigengrad runs two kinds of threads: its own workers (row blocks of the Gaussian operator in
 :mod:`eigengrad.solvers.multilevel`, and the k-d tree queries), and the threads of the BLAS
 and OpenMP libraries under numpy and scipy. Its own workers use every core; while it builds a
-basis, BLAS runs on one thread, so that workers x BLAS threads <= cores. BLAS parallelism pays
+basis (called from the main thread), BLAS runs on one thread, so that workers x BLAS threads
+<= cores. BLAS parallelism pays
 only on large dense products, and most of a basis' work is Lanczos' matrix-vector steps, small
 projected eigenproblems and sparse products, where a multi-threaded BLAS mostly waits on its
 own threads (measured in benchmarks/RESULTS.md, "Threads").
@@ -18,6 +19,7 @@ from __future__ import annotations
 import contextlib
 import functools
 import os
+import threading
 
 from threadpoolctl import threadpool_limits
 
@@ -76,11 +78,17 @@ def worker_count() -> int:
 def limited_blas():
     """A context in which BLAS and OpenMP run on one thread, unless the user set their threads.
 
+    Only the main thread sets the limits: they are process-wide, and OpenBLAS does not reliably
+    take a change of its threads from a worker thread while others use it, so bases built in
+    threads of the caller's own leave BLAS as the caller set it (the caller chose that
+    concurrency; eigengrad's batch command runs single-threaded worker processes instead).
+
     Returns
     -------
     context manager
         ``threadpoolctl.threadpool_limits(1)``, or one that changes nothing where any of
-        :data:`USER_VARIABLES` is set or :data:`THREAD_CONTROL` is False.
+        :data:`USER_VARIABLES` is set, :data:`THREAD_CONTROL` is False, or the caller is not
+        the main thread.
 
     Examples
     --------
@@ -90,7 +98,8 @@ def limited_blas():
     >>> float(x[0, 0])
     50.0
     """
-    if not THREAD_CONTROL or user_thread_settings():
+    if (not THREAD_CONTROL or user_thread_settings()
+            or threading.current_thread() is not threading.main_thread()):
         return contextlib.nullcontext()
     return threadpool_limits(limits=1)
 
