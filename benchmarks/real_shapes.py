@@ -15,7 +15,9 @@ geometry, reused across functions and function-noise cases. For every case:
   without ``smooth_geometry``, and of ``fit_gradient`` at k from 10 to 60;
 - ``fit15``: ``fit_gradient(k=15)``; ``K1=N``: the previous default (``n_function=N``);
 - the noise estimate against the true standard deviation of the function noise;
-- time of the default against ``n_function=N`` (today's step), second call on one basis.
+- time of the default against ``n_function=N`` (today's step) on one basis, first call (the
+  geometry's stencils not yet cached) and repeated;
+- the Euler characteristic of the default's critical points on the closed shapes.
 
 Run: ``python benchmarks/real_shapes.py [--points 10000] [--eigs 100]`` (a few minutes on two
 shared cores; bases cached under ``/tmp/eigengrad_real_shapes``). Writes
@@ -34,6 +36,7 @@ import zlib
 import numpy as np
 
 import eigengrad as eg
+from eigengrad.gradient import pose_neighbourhoods
 from eigengrad.fileio import atomic_output
 
 HERE = os.path.dirname(os.path.abspath(__file__))
@@ -91,6 +94,13 @@ def shapes_list():
             "bone (closed)": load_mesh("bone.ply"), "torus knot (closed, genus 1)": torus_knot()}
 
 
+#: Euler characteristic of the closed surfaces the meshes stand for (the cow's mesh has V - E + F
+#: = 1 from a pinched vertex; its surface is a sphere's).
+EULER = {"cow (closed)": 2, "bone (closed)": 2, "torus knot (closed, genus 1)": 0}
+#: Cases whose critical points are counted (the index rule, the adaptive default, f1).
+EULER_CASES = ("clean", "f 3%", "geom 0.5%", "both 0.5% / 3%")
+
+
 def sample_surface(v, f, n, rng):
     """Area-uniform i.i.d. samples, their triangles and barycentric coordinates."""
     area = 0.5 * np.linalg.norm(np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]]), axis=1)
@@ -146,8 +156,17 @@ def timed(fn, repeat=3):
     return out, best
 
 
+def frames_floor(basis, ambient, truth):
+    """Mean angle (deg) of the exact ambient gradients projected on the default's tangent planes:
+    the part of the error that comes from the planes alone."""
+    geom, _ = pose_neighbourhoods(basis, 10)
+    nrm = geom.frames[:, :, 2]
+    proj = ambient - np.einsum("nmd,nd->nm", ambient, nrm)[..., None] * nrm[:, None, :]
+    return angle_errors(proj, truth).mean(axis=0)
+
+
 def run(n_points: int, n_eigs: int, seed: int = 0, shape_names=None):
-    rows, timing, notes = [], [], []
+    rows, timing, notes, euler = [], [], [], []
     for name, (v, f) in shapes_list().items():
         if shape_names and not any(s in name for s in shape_names):
             continue
@@ -171,7 +190,16 @@ def run(n_points: int, n_eigs: int, seed: int = 0, shape_names=None):
             q = basis.points
             sd = fun * np.ptp(values, axis=0)
             fv = values + sd * crng.standard_normal(values.shape)
+            basis.geometry.cache.clear()
+            t0 = time.perf_counter()
+            eg.eigen_gradient(basis, fv)
+            t_first = time.perf_counter() - t0
+            basis.geometry.cache.clear()
+            t0 = time.perf_counter()
+            eg.eigen_gradient(basis, fv, n_function=basis.n_eigs)
+            t_first_old = time.perf_counter() - t0
             default, t_default = timed(lambda: eg.eigen_gradient(basis, fv))
+            floor = frames_floor(basis, ambient, truth)
             scale = eg.infer_scale(basis, fv)
             est = np.atleast_1d(eg.estimate_noise(basis, fv))
             k1n, t_old = timed(lambda: eg.eigen_gradient(basis, fv, n_function=basis.n_eigs))
@@ -190,16 +218,21 @@ def run(n_points: int, n_eigs: int, seed: int = 0, shape_names=None):
                                  best_key=best_key, fit15=err["fit k=15"],
                                  old=angle_errors(k1n[:, j:j + 1], truth[:, j:j + 1]).mean(),
                                  sd=sd[j], est=est[j], k1=int(np.atleast_1d(scale.n_function)[j]),
-                                 kept=float(np.atleast_1d(scale.kept)[j]), noisy=bool(geo or fun)))
+                                 kept=float(np.atleast_1d(scale.kept)[j]), noisy=bool(geo or fun),
+                                 floor=floor[j]))
                 r = rows[-1]
                 print(f"{name:30s} {case:16s} f{j+1}: default {d:6.2f} best {r['best']:6.2f} ({best_key:12s}) "
                       f"fit15 {r['fit15']:6.2f} K1=N {r['old']:6.2f} | sd {r['sd']:.4f} est {r['est']:.4f} "
                       f"K1 {r['k1']} kept {r['kept']:.2f}", flush=True)
-            timing.append((name, case, t_default, t_old))
-    return rows, timing, notes
+            timing.append((name, case, t_default, t_old, t_first, t_first_old))
+            if name in EULER and case in EULER_CASES:
+                cp = eg.critical_points(basis, fv[:, 0])
+                euler.append((name, case, EULER[name], cp.euler_characteristic, len(cp), cp.scale.summary()))
+                print("   critical points:", euler[-1], flush=True)
+    return rows, timing, notes, euler
 
 
-def report(rows, timing, notes, n_points, n_eigs, command):
+def report(rows, timing, notes, euler, n_points, n_eigs, command):
     lines = ["# Real shapes: the default eigen-gradient against the best in hindsight", "",
              f"Command: `{command}`. {n_points} area-uniform i.i.d. samples per shape, {n_eigs} eigenpairs, "
              "point-cloud bases (Voronoi-Laplace), k = 10. Machine: x86_64, 2 cores shared with other jobs "
@@ -208,13 +241,15 @@ def report(rows, timing, notes, n_points, n_eigs, command):
              "normals. `best` is the best in hindsight over the eigen-gradient at K1 in "
              f"{list(K1_GRID)} (<= N) with and without `smooth_geometry`, and `fit_gradient` at k in "
              f"{list(FIT_K)}. Noise: true sd of the function noise against `estimate_noise`.", "",
+             "`planes` is the mean angle of the exact ambient gradient projected on the default's tangent "
+             "planes: what the planes alone cost (the geometry-noise cases are dominated by it).", "",
              "| shape | case | f | default | best (which) | default / best | default / fit k=15 | K1=N (previous) "
-             "| noise sd: true / estimated | K1 chosen | kept |", "|" + "---|" * 11]
+             "| planes | noise sd: true / estimated | K1 chosen | kept |", "|" + "---|" * 12]
     for r in rows:
         ratio_est = (f"{r['sd']:.4g} / {r['est']:.4g}" + (f" ({100 * (r['est'] / r['sd'] - 1):+.0f}%)" if r["sd"] > 0 else ""))
         lines.append(f"| {r['shape']} | {r['case']} | {r['fn']} | {r['default']:.2f} | {r['best']:.2f} ({r['best_key']}) | "
                      f"{r['default'] / r['best']:.2f} | {r['default'] / r['fit15']:.2f} | {r['old']:.2f} | "
-                     f"{ratio_est} | {r['k1']} | {r['kept']:.2f} |")
+                     f"{r['floor']:.2f} | {ratio_est} | {r['k1']} | {r['kept']:.2f} |")
     d_best = np.array([r["default"] / r["best"] for r in rows])
     d_fit = np.array([r["default"] / r["fit15"] for r in rows])
     clean = np.array([r["case"] == "clean" for r in rows])
@@ -230,11 +265,20 @@ def report(rows, timing, notes, n_points, n_eigs, command):
               f"median {np.median(d_fit[~clean]):.2f}x, worst {d_fit[~clean].max():.2f}x |",
               f"| function noise estimate within 25% | {np.count_nonzero(est_err <= 0.25)} of {est_err.size}; worst "
               f"{100 * est_err.max():.0f}% |"]
-    t = np.array([(a, b) for _, _, a, b in timing])
-    lines += [f"| time: default <= 2x the K1=N step (two functions, second call on a basis) | median "
-              f"{np.median(t[:, 0] / t[:, 1]):.2f}x, worst {np.max(t[:, 0] / t[:, 1]):.2f}x "
-              f"(median {1e3 * np.median(t[:, 0]):.0f} ms against {1e3 * np.median(t[:, 1]):.0f} ms) |", "",
-              "Bases: " + "; ".join(notes) + "."]
+    t = np.array([row[2:] for row in timing])
+    lines += [f"| time: default <= 2x the K1=N step (two functions; first call on a basis, stencils not cached) | "
+              f"median {np.median(t[:, 2] / t[:, 3]):.2f}x, worst {np.max(t[:, 2] / t[:, 3]):.2f}x (median "
+              f"{1e3 * np.median(t[:, 2]):.0f} ms against {1e3 * np.median(t[:, 3]):.0f} ms) |",
+              f"| the same, repeated call (stencils cached) | median {np.median(t[:, 0] / t[:, 1]):.2f}x, worst "
+              f"{np.max(t[:, 0] / t[:, 1]):.2f}x (median {1e3 * np.median(t[:, 0]):.0f} ms against "
+              f"{1e3 * np.median(t[:, 1]):.0f} ms) |"]
+    if euler:
+        lines += [f"| Euler characteristic of the default's critical points on the closed shapes | "
+                  f"{sum(e[2] == e[3] for e in euler)} of {len(euler)} |", "",
+                  "## Critical points (index rule, adaptive default, f1)", "",
+                  "| shape | case | surface's Euler | found | critical points | inferred scale |", "|---|---|---|---|---|---|"]
+        lines += [f"| {a} | {b} | {c} | {d} | {e} | {f} |" for a, b, c, d, e, f in euler]
+    lines += ["", "Bases: " + "; ".join(notes) + "."]
     return "\n".join(lines) + "\n"
 
 
@@ -245,10 +289,10 @@ def main(argv=None) -> int:
     ap.add_argument("--shapes", nargs="*", default=None, help="substrings of shape names to run")
     ap.add_argument("--no-write", action="store_true")
     args = ap.parse_args(argv)
-    rows, timing, notes = run(args.points, args.eigs, shape_names=args.shapes)
+    rows, timing, notes, euler = run(args.points, args.eigs, shape_names=args.shapes)
     cmd = "python benchmarks/real_shapes.py" + ("" if args.points == 10000 else f" --points {args.points}") + (
         "" if args.eigs == 100 else f" --eigs {args.eigs}")
-    text = report(rows, timing, notes, args.points, args.eigs, cmd)
+    text = report(rows, timing, notes, euler, args.points, args.eigs, cmd)
     print(text)
     if not args.no_write and not args.shapes:
         with atomic_output(RESULTS) as tmp:

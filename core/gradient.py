@@ -31,8 +31,9 @@ import numpy as np
 
 from . import validation
 from .laplacian import PointGeometry, point_geometry
-from .scale import (SMOOTHING_ROUNDS, ScaleEstimate, choose_n_function, coefficient_variance, fit_residual_weights,
-                    noise_sd, select_smoothing, smoothed, smoothing_noise_ratios)
+from .scale import (SMOOTHING_ROUNDS, ScaleEstimate, averaged, averaging_matrix, choose_n_function,
+                    coefficient_variance, fit_residual_weights, noise_sd, select_smoothing, smoothed,
+                    smoothing_noise_ratios, stencil_matrix)
 from .spectrum import points_hash
 from .neighbors import (knn, mean_spacing, mesh_ring_neighbours, mesh_stencil_weights, project_to_frames,
                         quadratic_gradient_weights, tangent_frames)
@@ -246,18 +247,18 @@ def _chain(basis, geom, idx, alpha, k1):
     return out
 
 
-def _fit_residual_weights(geom: PointGeometry, idx: np.ndarray) -> np.ndarray:
-    """(n, k + 1) standardised quadratic-fit residual weights of the pose, kept on its geometry per k."""
+def _fit_residuals(geom: PointGeometry, idx: np.ndarray):
+    """(n, n) sparse standardised quadratic-fit residuals of the pose, kept on its geometry per k."""
     key = ("fit residual", idx.shape[1])
-    weights = geom.cache.get(key)
-    if weights is None:
+    op = geom.cache.get(key)
+    if op is None:
         n = geom.points.shape[0]
         weights = np.empty((n, idx.shape[1] + 1))
         for lo in range(0, n, _CHUNK):
             rows = slice(lo, min(n, lo + _CHUNK))
             weights[rows] = fit_residual_weights(_tangent_offsets(geom, idx, rows))
-        geom.cache[key] = weights
-    return weights
+        op = geom.cache[key] = stencil_matrix(weights, idx)
+    return op
 
 
 def _apply(weights: np.ndarray, idx: np.ndarray, values: np.ndarray) -> np.ndarray:
@@ -272,6 +273,30 @@ def _apply(weights: np.ndarray, idx: np.ndarray, values: np.ndarray) -> np.ndarr
     return out
 
 
+def _adaptive_operators(geom: PointGeometry, idx: np.ndarray) -> dict:
+    """The adaptive default's sparse operators of a pose, kept on its geometry per k: the
+    gradient stencils, the neighbour average, the noise power of the stencils per point and the
+    noise each smoothing leaves (:func:`eigengrad.scale.smoothing_noise_ratios`)."""
+    key = ("adaptive", idx.shape[1])
+    ops = geom.cache.get(key)
+    if ops is None:
+        weights = _chain_weights(geom, idx)
+        n = idx.shape[0]
+        # Both tangent components in one operator: rows 2i and 2i + 1 are point i's.
+        both = stencil_matrix(weights.reshape(2 * n, -1), np.repeat(idx, 2, axis=0),
+                              np.repeat(np.arange(n), 2))
+
+        def gradient_of(values):
+            return (both @ values).reshape(n, 2, values.shape[1])
+
+        average = averaging_matrix(idx)
+        ops = {"gradient": gradient_of, "average": average,
+               "noise power": averaged(np.einsum("nij,nij->n", weights, weights), average)}
+        ops["c"], ops["d"] = smoothing_noise_ratios(gradient_of, ops["average"])
+        geom.cache[key] = ops
+    return ops
+
+
 def _adaptive(basis, f, k, points, n_embed, smooth_geometry):
     """The adaptive default (:mod:`eigengrad.scale`): tangent gradients (n, 2, m) of the
     reconstruction and of the residual, weights w (n, m), the frames, and the ScaleEstimate."""
@@ -280,20 +305,15 @@ def _adaptive(basis, f, k, points, n_embed, smooth_geometry):
     geom, idx = _neighbourhoods(basis, k, points, smooth_geometry, k2, "chain")
     phi = basis.eigenvectors[:, :k2]
     alpha = phi.T @ (basis.areas[:, None] * a)  # (K2, m)
-    sigma = noise_sd(_apply(_fit_residual_weights(geom, idx), idx, a - phi @ alpha))
+    sigma = noise_sd(_fit_residuals(geom, idx) @ (a - phi @ alpha))
     k1 = choose_n_function(basis.eigenvalues[:k2], coefficient_variance(basis)[:k2], alpha, sigma)
     recon = phi @ np.where(np.arange(k2)[:, None] < k1[None, :], alpha, 0.0)
-    m = a.shape[1]
-    weights = _chain_weights(geom, idx)
-    low = _apply(weights, idx, recon)
-    key = ("smoothing noise", idx.shape[1])
-    if key not in geom.cache:
-        geom.cache[key] = smoothing_noise_ratios(lambda v: _apply(weights, idx, v), idx, a.shape[0])
-    c, d = geom.cache[key]
-    levels = smoothed(a - recon, idx)  # J arrays (n, m)
-    h = [_apply(weights, idx, v) for v in levels]
-    noise_power = np.einsum("nij,nij->n", weights, weights)[:, None] * sigma[None, :] ** 2
-    choice, w = select_smoothing(h, noise_power, c, d, idx)
+    ops = _adaptive_operators(geom, idx)
+    low = ops["gradient"](recon)
+    levels = smoothed(a - recon, ops["average"])  # J arrays (n, m)
+    h = [ops["gradient"](v) for v in levels]
+    choice, w = select_smoothing(h, ops["noise power"][:, None] * sigma[None, :] ** 2, ops["c"], ops["d"],
+                                 ops["average"])
     pick = np.maximum(choice, 0)
     high = np.take_along_axis(np.stack(h), pick[None, :, None, :], axis=0)[0]
     kept_values = np.take_along_axis(np.stack(levels), pick[None], axis=0)[0]
@@ -380,10 +400,10 @@ def estimate_noise(basis, f, k: int = 10, points=None):
     True
     """
     a, single = validation.check_function(f, basis.n_points)
-    geom, idx = _neighbourhoods(basis, k, points, False, basis.n_eigs, "chain")
+    geom, idx = _neighbourhoods(basis, k, points, None, basis.n_eigs, "chain")
     phi = basis.eigenvectors
     r = a - phi @ (phi.T @ (basis.areas[:, None] * a))
-    sigma = noise_sd(_apply(_fit_residual_weights(geom, idx), idx, r))
+    sigma = noise_sd(_fit_residuals(geom, idx) @ r)
     return float(sigma[0]) if single else sigma
 
 
@@ -475,7 +495,6 @@ def eigen_gradient(basis, f, n_function=None, n_embed=None, t=None, k: int = 10,
         (:func:`eigengrad.geometry_noise.denoised_positions`); clean positions, and a mesh
         basis' vertices, are used as they are. True: fit them to the low-pass reconstruction
         of the positions from K2 eigenvectors (the paper's smoothing). False: to the raw positions.
-
 
     Returns
     -------

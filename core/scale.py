@@ -30,11 +30,12 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+import scipy.sparse as sp
 
 from .neighbors import quadratic_normal_equations
 
 __all__ = ["ScaleEstimate", "ADAPTIVE", "MAD_TO_SD", "fit_residual_weights", "noise_sd", "coefficient_variance",
-           "choose_n_function", "neighbour_mean", "smoothed", "smoothing_noise_ratios",
+           "choose_n_function", "averaging_matrix", "stencil_matrix", "averaged", "smoothed", "smoothing_noise_ratios",
            "select_smoothing", "SMOOTHING_ROUNDS"]
 
 #: Name of the default choice of scale (``n_function=None``), shown in summaries.
@@ -48,7 +49,7 @@ SMOOTHING_ROUNDS = (0, 1, 2, 4, 8, 16)
 #: Rounds of neighbour averaging of the estimated errors before the choice (fewer: noisier choice).
 RISK_ROUNDS = 6
 #: White-noise probes that measure how much each smoothing leaves of the noise (fixed seed).
-PROBES = 8
+PROBES = 2
 
 
 @dataclass(frozen=True)
@@ -139,47 +140,77 @@ def choose_n_function(eigenvalues: np.ndarray, variance: np.ndarray, alpha: np.n
     return np.argmin(np.cumsum(step, axis=0), axis=0) + 1
 
 
-def neighbour_mean(values: np.ndarray, idx: np.ndarray) -> np.ndarray:
-    """One round of averaging over each point and its k neighbours: (n, m) -> (n, m)."""
-    return (values + values[idx].sum(axis=1)) / (idx.shape[1] + 1)
+def stencil_matrix(weights: np.ndarray, idx: np.ndarray, centre: np.ndarray | None = None) -> sp.csr_matrix:
+    """Sparse form of per-row stencils on a point and its neighbours.
+
+    Parameters
+    ----------
+    weights : (r, k + 1) the weight of the centre, then of each neighbour.
+    idx : (r, k) the neighbours; centre : (r,) the centre points (default ``arange(r)``, r = n).
+
+    Returns
+    -------
+    (r, n) CSR matrix, n the number of points (``centre.max() + 1``); repeated columns add up,
+    as the stencil does.
+    """
+    r, k = idx.shape
+    centre = np.arange(r) if centre is None else np.asarray(centre)
+    cols = np.concatenate([centre[:, None], idx], axis=1).ravel()
+    return sp.csr_matrix((np.ascontiguousarray(weights, dtype=np.float64).ravel(), cols,
+                          np.arange(0, r * (k + 1) + 1, k + 1)), shape=(r, int(centre.max()) + 1))
 
 
-def smoothed(values: np.ndarray, idx: np.ndarray, rounds=None) -> list:
-    """``values`` (n, m) after each number of rounds of :func:`neighbour_mean` in ``rounds`` (ascending)."""
+def averaging_matrix(idx: np.ndarray) -> sp.csr_matrix:
+    """(n, n) sparse mean over each point and its k neighbours ``idx`` (n, k)."""
+    return stencil_matrix(np.full((idx.shape[0], idx.shape[1] + 1), 1.0 / (idx.shape[1] + 1)), idx)
+
+
+def averaged(values: np.ndarray, average: sp.spmatrix, rounds: int | None = None) -> np.ndarray:
+    """``values`` after ``rounds`` (default :data:`RISK_ROUNDS`) rounds of ``average``."""
+    for _ in range(RISK_ROUNDS if rounds is None else rounds):
+        values = average @ values
+    return values
+
+
+def smoothed(values: np.ndarray, average: sp.spmatrix, rounds=None) -> list:
+    """``values`` (n, m) after each number of rounds of ``average`` in ``rounds`` (default
+    :data:`SMOOTHING_ROUNDS`, ascending)."""
     out, cur, done = [], values, 0
     rounds = SMOOTHING_ROUNDS if rounds is None else rounds
     for r in rounds:
         for _ in range(r - done):
-            cur = neighbour_mean(cur, idx)
+            cur = average @ cur
         done = r
         out.append(cur)
     return out
 
 
-def smoothing_noise_ratios(gradient_of, idx: np.ndarray, n: int, rounds=None):
+def smoothing_noise_ratios(gradient_of, average: sp.spmatrix, rounds=None):
     """How much noise each smoothing leaves in the gradient, relative to none.
 
-    ``gradient_of(values (n, m)) -> (n, 2, m)``. Returns ``c`` (J,) the noise power of the smoothed
-    gradients and ``d`` (J,) that of their differences from the unsmoothed one, both divided by the
-    unsmoothed gradient's noise power (white-noise probes with a fixed seed: no dependence on f).
+    ``gradient_of(values (n, m)) -> (n, 2, m)``; ``average`` the (n, n) averaging operator.
+    Returns ``c`` (J,) the noise power of the smoothed gradients and ``d`` (J,) that of their
+    differences from the unsmoothed one, both divided by the unsmoothed gradient's noise power
+    (white-noise probes with a fixed seed: no dependence on f).
     """
-    z = np.random.default_rng(0).standard_normal((n, PROBES))
-    h = [gradient_of(s) for s in smoothed(z, idx, rounds)]
+    z = np.random.default_rng(0).standard_normal((average.shape[0], PROBES))
+    h = [gradient_of(s) for s in smoothed(z, average, rounds)]
     base = np.sum(h[0] ** 2)
     c = np.array([np.sum(g ** 2) for g in h]) / base
     d = np.array([np.sum((g - h[0]) ** 2) for g in h]) / base
     return c, d
 
 
-def select_smoothing(h: list, noise_power: np.ndarray, c: np.ndarray, d: np.ndarray, idx: np.ndarray):
+def select_smoothing(h: list, noise_power: np.ndarray, c: np.ndarray, d: np.ndarray, average: sp.spmatrix):
     """Per point, the candidate gradient of the residual of least estimated error, and its weight.
 
     Parameters
     ----------
     h : J arrays (n, 2, m), the residual's gradient after each smoothing (``h[0]`` none).
-    noise_power : (n, m) expected ``|h[0]|^2`` of the noise alone; c, d : (J,) from
+    noise_power : (n, m) expected ``|h[0]|^2`` of the noise alone, already averaged like the
+        estimates (it is f's noise variance times a map of the geometry); c, d : (J,) from
         :func:`smoothing_noise_ratios`.
-    idx : (n, k) neighbours (the estimates are summed over each neighbourhood).
+    average : (n, n) averaging operator; the estimates are averaged ``RISK_ROUNDS`` times.
 
     Returns
     -------
@@ -192,22 +223,21 @@ def select_smoothing(h: list, noise_power: np.ndarray, c: np.ndarray, d: np.ndar
     ``max(|h_j - h_0|^2 - d_j N, 0) + c_j N`` and that of dropping the residual as
     ``max(|h_0|^2 - N, 0)``, N the noise power.
     """
-    def nsum(x):
-        for _ in range(RISK_ROUNDS):
-            x = neighbour_mean(x, idx)
-        return x
-
-    noise = nsum(noise_power)
-    ref = np.einsum("nim,nim->nm", h[0], h[0])
-    risks = [np.maximum(nsum(ref) - noise, 0.0)]
-    powers = []
-    for j, g in enumerate(h):
-        diff = g - h[0]
-        risks.append(np.maximum(nsum(np.einsum("nim,nim->nm", diff, diff)) - d[j] * noise, 0.0) + c[j] * noise)
-        powers.append(nsum(np.einsum("nim,nim->nm", g, g)))
-    choice = np.argmin(np.stack(risks), axis=0) - 1
-    power = np.take_along_axis(np.stack(powers), np.maximum(choice, 0)[None], axis=0)[0]
-    cn = c[np.maximum(choice, 0)] * noise
+    J, m = len(h), noise_power.shape[1]
+    maps = [np.einsum("nim,nim->nm", g, g) for g in h] + [np.einsum("nim,nim->nm", g - h[0], g - h[0])
+                                                          for g in h[1:]]
+    local = averaged(np.concatenate(maps, axis=1), average)
+    local = local.reshape(local.shape[0], 2 * J - 1, m)
+    powers = local[:, :J]
+    diffs = np.concatenate([np.zeros_like(local[:, :1]), local[:, J:]], axis=1)  # h_0 - h_0 = 0
+    noise = noise_power
+    risks = np.concatenate([np.maximum(powers[:, :1] - noise[:, None], 0.0),
+                            np.maximum(diffs - d[None, :, None] * noise[:, None], 0.0)
+                            + c[None, :, None] * noise[:, None]], axis=1)  # (n, J + 1, m)
+    choice = np.argmin(risks, axis=1) - 1
+    pick = np.maximum(choice, 0)
+    power = np.take_along_axis(powers, pick[:, None, :], axis=1)[:, 0]
+    cn = c[pick] * noise
     weight = np.ones_like(power)
     has = power > 0
     weight[has] = 1.0 - NOISE_MARGIN * cn[has] / power[has]
