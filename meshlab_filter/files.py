@@ -10,6 +10,9 @@ from __future__ import annotations
 
 import os
 
+import numpy as np
+
+from .. import meshio
 from ..fileio import atomic_output
 from . import filters, plyio
 
@@ -18,10 +21,17 @@ __all__ = ["load_mesh", "save_mesh", "sample_mesh_path", "EIGENGRAD_SCALAR_ATTRI
 EIGENGRAD_SCALAR_ATTRIBUTES = (*filters.GRADIENT_COMPONENT_ATTRIBUTES, filters.MAGNITUDE_ATTRIBUTE,
                                filters.CRITICAL_ATTRIBUTE, filters.JACOBI_ATTRIBUTE, filters.KAPPA_ATTRIBUTE)
 EIGENGRAD_POINT_ATTRIBUTES = (filters.GRADIENT_ATTRIBUTE,)
+# The formats eigengrad's own file layer reads (PCD is not one PyMeshLab reads).
+_CORE_FORMATS = tuple(ext for ext in meshio.READ_FORMATS if ext != "pcd")
 
 
 def load_mesh(ms, path, attributes: bool = True) -> dict:
     """Load ``path`` as a new current mesh of ``ms``.
+
+    Files in a format eigengrad reads itself (PLY, OBJ, OFF, STL, XYZ, PTS) are first read by
+    :func:`eigengrad.meshio.read_geometry`, so they are refused with the same messages as by
+    the ``eigengrad`` command (NaN vertices, a two-column XYZ, an empty file, ...), and a file
+    PyMeshLab would read otherwise (a header line taken as a point) gets eigengrad's reading.
 
     Parameters
     ----------
@@ -32,23 +42,37 @@ def load_mesh(ms, path, attributes: bool = True) -> dict:
 
     Returns
     -------
-    dict with ``vertex_number``, ``face_number`` and ``attributes`` (the names attached).
+    dict with ``vertex_number``, ``face_number``, ``attributes`` (the names attached) and
+    ``notes`` (what the reader did, e.g. a skipped header line).
 
     Raises
     ------
-    ValueError when the file is missing or PyMeshLab cannot read it.
+    ValueError when the file is missing, holds no points, or cannot be read.
     """
     pymeshlab = filters._pymeshlab()
     path = os.fspath(path)
     if not os.path.isfile(path):
         raise ValueError(f"input {path!r} does not exist or is not a file")
+    ext = os.path.splitext(path)[1].lower().lstrip(".")
+    geometry = None
+    if ext in _CORE_FORMATS:
+        geometry = meshio.read_geometry(path)
+    elif os.path.getsize(path) == 0:
+        raise ValueError(f"cannot read {path!r}: the file is empty")
     try:
         ms.load_new_mesh(path)
     except pymeshlab.PyMeshLabException as exc:
         raise ValueError(f"cannot read {path!r}: {_one_line(exc)}") from None
     mesh = ms.current_mesh()
+    if geometry is not None and mesh.vertex_number() != geometry.n_points:
+        _replace_with(ms, geometry)
+        mesh = ms.current_mesh()
+    if mesh.vertex_number() == 0:
+        ms.delete_current_mesh()
+        raise ValueError(f"cannot read {path!r}: PyMeshLab found no points in it (format {ext!r}; "
+                         f"eigengrad reads {', '.join(_CORE_FORMATS)} itself)")
     attached = []
-    if attributes and path.lower().endswith(".ply"):
+    if attributes and ext == "ply":
         properties = plyio.read_vertex_properties(path)
         for name, values in properties.items():
             if name in plyio.STANDARD_VERTEX_PROPERTIES or len(values) != mesh.vertex_number():
@@ -61,7 +85,22 @@ def load_mesh(ms, path, attributes: bool = True) -> dict:
                 continue
             attached.append(name)
     return {"vertex_number": int(mesh.vertex_number()), "face_number": int(mesh.face_number()),
-            "attributes": attached}
+            "attributes": attached, "notes": list(geometry.notes) if geometry is not None else []}
+
+
+def _replace_with(ms, geometry) -> None:
+    """Put eigengrad's reading of a file in place of PyMeshLab's (current) one."""
+    pymeshlab = filters._pymeshlab()
+    kwargs = {"vertex_matrix": geometry.points}
+    if geometry.faces is not None:
+        kwargs["face_matrix"] = geometry.faces.astype(np.int32)
+    if "quality" in geometry.scalars:
+        kwargs["v_scalar_array"] = geometry.scalars["quality"]
+    ms.delete_current_mesh()
+    ms.add_mesh(pymeshlab.Mesh(**kwargs), mesh_name=os.path.basename(geometry.path), set_as_current=True)
+    for name, values in geometry.scalars.items():
+        if name != "quality" and name.isidentifier():
+            filters.set_vertex_scalar_attribute(ms, name, values)
 
 
 def _one_line(exc) -> str:

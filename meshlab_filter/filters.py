@@ -17,6 +17,7 @@ import itertools
 import numpy as np
 
 from .. import schema
+from ..cleaning import prepare_input
 from ..pipeline import BasisCache, coordinate_source, kind_counts, polyline_segments, resolve_basis
 from ..validation import check_function
 
@@ -102,24 +103,51 @@ def mesh_arrays(ms):
 
 
 def clean_mesh(ms) -> dict:
-    """Make the current mesh usable by the operators with MeshLab's own cleaning filters:
-    remove duplicated vertices, zero-area faces and vertices that belong to no face (a mesh's
-    vertex areas come from its faces). A point cloud only loses duplicated points.
+    """Make the current mesh usable by the operators: MeshLab's own cleaning filters (duplicated
+    vertices and faces, null faces, unreferenced vertices), then the triangles the operators
+    count as without area (a sliver MeshLab keeps) and the vertices left on no triangle, as
+    :func:`eigengrad.cleaning.prepare_input` decides. A point cloud only loses duplicated points.
+
+    The vertex quality is kept on the vertices that stay; other custom attributes are not
+    (clean before computing).
 
     Returns
     -------
-    dict with ``vertex_number``, ``face_number`` after cleaning and ``removed_vertex_number``.
+    dict with ``vertex_number``, ``face_number`` after cleaning, ``removed_vertex_number`` and
+    ``notes`` (what the second step removed, for a summary).
     """
     mesh = _current_mesh(ms)
     before = mesh.vertex_number()
     ms.meshing_remove_duplicate_vertices()
+    notes = []
     if mesh.face_number() > 0:
         ms.meshing_remove_duplicate_faces()
         ms.meshing_remove_null_faces()
         ms.meshing_remove_unreferenced_vertices()
+        vertices, faces = mesh_arrays(ms)
+        prepared = prepare_input(vertices, faces, mesh_operator=True, clean=True)
+        if prepared.points.shape[0] != vertices.shape[0] or prepared.faces.shape[0] != faces.shape[0]:
+            _replace_current_mesh(ms, prepared)
+            notes = prepared.notes
     mesh = _current_mesh(ms)
     return {"vertex_number": int(mesh.vertex_number()), "face_number": int(mesh.face_number()),
-            "removed_vertex_number": int(before - mesh.vertex_number())}
+            "removed_vertex_number": int(before - mesh.vertex_number()), "notes": notes}
+
+
+def _replace_current_mesh(ms, prepared) -> None:
+    """Put the cleaned arrays in place of the current mesh, keeping its quality and name."""
+    pymeshlab = _pymeshlab()
+    mesh = ms.current_mesh()
+    kwargs = {"vertex_matrix": prepared.points, "face_matrix": prepared.faces.astype(np.int32)}
+    if mesh.has_vertex_scalar():
+        kwargs["v_scalar_array"] = np.asarray(mesh.vertex_scalar_array(), dtype=np.float64)[prepared.source_rows]
+    label = mesh.label()
+    current = ms.current_mesh_id()
+    ms.add_mesh(pymeshlab.Mesh(**kwargs), mesh_name=label, set_as_current=True)
+    cleaned = ms.current_mesh_id()
+    ms.set_current_mesh(current)
+    ms.delete_current_mesh()
+    ms.set_current_mesh(cleaned)
 
 
 def _has_scalar_attribute(mesh, name: str) -> bool:
@@ -349,6 +377,8 @@ def critical_points(ms, source="quality", n_eigs: int = 100, n_function=None, k:
     Returns
     -------
     dict with ``critical_number``, ``minimum_number``, ``saddle_number``, ``maximum_number``,
+    ``saddle_multiplicity`` (saddles counted with multiplicity), ``index_sum`` (minima - saddles
+    + maxima, with multiplicity), ``indices``, ``codes`` and ``multiplicity`` of the points,
     ``n_eigs``, ``laplacian``, ``basis_reused``, ``new_mesh_id`` (None unless ``new_mesh``
     added one). The mesh gets the scalar attribute ``eigengrad_critical`` (n,): 0 none,
     1 minimum, 2 saddle, 3 maximum.
@@ -375,6 +405,7 @@ def critical_points(ms, source="quality", n_eigs: int = 100, n_function=None, k:
         "maximum_number": counts["counts"][schema.Kind.MAXIMUM],
         "saddle_multiplicity": counts["weighted"][schema.Kind.SADDLE],
         "index_sum": counts["index_sum"],
+        "indices": np.asarray(found.indices, dtype=np.int64),
         "codes": np.asarray(found.codes, dtype=np.int64),
         "multiplicity": np.asarray(found.multiplicity, dtype=np.int64),
         "n_eigs": int(spectral.n_eigs),

@@ -292,13 +292,26 @@ def _geometry_normals(host: Host, normals):
     if isinstance(normals, str):
         if normals != "geometry":
             raise ValueError(f"normals must be 'geometry', None or an (n, 3) array, got {normals!r}")
-        return host.normals
+        return _consistent(host, host.normals)
     if normals is None:
         return None
     array = np.asarray(normals, dtype=np.float64)
     if array.shape != host.points.shape:
         raise ValueError(f"normals must have shape {host.points.shape}, got {array.shape}")
-    return array
+    return _consistent(host, array)
+
+
+def _consistent(host: Host, normals):
+    """The normals as given when they agree over the neighbour graph, else oriented by
+    propagation (Open3D's ``estimate_normals()`` leaves their signs arbitrary, and the sign of
+    kappa must not change between neighbours), keeping the sign most of them had."""
+    if normals is None:
+        return None
+    oriented = eg.orient_normals(host.points, normals)
+    agree = np.einsum("ij,ij->i", oriented, normals) >= 0
+    if agree.all() or not agree.any():
+        return normals
+    return oriented if agree.sum() * 2 >= agree.size else -oriented
 
 
 def jacobi_set(geometry, f, g, n_eigs: int = 100, n_function=None, k: int = 10, basis=None,
@@ -310,9 +323,11 @@ def jacobi_set(geometry, f, g, n_eigs: int = 100, n_function=None, k: int = 10, 
     geometry, n_eigs, basis, laplacian, h, progress : as in :func:`eigen_gradient`.
     f, g : the two functions, each given like ``values`` of :func:`eigen_gradient`.
     n_function, k : as in :func:`eigengrad.jacobi_set`.
-    normals : ``"geometry"`` uses the normals stored on the geometry when it has them (they must
-        be consistently oriented) and lets the core orient its own otherwise; None always lets
-        the core orient; an (n, 3) array is used as given.
+    normals : ``"geometry"`` uses the normals stored on the geometry when it has them and lets
+        the core orient its own otherwise; None always lets the core orient; or an (n, 3) array.
+        Given normals whose signs disagree between neighbours (as ``estimate_normals()`` leaves
+        them) are oriented by propagation first, keeping the sign most of them had; consistent
+        ones are used as given.
 
     Returns
     -------

@@ -169,21 +169,22 @@ def _mesh_file(path, v, f):
     return path
 
 
-def test_degenerate_triangles_are_dropped_with_a_note(tmp_path, capsys, sphere):
-    v, f = sphere
-    # A triangle with a repeated corner and a sliver of (numerically) zero area on three
-    # vertices of one edge's line: the edge's ends and their midpoint, added as a new vertex
-    # on a real triangle so that it is no loose vertex.
-    bad = np.vstack([f, [[0, 0, 5]]])
-    off = write_off(tmp_path / "bad.off", v, bad)
+def _assert_result_of_the_good_mesh(capsys, tmp_path, v, f, output):
+    """``output`` holds the clean mesh (v, f) and the result the command gives on it."""
     write_off(tmp_path / "good.off", v, f)
     assert run(capsys, "gradient", tmp_path / "good.off", "-o", tmp_path / "good.ply", "--n-eigs", N_EIGS, "-q")[0] == 0
-    status, out, _ = run(capsys, "gradient", off, "-o", tmp_path / "bad_out.ply", "--n-eigs", N_EIGS)
-    assert status == 0 and "dropped 1 triangle with a repeated corner or no area (first: [320])" in out
-    good, got = meshio.read_geometry(tmp_path / "good.ply"), meshio.read_geometry(tmp_path / "bad_out.ply")
+    good, got = meshio.read_geometry(tmp_path / "good.ply"), meshio.read_geometry(output)
     np.testing.assert_array_equal(got.points, v)
     np.testing.assert_array_equal(got.faces, f)
     np.testing.assert_array_equal(got.scalars["eigengrad_magnitude"], good.scalars["eigengrad_magnitude"])
+
+
+def test_degenerate_triangles_are_dropped_with_a_note(tmp_path, capsys, sphere):
+    v, f = sphere
+    off = write_off(tmp_path / "bad.off", v, np.vstack([f, [[0, 0, 5]]]))  # a repeated corner
+    status, out, _ = run(capsys, "gradient", off, "-o", tmp_path / "bad_out.ply", "--n-eigs", N_EIGS)
+    assert status == 0 and "dropped 1 triangle with a repeated corner or no area (first: [320])" in out
+    _assert_result_of_the_good_mesh(capsys, tmp_path, v, f, tmp_path / "bad_out.ply")
 
 
 def test_zero_area_sliver_is_dropped(tmp_path, capsys, sphere):
@@ -209,14 +210,9 @@ def test_loose_vertices_name_the_flag_and_clean_computes_on_the_rest(tmp_path, c
     status, out, err = run(capsys, "gradient", path, "-o", tmp_path / "out.ply", "--n-eigs", N_EIGS, "-q")
     assert_refused(status, out, err, tmp_path, "1 vertex lie on no triangle with area (rows [162])", "--clean",
                    "--laplacian points")
-    write_off(tmp_path / "good.off", v, f)
-    assert run(capsys, "gradient", tmp_path / "good.off", "-o", tmp_path / "good.ply", "--n-eigs", N_EIGS, "-q")[0] == 0
     status, out, _ = run(capsys, "gradient", path, "-o", tmp_path / "out.ply", "--n-eigs", N_EIGS, "--clean")
     assert status == 0 and "left out 1 vertex on no triangle with area" in out
-    got, good = meshio.read_geometry(tmp_path / "out.ply"), meshio.read_geometry(tmp_path / "good.ply")
-    np.testing.assert_array_equal(got.points, v)
-    np.testing.assert_array_equal(got.faces, f)
-    np.testing.assert_array_equal(got.scalars["eigengrad_magnitude"], good.scalars["eigengrad_magnitude"])
+    _assert_result_of_the_good_mesh(capsys, tmp_path, v, f, tmp_path / "out.ply")
 
 
 def test_stl_split_corners_are_one_vertex(tmp_path, capsys, sphere):

@@ -414,7 +414,7 @@ def test_command_writes_ply_meshlab_shows(range_map, tmp_path):
     assert result.returncode == 0, result.stderr
     assert "Traceback" not in result.stderr
     assert "eigensolve" in result.stderr  # progress bars go to stderr
-    assert result.stdout.startswith(f"wrote {output}:") and "mesh Laplacian" in result.stdout
+    assert result.stdout.startswith(f"wrote {output}:") and "eigenpairs (mesh-Laplace)" in result.stdout
     assert os.listdir(tmp_path) == ["face_out.ply"]
     source = pymeshlab.MeshSet()
     source.load_new_mesh(range_map)
@@ -433,7 +433,7 @@ def test_command_writes_ply_meshlab_shows(range_map, tmp_path):
     np.testing.assert_array_equal(labels, core_critical.critical_points(basis, f).labels)
     np.testing.assert_array_equal(mesh.vertex_selection_array(), labels > 0)
     assert mesh.has_vertex_color()
-    assert f"{int(np.count_nonzero(labels))} critical points" in result.stdout
+    assert f"critical points of quality: {int(np.count_nonzero(labels))} critical points" in result.stdout
 
 
 def test_command_point_cloud_xyz_with_jacobi(tmp_path):
@@ -468,7 +468,7 @@ def test_command_bone_needs_clean(tmp_path, capsys):
     assert cli.main([bone, str(output), "--source", "z", "--n-eigs", "20", "-q"]) == 1
     assert_one_line_error(capsys.readouterr().err, "belong to no triangle")
     assert not output.exists()
-    assert cli.main([bone, str(output), "--source", "z", "--n-eigs", "20", "--clean", "-q"]) == 0
+    assert cli.main([bone, str(output), "--source", "z", "--n-eigs", "20", "--clean"]) == 0
     ms = pymeshlab.MeshSet()
     egm.load_mesh(ms, bone)
     removed = egm.clean_mesh(ms)
@@ -476,7 +476,7 @@ def test_command_bone_needs_clean(tmp_path, capsys):
     written = pymeshlab.MeshSet()
     egm.load_mesh(written, output)
     assert written.current_mesh().vertex_number() == removed["vertex_number"]
-    assert f"wrote {output}: {removed['vertex_number']} vertices" in capsys.readouterr().out
+    assert f"wrote {output}: gradient of z: {removed['vertex_number']} points" in capsys.readouterr().out
 
 
 def test_command_other_output_format_notes_what_is_lost(range_map, tmp_path, capsys):
@@ -501,7 +501,7 @@ def test_command_errors_are_one_line_and_leave_no_output(range_map, tmp_path, ca
         "missing_input": ([tmp_path / "nothing.ply", output, "--source", "x"], "does not exist"),
         "unreadable_input": ([garbage, output, "--source", "x"], "cannot read"),
         "missing_attribute": ([range_map, output, "--source", "temperature"], "'temperature'"),
-        "no_quality": ([cloud, output], "no vertex quality"),
+        "no_quality": ([cloud, output, "--source", "quality"], "no vertex quality"),
         "missing_folder": ([range_map, tmp_path / "absent" / "r.ply", "--source", "x"], "does not exist"),
         "output_is_folder": ([range_map, tmp_path / "folder.ply", "--source", "x"], "is a folder"),
         "too_many_eigenpairs": ([cloud, output, "--source", "x", "--n-eigs", "5000"], "5000"),
@@ -599,3 +599,72 @@ def test_missing_pymeshlab_is_a_helpful_import_error(monkeypatch, tmp_path, caps
         egm.load_mesh(object(), tmp_path / "x.ply")
     assert cli.main([str(tmp_path / "x.ply"), str(tmp_path / "y.ply"), "-q"]) == 1
     assert_one_line_error(capsys.readouterr().err, "needs PyMeshLab")
+
+
+@pytest.mark.parametrize("name, content, message", [
+    ("empty.xyz", "", "the file is empty"),
+    ("two.xyz", "0 0\n1 0\n0 1\n1 1\n", "2 columns per line; an .xyz file needs x y z"),
+    ("scan.txt", "0 0 0\n1 0 0\n0 1 0\n0 0 1\n", "PyMeshLab found no points in it"),
+    ("nan.xyz", "0 0 0\n1 0 0\nnan 1 0\n0 0 1\n0 1 1\n", "hold NaN or Inf at rows [2]"),
+])
+def test_command_refuses_bad_files_as_the_main_command_does(tmp_path, capsys, name, content, message):
+    from eigengrad import cli as core_cli
+
+    source = tmp_path / name
+    source.write_text(content)
+    output = tmp_path / "out" / "result.ply"
+    output.parent.mkdir()
+    assert cli.main([str(source), str(output), "-q"]) == 1
+    assert_one_line_error(capsys.readouterr().err, message)
+    assert os.listdir(output.parent) == []
+    if name.endswith(".xyz"):  # the main command reads these itself: the same message
+        assert core_cli.main(["gradient", str(source), "-o", str(output), "-q"]) == 1
+        assert message in capsys.readouterr().err
+
+
+def test_command_reads_an_xyz_header_as_a_header(tmp_path, capsys):
+    points = shapes.sample_sphere(300, seed=2)
+    source = tmp_path / "scan.xyz"
+    source.write_text("x y z\n" + "\n".join(" ".join(repr(float(c)) for c in p) for p in points) + "\n")
+    output = tmp_path / "scan.ply"
+    assert cli.main([str(source), str(output), "--n-eigs", "20"]) == 0
+    assert "300 points" in capsys.readouterr().out
+    ms = pymeshlab.MeshSet()
+    egm.load_mesh(ms, output)
+    np.testing.assert_array_equal(ms.current_mesh().vertex_matrix(), points)
+
+
+def test_clean_removes_a_sliver_meshlab_keeps(small_icosphere, tmp_path):
+    """A triangle of area ~1e-17 on three vertices of one edge: MeshLab's null-face filter
+    keeps it, the operators count it as without area; clean_mesh removes it too."""
+    v, f = small_icosphere
+    a, b, c = f[0]
+    mid = 0.5 * (v[a] + v[b]) + 1e-14 * np.cross(v[b] - v[a], v[c] - v[a])
+    vertices = np.vstack([v, mid])
+    m = vertices.shape[0] - 1
+    faces = np.vstack([f[1:], [[a, m, c], [m, b, c], [a, b, m]]])
+    meshlab_only = meshset(vertices, faces)
+    meshlab_only.meshing_remove_null_faces()
+    assert meshlab_only.current_mesh().face_number() == faces.shape[0]
+    ms = meshset(vertices, faces, quality=vertices[:, 2])
+    cleaned = egm.clean_mesh(ms)
+    assert cleaned["face_number"] == faces.shape[0] - 1 and cleaned["vertex_number"] == vertices.shape[0]
+    assert any("dropped 1 triangle" in note for note in cleaned["notes"])
+    measures = egm.eigen_gradient(ms, n_eigs=20)
+    np.testing.assert_array_equal(egm.vertex_function(ms, "quality"),
+                                  ms.current_mesh().vertex_custom_scalar_attribute_array(egm.MAGNITUDE_ATTRIBUTE))
+    assert measures["vertex_number"] == vertices.shape[0]
+
+
+def test_command_shares_the_main_commands_options():
+    from eigengrad import cli as core_cli
+
+    parser = cli.build_parser()
+    options = {flag for action in parser._actions for flag in action.option_strings}
+    for name in ("source", *core_cli.GRADIENT_OPTIONS, *core_cli.BASIS_OPTIONS, "basis", *core_cli.PICTURE_OPTIONS,
+                 "clean", "quiet"):
+        flags, keywords = core_cli.OPTIONS[name]
+        assert set(flags) <= options
+        action = next(a for a in parser._actions if flags[0] in a.option_strings)
+        assert action.default == keywords.get("default", False if keywords.get("action") == "store_true" else None)
+    assert "--version" in options

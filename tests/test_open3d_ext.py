@@ -492,3 +492,39 @@ def test_results_do_not_share_memory_with_the_geometry(sphere):
     tensor.point.positions.numpy()[0] += 1.0
     np.testing.assert_array_equal(basis.points, v)
     assert eo3d.spectral_basis(cloud, N_EIGS) is not basis
+
+
+def test_unoriented_normals_are_oriented_before_the_jacobi_set(sphere, point_basis):
+    """Half the normals flipped at random (as Open3D's estimate_normals() leaves them) give the
+    set of the consistent normals, not a set broken into many pieces."""
+    v, _ = sphere
+    outward = v / np.linalg.norm(v, axis=1, keepdims=True)
+    flip = np.random.default_rng(4).random(v.shape[0]) < 0.5
+    scrambled = np.where(flip[:, None], -outward, outward)
+    reference = core_jacobi_set(point_basis, v[:, 0], v[:, 1], normals=outward)
+    for normals in ("geometry", scrambled):
+        cloud = legacy_cloud(v, normals=scrambled)
+        result = eo3d.jacobi_set(cloud, "x", "y", basis=point_basis, normals=normals)
+        np.testing.assert_array_equal(result.mask, reference.mask)
+        assert len(result.polylines) == len(reference.polylines)
+        np.testing.assert_allclose(np.abs(result.kappa), np.abs(reference.kappa), rtol=0,
+                                   atol=1e-12 * np.abs(reference.kappa).max())
+
+
+def test_command_output_is_read_by_stored_gradient(tmp_path, sphere):
+    """`eigengrad gradient` writes eigengrad_gradient_x/y/z; Open3D reads the file and
+    stored_gradient gives back the same (n, 3) array."""
+    from eigengrad import cli, meshio
+
+    v, f = sphere
+    source = tmp_path / "sphere.ply"
+    meshio.write_ply(source, v, f)
+    out = tmp_path / "grad.ply"
+    assert cli.main(["gradient", str(source), "-o", str(out), "--n-eigs", str(N_EIGS), "-q"]) == 0
+    written = meshio.read_geometry(out)
+    expected = np.column_stack([written.scalars[f"eigengrad_gradient_{a}"] for a in "xyz"])
+    cloud = o3d.t.io.read_point_cloud(str(out))
+    np.testing.assert_array_equal(eo3d.stored_gradient(cloud), expected)
+    mesh = o3d.t.io.read_triangle_mesh(str(out))
+    if "eigengrad_gradient_x" in mesh.vertex:
+        np.testing.assert_array_equal(eo3d.stored_gradient(mesh), expected)
