@@ -14,10 +14,10 @@ median little.
 
 The denoised positions (:func:`denoised_positions`). A spectral basis' low-pass reconstruction of
 the positions holds the shape up to its finest eigenvector and almost none of the noise; the
-residual beyond it holds the finer detail and the rest of the noise. The residual is kept at each
-point in the proportion of its local energy above the noise's (a local Wiener weight): where
-it is detail it stays, where it is noise it goes, and with no noise the positions stay exactly
-as they are.
+residual beyond it holds the finer detail and the rest of the noise. The residual is split into
+bands by repeated neighbour means, and each band is kept at each point in the proportion of its
+local energy above the noise's (a local Wiener weight): detail, coherent over a neighbourhood,
+stays; noise goes; with no noise the positions stay exactly as they are.
 """
 
 from __future__ import annotations
@@ -32,12 +32,14 @@ from . import validation
 from .neighbors import knn, quadratic_design
 
 __all__ = ["GeometryNoise", "estimate_geometry_noise", "denoised_positions", "NOISE_SCALES",
-           "CLEAN_FRACTION", "NOISE_SAMPLE", "MAX_NOISE_TO_RADIUS"]
+           "CLEAN_FRACTION", "NOISE_SAMPLE", "MAX_NOISE_TO_RADIUS", "DENOISE_ROUNDS"]
 
 #: Neighbour counts at which the height-field residual is measured.
 NOISE_SCALES = (8, 16, 32, 64)
 #: A scale counts only where the noise it finds is at most this fraction of its neighbours' RMS distance.
 MAX_NOISE_TO_RADIUS = 0.25
+#: Neighbour means that split the residual beyond the low-pass into bands (denoised_positions).
+DENOISE_ROUNDS = 3
 #: Points whose fits enter the median (a fixed random subset of larger sets).
 NOISE_SAMPLE = 2000
 #: Below this fraction of the mean spacing d0 the positions count as clean: the geometry is used
@@ -152,28 +154,52 @@ def estimate_geometry_noise(points, scales=NOISE_SCALES, tree: cKDTree | None = 
                          k=best_k, clean=bool(sd < CLEAN_FRACTION * spacing))
 
 
-def denoised_positions(points: np.ndarray, lowpass: np.ndarray, noise_sd: float, neighbor_idx: np.ndarray) -> np.ndarray:
+def _local_mean(x: np.ndarray, idx: np.ndarray) -> np.ndarray:
+    """Mean of ``x`` over each point and its neighbours."""
+    return (x + x[idx].sum(axis=1)) / (idx.shape[1] + 1)
+
+
+def denoised_positions(points: np.ndarray, lowpass: np.ndarray, noise_sd: float, neighbor_idx: np.ndarray,
+                       rounds: int = DENOISE_ROUNDS) -> np.ndarray:
     """The positions with the noise taken out of their residual beyond a low-pass reconstruction.
+
+    The residual ``h = points - lowpass`` is split into bands by repeated neighbour means
+    ``A h, A^2 h, ...``: ``h - A h``, ``A h - A^2 h``, ..., and the coarsest ``A^r h``. Each band is
+    kept at each point with the local Wiener weight ``max(0, 1 - e_noise / e)``, e its energy
+    averaged over the point and its neighbours and e_noise that of the same band of white noise
+    of the given sd (measured by passing a fixed draw of unit noise through the same means).
+    Detail coherent over a neighbourhood lives in the coarser bands and stays; noise spreads
+    over the fine ones and goes.
 
     Parameters
     ----------
     points : (n, 3) positions; lowpass : (n, 3) their low-pass reconstruction (e.g. a spectral
         basis' :meth:`~eigengrad.SpectralBasis.reconstruct` of the positions).
     noise_sd : standard deviation of the noise per coordinate (:func:`estimate_geometry_noise`).
-    neighbor_idx : (n, k) neighbours over which the residual's local energy is averaged.
+    neighbor_idx : (n, k) neighbours of the means.
+    rounds : number of neighbour means (bands ``rounds + 1``).
 
     Returns
     -------
-    (n, 3) ``lowpass + w (points - lowpass)``, ``w = max(0, 1 - 3 sd^2 / e)`` per point, with e the
-    mean of ``|points - lowpass|^2`` over the point and its neighbours. ``noise_sd = 0`` returns
-    the points themselves.
+    (n, 3) ``lowpass`` plus the kept bands; ``noise_sd = 0`` returns the points themselves.
     """
     p = np.asarray(points, dtype=np.float64)
     if noise_sd <= 0:
         return p.copy()
-    resid = p - lowpass
-    energy = np.einsum("nd,nd->n", resid, resid)
-    local = (energy + energy[neighbor_idx].sum(axis=1)) / (neighbor_idx.shape[1] + 1)
-    noise = 3.0 * noise_sd**2
-    w = np.clip(1.0 - np.divide(noise, local, out=np.full_like(local, np.inf), where=local > 0), 0.0, 1.0)
-    return lowpass + w[:, None] * resid
+    idx = np.asarray(neighbor_idx, dtype=np.int64)
+    h = p - lowpass
+    unit = np.random.default_rng(0).standard_normal(h.shape)
+    out = np.asarray(lowpass, dtype=np.float64).copy()
+    for band in range(rounds + 1):
+        if band < rounds:
+            h_next, unit_next = _local_mean(h, idx), _local_mean(unit, idx)
+            part, noise_part = h - h_next, unit - unit_next
+        else:
+            part, noise_part = h, unit
+        noise = noise_sd**2 * float(np.einsum("nd,nd->n", noise_part, noise_part).mean())
+        energy = _local_mean(np.einsum("nd,nd->n", part, part), idx)
+        w = np.clip(1.0 - np.divide(noise, energy, out=np.full_like(energy, np.inf), where=energy > 0), 0.0, 1.0)
+        out += w[:, None] * part
+        if band < rounds:
+            h, unit = h_next, unit_next
+    return out

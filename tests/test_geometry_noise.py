@@ -69,11 +69,12 @@ def test_denoised_positions_keep_clean_points_and_drop_noise_beyond_the_lowpass(
     p = shapes.sample_sphere(1000, "uniform", seed=4)
     idx = eg.SpectralBasis.from_points(p, n_eigs=10).geometry.knn_idx
     np.testing.assert_array_equal(denoised_positions(p, 0.9 * p, 0.0, idx), p)
-    # Residual at the noise's level goes; residual far above it stays.
+    # Residual at the noise's level goes; residual 200 times above it stays (within 1% of it,
+    # including at its sharp step across x = 0).
     noise = 0.01 * np.random.default_rng(8).standard_normal(p.shape)
     np.testing.assert_allclose(denoised_positions(p + noise, p, 0.01, idx), p, atol=0.02)
     detail = 0.2 * np.sign(p[:, :1]) * p
-    np.testing.assert_allclose(denoised_positions(p + detail, p, 0.001, idx), p + detail, atol=1e-3)
+    np.testing.assert_allclose(denoised_positions(p + detail, p, 0.001, idx), p + detail, atol=2e-3)
 
 
 @pytest.fixture(scope="module")
