@@ -22,7 +22,7 @@ from collections import OrderedDict
 import bpy
 from bpy.props import BoolProperty, EnumProperty, FloatProperty, StringProperty
 
-from eigengrad.progress import ProcessRun, Progress
+from eigengrad.progress import ProcessEnded, ProcessRun, Progress
 
 from . import convert, properties
 
@@ -139,6 +139,8 @@ class Solve:
         self.in_process = False
         self.process_run = None
         self.solver_pid: int | None = None
+        #: Why the child process could not compute the basis, if it could not.
+        self.child_failure: str | None = None
         self.timer = None
         self.window_manager = None
         self.started = time.perf_counter()
@@ -167,16 +169,8 @@ class Solve:
             basis = self.basis
             if basis is None:
                 arguments = (self.positions, self.geometry.faces, self.options["n_eigs"], self.laplacian)
-                if self.in_process:
-                    # Its own interpreter: a solver holding the interpreter lock cannot starve
-                    # the window, and Esc stops it at once.
-                    self.process_run = ProcessRun(pipeline.build_basis, arguments, progress=self.progress)
-                    if self.cancelled:
-                        raise Cancelled()
-                    self.process_run.start()
-                    self.solver_pid = self.process_run.pid
-                    basis = self.process_run.wait()
-                else:
+                basis = self._basis_in_child(arguments) if self.in_process else None
+                if basis is None:
                     basis = pipeline.build_basis(*arguments, progress=self.progress)
             self.progress.start(self.kind.stage, total=1)
             result = self.kind.compute(self.options, self.geometry, self.functions, basis, self.pose)
@@ -189,6 +183,26 @@ class Solve:
                 self.result = None
             else:
                 self.error = exc
+
+    def _basis_in_child(self, arguments):
+        """The basis from a child process, whose own interpreter a solver holding the
+        interpreter lock cannot starve the window from, and which Esc stops at once; None when
+        no child process could run it (then the worker thread computes it)."""
+        from eigengrad import pipeline
+
+        self.process_run = ProcessRun(pipeline.build_basis, arguments, progress=self.progress)
+        if self.cancelled:
+            raise Cancelled()
+        try:
+            self.process_run.start()
+            self.solver_pid = self.process_run.pid
+            return self.process_run.wait()
+        except (OSError, ProcessEnded) as exc:
+            if self.cancelled:
+                raise Cancelled() from None
+            self.child_failure = str(exc)
+            self.solver_pid = None
+            return None
 
     def run_here(self, window_manager=None) -> None:
         """Compute on this thread (scripts, the redo panel)."""

@@ -11,7 +11,7 @@ from __future__ import annotations
 import time
 from typing import Callable
 
-__all__ = ["Progress", "ProcessRun", "tqdm_progress"]
+__all__ = ["Progress", "ProcessRun", "ProcessEnded", "tqdm_progress"]
 
 
 class Progress:
@@ -83,6 +83,10 @@ def tqdm_progress(disable: bool = False):
     return callback
 
 
+class ProcessEnded(RuntimeError):
+    """The child process of a :class:`ProcessRun` ended (or could not start) without a result."""
+
+
 def _relay(queue):
     def callback(stage: str, done: int, total: int) -> None:
         queue.put(("progress", stage, int(done), int(total)))
@@ -145,7 +149,7 @@ class ProcessRun:
                     message = self._queue.get(timeout=poll_seconds)
                 except queues.Empty:
                     if not self.process.is_alive():
-                        raise RuntimeError(f"the computation's process ended without a result "
+                        raise ProcessEnded(f"the computation's process ended without a result "
                                            f"(exit code {self.process.exitcode})") from None
                     continue
                 if message[0] == "progress":

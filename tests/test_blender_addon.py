@@ -648,6 +648,35 @@ def test_geometry_edited_during_the_run_is_not_overwritten(sphere):
     assert any("ERROR" in level and "changed or removed" in text for level, text in reports)
 
 
+def test_modal_run_without_a_child_process_computes_on_the_thread(sphere, monkeypatch):
+    """Where no child process can start, the worker thread computes the basis itself."""
+    obj, points, faces = sphere
+
+    def refused(self):
+        raise OSError("no processes here")
+
+    monkeypatch.setattr(operators.ProcessRun, "start", refused)
+    solve = operators.Solve.prepare(operators.EIGENGRAD_OT_gradient, bpy.context, report=_Reports(),
+                                    source="POSITION_X", n_eigs=N_EIGS, as_curves=False)
+    solve.start(bpy.context)
+    assert _drive(solve) == {"FINISHED"}
+    assert solve.child_failure == "no processes here" and solve.solver_pid is None
+    _float32_close(bh.attribute(obj.data, "eigengrad_gradient"), _core_gradient(points, faces, points[:, 0]))
+
+
+def test_an_error_in_the_child_process_is_reported_and_changes_nothing(sphere):
+    obj, _, _ = sphere
+    before = _snapshot(obj)
+    reports = _Reports()
+    solve = operators.Solve.prepare(operators.EIGENGRAD_OT_gradient, bpy.context, report=reports,
+                                    source="POSITION_X", n_eigs=5000)
+    solve.start(bpy.context)
+    assert _drive(solve) == {"CANCELLED"}
+    assert solve.solver_pid is not None  # it was the child's error
+    assert any("ERROR" in level and "n_eigs" in text for level, text in reports)
+    _assert_unchanged(before, _snapshot(obj))
+
+
 def test_a_saved_file_reuses_its_stored_basis(sphere, tmp_path, monkeypatch):
     obj, points, faces = sphere
     assert bpy.ops.eigengrad.gradient(source="POSITION_Z", n_eigs=N_EIGS, as_curves=False) == {"FINISHED"}
