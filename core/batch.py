@@ -176,7 +176,11 @@ def _check_options(command: str, options) -> None:
         if name in _PER_FILE_OPTIONS:
             raise cli.UsageError(f"eigengrad batch: {name} names one file's output; a batch writes "
                                  f"NAME.{command}.ply (use --out-dir, and --png for pictures)")
-    cli.build_parser().parse_args([command, "input.ply", "-o", "output.ply", *options])
+    parsed = cli.build_parser().parse_args([command, "input.ply", "-o", "output.ply", *options])
+    if getattr(parsed, "view", None) is not None:
+        from .figures import view_angles
+
+        view_angles(parsed.view)
 
 
 # -- one file ------------------------------------------------------------------------------

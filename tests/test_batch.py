@@ -110,6 +110,18 @@ def test_batch_equals_the_command_file_by_file(scans, tmp_path, cluster):
         assert (row["minima"], row["maxima"]) == (1, 1)
 
 
+def test_pictures_and_the_command_options_reach_every_file(scans, tmp_path, cluster):
+    os.remove(scans / "broken.ply")
+    out = tmp_path / "pictures"
+    rows = batch.run_batch("gradient", str(scans / "scan0.ply"), OPTIONS + ["--view", "front", "--up", "z"],
+                           out_dir=str(out), scheduler=cluster.scheduler_address, png=True, progress=False)
+    assert [r["status"] for r in rows] == ["done"]
+    assert sorted(os.listdir(out)) == ["scan0.gradient.ply", "scan0.gradient.png"]
+    assert (out / "scan0.gradient.png").read_bytes()[:4] == b"\x89PNG"
+    with pytest.raises(ValueError, match="view must be"):
+        batch.run_batch("gradient", str(scans), OPTIONS + ["--view", "behind"], png=True)
+
+
 def test_workers_have_one_blas_thread(cluster):
     from distributed import Client
 
