@@ -73,9 +73,9 @@ def test_named_views_look_from_their_side():
     try:
         end, origin = _screen(ax, to_view, ex)
         assert end[0] > origin[0] + 1.0
-        near, far = figures._towards_camera(*figures.view_angles("front")), None
+        towards = figures._towards_camera(*figures.view_angles("front"))
         rotation, _ = figures.view_frame(points, "y")
-        np.testing.assert_allclose(rotation @ near, [0, 0, 1], atol=1e-12)  # the camera is at +z
+        np.testing.assert_allclose(rotation @ towards, [0, 0, 1], atol=1e-12)  # the camera is at +z
     finally:
         plt.close(fig)
 
