@@ -236,9 +236,10 @@ class Solve:
         if stage is None:
             return f"{self.label}: starting ({elapsed:.0f} s) - Esc to cancel"
         left = self.progress.remaining()
-        eta = f", about {left:.0f} s left" if left is not None else ""
-        return (f"{self.label}: {stage} {100 * done // max(total, 1)}% ({elapsed:.0f} s{eta}) "
-                f"- Esc to cancel")
+        eta = f", about {left:.0f} s left in this stage" if left is not None else ""
+        # A one-step stage has no percentage to show.
+        share = f" {100 * done // max(total, 1)}%" if total > 1 else ""
+        return f"{self.label}: {stage}{share} ({elapsed:.0f} s{eta}) - Esc to cancel"
 
     def step(self, context, event_type: str) -> set:
         """The modal handler's work for one event."""

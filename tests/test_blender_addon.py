@@ -610,6 +610,20 @@ def test_modal_run_solves_off_the_main_thread_and_keeps_the_handler_running(sphe
     assert any("INFO" in level and "gradient of POSITION_Z" in text for level, text in reports)
 
 
+def test_status_text_shows_stage_percentage_and_time_left(sphere):
+    solve = operators.Solve.prepare(operators.EIGENGRAD_OT_gradient, bpy.context, source="POSITION_Z",
+                                    n_eigs=N_EIGS)
+    solve.progress.start("eigensolve", total=100)
+    solve.progress._t0 -= 10.0  # begun ten seconds ago
+    solve.progress.update(25)
+    text = solve.status_text()
+    assert text.startswith("Eigen-Gradient: eigensolve 25% (") and text.endswith("- Esc to cancel")
+    left = float(text.split("about ")[1].split(" s left")[0])
+    assert 29.0 <= left <= 32.0  # 75 steps to go at 2.5 steps a second
+    solve.progress.start("gradient", total=1)
+    assert "gradient (" in solve.status_text() and "%" not in solve.status_text()
+
+
 def test_escape_cancels_and_leaves_the_object_as_it_was(sphere):
     obj, points, _ = sphere
     bpy.ops.eigengrad.critical_points(source="POSITION_X", n_eigs=N_EIGS)  # earlier results to keep
