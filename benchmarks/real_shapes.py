@@ -36,7 +36,7 @@ import zlib
 import numpy as np
 
 import eigengrad as eg
-from eigengrad.gradient import pose_neighbourhoods
+from eigengrad.gradient import _neighbourhoods as default_neighbourhoods
 from eigengrad.fileio import atomic_output
 
 HERE = os.path.dirname(os.path.abspath(__file__))
@@ -157,9 +157,10 @@ def timed(fn, repeat=3):
 
 
 def frames_floor(basis, ambient, truth):
-    """Mean angle (deg) of the exact ambient gradients projected on the default's tangent planes:
-    the part of the error that comes from the planes alone."""
-    geom, _ = pose_neighbourhoods(basis, 10)
+    """Mean angle (deg) of the exact ambient gradients projected on the default's tangent planes
+    (after its handling of the noise in the positions): the part of the error that comes from
+    the planes alone."""
+    geom, _ = default_neighbourhoods(basis, 10, None, None, basis.n_eigs, "chain")
     nrm = geom.frames[:, :, 2]
     proj = ambient - np.einsum("nmd,nd->nm", ambient, nrm)[..., None] * nrm[:, None, :]
     return angle_errors(proj, truth).mean(axis=0)
@@ -227,7 +228,9 @@ def run(n_points: int, n_eigs: int, seed: int = 0, shape_names=None):
             timing.append((name, case, t_default, t_old, t_first, t_first_old))
             if name in EULER and case in EULER_CASES:
                 cp = eg.critical_points(basis, fv[:, 0])
-                euler.append((name, case, EULER[name], cp.euler_characteristic, len(cp), cp.scale.summary()))
+                old = eg.critical_points(basis, fv[:, 0], n_function=basis.n_eigs)
+                euler.append((name, case, EULER[name], cp.euler_characteristic, len(cp),
+                              f"{old.euler_characteristic} ({len(old)})", cp.scale.summary()))
                 print("   critical points:", euler[-1], flush=True)
     return rows, timing, notes, euler
 
@@ -276,8 +279,12 @@ def report(rows, timing, notes, euler, n_points, n_eigs, command):
         lines += [f"| Euler characteristic of the default's critical points on the closed shapes | "
                   f"{sum(e[2] == e[3] for e in euler)} of {len(euler)} |", "",
                   "## Critical points (index rule, adaptive default, f1)", "",
-                  "| shape | case | surface's Euler | found | critical points | inferred scale |", "|---|---|---|---|---|---|"]
-        lines += [f"| {a} | {b} | {c} | {d} | {e} | {f} |" for a, b, c, d, e, f in euler]
+                  "The Euler sum of the index rule is that of the fans' triangulation whatever the function, "
+                  "so a miss is the fans' (points left open where neighbouring fans disagree), as the "
+                  "explicit K1 = N column shows.", "",
+                  "| shape | case | surface's Euler | found (adaptive) | critical points | K1 = N: found (points) "
+                  "| inferred scale |", "|---|---|---|---|---|---|---|"]
+        lines += ["| " + " | ".join(str(x) for x in e) + " |" for e in euler]
     lines += ["", "Bases: " + "; ".join(notes) + "."]
     return "\n".join(lines) + "\n"
 

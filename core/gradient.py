@@ -31,9 +31,9 @@ import numpy as np
 
 from . import validation
 from .laplacian import PointGeometry, point_geometry
-from .scale import (SMOOTHING_ROUNDS, ScaleEstimate, averaged, averaging_matrix, choose_n_function,
-                    coefficient_variance, fit_residual_weights, noise_sd, select_smoothing, smoothed,
-                    smoothing_noise_ratios, stencil_matrix)
+from .scale import (NOISE_SAMPLE, SMOOTHING_ROUNDS, ScaleEstimate, averaged, averaging_matrix,
+                    choose_n_function, coefficient_variance, fit_residual_weights, noise_sd, select_smoothing,
+                    smoothed, smoothing_noise_ratios, stencil_matrix)
 from .spectrum import points_hash
 from .neighbors import (knn, mean_spacing, mesh_ring_neighbours, mesh_stencil_weights, project_to_frames,
                         quadratic_gradient_weights, tangent_frames)
@@ -248,16 +248,19 @@ def _chain(basis, geom, idx, alpha, k1):
 
 
 def _fit_residuals(geom: PointGeometry, idx: np.ndarray):
-    """(n, n) sparse standardised quadratic-fit residuals of the pose, kept on its geometry per k."""
+    """Sparse (r, n) standardised quadratic-fit residuals at r <= NOISE_SAMPLE points of the pose
+    (every point of a smaller one, else evenly spread by index), kept on its geometry per k."""
     key = ("fit residual", idx.shape[1])
     op = geom.cache.get(key)
     if op is None:
         n = geom.points.shape[0]
-        weights = np.empty((n, idx.shape[1] + 1))
-        for lo in range(0, n, _CHUNK):
-            rows = slice(lo, min(n, lo + _CHUNK))
-            weights[rows] = fit_residual_weights(_tangent_offsets(geom, idx, rows))
-        op = geom.cache[key] = stencil_matrix(weights, idx)
+        rows = np.arange(n) if n <= NOISE_SAMPLE else np.linspace(0, n - 1, NOISE_SAMPLE).astype(np.int64)
+        weights = np.empty((rows.size, idx.shape[1] + 1))
+        for lo in range(0, rows.size, _CHUNK):
+            part = rows[lo:lo + _CHUNK]
+            offsets = project_to_frames(geom.points[idx[part]] - geom.points[part][:, None, :], geom.frames[part])
+            weights[lo:lo + part.size] = fit_residual_weights(offsets)
+        op = geom.cache[key] = stencil_matrix(weights, idx[rows], rows)  # rows end at n - 1: (r, n)
     return op
 
 

@@ -47,7 +47,9 @@ NOISE_MARGIN = 3.0
 #: Rounds of neighbour averaging of the residual tried before its quadratic-fit gradient (0: none).
 SMOOTHING_ROUNDS = (0, 1, 2, 4, 8, 16)
 #: Rounds of neighbour averaging of the estimated errors before the choice (fewer: noisier choice).
-RISK_ROUNDS = 6
+RISK_ROUNDS = 3
+#: The noise estimate's median is taken over at most this many points (evenly spread by index).
+NOISE_SAMPLE = 20000
 #: White-noise probes that measure how much each smoothing leaves of the noise (fixed seed).
 PROBES = 2
 
@@ -116,7 +118,7 @@ def coefficient_variance(basis) -> np.ndarray:
     """(N,) ``v_i = sum_j A_j^2 phi_i(p_j)^2``: the variance of ``alpha_i`` under unit white noise."""
     v = basis.__dict__.get("_coefficient_variance")
     if v is None:
-        v = (basis.areas ** 2) @ (basis.eigenvectors ** 2)
+        v = np.einsum("i,ij,ij->j", basis.areas ** 2, basis.eigenvectors, basis.eigenvectors)
         basis.__dict__["_coefficient_variance"] = v
     return v
 
