@@ -668,3 +668,29 @@ def test_command_shares_the_main_commands_options():
         action = next(a for a in parser._actions if flags[0] in a.option_strings)
         assert action.default == keywords.get("default", False if keywords.get("action") == "store_true" else None)
     assert "--version" in options
+
+
+def test_command_basis_cache_picture_and_version(small_icosphere, tmp_path, capsys):
+    pytest.importorskip("matplotlib")
+    v, f = small_icosphere
+    source = tmp_path / "sphere.ply"
+    from eigengrad import meshio
+
+    meshio.write_ply(source, v, f)
+    cache, picture = tmp_path / "sphere.npz", tmp_path / "sphere.png"
+    first, second = tmp_path / "first.ply", tmp_path / "second.ply"
+    assert cli.main([str(source), str(first), "--n-eigs", "20", "--basis", str(cache), "--png", str(picture),
+                     "--critical", "-q"]) == 0
+    assert cache.exists() and picture.stat().st_size > 0
+    basis = eg.SpectralBasis.load(cache)
+    np.testing.assert_array_equal(basis.points, v)
+    assert cli.main([str(source), str(second), "--basis", str(cache), "--critical", "-q"]) == 0
+    a, b = pymeshlab.MeshSet(), pymeshlab.MeshSet()
+    egm.load_mesh(a, first)
+    egm.load_mesh(b, second)
+    for name in (egm.MAGNITUDE_ATTRIBUTE, egm.CRITICAL_ATTRIBUTE):
+        np.testing.assert_array_equal(a.current_mesh().vertex_custom_scalar_attribute_array(name),
+                                      b.current_mesh().vertex_custom_scalar_attribute_array(name))
+    with pytest.raises(SystemExit):
+        cli.main(["--version"])
+    assert capsys.readouterr().out.startswith("eigengrad-meshlab ")
