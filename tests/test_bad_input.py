@@ -281,3 +281,17 @@ def test_the_command_reads_and_writes_ply_without_importing_host_libraries(tmp_p
     assert done.returncode == 0, done.stderr
     assert done.stdout.split("\n")[0] == "0 []"
     assert meshio.read_geometry(tmp_path / "out.ply").scalars["eigengrad_magnitude"].shape == (162,)
+
+
+def test_obj_with_a_nan_vertex_and_pts_with_a_count_line(tmp_path, capsys, sphere, cloud):
+    v, f = sphere
+    lines = [("v nan 0 0" if i == 9 else "v " + " ".join(repr(float(c)) for c in p)) for i, p in enumerate(v)]
+    lines += ["f " + " ".join(str(int(i) + 1) for i in t) for t in f]
+    obj = tmp_path / "mesh.obj"
+    obj.write_text("\n".join(lines) + "\n")
+    status, out, err = run(capsys, "gradient", obj, "-o", tmp_path / "out.ply", "-q")
+    assert_refused(status, out, err, tmp_path, "1 of its 162 vertices hold NaN or Inf at rows [9]")
+    pts = tmp_path / "scan.pts"
+    pts.write_text(f"{cloud.shape[0]}\n" + "\n".join(" ".join(repr(float(c)) for c in p) for p in cloud) + "\n")
+    g = meshio.read_geometry(pts)
+    np.testing.assert_array_equal(g.points, cloud)

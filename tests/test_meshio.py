@@ -311,3 +311,16 @@ def test_results_written_without_host_libraries(tmp_path, sphere, without_hosts)
             np.testing.assert_array_equal(g.scalars[key], values)
         np.testing.assert_array_equal(g.scalars["quality"], props["eigengrad_magnitude"])
     assert sorted(os.listdir(tmp_path)) == ["cloud.ply", "mesh.ply"]
+
+
+def test_pcd_with_nan_or_garbage_is_refused(tmp_path):
+    header = ("# .PCD v0.7\nVERSION 0.7\nFIELDS x y z\nSIZE 4 4 4\nTYPE F F F\nCOUNT 1 1 1\nWIDTH 5\n"
+              "HEIGHT 1\nVIEWPOINT 0 0 0 1 0 0 0\nPOINTS 5\nDATA ascii\n")
+    nan = tmp_path / "nan.pcd"
+    nan.write_text(header + "0 0 0\n1 0 0\nnan nan nan\n0 0 1\n0 1 1\n")
+    with pytest.raises(ValueError, match=r"1 of its 5 vertices hold NaN or Inf at rows \[2\]"):
+        meshio.read_geometry(nan)
+    garbage = tmp_path / "garbage.pcd"
+    garbage.write_text("garbage\n")
+    with pytest.raises(ValueError, match="no points found"):
+        meshio.read_geometry(garbage)
