@@ -266,7 +266,7 @@ def test_smallest_k_of_each_method_works(basis, x):
         assert np.isfinite(eg.eigen_gradient(basis, x, k=k, method=method)).all()
 
 
-@pytest.mark.parametrize("h", [0, -1.0, np.nan, np.inf, "adaptive", "1"])
+@pytest.mark.parametrize("h", [0, -1.0, np.nan, np.inf, "wide", "1"])
 @pytest.mark.parametrize("call", ["from_points", "from_mesh", "voronoi_laplacian", "mesh_laplacian"])
 def test_bad_h(sphere, h, call):
     v, f = sphere
