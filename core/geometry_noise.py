@@ -25,6 +25,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+import scipy.sparse as sp
 from scipy.spatial import cKDTree
 from scipy.stats import chi2
 
@@ -154,9 +155,12 @@ def estimate_geometry_noise(points, scales=NOISE_SCALES, tree: cKDTree | None = 
                          k=best_k, clean=bool(sd < CLEAN_FRACTION * spacing))
 
 
-def _local_mean(x: np.ndarray, idx: np.ndarray) -> np.ndarray:
-    """Mean of ``x`` over each point and its neighbours."""
-    return (x + x[idx].sum(axis=1)) / (idx.shape[1] + 1)
+def _mean_operator(idx: np.ndarray) -> sp.csr_matrix:
+    """(n, n) sparse mean over each point and its neighbours."""
+    n, k = idx.shape
+    rows = np.repeat(np.arange(n), k + 1)
+    cols = np.concatenate([np.arange(n)[:, None], idx], axis=1).ravel()
+    return sp.csr_matrix((np.full(rows.size, 1.0 / (k + 1)), (rows, cols)), shape=(n, n))
 
 
 def denoised_positions(points: np.ndarray, lowpass: np.ndarray, noise_sd: float, neighbor_idx: np.ndarray,
@@ -186,18 +190,18 @@ def denoised_positions(points: np.ndarray, lowpass: np.ndarray, noise_sd: float,
     p = np.asarray(points, dtype=np.float64)
     if noise_sd <= 0:
         return p.copy()
-    idx = np.asarray(neighbor_idx, dtype=np.int64)
+    mean = _mean_operator(np.asarray(neighbor_idx, dtype=np.int64))
     h = p - lowpass
     unit = np.random.default_rng(0).standard_normal(h.shape)
     out = np.asarray(lowpass, dtype=np.float64).copy()
     for band in range(rounds + 1):
         if band < rounds:
-            h_next, unit_next = _local_mean(h, idx), _local_mean(unit, idx)
+            h_next, unit_next = mean @ h, mean @ unit
             part, noise_part = h - h_next, unit - unit_next
         else:
             part, noise_part = h, unit
         noise = noise_sd**2 * float(np.einsum("nd,nd->n", noise_part, noise_part).mean())
-        energy = _local_mean(np.einsum("nd,nd->n", part, part), idx)
+        energy = mean @ np.einsum("nd,nd->n", part, part)
         w = np.clip(1.0 - np.divide(noise, energy, out=np.full_like(energy, np.inf), where=energy > 0), 0.0, 1.0)
         out += w[:, None] * part
         if band < rounds:
