@@ -434,12 +434,13 @@ def bunny():
     return v, f, values, truth
 
 
-# Measured (magnitude %, median angle deg), 100 eigenpairs: mesh-L 15.05 / 7.45, Voronoi-L
-# 14.82 / 7.22; the PL gradient of the 100-term reconstruction itself is 15.3 / 5.8, so the
-# spectral truncation dominates. Baselines: mesh_gradient 2.25 / 1.09, fit_gradient 5.99 / 4.80.
+# Measured (magnitude %, median angle deg), 100 eigenpairs, the adaptive default: mesh-L
+# 1.97 / 0.52, Voronoi-L 5.74 / 4.49 (clean data: the quadratic fit of f on the basis' own
+# neighbourhoods). At K1 = N (the previous default) 15.4 / 5.7 and 14.5 / 7.8: the spectral
+# truncation dominated. Baselines: mesh_gradient 2.25 / 1.09, fit_gradient 5.99 / 4.80.
 @pytest.mark.slow
 @pytest.mark.parametrize("which, bound", [
-    ("mesh-L", (15.5, 7.7)), ("Voronoi-L", (15.3, 7.5)), ("mesh_gradient", (2.4, 1.15)),
+    ("mesh-L", (2.2, 0.58)), ("Voronoi-L", (6.1, 4.8)), ("mesh_gradient", (2.4, 1.15)),
     ("fit_gradient", (6.3, 5.0)),
 ])
 def test_real_shape_against_its_exact_surface_gradient(bunny, which, bound):
