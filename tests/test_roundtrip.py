@@ -2,6 +2,8 @@
 the MeshLab adapters with the same arrays, what the MeshLab adapter saves is read back by the
 command and by Open3D, and every name comes from eigengrad.schema."""
 
+import importlib.util
+
 import numpy as np
 import pytest
 
@@ -93,3 +95,39 @@ def test_the_adapters_take_their_names_and_colours_from_the_schema():
 
     assert {kind: colour for kind, (_, colour) in MARKERS.items()} == {
         kind.label: code for kind, code in schema.KIND_HEX.items()}
+
+
+@pytest.mark.skipif(importlib.util.find_spec("bpy") is None, reason="bpy not installed")
+def test_blender_reads_the_command_output_and_its_export_reads_back(command_output, tmp_path):
+    """Blender's PLY importer keeps the command's properties as POINT attributes (float32), and
+    Blender's PLY export of them is read by the command with the same values."""
+    import bpy
+
+    v, f, out, written = command_output
+    before = set(bpy.data.objects)
+    assert bpy.ops.wm.ply_import(filepath=str(out)) == {"FINISHED"}
+    created = [o for o in bpy.data.objects if o not in before]
+    try:
+        assert len(created) == 1
+        mesh = created[0].data
+        names = (*schema.GRADIENT_PROPERTIES, schema.MAGNITUDE, schema.CRITICAL)
+        for name in names:
+            got = np.zeros(len(mesh.vertices), dtype=np.float32)
+            mesh.attributes[name].data.foreach_get("value", got)
+            np.testing.assert_array_equal(got, written.scalars[name].astype(np.float32))
+        exported = tmp_path / "blender.ply"
+        bpy.ops.object.select_all(action="DESELECT")
+        created[0].select_set(True)
+        assert bpy.ops.wm.ply_export(filepath=str(exported), export_selected_objects=True, export_attributes=True,
+                                     export_normals=False, export_colors="NONE", export_uv=False,
+                                     forward_axis="Y", up_axis="Z") == {"FINISHED"}
+        back = meshio.read_geometry(exported)
+        np.testing.assert_array_equal(back.points, v.astype(np.float32))
+        assert back.faces.shape == f.shape
+        for name in names:
+            np.testing.assert_array_equal(back.scalars[name], written.scalars[name].astype(np.float32))
+    finally:
+        for obj in created:
+            data = obj.data
+            bpy.data.objects.remove(obj)
+            bpy.data.meshes.remove(data)
