@@ -372,14 +372,15 @@ def figure3_sphere():
 
 
 #: Cells of figure 3(b) the default misses (the report lists them): held instead to the measured
-#: value (mean angle 6.11 deg with 3% function noise) plus a margin for BLAS and CPU changes.
-FIGURE3B_MISSED_ANGLE = {"function_noise_3pc": 6.7}
+#: value (mean angle 5.14 deg with 3% function noise, the adaptive default; 6.11 at K1 = N) plus
+#: a margin for BLAS and CPU changes.
+FIGURE3B_MISSED_ANGLE = {"function_noise_3pc": 5.6}
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("case", ["no_noise", "function_noise_3pc"])
 def test_figure3b_eigen_gradient_at_or_under_the_paper(figure3_sphere, case):
-    """Measured without noise: mean angle 1.01 deg, length error 1.46% (paper 2.72, 4.6)."""
+    """Measured without noise: mean angle 0.92 deg, length error 1.40% (paper 2.72, 4.6)."""
     from eigengrad.reproduce import NOISE_CASES, paper_tables
 
     p, basis = figure3_sphere
