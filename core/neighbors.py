@@ -218,21 +218,23 @@ def mesh_ring_neighbours(vertices: np.ndarray, faces: np.ndarray, k: int, tree: 
     Parameters
     ----------
     vertices : (n, 3) positions; faces : (m, 3) vertex indices.
-    k : neighbours at least; the width is ``max(k, largest valence)`` so that every one-ring is whole.
+    k : neighbours at least; the width is ``max(k, largest valence)``, at most ``2 k``, so that
+        every one-ring up to that size is whole.
     tree : optional k-d tree of the vertices, for vertices whose piece of mesh has too few rings
         (a stray triangle): their missing slots are filled with 3-D nearest neighbours.
     max_rings : rings searched (each ring costs a sparse product).
 
     Returns
     -------
-    (n, w) int64, ``w = max(k, largest valence)``: the one-ring first (by distance), then the
-    second, third... ring, each by distance.
+    (n, w) int64: the one-ring first (by distance), then the second, third... ring, each by
+    distance.
     """
     v = np.asarray(vertices, dtype=np.float64)
     n = v.shape[0]
     A = _edge_graph(np.asarray(faces, dtype=np.int64), n)
     valence = np.diff(A.indptr)
-    width = int(max(k, valence.max()))
+    # Whole one-rings, but a pole of high valence does not widen every vertex's fit beyond 2k.
+    width = int(max(k, min(valence.max(), 2 * k)))
     reach = A.astype(np.int32) + sp.identity(n, dtype=np.int32, format="csr")
     level = A.astype(np.int32)  # ring number of each vertex within reach; 0 on the diagonal only
     front = reach
@@ -308,12 +310,14 @@ def mesh_gradient_weights(vertices: np.ndarray, faces: np.ndarray, frames: np.nd
     Parameters
     ----------
     vertices : (n, 3); faces : (m, 3); frames : (n, 3, 3) tangent frames of the vertices.
-    idx : (n, w) neighbours holding each vertex's whole one-ring (:func:`mesh_ring_neighbours`).
+    idx : (n, w) neighbours holding each vertex's one-ring (:func:`mesh_ring_neighbours`).
 
     Returns
     -------
     (n, 2, w + 1) weights ``W``: ``W @ [f(p), f(q_1), ..., f(q_w)]`` is the mean gradient of the
-    faces around the vertex, in its tangent coordinates (so projected on its tangent plane).
+    faces around the vertex, in its tangent coordinates (so projected on its tangent plane). A
+    corner missing from ``idx`` (a one-ring wider than ``w``) drops out, which
+    :func:`linear_precision_error` then shows.
     """
     v = np.asarray(vertices, dtype=np.float64)
     f = np.asarray(faces, dtype=np.int64)
