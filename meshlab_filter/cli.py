@@ -134,6 +134,22 @@ class _Critical:
         self.kinds = np.asarray(kinds, dtype=str)
 
 
+def _refuse_what_clean_fixes(ms, args) -> None:
+    """Before the eigensolve, refuse with the message of ``eigengrad`` what ``--clean`` fixes:
+    vertices on no triangle with area, and repeated points (the filters compute on the mesh's
+    own vertices, so they cannot give a repeated row its twin's result as ``eigengrad`` does)."""
+    from ..cleaning import prepare_input
+    from ..pipeline import resolve_laplacian
+    from . import filters
+
+    vertices, faces = filters.mesh_arrays(ms)
+    prepared = prepare_input(vertices, faces, mesh_operator=resolve_laplacian(args.laplacian, faces) == "mesh")
+    if prepared.duplicate_rows:
+        raise ValueError(f"{prepared.notes[0].split(' (')[0]}; rerun with --clean to merge them (MeshLab's "
+                         "filter; the output then has the merged vertices), or use `eigengrad`, which "
+                         "keeps every row and gives it its twin's result")
+
+
 def run(args, state=None) -> str:
     """Do the work of :func:`main` for parsed ``args``; returns the summary line.
     ``state["bar_open"]`` tells whether a progress bar was left unfinished."""
@@ -161,6 +177,8 @@ def run(args, state=None) -> str:
         cleaned = filters.clean_mesh(ms)
         loaded["vertex_number"] = cleaned["vertex_number"]
         notes += cleaned["notes"]
+    else:
+        _refuse_what_clean_fixes(ms, args)
     # Read the functions before the gradient replaces the vertex quality.
     f = filters.vertex_function(ms, args.source)
     g = filters.vertex_function(ms, args.jacobi) if args.jacobi is not None else None

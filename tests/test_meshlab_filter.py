@@ -461,12 +461,14 @@ def test_command_point_cloud_xyz_with_jacobi(tmp_path):
 
 
 def test_command_bone_needs_clean(tmp_path, capsys):
-    """PyMeshLab's bone.ply has vertices in no triangle: the mesh operator refuses them with one
-    line, and --clean removes them first with MeshLab's filters."""
+    """PyMeshLab's bone.ply has vertices in no triangle: refused before the eigensolve with the
+    main command's message, which names --clean; --clean removes them with MeshLab's filters."""
     bone = egm.sample_mesh_path("bone.ply")
     output = tmp_path / "bone.ply"
     assert cli.main([bone, str(output), "--source", "z", "--n-eigs", "20", "-q"]) == 1
-    assert_one_line_error(capsys.readouterr().err, "belong to no triangle")
+    err = capsys.readouterr().err
+    assert_one_line_error(err, "359 vertices lie on no triangle with area (rows [1513,")
+    assert "rerun with --clean" in err
     assert not output.exists()
     assert cli.main([bone, str(output), "--source", "z", "--n-eigs", "20", "--clean"]) == 0
     ms = pymeshlab.MeshSet()
@@ -694,3 +696,19 @@ def test_command_basis_cache_picture_and_version(small_icosphere, tmp_path, caps
     with pytest.raises(SystemExit):
         cli.main(["--version"])
     assert capsys.readouterr().out.startswith("eigengrad-meshlab ")
+
+
+def test_command_refuses_repeated_points_naming_clean(tmp_path, capsys):
+    points = shapes.sample_sphere(300, seed=1)
+    source = tmp_path / "scan.xyz"
+    np.savetxt(source, np.vstack([points, points[:40]]))
+    output = tmp_path / "out" / "scan.ply"
+    output.parent.mkdir()
+    assert cli.main([str(source), str(output), "--n-eigs", "20", "-q"]) == 1
+    err = capsys.readouterr().err
+    assert_one_line_error(err, "40 rows repeat the position of another; rerun with --clean")
+    assert os.listdir(output.parent) == []
+    assert cli.main([str(source), str(output), "--n-eigs", "20", "--clean", "-q"]) == 0
+    ms = pymeshlab.MeshSet()
+    egm.load_mesh(ms, output)
+    assert ms.current_mesh().vertex_number() == 300
