@@ -10,6 +10,10 @@ so that ``L = G D``. The three operators differ only in the area weights ``A``:
 
 Sign: ``L f`` approximates the Laplace-Beltrami operator, negative semi-definite (``L x = -2 x``
 on the unit sphere).
+
+Kernel width ``h``: one number (:func:`global_h`, the spectral bases' default), or one per point
+with ``h_ij = (h_i + h_j) / 2`` in the kernel (:func:`adaptive_h`, the pointwise operators'
+default), which follows the local spacing and keeps ``G`` symmetric.
 """
 
 from __future__ import annotations
@@ -35,6 +39,7 @@ __all__ = [
     "default_h",
     "global_h",
     "adaptive_h",
+    "operator_h",
     "smoothed_spacing",
     "sampling_irregularity",
     "DEFAULT_TRUNCATION",
@@ -214,8 +219,12 @@ def adaptive_h(geometry: PointGeometry, rounds: int = SPACING_ROUNDS, exponent: 
     return h * min(1.0, NEIGHBOUR_BUDGET / ratio)
 
 
-def default_h(geometry: PointGeometry) -> np.ndarray:
-    """The kernel width ``h=None`` stands for: :func:`global_h` (``h="adaptive"`` for :func:`adaptive_h`)."""
+def default_h(geometry: PointGeometry) -> float:
+    """The kernel width ``h=None`` stands for in a spectral basis: :func:`global_h`.
+
+    The pointwise operators' None is :func:`adaptive_h` (:func:`operator_h`); ``h="adaptive"``
+    and ``h="global"`` name either anywhere.
+    """
     return global_h(geometry)
 
 
@@ -241,6 +250,17 @@ def resolve_h(h, geometry: PointGeometry) -> np.ndarray | float:
     if arr.shape != (n,) or not np.all(np.isfinite(arr)) or np.any(arr <= 0):
         raise ValueError(f"a per-point h must be ({n},) finite positive, got array of shape {arr.shape}")
     return arr
+
+
+def operator_h(h, geometry: PointGeometry) -> np.ndarray | float:
+    """The width of the pointwise operators (:func:`voronoi_laplacian` and its kin): as
+    :func:`resolve_h`, but None stands for :func:`adaptive_h`.
+
+    The pointwise Laplacian of irregular samples needs many points under the kernel to average
+    out its quadrature error; a spectral basis integrates that error away and keeps the single
+    width, whose smaller curvature bias its eigenvalues prefer (benchmarks/RESULTS.md).
+    """
+    return resolve_h("adaptive" if h is None else h, geometry)
 
 
 def gaussian_weights(geometry: PointGeometry, h, truncation: float = DEFAULT_TRUNCATION) -> sp.csr_matrix:
@@ -304,8 +324,10 @@ def voronoi_laplacian(points, h=None, truncation: float = DEFAULT_TRUNCATION):
     Parameters
     ----------
     points : (n, 3) float array.
-    h : kernel width (units of length squared); a number, an (n,) array, or None for
-        :func:`default_h`.
+    h : kernel width (units of length squared); a number, an (n,) array, ``"global"`` for the
+        single width :func:`global_h` (the spectral bases' default and the earlier versions'), or
+        None for :func:`adaptive_h`, which keeps the pointwise error down on unevenly and
+        irregularly sampled points (benchmarks/RESULTS.md, "Uneven sampling").
     truncation : the kernel is dropped where it falls below this fraction of its peak.
 
     Returns
@@ -315,7 +337,7 @@ def voronoi_laplacian(points, h=None, truncation: float = DEFAULT_TRUNCATION):
     """
     geom = point_geometry(points)
     areas = voronoi_areas(geom.points, geom.tree, geom.frames)
-    W = gaussian_weights(geom, resolve_h(h, geom), truncation)
+    W = gaussian_weights(geom, operator_h(h, geom), truncation)
     return laplacian_from_weights(W, areas), areas
 
 
@@ -347,12 +369,14 @@ def mesh_geometry(vertices, faces):
 def mesh_laplacian(vertices, faces, h=None, truncation: float = DEFAULT_TRUNCATION):
     """Belkin-Sun-Wang 2008 mesh-Laplace: Gaussian weights with one-third one-ring areas.
 
+    ``h`` as for :func:`voronoi_laplacian` (None: :func:`adaptive_h` of the vertices).
+
     Returns
     -------
     L : (n, n) csr_matrix; areas : (n,) one third of each vertex's one-ring area.
     """
     geom, _, areas = mesh_geometry(vertices, faces)
-    W = gaussian_weights(geom, resolve_h(h, geom), truncation)
+    W = gaussian_weights(geom, operator_h(h, geom), truncation)
     return laplacian_from_weights(W, areas), areas
 
 
@@ -362,7 +386,7 @@ def pcd_laplacian(points, h=None, truncation: float = DEFAULT_TRUNCATION):
     Row ``i`` integrates over a Delaunay triangulation of the points within the kernel radius of
     ``p_i``, projected on ``p_i``'s tangent plane: ``A_j^(i)`` is one third of the area of those
     local triangles at ``j``. The weights depend on the row, so the operator is not symmetric
-    and may have complex eigenvalues.
+    and may have complex eigenvalues. ``h`` as for :func:`voronoi_laplacian`.
 
     Returns
     -------
@@ -371,7 +395,7 @@ def pcd_laplacian(points, h=None, truncation: float = DEFAULT_TRUNCATION):
     geom = point_geometry(points)
     p = geom.points
     n = p.shape[0]
-    W = gaussian_weights(geom, resolve_h(h, geom), truncation)
+    W = gaussian_weights(geom, operator_h(h, geom), truncation)
     values = np.empty_like(W.data)
     for i in range(n):  # one planar Delaunay per point; a comparison operator, not a hot path
         lo, hi = W.indptr[i], W.indptr[i + 1]

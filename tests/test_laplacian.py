@@ -6,12 +6,14 @@ import dataclasses
 import numpy as np
 import pytest
 import scipy.sparse as sp
-from scipy.spatial import cKDTree
+from scipy.spatial import ConvexHull, cKDTree
 from scipy.spatial.transform import Rotation
 
 import eigengrad as eg
 from eigengrad import shapes
-from eigengrad.laplacian import DEFAULT_TRUNCATION, default_h, point_geometry, resolve_h
+from eigengrad.laplacian import (DEFAULT_TRUNCATION, adaptive_h, default_h, gaussian_weights, global_h,
+                                 operator_h, point_geometry, resolve_h, sampling_irregularity,
+                                 smoothed_spacing)
 
 
 @pytest.fixture(scope="module")
@@ -103,17 +105,20 @@ def test_per_point_h_is_symmetric_in_g(small_icosphere):
 
 
 def test_default_h(icosphere):
-    """0.8 times the square of the 90th percentile of each point's mean distance to its 10
-    nearest neighbours."""
+    """A basis' default: 0.8 times the square of the 90th percentile of each point's mean distance
+    to its 10 nearest neighbours; the pointwise operators' default: the adaptive width."""
     v = icosphere[0]
     d, _ = cKDTree(v).query(v, k=11)
     expected = 0.8 * np.percentile(d[:, 1:].mean(axis=1), 90) ** 2
     assert default_h(point_geometry(v)) == pytest.approx(expected, rel=1e-12)
     basis = eg.SpectralBasis.from_points(v, n_eigs=4)
     assert basis.h == pytest.approx(expected, rel=1e-12)
-    L_default, _ = eg.voronoi_laplacian(v)
+    L_global, _ = eg.voronoi_laplacian(v, h="global")
     L_given, _ = eg.voronoi_laplacian(v, h=expected)
-    assert abs(L_default - L_given).max() <= 1e-12 * abs(L_given).max()
+    assert abs(L_global - L_given).max() <= 1e-12 * abs(L_given).max()
+    L_default, _ = eg.voronoi_laplacian(v)
+    L_adaptive, _ = eg.voronoi_laplacian(v, h=adaptive_h(point_geometry(v)))
+    assert abs(L_default - L_adaptive).max() <= 1e-12 * abs(L_adaptive).max()
 
 
 ROTATION = Rotation.from_euler("xyz", [1.0, 0.2, -0.6]).as_matrix()
@@ -173,9 +178,6 @@ def test_table2_uniform_sphere_at_or_under_the_paper(icosphere, operators, op, f
 
 # -- the adaptive kernel width (uneven sampling) ---------------------------------------------
 
-from eigengrad.laplacian import (adaptive_h, global_h, laplacian_from_weights, gaussian_weights,  # noqa: E402
-                                 sampling_irregularity, smoothed_spacing)
-from eigengrad.areas import voronoi_areas  # noqa: E402
 
 
 @pytest.fixture(scope="module")
@@ -260,3 +262,81 @@ def test_pairs_of_a_per_point_width_against_all_pairs():
     inside = (d2 < 4 * np.log(1 / DEFAULT_TRUNCATION) * hij) & ~np.eye(len(v), dtype=bool)
     expected = np.where(inside, np.exp(-d2 / (4 * hij)) / (4 * np.pi * hij**2), 0.0)
     np.testing.assert_allclose(W, expected, rtol=1e-12, atol=0)
+
+
+# -- Table 2 on uneven samplings (benchmarks/results_uneven_sampling.md) ---------------------
+
+UNEVEN = [("blue", 5.0), pytest.param("blue", 10.0, marks=pytest.mark.slow),
+          ("random", 5.0), pytest.param("random", 10.0, marks=pytest.mark.slow)]
+
+#: Cells the default misses on 5000 points of the polar density (seed 0): the measured L2 / Linf
+#: (%), held at the measured value plus 10% (the report lists the misses; the paper's cell is the
+#: bound wherever it is met).
+TABLE2_UNEVEN_MISSED = {
+    ("blue", 5.0, "mesh-L", "x^2"): (2.90, 5.35), ("blue", 5.0, "mesh-L", "e^x"): (2.69, 4.78),
+    ("blue", 10.0, "Voronoi-L", "x"): (2.78, 11.48), ("blue", 10.0, "Voronoi-L", "x^2"): (2.68, 6.32),
+    ("blue", 10.0, "Voronoi-L", "e^x"): (2.91, 5.78), ("blue", 10.0, "mesh-L", "x"): (2.68, 13.44),
+    ("blue", 10.0, "mesh-L", "x^2"): (2.59, 4.70), ("blue", 10.0, "mesh-L", "e^x"): (2.82, 6.18),
+    ("random", 5.0, "Voronoi-L", "x"): (6.93, 16.24), ("random", 5.0, "Voronoi-L", "x^2"): (4.94, 8.27),
+    ("random", 5.0, "Voronoi-L", "e^x"): (6.12, 8.55), ("random", 5.0, "mesh-L", "x"): (6.56, 15.10),
+    ("random", 5.0, "mesh-L", "x^2"): (4.75, 9.71), ("random", 5.0, "mesh-L", "e^x"): (5.70, 7.44),
+    ("random", 10.0, "Voronoi-L", "x"): (7.20, 14.07), ("random", 10.0, "Voronoi-L", "x^2"): (4.92, 12.22),
+    ("random", 10.0, "Voronoi-L", "e^x"): (6.39, 11.20), ("random", 10.0, "mesh-L", "x"): (6.51, 14.03),
+    ("random", 10.0, "mesh-L", "x^2"): (4.61, 12.44), ("random", 10.0, "mesh-L", "e^x"): (5.73, 11.45),
+}
+
+
+@pytest.fixture(scope="module")
+def uneven_operators():
+    cache = {}
+
+    def get(spacing, contrast):
+        if (spacing, contrast) not in cache:
+            p = shapes.sample_sphere(5000, "polar", seed=0, spacing=spacing, contrast=contrast)
+            f = ConvexHull(p).simplices
+            cache[spacing, contrast] = p, {"Voronoi-L": eg.voronoi_laplacian(p)[0], "mesh-L": eg.mesh_laplacian(p, f)[0]}
+        return cache[spacing, contrast]
+    return get
+
+
+@pytest.mark.parametrize("spacing, contrast", UNEVEN)
+def test_table2_on_uneven_samplings(uneven_operators, spacing, contrast):
+    from eigengrad.reproduce import paper_tables
+
+    table = paper_tables()["table2_laplacian_error_L2_Linf_percent"]
+    p, ops = uneven_operators(spacing, contrast)
+    for op, L in ops.items():
+        for j, fname in enumerate(table["functions"]):
+            paper_l2, paper_linf = table["nonuniform_5000"][op][j]
+            held = TABLE2_UNEVEN_MISSED.get((spacing, contrast, op, fname))
+            b2, binf = (paper_l2, paper_linf) if held is None else (max(paper_l2, 1.1 * held[0]),
+                                                                    max(paper_linf, 1.1 * held[1]))
+            l2, linf = relative_errors(L, p, shapes.FUNCTIONS[fname])
+            assert 100 * l2 <= b2 and 100 * linf <= binf, (
+                f"{spacing} {contrast:g} {op} {fname}: ours {100 * l2:.2f}/{100 * linf:.2f}, bound {b2:.2f}/{binf:.2f}")
+
+
+@pytest.mark.parametrize("spacing, contrast", [("blue", 5.0), ("random", 5.0), ("blue", 1.0)])
+def test_default_width_costs_at_most_1_5_times_the_single_widths_neighbours(spacing, contrast):
+    """Non-zeros a row of the pointwise default against the single width on the same points."""
+    p = shapes.sample_sphere(3000, "polar" if contrast > 1 else "uniform", seed=1, spacing=spacing,
+                             contrast=contrast)
+    g = point_geometry(p)
+    nnz_default = gaussian_weights(g, operator_h(None, g)).nnz
+    nnz_global = gaussian_weights(g, global_h(g)).nnz
+    assert nnz_default <= 1.5 * nnz_global, (nnz_default / 3000, nnz_global / 3000)
+
+
+def test_sphere_eigenvalues_with_the_adaptive_width_on_a_poisson_disk_cloud():
+    """l (l + 1) with multiplicity 2l + 1, D-orthonormal eigenvectors; the kernel's shrinkage grows
+    with l (measured largest relative error 0.44%, 4.1%, 9.6% for l = 1, 2, 3; the single width:
+    0.46%, 2.8%, 6.3%, which is why the bases keep it)."""
+    p = shapes.sample_sphere(3000, "polar", seed=4, spacing="blue", contrast=5.0)
+    basis = eg.SpectralBasis.from_points(p, n_eigs=16, h="adaptive")
+    assert np.ndim(basis.h) == 1
+    exact = np.array([0.0] + [2.0] * 3 + [6.0] * 5 + [12.0] * 7)
+    assert abs(basis.eigenvalues[0]) <= 1e-8
+    rel = np.abs(basis.eigenvalues[1:] / exact[1:] - 1)
+    assert rel[:3].max() <= 0.01 and rel[3:8].max() <= 0.05 and rel[8:].max() <= 0.11, rel
+    G = basis.eigenvectors.T @ (basis.areas[:, None] * basis.eigenvectors)
+    assert np.abs(G - np.eye(16)).max() <= 1e-8
