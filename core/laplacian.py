@@ -224,6 +224,13 @@ def default_h(geometry: PointGeometry) -> float:
 
     The pointwise operators' None is :func:`adaptive_h` (:func:`operator_h`); ``h="adaptive"``
     and ``h="global"`` name either anywhere.
+
+    Examples
+    --------
+    >>> from eigengrad import shapes
+    >>> geom = point_geometry(shapes.icosphere(3)[0])
+    >>> default_h(geom) == global_h(geom)
+    True
     """
     return global_h(geometry)
 
@@ -259,6 +266,13 @@ def operator_h(h, geometry: PointGeometry) -> np.ndarray | float:
     The pointwise Laplacian of irregular samples needs many points under the kernel to average
     out its quadrature error; a spectral basis integrates that error away and keeps the single
     width, whose smaller curvature bias its eigenvalues prefer (benchmarks/RESULTS.md).
+
+    Examples
+    --------
+    >>> from eigengrad import shapes
+    >>> geom = point_geometry(shapes.icosphere(3)[0])
+    >>> operator_h(None, geom).shape, operator_h("global", geom) == global_h(geom)
+    ((642,), True)
     """
     return resolve_h("adaptive" if h is None else h, geometry)
 
