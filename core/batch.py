@@ -32,8 +32,13 @@ import time
 import traceback
 from dataclasses import dataclass
 
+import numpy as np
+
+from . import cli, schema
+from .figures import view_angles
 from .fileio import atomic_output
-from .meshio import READ_FORMATS
+from .meshio import READ_FORMATS, read_geometry, source_function
+from .pipeline import kind_counts
 
 __all__ = ["COMMANDS", "collect_inputs", "plan_jobs", "process_file", "run_batch", "write_summary",
            "SUMMARY_FIELDS", "main"]
@@ -169,8 +174,6 @@ def plan_jobs(command: str, inputs, options=(), out_dir=None, png: bool = False)
 
 def _check_options(command: str, options) -> None:
     """Parse the per-file options once, so that a mistake is one usage error, not one per file."""
-    from . import cli
-
     for option in options:
         name = option.split("=", 1)[0]
         if name in _PER_FILE_OPTIONS:
@@ -178,7 +181,6 @@ def _check_options(command: str, options) -> None:
                                  f"NAME.{command}.ply (use --out-dir, and --png for pictures)")
     parsed = cli.build_parser().parse_args([command, "input.ply", "-o", "output.ply", *options])
     if getattr(parsed, "view", None) is not None:
-        from .figures import view_angles
 
         view_angles(parsed.view)
 
@@ -187,31 +189,26 @@ def _check_options(command: str, options) -> None:
 
 def _counts(command: str, output: str) -> dict:
     """Points and counts of a written result, read back from its PLY."""
-    import numpy as np
-
-    from .meshio import read_geometry, source_function
-
     geometry = read_geometry(output)
     row = {"points": geometry.n_points}
     if command == "critical":
-        labels = np.rint(source_function(geometry, "eigengrad_critical")).astype(int)
-        for code, name in ((1, "minima"), (2, "saddles"), (3, "maxima")):
-            row[name] = int(np.count_nonzero(labels == code))
+        labels = np.rint(source_function(geometry, schema.CRITICAL)).astype(int)
+        counts = kind_counts(labels[labels > 0])["counts"]
+        for kind in schema.CRITICAL_KINDS:
+            row[kind.plural] = counts[kind]
     elif command == "jacobi":
-        row["jacobi_points"] = int(np.count_nonzero(source_function(geometry, "eigengrad_jacobi") > 0.5))
+        row["jacobi_points"] = int(np.count_nonzero(source_function(geometry, schema.JACOBI) > 0.5))
     return row
 
 
 def process_file(job: Job) -> dict:
     """Run one job through the command's own code (``eigengrad COMMAND ...``) and return its
     summary row; an error is returned in the row, never raised, so the batch goes on."""
-    from . import cli
-
     row = {"file": job.input, "output": job.output, "status": "done", "error": ""}
     started = time.perf_counter()
     try:
         args = cli.build_parser().parse_args(job.argv())
-        cli._COMMANDS[job.command](args)
+        cli.COMMANDS[job.command](args)
         row.update(_counts(job.command, job.output))
     except Exception as exc:  # the row carries any failure; the batch goes on
         message = " ".join(str(exc).split()) or type(exc).__name__
@@ -357,8 +354,6 @@ def write_summary(path, rows) -> None:
 # -- the command ---------------------------------------------------------------------------
 
 def build_parser() -> argparse.ArgumentParser:
-    from . import cli
-
     parser = cli._Parser(
         prog="eigengrad batch", formatter_class=cli._Formatter, allow_abbrev=False,
         description="Run gradient, critical or jacobi on many files, on a Dask cluster. Options "
@@ -388,8 +383,6 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv=None) -> int:
     """``eigengrad batch``; returns 0 when every file is done or skipped, 1 when one failed."""
-    from . import cli
-
     argv = list(sys.argv[1:] if argv is None else argv)
     parser = build_parser()
     args, options = parser.parse_known_args(argv)

@@ -22,8 +22,21 @@ import time
 
 import numpy as np
 
+from . import __version__, figures, meshio, schema
+from .cleaning import prepare_input
+from .critical import critical_points
+from .fileio import atomic_output
+from .gradient import adaptive_gradient, eigen_gradient
+from .jacobi import jacobi_set
+from .mesh_topology import euler_characteristic
+from .meshio import source_function
+from .pipeline import build_basis, critical_summary, resolve_laplacian, scale_summary
+from .progress import Progress, tqdm_progress
+from .spectrum import SpectralBasis
+from .validation import check_counts
+
 __all__ = ["main", "build_parser", "OPTIONS", "add_options", "add_version", "check_sizes", "operator_name",
-           "EXIT_OK", "EXIT_ERROR", "EXIT_USAGE"]
+           "EXIT_OK", "EXIT_ERROR", "EXIT_USAGE", "COMMANDS"]
 
 EXIT_OK = 0
 EXIT_ERROR = 1
@@ -167,7 +180,6 @@ def add_options(parser, *names: str) -> None:
 
 def add_version(parser, prog: str) -> None:
     """``--version``, as every eigengrad command prints it."""
-    from . import __version__
 
     parser.add_argument("--version", action="version", version=f"{prog} {__version__}")
 
@@ -262,7 +274,6 @@ class _Run:
     """Progress, stage timings and the summary line of one command."""
 
     def __init__(self, quiet: bool):
-        from .progress import Progress, tqdm_progress
 
         self.quiet = quiet
         self.progress = Progress(None if quiet else tqdm_progress())
@@ -298,7 +309,6 @@ class _Run:
 
 
 def _read(run: _Run, path: str):
-    from . import meshio
 
     run.stage("read")
     geometry = meshio.read_geometry(path)
@@ -308,8 +318,6 @@ def _read(run: _Run, path: str):
 
 def _prepare(geometry, args):
     """The distinct points and the triangles with area to compute on (see eigengrad.cleaning)."""
-    from .cleaning import prepare_input
-    from .pipeline import resolve_laplacian
 
     mesh_operator = resolve_laplacian(args.laplacian, geometry.faces) == "mesh"
     prepared = prepare_input(geometry.points, geometry.faces, mesh_operator=mesh_operator,
@@ -320,7 +328,6 @@ def _prepare(geometry, args):
 
 def check_sizes(args, n_points: int, n_eigs: int | None) -> None:
     """The checks that need no eigensolve, before it: eigenpairs, K1/K2 and k against the points."""
-    from .validation import check_counts
 
     if n_eigs is None:
         n_eigs = args.n_eigs
@@ -340,7 +347,6 @@ def check_sizes(args, n_points: int, n_eigs: int | None) -> None:
 def _input_summary(prepared, n_eigs: int, kind: str, surface: bool = True) -> str:
     """The input part of every summary: points as read (with their multiplicities), what was
     merged or dropped, the basis, and a mesh's own V - E + F."""
-    from .mesh_topology import euler_characteristic
 
     n = prepared.output_points.shape[0]
     text = f"{n} points"
@@ -384,8 +390,6 @@ def _same_kernel_width(cached, asked: float) -> bool:
 
 
 def _basis(run: _Run, prepared, args):
-    from .pipeline import build_basis
-    from .spectrum import SpectralBasis
 
     cache = getattr(args, "basis", None)
     n_points = prepared.points.shape[0]
@@ -410,8 +414,6 @@ def _basis(run: _Run, prepared, args):
 def _write_results(run: _Run, args, prepared, properties: dict, quality: str, picture: dict) -> None:
     """Write the PLY and the optional PNG; neither is left behind when one of them fails.
     ``properties`` are on the distinct points; every output row gets its point's values."""
-    from .fileio import atomic_output
-    from . import meshio
 
     run.stage("write")
     rows = prepared.rows
@@ -422,13 +424,9 @@ def _write_results(run: _Run, args, prepared, properties: dict, quality: str, pi
     with atomic_output(args.output) as ply_tmp:
         meshio.write_ply(ply_tmp, prepared.output_points, prepared.output_faces, properties, quality=quality)
         if args.png:
-            from .figures import render_result
-
-            from .figures import default_up
-
-            render_result(args.png, prepared.output_points, faces=prepared.output_faces,
-                          title=os.path.basename(args.input), view=args.view,
-                          up=default_up(args.input, args.up), **picture)
+            figures.render_result(args.png, prepared.output_points, faces=prepared.output_faces,
+                                  title=os.path.basename(args.input), view=args.view,
+                                  up=figures.default_up(args.input, args.up), **picture)
     run.done()
 
 
@@ -436,15 +434,12 @@ def _prepare_outputs(args) -> None:
     _check_output(args.output, ".ply", "-o/--output")
     if getattr(args, "png", None):
         _check_output(args.png, ".png", "--png")
-        from .figures import view_angles
-
-        view_angles(args.view)  # a bad --view fails before the computation
+        figures.view_angles(args.view)  # a bad --view fails before the computation
     if getattr(args, "basis", None) and not os.path.exists(args.basis):
         _check_output(args.basis, ".npz", "--basis")
 
 
 def _gradient_properties(gradient: np.ndarray, magnitude: np.ndarray) -> dict:
-    from . import schema
 
     properties = {name: gradient[:, axis] for axis, name in enumerate(schema.GRADIENT_PROPERTIES)}
     properties[schema.MAGNITUDE] = magnitude
@@ -454,7 +449,6 @@ def _gradient_properties(gradient: np.ndarray, magnitude: np.ndarray) -> dict:
 def _start(args, *sources: str):
     """Check the outputs, read the input, its source functions (on the distinct points) and
     its basis."""
-    from .meshio import source_function
 
     _prepare_outputs(args)
     run = _Run(args.quiet)
@@ -465,30 +459,25 @@ def _start(args, *sources: str):
 
 
 def _cmd_gradient(args) -> int:
-    from .gradient import eigen_gradient
-
-    from . import schema
-
     run, prepared, (f,), basis = _start(args, args.source)
     run.stage("gradient")
-    gradient = eigen_gradient(basis, f, n_function=args.n_function, n_embed=args.n_embed, t=args.t,
-                              k=args.k, method=args.method)
+    if args.n_function is None and args.method == "chain":
+        gradient, _, scale = adaptive_gradient(basis, f, k=args.k, n_embed=args.n_embed)
+    else:
+        scale = None
+        gradient = eigen_gradient(basis, f, n_function=args.n_function, n_embed=args.n_embed, t=args.t,
+                                  k=args.k, method=args.method)
     magnitude = np.linalg.norm(gradient, axis=1)
     run.done()
     _write_results(run, args, prepared, _gradient_properties(gradient, magnitude), schema.MAGNITUDE,
                    dict(values=magnitude, gradient=gradient))
     run.summary(f"gradient of {args.source}: {_input_summary(prepared, basis.n_eigs, basis.kind, False)}; "
-                f"|grad| {magnitude.min():.3g}..{magnitude.max():.3g} -> {args.output}")
+                f"|grad| {magnitude.min():.3g}..{magnitude.max():.3g}; "
+                f"{scale_summary(basis, scale, args.n_function)} -> {args.output}")
     return EXIT_OK
 
 
 def _cmd_critical(args) -> int:
-    from .critical import critical_points
-    from .gradient import eigen_gradient
-
-    from . import schema
-    from .pipeline import critical_summary
-
     run, prepared, (f,), basis = _start(args, args.source)
     run.stage("critical")
     found = critical_points(basis, f, n_function=args.n_function, k=args.k, rule=args.rule)
@@ -499,15 +488,12 @@ def _cmd_critical(args) -> int:
     _write_results(run, args, prepared, properties, schema.CRITICAL,
                    dict(values=found.magnitude, gradient=gradient, critical=found))
     run.summary(f"critical points of {args.source}: {critical_summary(found.codes, found.multiplicity)}; "
-                f"{_input_summary(prepared, basis.n_eigs, basis.kind)} -> {args.output}")
+                f"{_input_summary(prepared, basis.n_eigs, basis.kind)}; "
+                f"{scale_summary(basis, found.scale, args.n_function)} -> {args.output}")
     return EXIT_OK
 
 
 def _cmd_jacobi(args) -> int:
-    from .jacobi import jacobi_set
-
-    from . import schema
-
     run, prepared, (f, g), basis = _start(args, args.source, args.second_source)
     run.stage("jacobi")
     found = jacobi_set(basis, f, g, n_function=args.n_function, k=args.k)
@@ -517,8 +503,8 @@ def _cmd_jacobi(args) -> int:
                    dict(values=found.kappa, value_label="kappa = <grad f x grad g, n>", signed=True,
                         jacobi=found.positions))
     run.summary(f"Jacobi set of {args.source} and {args.second_source}: {len(found)} points in "
-                f"{len(found.polylines)} polylines; {_input_summary(prepared, basis.n_eigs, basis.kind, False)} "
-                f"-> {args.output}")
+                f"{len(found.polylines)} polylines; {_input_summary(prepared, basis.n_eigs, basis.kind, False)}; "
+                f"{scale_summary(basis, found.scale, args.n_function)} -> {args.output}")
     return EXIT_OK
 
 
@@ -527,8 +513,6 @@ def _cmd_basis(args) -> int:
     run = _Run(args.quiet)
     geometry = _read(run, args.input)
     prepared = _prepare(geometry, args)
-    from .pipeline import build_basis
-
     check_sizes(args, prepared.points.shape[0], None)
     basis = build_basis(prepared.points, prepared.faces, n_eigs=args.n_eigs, laplacian=args.laplacian,
                         h=args.h, progress=run.progress)
@@ -541,7 +525,7 @@ def _cmd_basis(args) -> int:
     return EXIT_OK
 
 
-_COMMANDS = {"gradient": _cmd_gradient, "critical": _cmd_critical, "jacobi": _cmd_jacobi,
+COMMANDS = {"gradient": _cmd_gradient, "critical": _cmd_critical, "jacobi": _cmd_jacobi,
              "basis": _cmd_basis}
 
 
@@ -579,7 +563,7 @@ def main(argv=None) -> int:
         if args.command is None:
             parser.print_help(sys.stderr)
             return EXIT_USAGE
-        return _COMMANDS[args.command](args)
+        return COMMANDS[args.command](args)
     except SystemExit as exc:  # --help and --version
         return exc.code if isinstance(exc.code, int) else EXIT_OK
     except UsageError as exc:

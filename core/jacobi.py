@@ -28,8 +28,9 @@ import scipy.sparse as sp
 from scipy.sparse import csgraph
 
 from . import validation
-from .gradient import eigen_gradient, pose_neighbourhoods
+from .gradient import adaptive_gradient, eigen_gradient, pose_neighbourhoods
 from .normals import mesh_vertex_normals, orient_normals
+from .scale import ScaleEstimate
 
 __all__ = ["JacobiSet", "jacobi_set", "chain_edges", "order_polylines", "ZERO_KAPPA"]
 
@@ -50,6 +51,8 @@ class JacobiSet:
     polylines : list of (int) index arrays, the set ordered along its pieces for drawing; a
         closed polyline repeats its first index at the end.
     edges : (e, 2) int mesh edges in the set (mesh reference only), else None.
+    scale : the ScaleEstimate the adaptive default inferred for f and g (None for an explicit
+        K1 and for the mesh reference).
     """
 
     indices: np.ndarray
@@ -58,12 +61,13 @@ class JacobiSet:
     mask: np.ndarray
     polylines: list = field(default_factory=list)
     edges: np.ndarray | None = None
+    scale: ScaleEstimate | None = None
 
     @classmethod
-    def empty(cls, kappa: np.ndarray) -> "JacobiSet":
+    def empty(cls, kappa: np.ndarray, scale: ScaleEstimate | None = None) -> "JacobiSet":
         n = kappa.shape[0]
         return cls(np.zeros(0, np.int64), np.zeros((0, 3)), kappa, np.zeros(n, bool), [],
-                   None)
+                   None, scale)
 
     def __len__(self) -> int:
         return int(self.indices.shape[0])
@@ -219,14 +223,18 @@ def jacobi_set(basis, f, g, n_function=None, k: int = 10, points=None, normals=N
         validation.check_counts(n_function, None, basis.n_eigs)
 
     geom, idx = pose_neighbourhoods(basis, k, points)
-    # Default: each function's adaptive scale (eigengrad.scale), as eigen_gradient's.
-    grads = eigen_gradient(basis, np.concatenate([fa, ga], axis=1), n_function=n_function, k=k, points=points)
+    both = np.concatenate([fa, ga], axis=1)
+    if n_function is None:
+        # Each function's adaptive scale (eigengrad.scale), as eigen_gradient's default.
+        grads, _, inferred = adaptive_gradient(basis, both, k=k, points=points)
+    else:
+        grads, inferred = eigen_gradient(basis, both, n_function=n_function, k=k, points=points), None
     nrm = _resolve_normals(basis, geom.points, normals)
     if nrm is None:
         nrm = orient_normals(geom.points, geom.frames[:, :, 2], neighbor_idx=geom.knn_idx)
     kappa = np.einsum("ij,ij->i", np.cross(grads[:, 0], grads[:, 1]), nrm)
     if np.ptp(fa) == 0 or np.ptp(ga) == 0:
-        return JacobiSet.empty(kappa)
+        return JacobiSet.empty(kappa, inferred)
     scale = np.linalg.norm(grads[:, 0], axis=1) * np.linalg.norm(grads[:, 1], axis=1)
     sign = np.where(np.abs(kappa) <= ZERO_KAPPA * scale, 0.0, np.sign(kappa))
     nbr_sign = sign[idx]
@@ -238,4 +246,4 @@ def jacobi_set(basis, f, g, n_function=None, k: int = 10, points=None, normals=N
     members = np.flatnonzero(mask)
     spacing = float(geom.knn_dist[:, : min(k, geom.knn_dist.shape[1])].mean())
     lines = order_polylines(geom.points, members, 2.5 * spacing)
-    return JacobiSet(members, geom.points[members], kappa, mask, lines, None)
+    return JacobiSet(members, geom.points[members], kappa, mask, lines, None, inferred)

@@ -13,6 +13,7 @@ from collections import OrderedDict
 import numpy as np
 
 from . import validation
+from .gradient import pose_geometry_noise
 from .schema import CRITICAL_KINDS, Kind
 from .spectrum import SpectralBasis, points_hash
 
@@ -25,6 +26,7 @@ __all__ = [
     "polyline_segments",
     "kind_counts",
     "critical_summary",
+    "scale_summary",
     "coordinate_source",
     "gradient_segments",
     "COORDINATE_NAMES",
@@ -276,3 +278,37 @@ def critical_summary(codes, multiplicity=None, surface_euler=None) -> str:
     if surface_euler is not None:
         text += f"; mesh V - E + F = {int(surface_euler)}"
     return text
+
+
+def scale_summary(basis, scale=None, n_function=None, points=None) -> str:
+    """What the analysis inferred, in one line for a front end's summary.
+
+    The function's part is the adaptive default's :meth:`ScaleEstimate.summary` (its noise, K1
+    and the kept share of the residual) or the K1 that was given; the geometry's part is the
+    noise found in the positions of a point cloud (:func:`eigengrad.estimate_geometry_noise`,
+    which the default takes out of them), while a mesh's vertices are used as given.
+
+    Parameters
+    ----------
+    basis : SpectralBasis used.
+    scale : ScaleEstimate of the adaptive default, or None when K1 was given.
+    n_function : the K1 given (None: all N).
+    points : (n, 3) the deformed pose analysed, if not the basis' own.
+
+    Examples
+    --------
+    >>> import eigengrad as eg
+    >>> from eigengrad import shapes
+    >>> p = shapes.sample_sphere(1000, "uniform", seed=0)
+    >>> basis = eg.SpectralBasis.from_points(p, n_eigs=20)
+    >>> scale_summary(basis, n_function=10).split(";")[0]
+    'K1 = 10 of 20 (given)'
+    """
+    if scale is not None:
+        function_part = scale.summary()
+    else:
+        k1 = basis.n_eigs if n_function is None else int(n_function)
+        function_part = f"K1 = {k1} of {basis.n_eigs} (given)"
+    if basis.faces is not None:
+        return f"{function_part}; mesh vertices used as given"
+    return f"{function_part}; {pose_geometry_noise(basis, points)}"
