@@ -199,7 +199,8 @@ def run(args, state=None) -> str:
         described += f", mesh V - E + F = {euler_characteristic(vertices, faces)}"
     parts = [f"gradient of {args.source}: {described}, {measures['n_eigs']} eigenpairs ({kind})"
              + "".join(f"; {note}" for note in notes),
-             f"|grad| {measures['magnitude_min']:.3g}..{measures['magnitude_max']:.3g}"]
+             f"|grad| {measures['magnitude_min']:.3g}..{measures['magnitude_max']:.3g}",
+             measures["scale"]]
     selected, point_meshes, also = [], [], []
     found_critical = found_jacobi = None
     stem, extension = os.path.splitext(args.output)

@@ -16,9 +16,14 @@ import itertools
 
 import numpy as np
 
+from .. import critical as core_critical
+from .. import jacobi as core_jacobi
 from .. import schema
 from ..cleaning import prepare_input
-from ..pipeline import BasisCache, coordinate_source, kind_counts, polyline_segments, resolve_basis
+from ..gradient import adaptive_gradient
+from ..gradient import eigen_gradient as core_eigen_gradient
+from ..pipeline import (BasisCache, coordinate_source, kind_counts, polyline_segments, resolve_basis,
+                        scale_summary)
 from ..validation import check_function
 
 __all__ = [
@@ -329,17 +334,20 @@ def eigen_gradient(ms, source="quality", n_eigs: int = 100, n_function=None, n_e
     Returns
     -------
     dict with ``vertex_number``, ``n_eigs``, ``laplacian`` (``"mesh"``/``"points"``),
-    ``basis_reused`` (bool), ``magnitude_min``, ``magnitude_max``, ``magnitude_mean``.
+    ``basis_reused`` (bool), ``magnitude_min``, ``magnitude_max``, ``magnitude_mean`` and
+    ``scale`` (what the default inferred, :func:`eigengrad.pipeline.scale_summary`).
     The mesh gets the point attribute ``eigengrad_gradient`` (n, 3), its components as the
     scalar attributes ``eigengrad_gradient_x``/``_y``/``_z``, and the scalar attribute
     ``eigengrad_magnitude`` (n,).
     """
-    from ..gradient import eigen_gradient as core_eigen_gradient
-
     f = vertex_function(ms, source)
     spectral, pose, reused = _basis(ms, n_eigs, laplacian, h, progress, cache, basis)
-    gradient = core_eigen_gradient(spectral, f, n_function=n_function, n_embed=n_embed, t=t, k=k,
-                                   points=pose, method=method)
+    if n_function is None and method == "chain":
+        gradient, _, scale = adaptive_gradient(spectral, f, k=k, points=pose, n_embed=n_embed)
+    else:
+        scale = None
+        gradient = core_eigen_gradient(spectral, f, n_function=n_function, n_embed=n_embed, t=t, k=k,
+                                       points=pose, method=method)
     magnitude = np.linalg.norm(gradient, axis=1)
     set_vertex_point_attribute(ms, GRADIENT_ATTRIBUTE, gradient)
     for column, name in enumerate(GRADIENT_COMPONENT_ATTRIBUTES):
@@ -357,6 +365,7 @@ def eigen_gradient(ms, source="quality", n_eigs: int = 100, n_function=None, n_e
         "magnitude_min": float(magnitude.min()),
         "magnitude_max": float(magnitude.max()),
         "magnitude_mean": float(magnitude.mean()),
+        "scale": scale_summary(spectral, scale, n_function, pose),
     }
 
 
@@ -380,11 +389,9 @@ def critical_points(ms, source="quality", n_eigs: int = 100, n_function=None, k:
     ``saddle_multiplicity`` (saddles counted with multiplicity), ``index_sum`` (minima - saddles
     + maxima, with multiplicity), ``indices``, ``codes`` and ``multiplicity`` of the points,
     ``n_eigs``, ``laplacian``, ``basis_reused``, ``new_mesh_id`` (None unless ``new_mesh``
-    added one). The mesh gets the scalar attribute ``eigengrad_critical`` (n,): 0 none,
-    1 minimum, 2 saddle, 3 maximum.
+    added one), ``scale`` (as for :func:`eigen_gradient`). The mesh gets the scalar attribute
+    ``eigengrad_critical`` (n,): 0 none, 1 minimum, 2 saddle, 3 maximum.
     """
-    from .. import critical as core_critical
-
     f = vertex_function(ms, source)
     spectral, pose, reused = _basis(ms, n_eigs, laplacian, h, progress, cache, basis)
     found = core_critical.critical_points(spectral, f, n_function=n_function, k=k, points=pose,
@@ -412,6 +419,7 @@ def critical_points(ms, source="quality", n_eigs: int = 100, n_function=None, k:
         "laplacian": spectral.kind,
         "basis_reused": bool(reused),
         "new_mesh_id": new_id,
+        "scale": scale_summary(spectral, found.scale, n_function, pose),
     }
 
 
@@ -433,11 +441,10 @@ def jacobi_set(ms, source="quality", second_source="x", n_eigs: int = 100, n_fun
     Returns
     -------
     dict with ``jacobi_number``, ``polyline_number``, ``n_eigs``, ``laplacian``,
-    ``basis_reused``, ``new_mesh_id``. The mesh gets the scalar attributes ``eigengrad_jacobi``
-    (n,) (1 on the set, else 0) and ``eigengrad_kappa`` (n,).
+    ``basis_reused``, ``new_mesh_id``, ``scale`` (as for :func:`eigen_gradient`). The mesh gets
+    the scalar attributes ``eigengrad_jacobi`` (n,) (1 on the set, else 0) and
+    ``eigengrad_kappa`` (n,).
     """
-    from .. import jacobi as core_jacobi
-
     f = vertex_function(ms, source)
     g = vertex_function(ms, second_source)
     spectral, pose, reused = _basis(ms, n_eigs, laplacian, h, progress, cache, basis)
@@ -460,4 +467,5 @@ def jacobi_set(ms, source="quality", second_source="x", n_eigs: int = 100, n_fun
         "laplacian": spectral.kind,
         "basis_reused": bool(reused),
         "new_mesh_id": new_id,
+        "scale": scale_summary(spectral, found.scale, n_function, pose),
     }

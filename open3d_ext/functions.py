@@ -96,7 +96,7 @@ def _resolve_basis(host: Host, basis, n_eigs, laplacian, h, progress):
 
 def eigen_gradient(geometry, values, n_eigs: int = 100, n_function=None, n_embed=None, k: int = 10,
                    t=None, method: str = "chain", basis=None, laplacian: str = "auto", h=None,
-                   progress=None, store: bool = True) -> np.ndarray:
+                   progress=None, store: bool = True, return_scale: bool = False):
     """Eigen-gradient of a function on an Open3D geometry.
 
     Parameters
@@ -113,21 +113,30 @@ def eigen_gradient(geometry, values, n_eigs: int = 100, n_function=None, n_embed
     store : on tensor geometry, write the gradient to the point (or vertex) attributes
         ``eigengrad_gradient`` (n, 3) and ``eigengrad_magnitude`` (n, 1), on the geometry's
         device and in its positions' float dtype.
+    return_scale : also return one line saying what the default inferred (the function's noise
+        and K1, the noise in the positions; :func:`eigengrad.pipeline.scale_summary`).
 
     Returns
     -------
-    (n, 3) float64 numpy gradient, tangent to the surface.
+    (n, 3) float64 numpy gradient, tangent to the surface; with ``return_scale``, the pair
+    ``(gradient, summary)``.
     """
     host = read_geometry(geometry)
     f = read_values(host, values)
     used, pose = _resolve_basis(host, basis, n_eigs, laplacian, h, progress)
-    grad = eg.eigen_gradient(used, f, n_function=n_function, n_embed=n_embed, t=t, k=k,
-                             points=pose, method=method)
+    if n_function is None and method == "chain":
+        grad, _, scale = eg.adaptive_gradient(used, f, k=k, points=pose, n_embed=n_embed)
+    else:
+        scale = None
+        grad = eg.eigen_gradient(used, f, n_function=n_function, n_embed=n_embed, t=t, k=k,
+                                 points=pose, method=method)
     if store and host.is_tensor:
         gradient_tensor = to_tensor(host, grad)
         magnitude_tensor = to_tensor(host, np.linalg.norm(grad, axis=1)[:, None])
         host.attributes[GRADIENT_ATTRIBUTE] = gradient_tensor
         host.attributes[MAGNITUDE_ATTRIBUTE] = magnitude_tensor
+    if return_scale:
+        return grad, pipeline.scale_summary(used, scale, n_function, pose)
     return grad
 
 
@@ -273,19 +282,20 @@ def critical_points(geometry, values, n_eigs: int = 100, n_function=None, k: int
     Returns
     -------
     The core's ``CriticalPoints`` (``indices``, ``positions``, ``kinds``, ``codes``,
-    ``magnitude``, ``labels``) with ``point_cloud`` attached: an ``open3d.geometry.PointCloud``
-    of the c critical points coloured by kind (:data:`KIND_COLORS`).
+    ``magnitude``, ``labels``, ``scale``) with ``point_cloud`` attached: an
+    ``open3d.geometry.PointCloud`` of the c critical points coloured by kind (:data:`KIND_COLORS`),
+    and ``scale_summary``, one line saying what the default inferred
+    (:func:`eigengrad.pipeline.scale_summary`).
     """
     host = read_geometry(geometry)
     f = read_values(host, values)
     used, pose = _resolve_basis(host, basis, n_eigs, laplacian, h, progress)
-    from eigengrad.critical import critical_points as core_critical_points
-
-    result = core_critical_points(used, f, n_function=n_function, k=k, points=pose, rule=rule)
+    result = eg.critical_points(used, f, n_function=n_function, k=k, points=pose, rule=rule)
     indices = np.asarray(result.indices, dtype=np.int64)
     kinds = np.asarray(result.kinds).astype(str)
     rgb = np.array([KIND_COLORS[kind] for kind in kinds], dtype=np.float64).reshape(-1, 3)
-    return _attach(result, point_cloud=_point_cloud(host.points[indices], rgb))
+    return _attach(result, point_cloud=_point_cloud(host.points[indices], rgb),
+                   scale_summary=pipeline.scale_summary(used, result.scale, n_function, pose))
 
 
 def _geometry_normals(host: Host, normals):
@@ -333,19 +343,19 @@ def jacobi_set(geometry, f, g, n_eigs: int = 100, n_function=None, k: int = 10, 
     -------
     The core's ``JacobiSet`` (``indices``, ``positions``, ``kappa``, ``mask``, ``polylines``) with
     ``point_cloud`` (the j Jacobi points) and ``line_set`` (one segment between consecutive
-    points of every polyline) attached, both coloured :data:`JACOBI_COLOR`.
+    points of every polyline) attached, both coloured :data:`JACOBI_COLOR`, and
+    ``scale_summary`` as for :func:`critical_points`.
     """
     host = read_geometry(geometry)
     f_values = read_values(host, f, "f")
     g_values = read_values(host, g, "g")
     nrm = _geometry_normals(host, normals)
     used, pose = _resolve_basis(host, basis, n_eigs, laplacian, h, progress)
-    from eigengrad.jacobi import jacobi_set as core_jacobi_set
-
-    result = core_jacobi_set(used, f_values, g_values, n_function=n_function, k=k, points=pose, normals=nrm)
+    result = eg.jacobi_set(used, f_values, g_values, n_function=n_function, k=k, points=pose, normals=nrm)
     indices = np.asarray(result.indices, dtype=np.int64)
     cloud = _point_cloud(host.points[indices], np.tile(JACOBI_COLOR, (indices.size, 1)))
     # The LineSet holds the Jacobi points; polylines index the geometry's points.
     lines = pipeline.polyline_segments(result.polylines, indices)
     line_set = _line_set(host.points[indices], lines, np.tile(JACOBI_COLOR, (lines.shape[0], 1)))
-    return _attach(result, point_cloud=cloud, line_set=line_set)
+    return _attach(result, point_cloud=cloud, line_set=line_set,
+                   scale_summary=pipeline.scale_summary(used, result.scale, n_function, pose))

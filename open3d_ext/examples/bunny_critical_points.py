@@ -220,8 +220,8 @@ def main(argv=None) -> int:
         return 2
     kinds, counts = np.unique(np.asarray(result.critical.kinds), return_counts=True)
     summary = ", ".join(f"{c} {k}" for k, c in zip(kinds, counts)) or "none"
-    print(f"{result.cloud.point.positions.shape[0]} points; critical points: {summary}; "
-          f"picture ({result.renderer}): {result.image_path}")
+    print(f"{result.cloud.point.positions.shape[0]} points; critical points: {summary} "
+          f"({result.critical.scale_summary}); picture ({result.renderer}): {result.image_path}")
     return 0
 
 
