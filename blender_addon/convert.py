@@ -14,10 +14,10 @@ import numpy as np
 from eigengrad import schema
 
 #: Output attribute names (POINT domain).
-GRADIENT_ATTRIBUTE = "eigengrad_gradient"
-MAGNITUDE_ATTRIBUTE = "eigengrad_magnitude"
-CRITICAL_ATTRIBUTE = "eigengrad_critical"
-JACOBI_ATTRIBUTE = "eigengrad_jacobi"
+GRADIENT_ATTRIBUTE = schema.GRADIENT
+MAGNITUDE_ATTRIBUTE = schema.MAGNITUDE
+CRITICAL_ATTRIBUTE = schema.CRITICAL
+JACOBI_ATTRIBUTE = schema.JACOBI
 #: Custom property that marks the helper objects this add-on made (and may replace).
 OUTPUT_TAG = "eigengrad_output"
 COORDINATE_SOURCES = ("POSITION_X", "POSITION_Y", "POSITION_Z")

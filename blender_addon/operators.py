@@ -22,6 +22,9 @@ from collections import OrderedDict
 import bpy
 from bpy.props import BoolProperty, EnumProperty, FloatProperty, StringProperty
 
+import eigengrad
+import numpy as np
+from eigengrad import pipeline
 from eigengrad.progress import ProcessEnded, ProcessRun, Progress
 
 from . import convert, properties
@@ -163,8 +166,6 @@ class Solve:
             self._inline_progress(stage, done, total)
 
     def _work(self) -> None:
-        from eigengrad import pipeline
-
         try:
             basis = self.basis
             if basis is None:
@@ -173,8 +174,7 @@ class Solve:
                 if basis is None:
                     basis = pipeline.build_basis(*arguments, progress=self.progress)
             self.progress.start(self.kind.stage, total=1)
-            result = self.kind.compute(self.options, self.geometry, self.functions, basis, self.pose)
-            self.scale = _inferred_scale(basis, self.functions[0], self.options, self.pose)
+            result, self.scale = self.kind.compute(self.options, self.geometry, self.functions, basis, self.pose)
             self.progress.update(1)
             self.progress.close()
             self.result = (basis, result)
@@ -188,8 +188,6 @@ class Solve:
         """The basis from a child process, whose own interpreter a solver holding the
         interpreter lock cannot starve the window from, and which Esc stops at once; None when
         no child process could run it (then the worker thread computes it)."""
-        from eigengrad import pipeline
-
         self.process_run = ProcessRun(pipeline.build_basis, arguments, progress=self.progress)
         if self.cancelled:
             raise Cancelled()
@@ -323,19 +321,6 @@ def _show_status(context, text) -> None:
         workspace.status_text_set(text)
 
 
-def _inferred_scale(basis, f, options, pose) -> str | None:
-    """The noise and scale the adaptive default (K1 = 0) infers, as one line for the panel."""
-    if options.get("n_function", 0) != 0:
-        return None
-    import eigengrad
-
-    # The adaptive default's estimate, where this eigengrad provides it.
-    infer_scale = getattr(eigengrad, "infer_scale", None)
-    if infer_scale is None:
-        return None
-    return infer_scale(basis, f, k=options["k"], points=pose).summary()
-
-
 _SKIP = {"options": {"SKIP_SAVE"}}
 #: Operator properties that, when not given, take the scene's settings.
 _SCENE_SETTINGS = ("n_eigs", "n_function", "n_embed", "k", "laplacian", "use_deformed",
@@ -453,19 +438,19 @@ class EIGENGRAD_OT_gradient(_EigengradOperator, bpy.types.Operator):
 
     @staticmethod
     def compute(options, geometry, functions, basis, pose):
-        import eigengrad
-        from eigengrad import pipeline
-
-        grad = eigengrad.eigen_gradient(basis, functions[0], n_function=_count(options["n_function"]),
-                                        n_embed=_count(options["n_embed"]), k=options["k"], points=pose)
-        scale = options["length_scale"] if options["length_scale"] > 0 else None
-        starts, ends, magnitude = pipeline.gradient_segments(geometry.shown, grad, scale)
-        return grad, magnitude, starts, ends, basis.d0
+        n_function, n_embed = _count(options["n_function"]), _count(options["n_embed"])
+        if n_function is None:
+            grad, _, inferred = eigengrad.adaptive_gradient(basis, functions[0], k=options["k"], points=pose,
+                                                            n_embed=n_embed)
+        else:
+            grad, inferred = eigengrad.eigen_gradient(basis, functions[0], n_function=n_function, n_embed=n_embed,
+                                                      k=options["k"], points=pose), None
+        length = options["length_scale"] if options["length_scale"] > 0 else None
+        starts, ends, magnitude = pipeline.gradient_segments(geometry.shown, grad, length)
+        return (grad, magnitude, starts, ends, basis.d0), pipeline.scale_summary(basis, inferred, n_function, pose)
 
     @staticmethod
     def write(context, obj, geometry, result, options) -> str:
-        import numpy as np
-
         grad, magnitude, starts, ends, spacing = result
         convert.write_point_attribute(obj, convert.GRADIENT_ATTRIBUTE, "FLOAT_VECTOR", grad)
         convert.write_point_attribute(obj, convert.MAGNITUDE_ATTRIBUTE, "FLOAT", magnitude)
@@ -495,11 +480,10 @@ class EIGENGRAD_OT_critical_points(_EigengradOperator, bpy.types.Operator):
 
     @staticmethod
     def compute(options, geometry, functions, basis, pose):
-        from eigengrad import critical_points
-
-        found = critical_points(basis, functions[0], n_function=_count(options["n_function"]),
-                                k=options["k"], points=pose, rule=options["rule"].lower())
-        return found, basis.d0
+        n_function = _count(options["n_function"])
+        found = eigengrad.critical_points(basis, functions[0], n_function=n_function, k=options["k"], points=pose,
+                                          rule=options["rule"].lower())
+        return (found, basis.d0), pipeline.scale_summary(basis, found.scale, n_function, pose)
 
     @staticmethod
     def write(context, obj, geometry, result, options) -> str:
@@ -508,10 +492,7 @@ class EIGENGRAD_OT_critical_points(_EigengradOperator, bpy.types.Operator):
         size = options["marker_size"] if options["marker_size"] > 0 else spacing
         convert.make_markers(f"{obj.name}_critical", obj, geometry.shown[found.indices],
                              found.kinds, size)
-        kinds = [str(k) for k in found.kinds]
-        counts = {kind: kinds.count(kind) for kind in ("minimum", "saddle", "maximum")}
-        return (f"{counts['minimum']} minima, {counts['saddle']} saddles, "
-                f"{counts['maximum']} maxima of {options['source']}")
+        return f"critical points of {options['source']}: {pipeline.critical_summary(found.codes, found.multiplicity)}"
 
 
 class EIGENGRAD_OT_jacobi_set(_EigengradOperator, bpy.types.Operator):
@@ -529,12 +510,11 @@ class EIGENGRAD_OT_jacobi_set(_EigengradOperator, bpy.types.Operator):
 
     @staticmethod
     def compute(options, geometry, functions, basis, pose):
-        from eigengrad import jacobi_set
-
         f, g = functions
-        found = jacobi_set(basis, f, g, n_function=_count(options["n_function"]), k=options["k"],
-                           points=pose, normals=geometry.normals)
-        return found, basis.d0
+        n_function = _count(options["n_function"])
+        found = eigengrad.jacobi_set(basis, f, g, n_function=n_function, k=options["k"], points=pose,
+                                     normals=geometry.normals)
+        return (found, basis.d0), pipeline.scale_summary(basis, found.scale, n_function, pose)
 
     @staticmethod
     def write(context, obj, geometry, result, options) -> str:

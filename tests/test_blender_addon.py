@@ -379,7 +379,8 @@ def test_critical_points_of_xyz_on_a_sphere(sphere):
     centres = bh.positions(markers).reshape(14, 6, 3).mean(axis=1)
     np.testing.assert_allclose(centres, points[expected.indices], atol=1e-6)
     assert [m.name for m in markers.data.materials] == ["eigengrad_minimum", "eigengrad_saddle", "eigengrad_maximum"]
-    assert obj.eigengrad.last_summary.startswith("4 minima, 6 saddles, 4 maxima")
+    assert "14 critical points (4 minima, 6 saddles, 4 maxima); index sum minima - saddles + maxima = 2" \
+        in obj.eigengrad.last_summary
     # The paper's literal rule, chosen in the operator, reaches the core (on a noisy function,
     # where the two rules differ).
     noisy = (values + 0.3 * np.random.default_rng(0).normal(size=values.size)).astype(np.float32)
@@ -540,11 +541,9 @@ def test_panel_draws_the_controls_and_the_last_run(sphere):
     assert "gradient of POSITION_X at 642 points" in labels
     assert f"Basis in file: {N_EIGS} eigenpairs" in labels
     # K1 = 0 (the adaptive default): the panel shows what was inferred for the function.
-    if hasattr(eigengrad, "infer_scale"):
-        points, faces = bh.positions(obj), sphere[2]
-        assert eigengrad.infer_scale(_core_basis(points, faces), points[:, 0]).summary() in labels
-    else:
-        assert obj.eigengrad.last_scale == ""
+    points, faces = bh.positions(obj), sphere[2]
+    basis = _core_basis(points, faces)
+    assert pipeline.scale_summary(basis, eigengrad.infer_scale(basis, points[:, 0])) in labels
 
 
 # -- the modal run, Esc, and the basis kept in the file ----------------------------------------
