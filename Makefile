@@ -12,12 +12,17 @@ CORE_STAMP := $(CORE_VENV)/.eigengrad-installed
 # The tests that need nothing beyond the core (the command line on files included).
 CORE_TESTS := tests/test_bad_input.py tests/test_schema.py tests/test_validation.py tests/test_areas.py \
 	tests/test_laplacian.py tests/test_shapes.py tests/test_links.py tests/test_baselines.py \
-	tests/test_jacobi_set.py tests/test_isometric_reuse.py tests/test_pipeline.py
+	tests/test_jacobi_set.py tests/test_isometric_reuse.py tests/test_pipeline.py tests/test_gradient.py \
+	tests/test_scale.py tests/test_geometry_noise.py tests/test_mesh_gradient_frames.py tests/test_spectrum.py \
+	tests/test_large_solvers.py tests/test_critical_points.py
 
-.PHONY: test test-core demo reproduce benchmark clean system-deps blender-extension
+.PHONY: test test-core lint demo reproduce benchmark clean system-deps blender-extension
 
-test: $(STAMP) test-core
+test: $(STAMP) lint test-core
 	$(PY) -m pytest -q
+
+lint: $(STAMP)
+	$(VENV)/bin/ruff check .
 
 test-core: $(CORE_STAMP)
 	$(CORE_PY) -m pytest -q -p no:cacheprovider $(CORE_TESTS)

@@ -427,6 +427,7 @@ def fan_diagnostics(geom, faces, k=10):
     of points left open after mending, fraction of k-NN pairs more than 3 mesh edges apart).
     """
     import scipy.sparse as sp
+
     from eigengrad.links import mesh_edges, tangent_fans
 
     own = tangent_fans(geom.points, geom.frames, geom.knn_idx[:, :k], geom.tree, mend=False)

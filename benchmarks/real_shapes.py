@@ -36,8 +36,8 @@ import zlib
 import numpy as np
 
 import eigengrad as eg
-from eigengrad.gradient import _neighbourhoods as default_neighbourhoods
 from eigengrad.fileio import atomic_output
+from eigengrad.gradient import _neighbourhoods as default_neighbourhoods
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 RESULTS = os.path.join(HERE, "results_real_shapes.md")
@@ -256,7 +256,6 @@ def report(rows, timing, notes, euler, n_points, n_eigs, command):
     d_best = np.array([r["default"] / r["best"] for r in rows])
     d_fit = np.array([r["default"] / r["fit15"] for r in rows])
     clean = np.array([r["case"] == "clean" for r in rows])
-    fnoise = np.array([r["sd"] > 0 for r in rows])
     est_err = np.array([abs(r["est"] / r["sd"] - 1) for r in rows if r["sd"] > 0])
     lines += ["", "## Summary against the targets", "",
               "| target | result |", "|---|---|",

@@ -24,8 +24,9 @@ import re
 import shutil
 import subprocess
 import sys
-import tomllib
 from pathlib import Path
+
+import tomllib
 
 ADDON_DIR = Path(__file__).resolve().parent
 REPO_ROOT = ADDON_DIR.parent

@@ -11,6 +11,7 @@ from dataclasses import dataclass
 
 import bpy
 import numpy as np
+
 from eigengrad import schema
 
 #: Output attribute names (POINT domain).

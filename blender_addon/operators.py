@@ -20,10 +20,10 @@ import time
 from collections import OrderedDict
 
 import bpy
+import numpy as np
 from bpy.props import BoolProperty, EnumProperty, FloatProperty, StringProperty
 
 import eigengrad
-import numpy as np
 from eigengrad import pipeline
 from eigengrad.progress import ProcessEnded, ProcessRun, Progress
 

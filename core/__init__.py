@@ -9,8 +9,14 @@ meshes, by the eigen-gradients of Luo, Safa and Wang (SGP 2009).
 from .baselines import fit_gradient, laplace_smoothing, mesh_gradient, smoothness
 from .critical import CriticalPoints, critical_points
 from .geometry_noise import GeometryNoise, estimate_geometry_noise
-from .gradient import (adaptive_gradient, adaptive_reconstruction, eigen_gradient, eigen_gradient_magnitude,
-                       estimate_noise, infer_scale)
+from .gradient import (
+    adaptive_gradient,
+    adaptive_reconstruction,
+    eigen_gradient,
+    eigen_gradient_magnitude,
+    estimate_noise,
+    infer_scale,
+)
 from .jacobi import JacobiSet, jacobi_set
 from .laplacian import mesh_laplacian, pcd_laplacian, voronoi_laplacian
 from .mesh_topology import mesh_critical_points, mesh_jacobi_set

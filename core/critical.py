@@ -44,9 +44,9 @@ from scipy.spatial import cKDTree
 
 from . import validation
 from .gradient import adaptive_gradient, eigen_gradient, pose_neighbourhoods
-from .scale import ScaleEstimate
 from .links import link_index, mesh_fans, tangent_fans
 from .neighbors import project_to_frames, quadratic_normal_equations
+from .scale import ScaleEstimate
 
 __all__ = ["CriticalPoints", "critical_points", "merge_clusters", "classify_points", "KINDS", "CODES", "RULES",
            "NEWTON_RADIUS", "local_quadratic"]

@@ -13,7 +13,6 @@ import os
 import sys
 import time
 
-
 from . import shapes
 from .baselines import fit_gradient
 from .gradient import eigen_gradient

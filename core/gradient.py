@@ -30,15 +30,34 @@ from __future__ import annotations
 import numpy as np
 
 from . import validation
-from .laplacian import PointGeometry, point_geometry
-from .scale import (NOISE_SAMPLE, SMOOTHING_ROUNDS, ScaleEstimate, averaged, averaging_matrix,
-                    choose_n_function, coefficient_variance, fit_residual_weights, noise_sd, select_smoothing,
-                    smoothed, smoothing_noise_ratios, stencil_matrix)
-from .spectrum import points_hash
-from .neighbors import (knn, mean_spacing, mesh_ring_neighbours, mesh_stencil_weights, project_to_frames,
-                        quadratic_gradient_weights, tangent_frames)
-from .normals import mesh_frames
 from .geometry_noise import GeometryNoise, denoised_positions, estimate_geometry_noise
+from .laplacian import PointGeometry, point_geometry
+from .neighbors import (
+    knn,
+    mean_spacing,
+    mesh_ring_neighbours,
+    mesh_stencil_weights,
+    project_to_frames,
+    quadratic_gradient_weights,
+    tangent_frames,
+)
+from .normals import mesh_frames
+from .scale import (
+    NOISE_SAMPLE,
+    SMOOTHING_ROUNDS,
+    ScaleEstimate,
+    averaged,
+    averaging_matrix,
+    choose_n_function,
+    coefficient_variance,
+    fit_residual_weights,
+    noise_sd,
+    select_smoothing,
+    smoothed,
+    smoothing_noise_ratios,
+    stencil_matrix,
+)
+from .spectrum import points_hash
 
 __all__ = ["eigen_gradient", "eigen_gradient_magnitude", "estimate_noise", "infer_scale", "adaptive_reconstruction",
            "adaptive_gradient",

@@ -30,7 +30,7 @@ import numpy as np
 
 from . import validation
 from .baselines import mesh_gradient
-from .critical import CODES, KINDS, CriticalPoints
+from .critical import KINDS, CriticalPoints
 from .jacobi import JacobiSet, chain_edges
 from .links import link_index, mesh_edges, mesh_fans
 from .normals import mesh_vertex_normals

@@ -14,7 +14,7 @@ import numpy as np
 from . import validation
 from .areas import cotan_weights, voronoi_cells
 from .basis_file import FORMAT_VERSION, points_hash, read_basis, write_basis
-from .laplacian import DEFAULT_TRUNCATION, PointGeometry, mesh_geometry, point_geometry, resolve_h
+from .laplacian import DEFAULT_TRUNCATION, PointGeometry, mesh_geometry, point_geometry
 from .progress import Progress
 from .solvers.choice import auto_solver
 from .solvers.direct import solve_spectrum

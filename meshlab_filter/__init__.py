@@ -30,8 +30,8 @@ from .filters import (
     eigen_gradient,
     jacobi_set,
     mesh_arrays,
-    set_vertex_point_attribute,
     select_vertices,
+    set_vertex_point_attribute,
     set_vertex_scalar_attribute,
     vertex_function,
 )

@@ -22,8 +22,7 @@ from .. import schema
 from ..cleaning import prepare_input
 from ..gradient import adaptive_gradient
 from ..gradient import eigen_gradient as core_eigen_gradient
-from ..pipeline import (BasisCache, coordinate_source, kind_counts, polyline_segments, resolve_basis,
-                        scale_summary)
+from ..pipeline import BasisCache, coordinate_source, kind_counts, polyline_segments, resolve_basis, scale_summary
 from ..validation import check_function
 
 __all__ = [

@@ -16,9 +16,20 @@ point clouds and triangle meshes, with Open3D geometry back to look at.
 Open3D itself is imported on first use; ``pip install open3d`` if it is missing.
 """
 
-from .functions import (GRADIENT_ATTRIBUTE, JACOBI_COLOR, KIND_COLORS, MAGNITUDE_ATTRIBUTE,
-                        clear_cache, critical_points, eigen_gradient, gradient_lineset, jacobi_set,
-                        magnitude_colors, spectral_basis, stored_gradient)
+from .functions import (
+    GRADIENT_ATTRIBUTE,
+    JACOBI_COLOR,
+    KIND_COLORS,
+    MAGNITUDE_ATTRIBUTE,
+    clear_cache,
+    critical_points,
+    eigen_gradient,
+    gradient_lineset,
+    jacobi_set,
+    magnitude_colors,
+    spectral_basis,
+    stored_gradient,
+)
 
 __all__ = [
     "spectral_basis",

@@ -106,8 +106,9 @@ def _install_and_run(zip_path: str, home: str | None = None) -> dict:
         filepath=zip_path, repo="user_default", enable_on_install=True))
     report["addons"] = sorted(bpy.context.preferences.addons.keys())
 
-    import eigengrad
     import scipy
+
+    import eigengrad
 
     report["eigengrad_file"] = eigengrad.__file__
     report["scipy_file"] = scipy.__file__

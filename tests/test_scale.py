@@ -84,7 +84,7 @@ def test_noise_estimate_on_a_sheet(sheet, sd):
 
 def test_noise_estimate_of_clean_smooth_functions(sphere, sheet):
     """Measured 7e-5 (f3 on the sphere) and 5e-5 (the sheet) of the range."""
-    for p, basis, f in [(*sphere, shapes.FUNCTIONS["f3"].value(sphere[0])),
+    for _, basis, f in [(*sphere, shapes.FUNCTIONS["f3"].value(sphere[0])),
                         (*sheet, np.sin(2 * sheet[0][:, 0]) * sheet[0][:, 1])]:
         assert eg.estimate_noise(basis, f) <= 1e-3 * np.ptp(f)
 

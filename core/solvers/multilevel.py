@@ -324,7 +324,7 @@ def multilevel_spectrum(geom: PointGeometry, areas: np.ndarray, h: float, trunca
     apply_K = BlockedStiffness(geom, areas, h, truncation)
     KQ = apply_K(Q)
     vals, phi, Kphi = rayleigh_ritz(Q, areas, k_c, KQ)
-    del Q, KQ
+    Q = KQ = None  # the largest arrays, freed before the corrections
     prog.update(1)
     if companion is not None and corrections > 0:
         op = companion_operator(companion, areas)
