@@ -28,8 +28,8 @@ import time
 import numpy as np
 from scipy.spatial import ConvexHull
 
-from eigengrad import shapes
 from eigengrad import laplacian as lap
+from eigengrad import shapes
 from eigengrad.areas import voronoi_areas
 from eigengrad.reproduce import paper_tables
 

@@ -11,9 +11,18 @@ from scipy.spatial.transform import Rotation
 
 import eigengrad as eg
 from eigengrad import shapes
-from eigengrad.laplacian import (DEFAULT_TRUNCATION, adaptive_h, default_h, gaussian_weights, global_h,
-                                 operator_h, point_geometry, resolve_h, sampling_irregularity,
-                                 smoothed_spacing)
+from eigengrad.laplacian import (
+    DEFAULT_TRUNCATION,
+    adaptive_h,
+    default_h,
+    gaussian_weights,
+    global_h,
+    operator_h,
+    point_geometry,
+    resolve_h,
+    sampling_irregularity,
+    smoothed_spacing,
+)
 
 
 @pytest.fixture(scope="module")

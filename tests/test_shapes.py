@@ -8,7 +8,6 @@ from scipy.spatial import cKDTree
 
 from eigengrad import shapes
 
-
 # -- icosphere -------------------------------------------------------------------------------
 
 @pytest.mark.parametrize("s", [0, 1, 2, 3, 4])
