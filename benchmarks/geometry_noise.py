@@ -96,19 +96,6 @@ def genus3():
     return v, f, n / np.linalg.norm(n, axis=1, keepdims=True)
 
 
-def torus(R=1.0, r=0.08, nu=80, nv=8):
-    u = np.arange(nu) * 2 * np.pi / nu
-    w = np.arange(nv) * 2 * np.pi / nv
-    U, W = np.meshgrid(u, w, indexing="ij")
-    P = np.stack([(R + r * np.cos(W)) * np.cos(U), (R + r * np.cos(W)) * np.sin(U), r * np.sin(W)], -1).reshape(-1, 3)
-    N = np.stack([np.cos(W) * np.cos(U), np.cos(W) * np.sin(U), np.sin(W)], -1).reshape(-1, 3)
-    i, j = np.arange(nu)[:, None], np.arange(nv)[None, :]
-    a, b = i * nv + j, ((i + 1) % nu) * nv + j
-    c, d = ((i + 1) % nu) * nv + (j + 1) % nv, i * nv + (j + 1) % nv
-    F = np.concatenate([np.stack([a, b, c], -1).reshape(-1, 3), np.stack([a, c, d], -1).reshape(-1, 3)])
-    return P, F, N
-
-
 def area_samples(v, f, n, seed):
     """n i.i.d. area-uniform samples of a mesh and its vertex normals interpolated there."""
     rng = np.random.default_rng(seed)
@@ -194,7 +181,7 @@ def real_part(names=("cow.obj", "bunny.obj"), n=10000):
 # -- 3. coarse and thin meshes ---------------------------------------------------------------
 
 def mesh_part():
-    meshes = {"thin torus": torus(), "genus-3 implicit": genus3()}
+    meshes = {"thin torus": shapes.torus(), "genus-3 implicit": genus3()}
     for name in ("cow.obj", "bunny.obj", "airplane.obj", "bone.ply"):
         v, f = decimated(name, 2500)
         meshes[name.split(".")[0] + " (decimated)"] = (v, f, None)

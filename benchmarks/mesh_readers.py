@@ -16,6 +16,7 @@ import time
 import warnings
 
 import numpy as np
+from report import print_table
 
 
 def main(argv=None):
@@ -104,10 +105,7 @@ def main(argv=None):
                 verdict = f"error: {type(exc).__name__}"
             cells.append(f"{verdict} ({time.perf_counter() - start:.2f} s)")
         lines.append(f"| {os.path.basename(path)} | {rv.shape[0]} / {rf.shape[0]} | " + " | ".join(cells) + " |")
-    text = "\n".join(lines) + "\n"
-    with open(args.output, "w") as stream:
-        stream.write(text)
-    print(text)
+    print_table(lines, args.output, append=False)
 
 
 if __name__ == "__main__":

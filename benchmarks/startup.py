@@ -14,6 +14,8 @@ import sys
 import tempfile
 import time
 
+from report import print_table
+
 RUN = ("from eigengrad.cli import main; import sys; "
        "sys.exit(main(['gradient', {src!r}, '-o', {out!r}, '--n-eigs', '20', '-q']))")
 
@@ -57,10 +59,7 @@ def main(argv=None):
     for name, times in rows.items():
         lines.append(f"| {name} | {statistics.median(times):.2f} | {min(times):.2f} | "
                      f"{statistics.median(times) / base:.2f} |")
-    text = "\n".join(lines) + "\n"
-    with open(args.output, "w") as stream:
-        stream.write(text)
-    print(text)
+    print_table(lines, args.output, append=False)
 
 
 if __name__ == "__main__":

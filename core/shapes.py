@@ -24,6 +24,7 @@ import numpy as np
 
 __all__ = [
     "icosphere",
+    "torus",
     "sample_sphere",
     "TestFunction",
     "FUNCTIONS",
@@ -59,6 +60,43 @@ def icosphere(subdivisions: int = 4):
             np.stack([f[:, 2], e20, e12], 1), np.stack([e01, e12, e20], 1)])
         v = np.concatenate([v, mid])
     return v, f
+
+
+def torus(major: float = 1.0, minor: float = 0.08, around: int = 80, tube: int = 8):
+    """A triangulated torus about the z axis and its exact unit normals.
+
+    Parameters
+    ----------
+    major, minor : radii of the centre circle and of the tube (``0 < minor < major``).
+    around, tube : vertices along the centre circle and round the tube (each at least 3).
+
+    Returns
+    -------
+    vertices : (around * tube, 3); faces : (2 * around * tube, 3) int, wound outwards;
+    normals : (around * tube, 3) the exact outward normals at the vertices.
+
+    Examples
+    --------
+    >>> v, f, n = torus(around=20, tube=6)
+    >>> v.shape, f.shape, bool(np.allclose(np.linalg.norm(n, axis=1), 1))
+    ((120, 3), (240, 3), True)
+    """
+    if not 0 < minor < major:
+        raise ValueError(f"torus radii need 0 < minor < major, got major={major!r}, minor={minor!r}")
+    for name, count in (("around", around), ("tube", tube)):
+        if isinstance(count, bool) or not isinstance(count, (int, np.integer)) or count < 3:
+            raise ValueError(f"{name} must be an integer of at least 3, got {count!r}")
+    u = np.arange(around) * 2 * np.pi / around
+    w = np.arange(tube) * 2 * np.pi / tube
+    U, W = np.meshgrid(u, w, indexing="ij")
+    ring = major + minor * np.cos(W)
+    vertices = np.stack([ring * np.cos(U), ring * np.sin(U), minor * np.sin(W)], -1).reshape(-1, 3)
+    normals = np.stack([np.cos(W) * np.cos(U), np.cos(W) * np.sin(U), np.sin(W)], -1).reshape(-1, 3)
+    i, j = np.arange(around)[:, None], np.arange(tube)[None, :]
+    a, b = i * tube + j, ((i + 1) % around) * tube + j
+    c, d = ((i + 1) % around) * tube + (j + 1) % tube, i * tube + (j + 1) % tube
+    faces = np.concatenate([np.stack([a, b, c], -1).reshape(-1, 3), np.stack([a, c, d], -1).reshape(-1, 3)])
+    return vertices, faces.astype(np.int64), normals
 
 
 # Each density profile runs from 0 (sparsest) to 1 (densest); the sampler scales it to

@@ -14,20 +14,6 @@ from eigengrad.normals import mesh_frames
 EZ = np.array([0.0, 0.0, 1.0])
 
 
-def torus(R=1.0, r=0.08, nu=80, nv=8):
-    """A thin torus a few edges round its tube, and its exact normals."""
-    u = np.arange(nu) * 2 * np.pi / nu
-    v = np.arange(nv) * 2 * np.pi / nv
-    U, V = np.meshgrid(u, v, indexing="ij")
-    P = np.stack([(R + r * np.cos(V)) * np.cos(U), (R + r * np.cos(V)) * np.sin(U), r * np.sin(V)], -1).reshape(-1, 3)
-    N = np.stack([np.cos(V) * np.cos(U), np.cos(V) * np.sin(U), np.sin(V)], -1).reshape(-1, 3)
-    i, j = np.arange(nu)[:, None], np.arange(nv)[None, :]
-    a, b = i * nv + j, ((i + 1) % nu) * nv + j
-    c, d = ((i + 1) % nu) * nv + (j + 1) % nv, i * nv + (j + 1) % nv
-    F = np.concatenate([np.stack([a, b, c], -1).reshape(-1, 3), np.stack([a, c, d], -1).reshape(-1, 3)])
-    return P, F, N
-
-
 def tangent_part(vec, normals):
     return vec - np.einsum("ij,ij->i", vec, normals)[:, None] * normals
 
@@ -44,7 +30,7 @@ def assert_tangent(basis, g):
 
 @pytest.fixture(scope="module")
 def thin_torus():
-    P, F, N = torus()
+    P, F, N = shapes.torus()
     return P, F, N, eg.SpectralBasis.from_mesh(P, F, n_eigs=60)
 
 

@@ -231,3 +231,16 @@ def test_blue_spacing_is_a_variable_radius_poisson_disk_sampling(contrast):
     north, south = (p[:, 2] > 0.8).sum(), (p[:, 2] < -0.8).sum()
     expected = polar_cap_fraction(contrast) / (1 - polar_cap_fraction(contrast, -0.8))
     assert 0.8 * expected < north / south < 1.2 * expected
+
+
+def test_torus_is_closed_genus_one_and_wound_outwards():
+    v, f, n = shapes.torus(major=2.0, minor=0.5, around=24, tube=10)
+    edges = np.unique(np.sort(np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]), axis=1), axis=0)
+    assert len(v) - len(edges) + len(f) == 0
+    # The exact normal is the unit offset from the centre circle.
+    centre = 2.0 * np.c_[v[:, :2] / np.linalg.norm(v[:, :2], axis=1, keepdims=True), np.zeros(len(v))]
+    np.testing.assert_allclose(n, (v - centre) / 0.5, atol=1e-12)
+    face_normal = np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]])
+    assert np.all(np.einsum("ij,ij->i", face_normal, n[f].mean(axis=1)) > 0)
+    with pytest.raises(ValueError, match="minor < major"):
+        shapes.torus(major=1.0, minor=1.0)
