@@ -30,7 +30,8 @@ from eigengrad.laplacian import point_geometry
 from eigengrad.links import Fans, link_index, tangent_fans
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from speed import bunny_points, print_table  # noqa: E402  (the benchmark folder is no package)
+from report import print_table  # noqa: E402
+from speed import bunny_points  # noqa: E402  (the benchmark folder is no package)
 
 
 def one_cycle(fans: Fans, n: int) -> np.ndarray:

@@ -20,7 +20,8 @@ import time
 import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from speed import bunny_points, print_table  # noqa: E402
+from report import print_table  # noqa: E402
+from speed import bunny_points  # noqa: E402
 
 
 def main(argv=None) -> int:

@@ -22,6 +22,7 @@ import sys
 import time
 
 import numpy as np
+from report import print_table, update_section
 
 
 def bunny_points(n: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
@@ -53,15 +54,6 @@ def height_gradient_error(p: np.ndarray, normals: np.ndarray, gradient: np.ndarr
     rel = np.linalg.norm(g[use] - exact[use]) / np.linalg.norm(exact[use])
     cos = np.einsum("ij,ij->i", g[use], exact[use]) / (np.linalg.norm(g[use], axis=1) * length[use] + 1e-300)
     return 100 * rel, float(np.degrees(np.median(np.arccos(np.clip(cos, -1, 1)))))
-
-
-def print_table(lines: list[str], markdown: str | None) -> None:
-    """Print a markdown table and append it to the file ``markdown`` when given."""
-    text = "\n".join(lines) + "\n"
-    print(text)
-    if markdown:
-        with open(markdown, "a") as fh:
-            fh.write(text + "\n")
 
 
 def run_eigengrad(p: np.ndarray, normals: np.ndarray, n_eigs: int, solver: str = "auto") -> dict:
@@ -139,6 +131,8 @@ def main(argv=None) -> int:
     ap.add_argument("--solvers", nargs="+", default=["auto"], help="eigengrad solvers to time (auto, ritz, multilevel, cholespy, superlu)")
     ap.add_argument("--timeout", type=float, default=1800, help="seconds allowed to each side at each size")
     ap.add_argument("--markdown", default=None, help="append the table to this file")
+    ap.add_argument("--section", default=None,
+                    help="also put the table in this marked section of benchmarks/RESULTS.md")
     ap.add_argument("--child", choices=("ours", "peer"), default=None, help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if args.child:
@@ -170,7 +164,9 @@ def main(argv=None) -> int:
             f"{o['gradient']:.2f} | {o['gradient_again']:.2f} | {o['gradient_x10']:.2f} | {o['total']:.1f} | {o['peak_gb']:.2f} | "
             f"{o['error']:.2f} / {o['angle']:.2f} | {o['fit_error']:.2f} / {o['fit_angle']:.2f} | "
             f"{q['operator']:.2f} | {q['eigensolve']:.1f} | {q['total']:.1f} | {q['peak_gb']:.2f} | {o['total'] / q['total']:.2f} |")
-    print_table(lines, args.markdown)
+    text = print_table(lines, args.markdown)
+    if args.section:
+        update_section(args.section, text)
     return 0
 
 

@@ -22,7 +22,8 @@ import sys
 import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from speed import bunny_points, print_table  # noqa: E402  (the benchmark folder is no package)
+from report import print_table  # noqa: E402
+from speed import bunny_points  # noqa: E402  (the benchmark folder is no package)
 
 CHILD = r"""
 import json, sys, time
