@@ -284,11 +284,12 @@ def test_ply_round_trip_keeps_attributes_quality_and_selection(sphere_xyz, tmp_p
     assert set(loaded["attributes"]) == set(written["attributes"])
     np.testing.assert_allclose(reread.vertex_matrix(), vertices, rtol=0, atol=1e-6 if not binary else 0)
     np.testing.assert_array_equal(reread.face_matrix(), faces)
-    # Binary PLY holds the doubles; ASCII PLY prints 6 significant digits.
-    digits = 0.0 if binary else 1e-6
+    # Binary PLY holds the doubles; ASCII PLY prints the custom properties with six decimals
+    # (rounded: at most half a unit of the sixth decimal off) and the quality in full.
+    rounding = 0.0 if binary else 0.5e-6 + 1e-12
 
     def assert_kept(again, before):
-        np.testing.assert_allclose(again, before, rtol=digits, atol=digits * np.abs(before).max())
+        np.testing.assert_allclose(again, before, rtol=0, atol=rounding)
 
     for name in written["attributes"]:
         if name == egm.GRADIENT_ATTRIBUTE:
