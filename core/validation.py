@@ -51,7 +51,39 @@ def _reject_non_finite_rows(a: np.ndarray, name: str) -> None:
 
 
 def check_points(points, name: str = "points", min_points: int = 4) -> np.ndarray:
-    """Return ``points`` as a C-contiguous ``(n, 3)`` float64 array, or raise ``ValueError``."""
+    """Return ``points`` as a C-contiguous ``(n, 3)`` float64 array, or raise ``ValueError``.
+
+    Parameters
+    ----------
+    points : array_like, shape (n, 3)
+        Point coordinates, in any unit.
+    name : str, optional
+        The argument's name, used in error messages.
+    min_points : int, optional
+        The fewest points accepted.
+
+    Returns
+    -------
+    ndarray, shape (n, 3)
+        The points as C-contiguous float64.
+
+    Raises
+    ------
+    ValueError
+        If the shape is not ``(n, 3)``, a coordinate is complex, NaN or Inf, there are fewer than
+        ``min_points`` points, or the points coincide or are collinear.
+
+    Examples
+    --------
+    >>> from eigengrad import shapes, validation
+    >>> validation.check_points(shapes.icosphere(1)[0]).shape
+    (42, 3)
+    >>> try:
+    ...     validation.check_points([[0, 0, 0], [1, 1, 1], [2, 2, 2], [3, 3, 3]])
+    ... except ValueError as exc:
+    ...     print(exc)
+    points: the 4 points are collinear; a surface needs two dimensions
+    """
     _reject_complex(points, name)
     try:
         p = np.asarray(points, dtype=np.float64)
@@ -77,7 +109,34 @@ def check_points(points, name: str = "points", min_points: int = 4) -> np.ndarra
 
 
 def check_distinct(points: np.ndarray, nn_dist: np.ndarray, name: str = "points") -> None:
-    """Raise if a point coincides with another (``nn_dist`` is each point's nearest-neighbour distance)."""
+    """Raise if a point coincides with another.
+
+    Parameters
+    ----------
+    points : ndarray, shape (n, 3)
+        Checked point coordinates.
+    nn_dist : ndarray, shape (n,)
+        Each point's distance to its nearest other point, in the points' units.
+    name : str, optional
+        The argument's name, used in the error message.
+
+    Raises
+    ------
+    ValueError
+        If a nearest-neighbour distance is at most ``1e-12`` times the points' extent.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from eigengrad import validation
+    >>> p = np.eye(3)
+    >>> validation.check_distinct(p, np.array([1.4, 1.4, 1.4]))  # no error
+    >>> try:
+    ...     validation.check_distinct(p, np.array([0.0, 1.4, 1.4]))
+    ... except ValueError as exc:
+    ...     print(str(exc).split(";")[0])
+    points contain 1 duplicated points (first rows: [0])
+    """
     scale = float(np.ptp(points, axis=0).max())
     dup = nn_dist <= 1e-12 * scale
     if dup.any():
@@ -92,7 +151,41 @@ def check_faces(faces, n_vertices: int, name: str = "faces", allow_degenerate: b
     """Return ``faces`` as an ``(m, 3)`` int64 array of valid vertex indices, or raise.
 
     Triangles with a repeated vertex are refused unless ``allow_degenerate`` (for code that
-    drops them itself, e.g. :func:`eigengrad.cleaning.prepare_input`)."""
+    drops them itself, e.g. :func:`eigengrad.cleaning.prepare_input`).
+
+    Parameters
+    ----------
+    faces : array_like, shape (m, 3)
+        Triangles as vertex indices; whole-valued floats are accepted.
+    n_vertices : int
+        The number of vertices the indices refer to.
+    name : str, optional
+        The argument's name, used in error messages.
+    allow_degenerate : bool, optional
+        Accept triangles with a repeated vertex.
+
+    Returns
+    -------
+    ndarray, shape (m, 3)
+        The triangles as C-contiguous int64.
+
+    Raises
+    ------
+    ValueError
+        If the shape is wrong, there are no triangles, an index is not an integer or lies
+        outside ``[0, n_vertices)``, or a triangle repeats a vertex (unless allowed).
+
+    Examples
+    --------
+    >>> from eigengrad import validation
+    >>> validation.check_faces([[0, 1, 2], [0, 2, 3.0]], 4).dtype
+    dtype('int64')
+    >>> try:
+    ...     validation.check_faces([[0, 1, 4]], 4)
+    ... except ValueError as exc:
+    ...     print(exc)
+    faces index vertices out of range [0, 4): min 0, max 4
+    """
     f = np.asarray(faces)
     if f.ndim != 2 or f.shape[1] != 3:
         raise ValueError(f"{name} must have shape (m, 3) (triangles), got {_describe(f)}")
@@ -116,7 +209,37 @@ def check_faces(faces, n_vertices: int, name: str = "faces", allow_degenerate: b
 
 
 def check_function(f, n: int, name: str = "f") -> tuple[np.ndarray, bool]:
-    """Return ``f`` as an ``(n, m)`` float64 array and whether the input was one function ``(n,)``."""
+    """Return ``f`` as an ``(n, m)`` float64 array and whether the input was one function ``(n,)``.
+
+    Parameters
+    ----------
+    f : array_like, shape (n,) or (n, m)
+        One function or ``m`` functions sampled at the ``n`` points.
+    n : int
+        The number of points.
+    name : str, optional
+        The argument's name, used in error messages.
+
+    Returns
+    -------
+    values : ndarray, shape (n, m)
+        The functions as C-contiguous float64 columns (``m = 1`` for one function).
+    single : bool
+        True when ``f`` had shape ``(n,)``.
+
+    Raises
+    ------
+    ValueError
+        If the shape does not match ``n`` points, there are no functions, or a value is
+        complex, NaN or Inf.
+
+    Examples
+    --------
+    >>> from eigengrad import validation
+    >>> values, single = validation.check_function([1.0, 2.0, 3.0], 3)
+    >>> values.shape, single
+    ((3, 1), True)
+    """
     a = _real_array(f, name)
     single = a.ndim == 1
     if a.ndim not in (1, 2) or a.shape[0] != n:
@@ -130,7 +253,33 @@ def check_function(f, n: int, name: str = "f") -> tuple[np.ndarray, bool]:
 
 
 def check_vectors(vectors, shape: tuple, name: str = "vectors") -> np.ndarray:
-    """Return per-point vectors as a float64 array of the points' ``shape``, finite everywhere."""
+    """Return per-point vectors as a float64 array of the points' ``shape``, finite everywhere.
+
+    Parameters
+    ----------
+    vectors : array_like, shape (n, 3)
+        One vector per point.
+    shape : tuple of int
+        The shape required, usually the points' ``(n, 3)``.
+    name : str, optional
+        The argument's name, used in error messages.
+
+    Returns
+    -------
+    ndarray, shape ``shape``
+        The vectors as float64.
+
+    Raises
+    ------
+    ValueError
+        If the shape differs or a vector holds complex, NaN or Inf values.
+
+    Examples
+    --------
+    >>> from eigengrad import validation
+    >>> validation.check_vectors([[1, 0, 0], [0, 1, 0]], (2, 3)).dtype
+    dtype('float64')
+    """
     a = _real_array(vectors, name)
     if a.shape != tuple(shape):
         raise ValueError(f"{name} must have the points' shape {tuple(shape)}, got {_describe(a)}")
@@ -139,7 +288,38 @@ def check_vectors(vectors, shape: tuple, name: str = "vectors") -> np.ndarray:
 
 
 def check_k(k, n: int, name: str = "k") -> int:
-    """A neighbour count: an integer with 1 <= k < n."""
+    """Check a neighbour count: an integer with ``1 <= k < n``.
+
+    Parameters
+    ----------
+    k : int
+        The neighbour count.
+    n : int
+        The number of points.
+    name : str, optional
+        The argument's name, used in error messages.
+
+    Returns
+    -------
+    int
+        ``k`` as a Python int.
+
+    Raises
+    ------
+    ValueError
+        If ``k`` is not an integer (booleans included) or lies outside ``[1, n)``.
+
+    Examples
+    --------
+    >>> from eigengrad import validation
+    >>> validation.check_k(10, 100)
+    10
+    >>> try:
+    ...     validation.check_k(5, 5)
+    ... except ValueError as exc:
+    ...     print(exc)
+    k=5 neighbours need more than 5 points, got 5
+    """
     if isinstance(k, (bool, np.bool_)) or not isinstance(k, (int, np.integer)):
         raise ValueError(f"{name} must be an integer, got {k!r}")
     k = int(k)
@@ -151,7 +331,36 @@ def check_k(k, n: int, name: str = "k") -> int:
 
 
 def check_positive(value, name: str):
-    """A finite positive number (scalar), or raise."""
+    """Check a finite positive number (scalar), or raise.
+
+    Parameters
+    ----------
+    value : float
+        The number.
+    name : str
+        The argument's name, used in error messages.
+
+    Returns
+    -------
+    float
+        ``value`` as a float.
+
+    Raises
+    ------
+    ValueError
+        If ``value`` is not a number, not finite, or not above zero.
+
+    Examples
+    --------
+    >>> from eigengrad import validation
+    >>> validation.check_positive("0.5", "h")
+    0.5
+    >>> try:
+    ...     validation.check_positive(0, "h")
+    ... except ValueError as exc:
+    ...     print(exc)
+    h must be a finite positive number, got 0
+    """
     try:
         v = float(value)
     except (TypeError, ValueError):
@@ -162,7 +371,36 @@ def check_positive(value, name: str):
 
 
 def check_counts(n_function, n_embed, n_eigs: int) -> tuple[int, int]:
-    """Resolve K1 (``n_function``) and K2 (``n_embed``): 1 <= K1 <= K2 <= n_eigs."""
+    """Resolve K1 (``n_function``) and K2 (``n_embed``): ``1 <= K1 <= K2 <= n_eigs``.
+
+    Parameters
+    ----------
+    n_function : int or None
+        K1, the eigenfunctions that represent the function; None means K2.
+    n_embed : int or None
+        K2, the eigenfunctions of the embedding (at least 2); None means ``n_eigs``.
+    n_eigs : int
+        The eigenpairs in the basis.
+
+    Returns
+    -------
+    k1, k2 : int
+        The resolved counts.
+
+    Raises
+    ------
+    ValueError
+        If a count is not an integer or None, or the counts break ``1 <= K1 <= K2 <= n_eigs``
+        with ``K2 >= 2``.
+
+    Examples
+    --------
+    >>> from eigengrad import validation
+    >>> validation.check_counts(None, None, 20)
+    (20, 20)
+    >>> validation.check_counts(5, 10, 20)
+    (5, 10)
+    """
     def as_count(v, name, default):
         if v is None:
             return default
