@@ -14,7 +14,39 @@ def atomic_output(path):
     """Yield a temporary path beside ``path`` (same extension); rename it onto ``path`` only if
     the block finishes without an exception, otherwise delete it.
 
-    Raises ``ValueError`` when the destination folder does not exist or is not writable.
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The file to write. Its folder must exist and be writable; an existing file there is
+        replaced only once the block has finished.
+
+    Yields
+    ------
+    str
+        A temporary file name in the same folder with the same extension, to write the
+        content to.
+
+    Raises
+    ------
+    ValueError
+        When the destination folder does not exist or is not writable.
+
+    Examples
+    --------
+    >>> import os, tempfile
+    >>> from eigengrad.fileio import atomic_output
+    >>> with tempfile.TemporaryDirectory() as folder:
+    ...     target = os.path.join(folder, "result.txt")
+    ...     with atomic_output(target) as tmp:
+    ...         with open(tmp, "w") as f:
+    ...             _ = f.write("done")
+    ...     try:
+    ...         with atomic_output(target) as tmp:
+    ...             raise RuntimeError("interrupted")
+    ...     except RuntimeError:
+    ...         pass
+    ...     print(open(target).read(), sorted(os.listdir(folder)))
+    done ['result.txt']
     """
     path = os.fspath(path)
     folder = os.path.dirname(os.path.abspath(path))

@@ -15,7 +15,35 @@ __all__ = ["Progress", "ProcessRun", "ProcessEnded", "tqdm_progress"]
 
 
 class Progress:
-    """Forwards ``(stage, done, total)`` to a callback and records each stage's duration."""
+    """Forwards ``(stage, done, total)`` to a callback and records each stage's duration.
+
+    Parameters
+    ----------
+    callback : callable or None, optional
+        Called as ``callback(stage, done, total)`` at the start of a stage, after each update
+        and (with ``done == total``) when a stage is closed early; None records durations only.
+
+    Attributes
+    ----------
+    stage : str or None
+        The stage in progress, None between stages.
+    done, total : int
+        Steps done and steps in the current stage.
+    timings : dict of str to float
+        Seconds spent in each stage so far (wall-clock).
+
+    Examples
+    --------
+    >>> calls = []
+    >>> progress = Progress(lambda stage, done, total: calls.append((stage, done, total)))
+    >>> progress.start("basis", total=2)
+    >>> progress.update()
+    >>> progress.close()
+    >>> calls
+    [('basis', 0, 2), ('basis', 1, 2), ('basis', 2, 2)]
+    >>> sorted(progress.timings)
+    ['basis']
+    """
 
     def __init__(self, callback: Callable[[str, int, int], None] | None = None):
         self.callback = callback
@@ -27,6 +55,30 @@ class Progress:
 
     @classmethod
     def wrap(cls, progress) -> "Progress":
+        """A :class:`Progress` for any accepted ``progress=`` argument.
+
+        Parameters
+        ----------
+        progress : None, callable or Progress
+            A :class:`Progress` is returned as it is; None or a callable is wrapped.
+
+        Returns
+        -------
+        Progress
+
+        Raises
+        ------
+        ValueError
+            When ``progress`` is none of the accepted kinds.
+
+        Examples
+        --------
+        >>> Progress.wrap(None).callback is None
+        True
+        >>> p = Progress()
+        >>> Progress.wrap(p) is p
+        True
+        """
         if isinstance(progress, Progress):
             return progress
         if progress is not None and not callable(progress):
@@ -34,25 +86,70 @@ class Progress:
         return cls(progress)
 
     def start(self, stage: str, total: int = 1) -> None:
+        """Close the current stage (if any) and start ``stage`` with ``total`` steps (at least 1).
+
+        Examples
+        --------
+        >>> p = Progress()
+        >>> p.start("eigenpairs", total=0)
+        >>> p.stage, p.done, p.total
+        ('eigenpairs', 0, 1)
+        """
         self.close()
         self.stage, self.total, self.done, self._t0 = stage, max(int(total), 1), 0, time.perf_counter()
         if self.callback is not None:
             self.callback(stage, 0, self.total)
 
     def update(self, steps: int = 1) -> None:
+        """Count ``steps`` more steps done in the current stage (never past its total).
+
+        Examples
+        --------
+        >>> p = Progress()
+        >>> p.start("gradient", total=3)
+        >>> p.update(5)
+        >>> p.done
+        3
+        """
         self.done = min(self.total, self.done + steps)
         if self.callback is not None and self.stage is not None:
             self.callback(self.stage, self.done, self.total)
 
     def remaining(self) -> float | None:
         """Seconds left in the current stage at its mean rate so far; None before the first
-        step or without a stage."""
+        step or without a stage.
+
+        Returns
+        -------
+        float or None
+            Estimated seconds to the end of the stage.
+
+        Examples
+        --------
+        >>> p = Progress()
+        >>> p.start("basis", total=4)
+        >>> p.remaining() is None
+        True
+        >>> p.update()
+        >>> p.remaining() >= 0
+        True
+        """
         if self.stage is None or self.done <= 0 or self.done >= self.total:
             return None
         elapsed = time.perf_counter() - self._t0
         return elapsed * (self.total - self.done) / self.done
 
     def close(self) -> None:
+        """End the current stage: add its duration to :attr:`timings` and report it complete.
+
+        Examples
+        --------
+        >>> p = Progress()
+        >>> p.start("basis")
+        >>> p.close()
+        >>> p.stage is None, "basis" in p.timings
+        (True, True)
+        """
         if self.stage is not None:
             self.timings[self.stage] = self.timings.get(self.stage, 0.0) + time.perf_counter() - self._t0
             if self.callback is not None and self.done < self.total:
@@ -61,7 +158,27 @@ class Progress:
 
 
 def tqdm_progress(disable: bool = False):
-    """A ``progress`` callback that draws one tqdm bar per stage on stderr."""
+    """A ``progress`` callback that draws one tqdm bar per stage on stderr.
+
+    Parameters
+    ----------
+    disable : bool, optional
+        Create the bars disabled (nothing drawn), as for a run without a terminal.
+
+    Returns
+    -------
+    callable or None
+        ``callback(stage, done, total)``; None when tqdm is not installed (progress is then
+        silent).
+
+    Examples
+    --------
+    >>> callback = tqdm_progress(disable=True)
+    >>> callback is None or callable(callback)
+    True
+    >>> if callback is not None:
+    ...     callback("basis", 0, 2); callback("basis", 2, 2)
+    """
     try:
         from tqdm import tqdm
     except ImportError:  # progress is optional; silent without tqdm
@@ -84,7 +201,13 @@ def tqdm_progress(disable: bool = False):
 
 
 class ProcessEnded(RuntimeError):
-    """The child process of a :class:`ProcessRun` ended (or could not start) without a result."""
+    """The child process of a :class:`ProcessRun` ended (or could not start) without a result.
+
+    Examples
+    --------
+    >>> issubclass(ProcessEnded, RuntimeError)
+    True
+    """
 
 
 def _relay(queue):
@@ -113,8 +236,22 @@ class ProcessRun:
     :meth:`terminate` stops it at once. ``function`` and its arguments must be picklable (a
     module-level function of an importable module).
 
+    Parameters
+    ----------
+    function : callable
+        A module-level function that accepts a ``progress=`` keyword argument.
+    args : tuple, optional
+        Its positional arguments.
+    kwargs : dict, optional
+        Its other keyword arguments.
+    progress : None, callable or Progress, optional
+        Where the child's progress reports go (see :meth:`Progress.wrap`).
+
     Examples
     --------
+    Starting a process takes longer than a doctest should, so this example is not run; the
+    Blender add-on tests run it.
+
     >>> from eigengrad import pipeline, shapes                       # doctest: +SKIP
     >>> run = ProcessRun(pipeline.build_basis, (shapes.icosphere(3)[0], None, 40))  # doctest: +SKIP
     >>> run.start(); basis = run.wait()                             # doctest: +SKIP

@@ -106,18 +106,55 @@ class Kind(enum.IntEnum):
     @property
     def label(self) -> str:
         """The kind's name in results and messages: ``"minimum"``, ``"saddle"``, ... (the
-        regular kind is ``"none"``, as in :attr:`eigengrad.CriticalPoints.kinds`)."""
+        regular kind is ``"none"``, as in :attr:`eigengrad.CriticalPoints.kinds`).
+
+        Examples
+        --------
+        >>> Kind.MINIMUM.label, Kind.REGULAR.label
+        ('minimum', 'none')
+        """
         return "none" if self is Kind.REGULAR else self.name.lower()
 
     @property
     def plural(self) -> str:
-        """The plural used in summaries: ``"minima"``, ``"saddles"``, ``"maxima"``."""
+        """The plural used in summaries: ``"minima"``, ``"saddles"``, ``"maxima"``.
+
+        Examples
+        --------
+        >>> [kind.plural for kind in CRITICAL_KINDS]
+        ['minima', 'saddles', 'maxima']
+        """
         return {Kind.REGULAR: "regular points", Kind.MINIMUM: "minima", Kind.SADDLE: "saddles",
                 Kind.MAXIMUM: "maxima"}[self]
 
     @classmethod
     def from_label(cls, label: str) -> Kind:
-        """The kind named ``label`` (``"minimum"``, ``"saddle"``, ``"maximum"``, ``"none"``)."""
+        """The kind named ``label`` (``"minimum"``, ``"saddle"``, ``"maximum"``, ``"none"``).
+
+        Parameters
+        ----------
+        label : str
+            A kind's name, in any case.
+
+        Returns
+        -------
+        Kind
+            The kind of that name.
+
+        Raises
+        ------
+        ValueError
+            When no kind has that name.
+
+        Examples
+        --------
+        >>> Kind.from_label("Saddle") is Kind.SADDLE
+        True
+        >>> Kind.from_label("peak")
+        Traceback (most recent call last):
+            ...
+        ValueError: unknown kind 'peak'; expected one of ['none', 'minimum', 'saddle', 'maximum']
+        """
         for kind in cls:
             if kind.label == str(label).lower():
                 return kind
