@@ -35,16 +35,35 @@ class PreparedInput:
 
     Attributes
     ----------
-    points : (d, 3) the distinct points the operators see.
-    source_rows : (d,) the input row each of them comes from (``f[source_rows]`` gives a
-        function read from the file on ``points``).
-    faces : (m, 3) triangles on ``points`` that have area, or None for a point cloud.
-    rows : (r,) for every output vertex, its row in ``points`` (``values[rows]`` spreads a
-        result computed on ``points`` to the output).
-    output_points : (r, 3) the vertices to write: the input's, or the cleaned mesh's.
-    output_faces : (k, 3) the triangles to write, or None.
-    notes : sentences for the summary saying what was merged, dropped or kept.
-    duplicate_rows, degenerate_faces, loose_vertices : the counts behind the notes.
+    points : (d, 3) ndarray
+        The distinct points the operators see (the input's units).
+    source_rows : (d,) ndarray of int
+        The input row each of them comes from (``f[source_rows]`` gives a function read from
+        the file on ``points``).
+    faces : (m, 3) ndarray of int or None
+        Triangles on ``points`` that have area, or None for a point cloud.
+    rows : (r,) ndarray of int
+        For every output vertex, its row in ``points`` (``values[rows]`` spreads a result
+        computed on ``points`` to the output).
+    output_points : (r, 3) ndarray
+        The vertices to write: the input's, or the cleaned mesh's.
+    output_faces : (k, 3) ndarray of int or None
+        The triangles to write, or None.
+    notes : list of str
+        Sentences for the summary saying what was merged, dropped or kept.
+    duplicate_rows : int
+        Input rows that repeat another row's position.
+    degenerate_faces : int
+        Triangles dropped for a repeated corner or no area.
+    loose_vertices : int
+        Vertices on no triangle with area.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> prepared = prepare_input(np.vstack([np.zeros(3), np.eye(3)]))
+    >>> prepared.points.shape, prepared.faces is None, prepared.duplicate_rows
+    ((4, 3), True, 0)
     """
 
     points: np.ndarray
@@ -83,24 +102,31 @@ def prepare_input(points, faces=None, mesh_operator: bool | None = None, clean: 
 
     Parameters
     ----------
-    points : (n, 3) input positions (any units).
-    faces : (m, 3) input triangles or None.
-    mesh_operator : whether the mesh-Laplace operator will be used (then every vertex must
-        lie on a triangle with area); None means "when there are faces".
-    clean : leave loose vertices out instead of refusing them; the output is then the
-        cleaned mesh (distinct vertices on triangles with area), not the input.
-    clean_flag : how the caller spells the cleaning option, for the error message.
+    points : (n, 3) array_like
+        Input positions (any units).
+    faces : (m, 3) array_like of int or None, optional
+        Input triangles, or None for a point cloud.
+    mesh_operator : bool or None, optional
+        Whether the mesh-Laplace operator will be used (then every vertex must lie on a
+        triangle with area); None means "when there are faces".
+    clean : bool, optional
+        Leave loose vertices out instead of refusing them; the output is then the cleaned
+        mesh (distinct vertices on triangles with area), not the input.
+    clean_flag : str, optional
+        How the caller spells the cleaning option, for the error message.
 
     Returns
     -------
-    PreparedInput. Without ``clean`` its output is the input itself (every row, in order) less
-    the triangles without area, and ``rows`` maps each input row to its distinct point.
+    PreparedInput
+        Without ``clean`` its output is the input itself (every row, in order) less the
+        triangles without area, and ``rows`` maps each input row to its distinct point.
 
     Raises
     ------
-    ValueError when a mesh for the mesh operator has vertices on no triangle with area and
-    ``clean`` is False (the message names the rows and ``clean_flag``), or when the points
-    themselves are unusable (see :func:`eigengrad.validation.check_points`).
+    ValueError
+        When a mesh for the mesh operator has vertices on no triangle with area and ``clean``
+        is False (the message names the rows and ``clean_flag``), or when the points
+        themselves are unusable (see :func:`eigengrad.validation.check_points`).
 
     Examples
     --------
@@ -111,6 +137,18 @@ def prepare_input(points, faces=None, mesh_operator: bool | None = None, clean: 
     (4, [0, 1, 2, 3, 1])
     >>> print(prepared.notes[0])
     1 row repeats the position of another (computed once; each gets its twin's result)
+
+    A tetrahedron with a fifth vertex on no triangle is refused, or left out with ``clean``:
+
+    >>> tetra = np.array([[0, 1, 2], [0, 3, 1], [0, 2, 3], [1, 3, 2]])
+    >>> extra = np.vstack([p[:4], [[5.0, 5.0, 5.0]]])
+    >>> prepare_input(extra, tetra)
+    Traceback (most recent call last):
+        ...
+    ValueError: 1 vertex lie on no triangle with area (rows [4]); ...
+    >>> cleaned = prepare_input(extra, tetra, clean=True)
+    >>> cleaned.output_points.shape, cleaned.loose_vertices
+    ((4, 3), 1)
     """
     p = validation.check_points(points)
     n = p.shape[0]
