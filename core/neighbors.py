@@ -21,10 +21,32 @@ __all__ = ["knn", "mean_spacing", "tangent_frames", "project_to_frames", "quadra
 def knn(points: np.ndarray, k: int, tree: cKDTree | None = None, rows: np.ndarray | None = None):
     """The ``k`` nearest neighbours of every point (or of the points ``rows``), itself excluded.
 
+    Parameters
+    ----------
+    points : ndarray, shape (n, D)
+        Positions.
+    k : int
+        Neighbours per point (``k < n``).
+    tree : scipy.spatial.cKDTree, optional
+        A k-d tree of ``points``, reused if given.
+    rows : ndarray, shape (r,), optional
+        Indices of the points whose neighbours are wanted; default all.
+
     Returns
     -------
-    dist : (n, k) float64, ascending.
-    idx : (n, k) int64.
+    dist : ndarray, shape (n, k) or (r, k)
+        Distances, ascending, in the points' units.
+    idx : ndarray, shape (n, k) or (r, k)
+        Neighbour indices (int64).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from eigengrad import neighbors, shapes
+    >>> v, _ = shapes.icosphere(2)
+    >>> dist, idx = neighbors.knn(v, 6)
+    >>> idx.shape, bool((idx != np.arange(162)[:, None]).all()), bool((np.diff(dist, axis=1) >= 0).all())
+    ((162, 6), True, True)
     """
     tree = cKDTree(points) if tree is None else tree
     rows = np.arange(points.shape[0]) if rows is None else np.asarray(rows, dtype=np.int64)
@@ -41,7 +63,26 @@ def knn(points: np.ndarray, k: int, tree: cKDTree | None = None, rows: np.ndarra
 
 
 def mean_spacing(knn_dist: np.ndarray) -> float:
-    """The paper's d0: the mean distance of a point to its k nearest neighbours."""
+    """The paper's d0: the mean distance of a point to its k nearest neighbours.
+
+    Parameters
+    ----------
+    knn_dist : ndarray, shape (n, k)
+        Neighbour distances, as from :func:`knn`.
+
+    Returns
+    -------
+    float
+        Their mean, in the points' units.
+
+    Examples
+    --------
+    >>> from eigengrad import neighbors, shapes
+    >>> v, _ = shapes.icosphere(2)
+    >>> d0 = neighbors.mean_spacing(neighbors.knn(v, 6)[0])
+    >>> bool(0.1 < d0 < 0.4), bool(abs(neighbors.mean_spacing(neighbors.knn(10 * v, 6)[0]) - 10 * d0) < 1e-9)
+    (True, True)
+    """
     return float(knn_dist.mean())
 
 
@@ -50,15 +91,28 @@ def tangent_frames(points: np.ndarray, neighbor_idx: np.ndarray, center: str = "
 
     Parameters
     ----------
-    points : (n, D) positions (D = 3 for the surface, D = K2 in the eigenspace).
-    neighbor_idx : (n, k) neighbour indices.
-    center : ``"point"`` fits a plane through the point itself (offsets p_j - p_i);
-        ``"mean"`` through the neighbourhood's centroid.
+    points : ndarray, shape (n, D)
+        Positions (D = 3 for the surface, D = K2 in the eigenspace).
+    neighbor_idx : ndarray, shape (n, k)
+        Neighbour indices.
+    center : {"point", "mean"}, optional
+        ``"point"`` fits a plane through the point itself (offsets p_j - p_i); ``"mean"`` through
+        the neighbourhood's centroid.
 
     Returns
     -------
-    frames : (n, D, D) orthonormal columns, sorted by decreasing spread: columns 0 and 1 span
-        the tangent plane, column 2 (for D = 3) is the unoriented normal.
+    frames : ndarray, shape (n, D, D)
+        Orthonormal columns, sorted by decreasing spread: columns 0 and 1 span the tangent plane,
+        column 2 (for D = 3) is the unoriented normal.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from eigengrad import neighbors, shapes
+    >>> v, _ = shapes.icosphere(2)
+    >>> frames = neighbors.tangent_frames(v, neighbors.knn(v, 8)[1])
+    >>> frames.shape, bool(np.all(np.abs(np.einsum("nd,nd->n", frames[:, :, 2], v)) > 0.999))
+    ((162, 3, 3), True)
     """
     offsets = points[neighbor_idx] - points[:, None, :]
     if center == "mean":
@@ -77,6 +131,30 @@ def refine_normals(offsets: np.ndarray, frames: np.ndarray) -> np.ndarray:
     PCA of a lopsided neighbourhood on a curved surface tilts the plane by an angle of the
     order of spacing / radius; the slope of the fitted ``w = a u + b v + c u^2 + d uv + e v^2``
     at the point removes that first-order tilt.
+
+    Parameters
+    ----------
+    offsets : ndarray, shape (n, k, 3)
+        Neighbour offsets ``p_j - p_i`` (``k >= 5``), in the points' units.
+    frames : ndarray, shape (n, 3, 3)
+        Orthonormal frames whose column 2 is the normal to refine.
+
+    Returns
+    -------
+    ndarray, shape (n, 3, 3)
+        Right-handed orthonormal frames; column 2 is the refined normal, on the side of the input's.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from eigengrad import neighbors, shapes
+    >>> v, _ = shapes.icosphere(2)
+    >>> idx = neighbors.knn(v, 8)[1]
+    >>> tilted = v + 0.1 * np.roll(v, 1, axis=1)
+    >>> tilted /= np.linalg.norm(tilted, axis=1, keepdims=True)
+    >>> refined = neighbors.refine_normals(v[idx] - v[:, None, :], neighbors.normal_frames(tilted))
+    >>> bool(np.einsum("nd,nd->n", tilted, v).min() < 0.999), bool(np.einsum("nd,nd->n", refined[:, :, 2], v).min() > 0.999)
+    (True, True)
     """
     local = np.einsum("nki,nij->nkj", offsets, frames)  # (n, k, 3) in the PCA frame
     u, v, w = local[..., 0], local[..., 1], local[..., 2]
@@ -99,7 +177,27 @@ def refine_normals(offsets: np.ndarray, frames: np.ndarray) -> np.ndarray:
 def quadratic_design(u: np.ndarray, v: np.ndarray, constant: bool = True) -> np.ndarray:
     """Design matrix of a quadratic in (u, v), rescaled per row to unit mean radius.
 
-    Columns: [1,] u, v, u^2, u v, v^2 (u, v divided by the row's RMS radius). Returns (n, k, 5|6).
+    Parameters
+    ----------
+    u, v : ndarray, shape (n, k)
+        Tangent coordinates of each point's neighbours.
+    constant : bool, optional
+        Include the constant column first.
+
+    Returns
+    -------
+    ndarray, shape (n, k, 6) or (n, k, 5)
+        Columns [1,] u, v, u^2, u v, v^2, with u, v divided by the row's RMS radius.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from eigengrad import neighbors
+    >>> u = np.array([[1.0, -1.0, 0.0, 0.0]])
+    >>> v = np.array([[0.0, 0.0, 2.0, -2.0]])
+    >>> X = neighbors.quadratic_design(u, v)
+    >>> X.shape, bool(np.allclose((X[0, :, 1:3] ** 2).sum(axis=1).mean(), 1.0))
+    ((1, 4, 6), True)
     """
     scale = np.sqrt((u * u + v * v).mean(axis=1, keepdims=True))
     scale = np.where(scale > 0, scale, 1.0)
@@ -115,13 +213,27 @@ def quadratic_normal_equations(uv: np.ndarray):
 
     Parameters
     ----------
-    uv : (n, k, 2) neighbour offsets in tangent coordinates.
+    uv : ndarray, shape (n, k, 2)
+        Neighbour offsets in tangent coordinates.
 
     Returns
     -------
-    X : (n, k + 1, 6) design, the point itself first, in offsets divided by ``scale``.
-    XtX : (n, 6, 6) its normal matrix, with a ridge of 1e-12 of its trace.
-    scale : (n,) the RMS neighbour distance (coefficients of degree d are in units of scale^-d).
+    X : ndarray, shape (n, k + 1, 6)
+        Design, the point itself first, in offsets divided by ``scale``.
+    XtX : ndarray, shape (n, 6, 6)
+        Its normal matrix, with a ridge of 1e-12 of its trace.
+    scale : ndarray, shape (n,)
+        The RMS neighbour distance, in the offsets' units (coefficients of degree d are in units
+        of scale^-d).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from eigengrad import neighbors
+    >>> uv = np.random.default_rng(0).normal(size=(4, 10, 2))
+    >>> X, XtX, scale = neighbors.quadratic_normal_equations(uv)
+    >>> X.shape, XtX.shape, bool(np.allclose(XtX, np.swapaxes(XtX, 1, 2)))
+    ((4, 11, 6), (4, 6, 6), True)
     """
     u, v = uv[..., 0], uv[..., 1]
     scale = np.sqrt((u * u + v * v).mean(axis=1))
@@ -140,12 +252,25 @@ def quadratic_gradient_weights(uv: np.ndarray) -> np.ndarray:
 
     Parameters
     ----------
-    uv : (n, k, 2) neighbour offsets in tangent coordinates.
+    uv : ndarray, shape (n, k, 2)
+        Neighbour offsets in tangent coordinates (``k >= 5``).
 
     Returns
     -------
-    (n, 2, k + 1) ``W`` such that the gradient in tangent coordinates is ``W @ [f(p), f(q_1), ...,
-    f(q_k)]``: it depends on the geometry only, so it is computed once for any number of functions.
+    ndarray, shape (n, 2, k + 1)
+        ``W`` such that the gradient in tangent coordinates is ``W @ [f(p), f(q_1), ..., f(q_k)]``,
+        in the function's units per unit of ``uv``: it depends on the geometry only, so it is
+        computed once for any number of functions.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from eigengrad import neighbors
+    >>> uv = np.random.default_rng(0).normal(size=(3, 10, 2))
+    >>> W = neighbors.quadratic_gradient_weights(uv)
+    >>> f = np.concatenate([np.zeros((3, 1)), 2 * uv[..., 0] - uv[..., 1]], axis=1)  # 2u - v
+    >>> W.shape, bool(np.allclose(np.einsum("ntk,nk->nt", W, f), [2.0, -1.0]))
+    ((3, 2, 11), True)
     """
     X, XtX, scale = quadratic_normal_equations(uv)
     n = uv.shape[0]
@@ -181,19 +306,57 @@ def quadratic_gradient(uv: np.ndarray, values_center: np.ndarray, values_nbrs: n
 
     Parameters
     ----------
-    uv : (n, k, 2) neighbour offsets in tangent coordinates.
-    values_center : (n, m) values at the points; values_nbrs : (n, k, m) at the neighbours.
+    uv : ndarray, shape (n, k, 2)
+        Neighbour offsets in tangent coordinates.
+    values_center : ndarray, shape (n, m)
+        Values at the points.
+    values_nbrs : ndarray, shape (n, k, m)
+        Values at the neighbours.
 
     Returns
     -------
-    (n, 2, m) gradient in tangent coordinates.
+    ndarray, shape (n, 2, m)
+        Gradient in tangent coordinates, in the values' units per unit of ``uv``.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from eigengrad import neighbors
+    >>> uv = np.random.default_rng(0).normal(size=(3, 10, 2))
+    >>> f = 1.0 + uv[..., 0] ** 2 + 3 * uv[..., 1]  # gradient (0, 3) at the origin
+    >>> g = neighbors.quadratic_gradient(uv, np.ones((3, 1)), f[..., None])
+    >>> g.shape, bool(np.allclose(g[:, :, 0], [0.0, 3.0]))
+    ((3, 2, 1), True)
     """
     y = np.concatenate([values_center[:, None, :], values_nbrs], axis=1)
     return np.matmul(quadratic_gradient_weights(uv), y)
 
 
 def project_to_frames(offsets: np.ndarray, frames: np.ndarray, dims: int = 2) -> np.ndarray:
-    """Coordinates of ``offsets`` (n, k, D) in the first ``dims`` columns of ``frames``: (n, k, dims)."""
+    """Coordinates of ``offsets`` in the first ``dims`` columns of ``frames``.
+
+    Parameters
+    ----------
+    offsets : ndarray, shape (n, k, D)
+        Vectors at each point.
+    frames : ndarray, shape (n, D, D)
+        Orthonormal frames (columns).
+    dims : int, optional
+        The leading frame columns to project on.
+
+    Returns
+    -------
+    ndarray, shape (n, k, dims)
+        The coordinates, in the offsets' units.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from eigengrad import neighbors
+    >>> frames = np.tile(np.eye(3), (2, 1, 1))
+    >>> neighbors.project_to_frames(np.ones((2, 4, 3)), frames).shape
+    (2, 4, 2)
+    """
     return np.einsum("nkd,ndj->nkj", offsets, frames[:, :, :dims])
 
 
@@ -217,17 +380,38 @@ def mesh_ring_neighbours(vertices: np.ndarray, faces: np.ndarray, k: int, tree: 
 
     Parameters
     ----------
-    vertices : (n, 3) positions; faces : (m, 3) vertex indices.
-    k : neighbours at least; the width is ``max(k, largest valence)``, at most ``2 k``, so that
+    vertices : ndarray, shape (n, 3)
+        Positions.
+    faces : ndarray, shape (m, 3)
+        Vertex indices of the triangles.
+    k : int
+        Neighbours at least; the width is ``max(k, largest valence)``, at most ``2 k``, so that
         every one-ring up to that size is whole.
-    tree : optional k-d tree of the vertices, for vertices whose piece of mesh has too few rings
-        (a stray triangle): their missing slots are filled with 3-D nearest neighbours.
-    max_rings : rings searched (each ring costs a sparse product).
+    tree : scipy.spatial.cKDTree, optional
+        A k-d tree of the vertices, for vertices whose piece of mesh has too few rings (a stray
+        triangle): their missing slots are filled with 3-D nearest neighbours.
+    max_rings : int, optional
+        Rings searched (each ring costs a sparse product).
 
     Returns
     -------
-    (n, w) int64: the one-ring first (by distance), then the second, third... ring, each by
-    distance.
+    ndarray, shape (n, w)
+        int64: the one-ring first (by distance), then the second, third... ring, each by distance.
+
+    Raises
+    ------
+    ValueError
+        If the mesh has too few vertices for ``w`` neighbours each.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from eigengrad import neighbors, shapes
+    >>> v, f = shapes.icosphere(2)
+    >>> idx = neighbors.mesh_ring_neighbours(v, f, 10)
+    >>> ring = {int(j) for j in f[(f == 0).any(axis=1)].ravel()} - {0}
+    >>> idx.shape, set(idx[0, :len(ring)].tolist()) == ring
+    ((162, 10), True)
     """
     v = np.asarray(vertices, dtype=np.float64)
     n = v.shape[0]
@@ -275,14 +459,27 @@ def normal_frames(normals: np.ndarray, offsets: np.ndarray | None = None) -> np.
 
     Parameters
     ----------
-    normals : (n, 3) unit normals (a mesh's, from its faces).
-    offsets : optional (n, k, 3) neighbour offsets; the first tangent axis is then their direction
-        of largest spread in the tangent plane (as :func:`tangent_frames` sorts its axes), else
-        the coordinate axis farthest from the normal, projected.
+    normals : ndarray, shape (n, 3)
+        Unit normals (a mesh's, from its faces).
+    offsets : ndarray, shape (n, k, 3), optional
+        Neighbour offsets; the first tangent axis is then their direction of largest spread in the
+        tangent plane (as :func:`tangent_frames` sorts its axes), else the coordinate axis farthest
+        from the normal, projected.
 
     Returns
     -------
-    (n, 3, 3) frames: columns 0 and 1 span the tangent plane, column 2 is ``normals``.
+    ndarray, shape (n, 3, 3)
+        Right-handed frames: columns 0 and 1 span the tangent plane, column 2 is ``normals``.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from eigengrad import neighbors, shapes
+    >>> v, _ = shapes.icosphere(1)
+    >>> frames = neighbors.normal_frames(v)
+    >>> orthonormal = np.allclose(np.einsum("nji,njk->nik", frames, frames), np.eye(3))
+    >>> bool(orthonormal), bool(np.allclose(frames[:, :, 2], v)), bool(np.allclose(np.linalg.det(frames), 1))
+    (True, True, True)
     """
     nrm = np.asarray(normals, dtype=np.float64)
     n = nrm.shape[0]
@@ -309,15 +506,32 @@ def mesh_gradient_weights(vertices: np.ndarray, faces: np.ndarray, frames: np.nd
 
     Parameters
     ----------
-    vertices : (n, 3); faces : (m, 3); frames : (n, 3, 3) tangent frames of the vertices.
-    idx : (n, w) neighbours holding each vertex's one-ring (:func:`mesh_ring_neighbours`).
+    vertices : ndarray, shape (n, 3)
+        Positions.
+    faces : ndarray, shape (m, 3)
+        Vertex indices of the triangles.
+    frames : ndarray, shape (n, 3, 3)
+        Tangent frames of the vertices.
+    idx : ndarray, shape (n, w)
+        Neighbours holding each vertex's one-ring (:func:`mesh_ring_neighbours`).
 
     Returns
     -------
-    (n, 2, w + 1) weights ``W``: ``W @ [f(p), f(q_1), ..., f(q_w)]`` is the mean gradient of the
-    faces around the vertex, in its tangent coordinates (so projected on its tangent plane). A
-    corner missing from ``idx`` (a one-ring wider than ``w``) drops out, which
-    :func:`linear_precision_error` then shows.
+    ndarray, shape (n, 2, w + 1)
+        Weights ``W``: ``W @ [f(p), f(q_1), ..., f(q_w)]`` is the mean gradient of the faces around
+        the vertex, in its tangent coordinates (so projected on its tangent plane), in the
+        function's units per unit of length. A corner missing from ``idx`` (a one-ring wider than
+        ``w``) drops out, which :func:`linear_precision_error` then shows.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from eigengrad import neighbors, shapes
+    >>> v, f = shapes.icosphere(2)
+    >>> idx = neighbors.mesh_ring_neighbours(v, f, 8)
+    >>> W = neighbors.mesh_gradient_weights(v, f, neighbors.normal_frames(v), idx)
+    >>> W.shape, bool(np.allclose(W.sum(axis=2), 0))  # constants have no gradient
+    ((162, 2, 9), True)
     """
     v = np.asarray(vertices, dtype=np.float64)
     f = np.asarray(faces, dtype=np.int64)
@@ -357,10 +571,34 @@ def linear_precision_error(weights: np.ndarray, points: np.ndarray, idx: np.ndar
     The gradient of the coordinate ``x_c`` on the surface is ``e_c`` projected on the tangent plane,
     in tangent coordinates ``frames[:, c, :2]``; a stencil ``W`` gives ``W @ x_c``.
 
+    Parameters
+    ----------
+    weights : ndarray, shape (n, 2, w + 1)
+        Gradient stencils over each point and its neighbours ``idx``.
+    points : ndarray, shape (n, 3)
+        Positions.
+    idx : ndarray, shape (n, w)
+        Neighbour indices.
+    frames : ndarray, shape (n, 3, 3)
+        Tangent frames the stencils' coordinates refer to.
+
     Returns
     -------
-    (n,) the Frobenius norm of the (2, 3) difference (unit-free: a gradient of a coordinate is a
-    number).
+    ndarray, shape (n,)
+        The Frobenius norm of the (2, 3) difference (unit-free: a gradient of a coordinate is a
+        number).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from eigengrad import neighbors, shapes
+    >>> v, f = shapes.icosphere(2)
+    >>> idx = neighbors.mesh_ring_neighbours(v, f, 8)
+    >>> frames = neighbors.normal_frames(v)
+    >>> W = neighbors.mesh_gradient_weights(v, f, frames, idx)
+    >>> err = neighbors.linear_precision_error(W, v, idx, frames)
+    >>> err.shape, bool(err.max() < 0.2)
+    ((162,), True)
     """
     stacked = np.concatenate([points[:, None, :], points[idx]], axis=1)  # (n, w + 1, 3)
     est = np.matmul(weights, stacked)  # (n, 2, 3)
@@ -379,9 +617,34 @@ def mesh_stencil_weights(vertices: np.ndarray, faces: np.ndarray, frames: np.nda
     The shares are ``e_pl^2 / (e_q^2 + e_pl^2)`` and its complement, with ``e`` the
     :func:`linear_precision_error` of each stencil.
 
+    Parameters
+    ----------
+    vertices : ndarray, shape (n, 3)
+        Positions.
+    faces : ndarray, shape (m, 3)
+        Vertex indices of the triangles.
+    frames : ndarray, shape (n, 3, 3)
+        Tangent frames of the vertices.
+    idx : ndarray, shape (n, w)
+        Neighbours holding each vertex's one-ring (:func:`mesh_ring_neighbours`).
+
     Returns
     -------
-    (n, 2, w + 1) weights, as :func:`quadratic_gradient_weights` for the offsets of ``idx``.
+    ndarray, shape (n, 2, w + 1)
+        Weights, as :func:`quadratic_gradient_weights` for the offsets of ``idx``.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from eigengrad import neighbors, shapes
+    >>> v, f = shapes.icosphere(2)
+    >>> idx = neighbors.mesh_ring_neighbours(v, f, 8)
+    >>> frames = neighbors.normal_frames(v)
+    >>> blend = neighbors.mesh_stencil_weights(v, f, frames, idx)
+    >>> linear = neighbors.mesh_gradient_weights(v, f, frames, idx)
+    >>> e_blend = neighbors.linear_precision_error(blend, v, idx, frames)
+    >>> blend.shape, bool(e_blend.max() <= neighbors.linear_precision_error(linear, v, idx, frames).max())
+    ((162, 2, 9), True)
     """
     v = np.asarray(vertices, dtype=np.float64)
     quad = quadratic_gradient_weights(project_to_frames(v[idx] - v[:, None, :], frames))
