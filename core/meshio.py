@@ -59,13 +59,28 @@ class Geometry:
 
     Attributes
     ----------
-    points : (n, 3) float64 positions, one per vertex of the file, in file order.
-    faces : (m, 3) int64 triangles (polygons split into fans), or None for a point cloud.
-    scalars : per-vertex functions found in the file, name -> (n,) float64 (PLY and PCD
-        properties, the vertex ``quality``, named extra columns of XYZ/PTS).
-    path : the file it was read from.
-    notes : what the reader did that the user should know (a skipped header line, ...).
-    normals : (n, 3) float64 normals stored in the file, or None.
+    points : (n, 3) ndarray of float64
+        Positions, one per vertex of the file, in file order (the file's units).
+    faces : (m, 3) ndarray of int64 or None
+        Triangles (polygons split into fans), or None for a point cloud.
+    scalars : dict of str to (n,) ndarray of float64
+        Per-vertex functions found in the file (PLY and PCD properties, the vertex
+        ``quality``, named extra columns of XYZ/PTS).
+    path : str
+        The file it was read from.
+    notes : list of str
+        What the reader did that the user should know (a skipped header line, ...).
+    normals : (n, 3) ndarray of float64 or None
+        Normals stored in the file, or None.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> g = Geometry(np.eye(3), faces=np.array([[0, 1, 2]]))
+    >>> g.n_points, g.is_mesh
+    (3, True)
+    >>> Geometry(np.eye(3)).is_mesh
+    False
     """
 
     points: np.ndarray
@@ -77,10 +92,12 @@ class Geometry:
 
     @property
     def n_points(self) -> int:
+        """The number of vertices, ``n``."""
         return self.points.shape[0]
 
     @property
     def is_mesh(self) -> bool:
+        """Whether the geometry has at least one triangle."""
         return self.faces is not None and self.faces.shape[0] > 0
 
 
@@ -127,12 +144,14 @@ def read_geometry(path) -> Geometry:
 
     Parameters
     ----------
-    path : file name; the format follows its extension (any case).
+    path : str or os.PathLike
+        File name; the format follows its extension (any case), one of :data:`READ_FORMATS`.
 
     Returns
     -------
-    Geometry with points (n, 3) in file order, faces (m, 3) or None, and the per-vertex
-    scalars of the file.
+    Geometry
+        Points ``(n, 3)`` in file order, faces ``(m, 3)`` or None, and the per-vertex scalars
+        of the file.
 
     Raises
     ------
@@ -145,12 +164,15 @@ def read_geometry(path) -> Geometry:
     Examples
     --------
     >>> import os, tempfile
-    >>> folder = tempfile.mkdtemp()
-    >>> path = os.path.join(folder, "scan.xyz")
-    >>> _ = open(path, "w").write("x y z\\n0 0 0\\n1 0 0\\n0 1 0\\n")
-    >>> g = read_geometry(path)
-    >>> g.points.shape, g.notes
-    ((3, 3), ["skipped the header line 1 ('x y z')"])
+    >>> with tempfile.TemporaryDirectory() as folder:
+    ...     path = os.path.join(folder, "scan.xyz")
+    ...     with open(path, "w") as f:
+    ...         _ = f.write("x y z t\\n0 0 0 1\\n1 0 0 2\\n0 1 0 3\\n")
+    ...     g = read_geometry(path)
+    >>> g.points.shape, g.is_mesh, g.scalars["t"].tolist()
+    ((3, 3), False, [1.0, 2.0, 3.0])
+    >>> g.notes
+    ["skipped the header line 1 ('x y z t')"]
     """
     path = os.fspath(path)
     ext = _extension(path)
@@ -265,27 +287,40 @@ def _fans(rows) -> np.ndarray:
 def write_ply(path, points, faces=None, properties=None, quality: str | None = None) -> None:
     """Write points (and triangles) to PLY with extra per-vertex double properties, atomically.
 
-    Parameters
-    ----------
-    path : destination, ending in ``.ply``; written only when everything succeeded.
-    points : (n, 3) positions, written as doubles.
-    faces : (m, 3) triangles or None for a point cloud.
-    properties : name -> (n,) values, written as ``property double name``.
-    quality : name of one of ``properties`` to write also as the vertex ``quality``.
-
     The file is binary little-endian in the layout of :mod:`eigengrad.schema`, so every double
     reads back exactly.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        Destination, ending in ``.ply``; written only when everything succeeded.
+    points : (n, 3) array_like
+        Positions, written as doubles.
+    faces : (m, 3) array_like of int or None, optional
+        Triangles, or None for a point cloud.
+    properties : dict of str to (n,) array_like, optional
+        Per-vertex values, each written as ``property double name``.
+    quality : str, optional
+        Name of one of ``properties`` to write also as the vertex ``quality``.
+
+    Returns
+    -------
+    None
 
     Examples
     --------
     >>> import os, tempfile
     >>> import numpy as np
     >>> p = np.eye(4, 3)
-    >>> path = os.path.join(tempfile.mkdtemp(), "out.ply")
-    >>> write_ply(path, p, [[0, 1, 2], [0, 2, 3]], {"eigengrad_magnitude": np.arange(4.0)},
-    ...           quality="eigengrad_magnitude")
-    >>> read_geometry(path).scalars["quality"].tolist()
-    [0.0, 1.0, 2.0, 3.0]
+    >>> with tempfile.TemporaryDirectory() as folder:
+    ...     path = os.path.join(folder, "out.ply")
+    ...     write_ply(path, p, [[0, 1, 2], [0, 2, 3]], {"eigengrad_magnitude": np.arange(4.0)},
+    ...               quality="eigengrad_magnitude")
+    ...     g = read_geometry(path)
+    >>> g.faces.tolist(), g.scalars["quality"].tolist()
+    ([[0, 1, 2], [0, 2, 3]], [0.0, 1.0, 2.0, 3.0])
+    >>> bool(np.array_equal(g.points, p))
+    True
     """
     path = os.fspath(path)
     if _extension(path) != "ply":
@@ -488,14 +523,30 @@ def source_function(geometry: Geometry, name: str) -> np.ndarray:
     """The function named ``name``: a coordinate (``x``, ``y``, ``z``, any case) or one of the
     file's per-vertex scalars (exact name first, then ignoring case).
 
+    Parameters
+    ----------
+    geometry : Geometry
+        What :func:`read_geometry` returned.
+    name : str
+        A coordinate or the name of one of ``geometry.scalars``.
+
     Returns
     -------
-    (n,) float64 values at the points.
+    (n,) ndarray of float64
+        The values at the points.
 
     Raises
     ------
-    ValueError when no such function exists (the message lists the file's scalars), or when
-    its values hold NaN or Inf.
+    ValueError
+        When no such function exists (the message lists the file's scalars), or when its
+        values hold NaN or Inf.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> g = Geometry(np.arange(12.0).reshape(4, 3), scalars={"Height": np.arange(4.0)})
+    >>> source_function(g, "Y").tolist(), source_function(g, "height").tolist()
+    ([1.0, 4.0, 7.0, 10.0], [0.0, 1.0, 2.0, 3.0])
     """
     name = str(name)
     values = coordinate_source(geometry.points, name)
