@@ -544,9 +544,9 @@ def source_function(geometry: Geometry, name: str) -> np.ndarray:
     Examples
     --------
     >>> import numpy as np
-    >>> g = Geometry(np.arange(12.0).reshape(4, 3), scalars={"Height": np.arange(4.0)})
+    >>> g = Geometry(np.vstack([np.zeros(3), np.eye(3)]), scalars={"Height": np.arange(4.0)})
     >>> source_function(g, "Y").tolist(), source_function(g, "height").tolist()
-    ([1.0, 4.0, 7.0, 10.0], [0.0, 1.0, 2.0, 3.0])
+    ([0.0, 0.0, 1.0, 0.0], [0.0, 1.0, 2.0, 3.0])
     """
     name = str(name)
     values = coordinate_source(geometry.points, name)
