@@ -33,14 +33,31 @@ def voronoi_areas(points: np.ndarray, tree, frames: np.ndarray, k: int = 16,
 
     Parameters
     ----------
-    points : (n, 3)
-    tree : scipy.spatial.cKDTree of ``points``.
-    frames : (n, 3, 3) tangent frames (columns 0 and 1 span the plane).
-    k : first neighbourhood size.
+    points : ndarray, shape (n, 3)
+        Positions.
+    tree : scipy.spatial.cKDTree
+        A k-d tree of ``points``.
+    frames : ndarray, shape (n, 3, 3)
+        Tangent frames (columns 0 and 1 span the plane).
+    k : int, optional
+        First neighbourhood size.
+    chunk : int, optional
+        Points handled per batch (bounds the memory).
 
     Returns
     -------
-    areas : (n,) float64, positive.
+    areas : ndarray, shape (n,)
+        float64, positive, in the points' units squared.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from scipy.spatial import cKDTree
+    >>> from eigengrad import areas, neighbors, shapes
+    >>> p = shapes.sample_sphere(500, "uniform", seed=0)
+    >>> a = areas.voronoi_areas(p, cKDTree(p), neighbors.normal_frames(p))
+    >>> a.shape, bool(a.min() > 0), bool(abs(a.sum() / (4 * np.pi) - 1) < 0.02)
+    ((500,), True, True)
     """
     return voronoi_cells(points, tree, frames, k, chunk)[0]
 
@@ -48,13 +65,38 @@ def voronoi_areas(points: np.ndarray, tree, frames: np.ndarray, k: int = 16,
 def voronoi_cells(points: np.ndarray, tree, frames: np.ndarray, k: int = 16, chunk: int = 65536):
     """Tangent-plane Voronoi cells: their areas and the finite-volume weights of their edges.
 
+    Parameters
+    ----------
+    points : ndarray, shape (n, 3)
+        Positions.
+    tree : scipy.spatial.cKDTree
+        A k-d tree of ``points``.
+    frames : ndarray, shape (n, 3, 3)
+        Tangent frames (columns 0 and 1 span the plane).
+    k : int, optional
+        First neighbourhood size.
+    chunk : int, optional
+        Points handled per batch (bounds the memory).
+
     Returns
     -------
-    areas : (n,) cell areas.
-    weights : (n, n) symmetric scipy.sparse.csr_matrix, ``w_ij = l_ij / |q_ij|`` (edge length
-        over the distance in the plane) averaged over the cells of i and j; the graph
-        Laplacian of these weights over ``diag(areas)`` is the classic sparse Voronoi
-        Laplacian, which the eigensolvers use as a cheap companion of the Gaussian operator.
+    areas : ndarray, shape (n,)
+        Cell areas, in the points' units squared, as :func:`voronoi_areas`.
+    weights : scipy.sparse.csr_matrix, shape (n, n)
+        Symmetric, ``w_ij = l_ij / |q_ij|`` (edge length over the distance in the plane; unit-free)
+        averaged over the cells of i and j; the graph Laplacian of these weights over
+        ``diag(areas)`` is the classic sparse Voronoi Laplacian, which the eigensolvers use as a
+        cheap companion of the Gaussian operator.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from scipy.spatial import cKDTree
+    >>> from eigengrad import areas, neighbors, shapes
+    >>> p = shapes.sample_sphere(500, "uniform", seed=0)
+    >>> a, W = areas.voronoi_cells(p, cKDTree(p), neighbors.normal_frames(p))
+    >>> W.shape, bool(abs(W - W.T).max() < 1e-12), bool(W.min() >= 0)
+    ((500, 500), True, True)
     """
     n = points.shape[0]
     k = min(k, n - 1)
@@ -201,20 +243,84 @@ def _fill_degenerate(verts: np.ndarray, same: np.ndarray) -> np.ndarray:
 
 
 def triangle_areas(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
-    """(m,) areas of the triangles."""
+    """Areas of the triangles.
+
+    Parameters
+    ----------
+    vertices : ndarray, shape (n, 3)
+        Positions.
+    faces : ndarray, shape (m, 3)
+        Vertex indices of the triangles.
+
+    Returns
+    -------
+    ndarray, shape (m,)
+        Areas, non-negative, in the vertices' units squared.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from eigengrad import areas
+    >>> areas.triangle_areas(np.array([[0.0, 0, 0], [2, 0, 0], [0, 3, 0]]), np.array([[0, 1, 2]]))
+    array([3.])
+    """
     e1 = vertices[faces[:, 1]] - vertices[faces[:, 0]]
     e2 = vertices[faces[:, 2]] - vertices[faces[:, 0]]
     return 0.5 * np.linalg.norm(np.cross(e1, e2), axis=1)
 
 
 def mesh_vertex_areas(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
-    """One third of the one-ring area of every vertex (Belkin-Sun-Wang 2008): (n,)."""
+    """One third of the one-ring area of every vertex (Belkin-Sun-Wang 2008).
+
+    Parameters
+    ----------
+    vertices : ndarray, shape (n, 3)
+        Positions.
+    faces : ndarray, shape (m, 3)
+        Vertex indices of the triangles.
+
+    Returns
+    -------
+    ndarray, shape (n,)
+        Areas in the vertices' units squared; they sum to the mesh's area.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from eigengrad import areas, shapes
+    >>> v, f = shapes.icosphere(2)
+    >>> a = areas.mesh_vertex_areas(v, f)
+    >>> a.shape, bool(np.isclose(a.sum(), areas.triangle_areas(v, f).sum()))
+    ((162,), True)
+    """
     tri = triangle_areas(vertices, faces)
     return np.bincount(faces.ravel(), weights=np.repeat(tri / 3.0, 3), minlength=vertices.shape[0])
 
 
 def cotan_weights(vertices: np.ndarray, faces: np.ndarray) -> sp.csr_matrix:
-    """Symmetric cotangent weights ``(cot a_ij + cot b_ij) / 2`` of a triangle mesh: (n, n)."""
+    """Symmetric cotangent weights ``(cot a_ij + cot b_ij) / 2`` of a triangle mesh.
+
+    Parameters
+    ----------
+    vertices : ndarray, shape (n, 3)
+        Positions.
+    faces : ndarray, shape (m, 3)
+        Vertex indices of the triangles.
+
+    Returns
+    -------
+    scipy.sparse.csr_matrix, shape (n, n)
+        Symmetric, unit-free, non-zero on the mesh's edges only.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from eigengrad import areas, shapes
+    >>> v, f = shapes.icosphere(2)
+    >>> W = areas.cotan_weights(v, f)
+    >>> W.shape, bool(abs(W - W.T).max() < 1e-12), bool(W.diagonal().max() == 0)
+    ((162, 162), True, True)
+    """
     n = vertices.shape[0]
     rows, cols, vals = [], [], []
     for c in range(3):
