@@ -35,7 +35,33 @@ __all__ = [
 
 
 def icosphere(subdivisions: int = 4):
-    """Unit icosphere: ``10 * 4**s + 2`` vertices (2562 for s = 4). Returns (vertices, faces)."""
+    """Unit icosphere, by ``subdivisions`` rounds of midpoint subdivision of the icosahedron.
+
+    Parameters
+    ----------
+    subdivisions : int, optional
+        Rounds of subdivision, at least 0: ``10 * 4**s + 2`` vertices (2562 for s = 4).
+
+    Returns
+    -------
+    vertices : ndarray, shape (10 * 4**s + 2, 3)
+        Points on the unit sphere.
+    faces : ndarray, shape (20 * 4**s, 3)
+        int64 vertex indices, wound outwards.
+
+    Raises
+    ------
+    ValueError
+        If ``subdivisions`` is not a non-negative integer.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from eigengrad import shapes
+    >>> v, f = shapes.icosphere(2)
+    >>> v.shape, f.shape, bool(np.allclose(np.linalg.norm(v, axis=1), 1))
+    ((162, 3), (320, 3), True)
+    """
     if isinstance(subdivisions, bool) or not isinstance(subdivisions, (int, np.integer)) or subdivisions < 0:
         raise ValueError(f"subdivisions must be a non-negative integer, got {subdivisions!r}")
     t = (1.0 + 5**0.5) / 2.0
@@ -67,17 +93,34 @@ def torus(major: float = 1.0, minor: float = 0.08, around: int = 80, tube: int =
 
     Parameters
     ----------
-    major, minor : radii of the centre circle and of the tube (``0 < minor < major``).
-    around, tube : vertices along the centre circle and round the tube (each at least 3).
+    major : float, optional
+        Radius of the centre circle.
+    minor : float, optional
+        Radius of the tube (``0 < minor < major``), in the same unit as ``major``.
+    around : int, optional
+        Vertices along the centre circle (at least 3).
+    tube : int, optional
+        Vertices round the tube (at least 3).
 
     Returns
     -------
-    vertices : (around * tube, 3); faces : (2 * around * tube, 3) int, wound outwards;
-    normals : (around * tube, 3) the exact outward normals at the vertices.
+    vertices : ndarray, shape (around * tube, 3)
+        Positions.
+    faces : ndarray, shape (2 * around * tube, 3)
+        int64 vertex indices, wound outwards.
+    normals : ndarray, shape (around * tube, 3)
+        The exact outward unit normals at the vertices.
+
+    Raises
+    ------
+    ValueError
+        If the radii or the counts are out of range.
 
     Examples
     --------
-    >>> v, f, n = torus(around=20, tube=6)
+    >>> import numpy as np
+    >>> from eigengrad import shapes
+    >>> v, f, n = shapes.torus(around=20, tube=6)
     >>> v.shape, f.shape, bool(np.allclose(np.linalg.norm(n, axis=1), 1))
     ((120, 3), (240, 3), True)
     """
@@ -143,22 +186,38 @@ def sample_sphere(n: int, sampler: str = "polar", seed: int = 0, spacing: str = 
 
     Parameters
     ----------
-    n : int, number of points.
-    sampler : ``"uniform"`` or a density profile of :data:`SAMPLERS`.
-    seed : int, for ``numpy.random.default_rng``.
-    spacing : ``"cvt"``, ``"blue"`` or ``"random"``.
-    contrast : float >= 1, densest over sparsest density.
-    lloyd_iterations : int, for ``"cvt"``.
+    n : int
+        Number of points.
+    sampler : str, optional
+        ``"uniform"`` or a density profile of :data:`SAMPLERS`.
+    seed : int, optional
+        Seed for ``numpy.random.default_rng``.
+    spacing : {"cvt", "blue", "random"}, optional
+        How the points are spread (above).
+    contrast : float, optional
+        Densest over sparsest density, at least 1.
+    lloyd_iterations : int, optional
+        Lloyd iterations, for ``"cvt"``.
 
     Returns
     -------
-    (n, 3) float array on the unit sphere.
+    ndarray, shape (n, 3)
+        float64 points on the unit sphere.
+
+    Raises
+    ------
+    ValueError
+        If ``n``, ``sampler``, ``spacing`` or ``contrast`` is out of range.
 
     Examples
     --------
-    >>> p = sample_sphere(500, "polar", seed=1, spacing="blue", contrast=10.0)
-    >>> p.shape
-    (500, 3)
+    >>> import numpy as np
+    >>> from eigengrad import shapes
+    >>> p = shapes.sample_sphere(500, "polar", seed=1, spacing="blue", contrast=10.0)
+    >>> p.shape, bool(np.allclose(np.linalg.norm(p, axis=1), 1))
+    ((500, 3), True)
+    >>> bool((p[:, 2] > 0).sum() > 300)  # the polar profile is densest at the north pole
+    True
     """
     if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
         raise ValueError(f"n must be a positive integer number of points, got {n!r}")
@@ -233,7 +292,28 @@ def _eliminate_to(p: np.ndarray, n: int, local_scale: np.ndarray) -> np.ndarray:
 
 @dataclass(frozen=True)
 class TestFunction:
-    """An ambient function with its gradient and Hessian, vectorised over (n, 3) points."""
+    """An ambient function with its gradient and Hessian, vectorised over (n, 3) points.
+
+    Parameters
+    ----------
+    name : str
+        The function's name (a key of :data:`FUNCTIONS`).
+    value : callable
+        ``(n, 3)`` points to ``(n,)`` values.
+    gradient : callable
+        ``(n, 3)`` points to the ``(n, 3)`` ambient gradient.
+    hessian : callable
+        ``(n, 3)`` points to the ``(n, 3, 3)`` ambient Hessian.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from eigengrad import shapes
+    >>> fn = shapes.FUNCTIONS["xyz"]
+    >>> p = np.array([[1.0, 2.0, 3.0]])
+    >>> fn.value(p), fn.gradient(p), fn.hessian(p)[0, 0, 1]
+    (array([6.]), array([[6., 3., 2.]]), 3.0)
+    """
 
     name: str
     value: Callable[[np.ndarray], np.ndarray]
@@ -305,16 +385,62 @@ FUNCTIONS: dict[str, TestFunction] = {
 
 
 def surface_gradient(fn: TestFunction, points: np.ndarray, normals: np.ndarray | None = None) -> np.ndarray:
-    """Tangential part of the ambient gradient: (n, 3). Normals default to the unit sphere's."""
+    """Tangential part of the ambient gradient: ``grad F - (grad F . n) n``.
+
+    Parameters
+    ----------
+    fn : TestFunction
+        The ambient function.
+    points : ndarray, shape (n, 3)
+        Positions.
+    normals : ndarray, shape (n, 3), optional
+        Unit normals; default the unit sphere's, ``points / |points|``.
+
+    Returns
+    -------
+    ndarray, shape (n, 3)
+        The surface gradient, tangent to the surface, in the function's units per unit of length.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from eigengrad import shapes
+    >>> v, _ = shapes.icosphere(2)
+    >>> g = shapes.surface_gradient(shapes.FUNCTIONS["x"], v)
+    >>> g.shape, bool(np.allclose(np.einsum("nd,nd->n", g, v), 0)), bool(np.allclose(g[:, 0], 1 - v[:, 0] ** 2))
+    ((162, 3), True, True)
+    """
     n = points / np.linalg.norm(points, axis=1, keepdims=True) if normals is None else normals
     g = fn.gradient(points)
     return g - np.einsum("ij,ij->i", g, n)[:, None] * n
 
 
 def sphere_laplacian(fn: TestFunction, points: np.ndarray) -> np.ndarray:
-    """Laplace-Beltrami of ``fn`` restricted to the unit sphere (points on it): (n,).
+    """Laplace-Beltrami of ``fn`` restricted to the unit sphere.
 
     ``Delta_S F = tr(H) - n^T H n - 2 dF/dn`` (mean curvature of the unit sphere: 1).
+
+    Parameters
+    ----------
+    fn : TestFunction
+        The ambient function.
+    points : ndarray, shape (n, 3)
+        Points on the unit sphere.
+
+    Returns
+    -------
+    ndarray, shape (n,)
+        The Laplace-Beltrami values (sign convention: ``Delta_S x = -2 x``, negative semi-definite).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from eigengrad import shapes
+    >>> v, _ = shapes.icosphere(2)
+    >>> bool(np.allclose(shapes.sphere_laplacian(shapes.FUNCTIONS["x"], v), -2 * v[:, 0]))
+    True
+    >>> bool(np.allclose(shapes.sphere_laplacian(shapes.FUNCTIONS["xyz"], v), -12 * v.prod(axis=1)))
+    True
     """
     n = points / np.linalg.norm(points, axis=1, keepdims=True)
     H = fn.hessian(points)
