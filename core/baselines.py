@@ -13,10 +13,37 @@ __all__ = ["fit_gradient", "mesh_gradient", "laplace_smoothing", "smoothness"]
 
 
 def fit_gradient(points, f, k: int = 15):
-    """Fit-gradient: least-squares quadratic ``f(u, v)`` over each point and its k neighbours,
-    in the tangent plane fitted to them; the gradient is its linear part.
+    """Fit-gradient: least-squares quadratic ``f(u, v)`` over each point and its k neighbours, in
+    the tangent plane fitted to them; the gradient is its linear part.
 
-    Returns (n, 3) for f of shape (n,), (n, m, 3) for (n, m).
+    Parameters
+    ----------
+    points : array_like, shape (n, 3)
+        Positions.
+    f : array_like, shape (n,) or (n, m)
+        One function or ``m`` functions at the points.
+    k : int, optional
+        Neighbours per fit (at least 5).
+
+    Returns
+    -------
+    ndarray, shape (n, 3) or (n, m, 3)
+        Tangent gradients, in the function's units per unit of the points' length.
+
+    Raises
+    ------
+    ValueError
+        If an input is malformed or ``k < 5``.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from eigengrad import baselines, shapes
+    >>> v, _ = shapes.icosphere(2)
+    >>> exact = shapes.surface_gradient(shapes.FUNCTIONS["x"], v)
+    >>> g = baselines.fit_gradient(v, v[:, 0])
+    >>> g.shape, bool(np.abs(g - exact).max() < 0.05)
+    ((162, 3), True)
     """
     p = validation.check_points(points)
     a, single = validation.check_function(f, p.shape[0])
@@ -34,7 +61,34 @@ def fit_gradient(points, f, k: int = 15):
 def mesh_gradient(vertices, faces, f):
     """Piecewise-linear gradient per triangle, averaged at each vertex with area weights.
 
-    Returns (n, 3) or (n, m, 3).
+    Parameters
+    ----------
+    vertices : array_like, shape (n, 3)
+        Positions.
+    faces : array_like, shape (m, 3)
+        Vertex indices of the triangles.
+    f : array_like, shape (n,) or (n, m)
+        One function or ``m`` functions at the vertices.
+
+    Returns
+    -------
+    ndarray, shape (n, 3) or (n, m, 3)
+        Gradients, in the function's units per unit of the vertices' length.
+
+    Raises
+    ------
+    ValueError
+        If an input is malformed or a vertex belongs to no (non-degenerate) triangle.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from eigengrad import baselines, shapes
+    >>> v, f = shapes.icosphere(2)
+    >>> exact = shapes.surface_gradient(shapes.FUNCTIONS["x"], v)
+    >>> g = baselines.mesh_gradient(v, f, np.stack([v[:, 0], 2 * v[:, 0]], axis=1))
+    >>> g.shape, bool(np.abs(g[:, 0] - exact).max() < 0.05), bool(np.allclose(g[:, 1], 2 * g[:, 0]))
+    ((162, 2, 3), True, True)
     """
     v = validation.check_points(vertices, "vertices", min_points=3)
     tri = validation.check_faces(faces, v.shape[0])
@@ -65,8 +119,40 @@ def mesh_gradient(vertices, faces, f):
 def laplace_smoothing(points, values, iterations: int = 15, k: int = 10, step: float = 0.5):
     """Umbrella smoothing over the k-nearest-neighbour graph: ``x <- x + step (mean_nbrs(x) - x)``.
 
-    ``values`` may be a function (n,) / (n, m) or the points themselves (n, 3) (surface
-    smoothing). Returns an array of the same shape.
+    Parameters
+    ----------
+    points : array_like, shape (n, 3)
+        Positions.
+    values : array_like, shape (n,) or (n, m)
+        A function, several, or the points themselves (n, 3) (surface smoothing).
+    iterations : int, optional
+        Smoothing rounds, at least 0.
+    k : int, optional
+        Neighbours averaged.
+    step : float, optional
+        Fraction of the way to the neighbours' mean per round, in (0, 1].
+
+    Returns
+    -------
+    ndarray
+        The smoothed values, of the shape of ``values``.
+
+    Raises
+    ------
+    ValueError
+        If an input is malformed or out of range.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from eigengrad import baselines, shapes
+    >>> p = shapes.sample_sphere(500, "uniform", seed=0)
+    >>> noisy = p[:, 2] + 0.1 * np.random.default_rng(0).normal(size=500)
+    >>> smooth = baselines.laplace_smoothing(p, noisy, iterations=5)
+    >>> smooth.shape, bool(np.abs(smooth - p[:, 2]).mean() < 0.5 * np.abs(noisy - p[:, 2]).mean())
+    ((500,), True)
+    >>> bool(np.allclose(baselines.laplace_smoothing(p, np.ones(500)), 1))  # constants stay
+    True
     """
     p = validation.check_points(points)
     k = validation.check_k(k, p.shape[0])
@@ -87,11 +173,37 @@ def laplace_smoothing(points, values, iterations: int = 15, k: int = 10, step: f
 
 
 def smoothness(points, vectors, k: int = 15, normalize: bool = True) -> float:
-    """The paper's smoothness of a vector field: the mean over points of the average dot
-    product of a point's vector with those of its k nearest neighbours.
+    """The paper's smoothness of a vector field: the mean over points of the average dot product of
+    a point's vector with those of its k nearest neighbours.
 
-    With ``normalize`` (default) the vectors are made unit first, so the value lies in [-1, 1]
-    and does not depend on the field's scale; zero vectors count as 0.
+    Parameters
+    ----------
+    points : array_like, shape (n, 3)
+        Positions.
+    vectors : array_like, shape (n, 3)
+        The vector field.
+    k : int, optional
+        Neighbours compared with each point.
+    normalize : bool, optional
+        Make the vectors unit first (default), so the value lies in [-1, 1] and does not depend on
+        the field's scale; zero vectors count as 0.
+
+    Returns
+    -------
+    float
+        The smoothness; 1 for a constant non-zero field (with ``normalize``), higher is smoother.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from eigengrad import baselines, shapes
+    >>> p = shapes.sample_sphere(500, "uniform", seed=0)
+    >>> field = shapes.surface_gradient(shapes.FUNCTIONS["x"], p)
+    >>> rough = np.random.default_rng(0).normal(size=(500, 3))
+    >>> bool(np.isclose(baselines.smoothness(p, np.ones((500, 3))), 1.0))
+    True
+    >>> bool(baselines.smoothness(p, field) > 0.8 > 0.2 > abs(baselines.smoothness(p, rough)))
+    True
     """
     p = validation.check_points(points)
     vec = validation.check_vectors(vectors, p.shape)
