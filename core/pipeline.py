@@ -32,13 +32,41 @@ __all__ = [
     "COORDINATE_NAMES",
 ]
 
+#: The operators :func:`build_basis` can use (``"auto"`` picks one from the geometry).
 LAPLACIANS = ("auto", "mesh", "points")
 #: Names that select a coordinate as the source function (any case).
 COORDINATE_NAMES = {"x": 0, "y": 1, "z": 2, "position_x": 0, "position_y": 1, "position_z": 2}
 
 
 def resolve_laplacian(laplacian: str, faces) -> str:
-    """The operator to use: ``"mesh"`` or ``"points"`` (``"auto"``: mesh-Laplace when there are faces)."""
+    """The operator to use: ``"mesh"`` or ``"points"`` (``"auto"``: mesh-Laplace when there are faces).
+
+    Parameters
+    ----------
+    laplacian : str
+        One of :data:`LAPLACIANS` (any case).
+    faces : (m, 3) array_like of int or None
+        The geometry's triangles, if any.
+
+    Returns
+    -------
+    str
+        ``"mesh"`` or ``"points"``.
+
+    Raises
+    ------
+    ValueError
+        For an unknown name, or ``"mesh"`` without triangles.
+
+    Examples
+    --------
+    >>> resolve_laplacian("auto", [[0, 1, 2]]), resolve_laplacian("AUTO", None)
+    ('mesh', 'points')
+    >>> resolve_laplacian("mesh", None)
+    Traceback (most recent call last):
+        ...
+    ValueError: laplacian='mesh' needs triangles, but the geometry has no faces
+    """
     lap = str(laplacian).lower()
     if lap not in LAPLACIANS:
         raise ValueError(f"laplacian must be one of {LAPLACIANS}, got {laplacian!r}")
@@ -53,7 +81,36 @@ def resolve_laplacian(laplacian: str, faces) -> str:
 def build_basis(points, faces=None, n_eigs: int = 100, laplacian: str = "auto", h=None,
                 progress=None) -> SpectralBasis:
     """A spectral basis for a geometry: the mesh-Laplace one when it has triangles (``"auto"``,
-    as in the paper), the Voronoi-Laplace one for a point cloud."""
+    as in the paper), the Voronoi-Laplace one for a point cloud.
+
+    Parameters
+    ----------
+    points : (n, 3) array_like
+        Positions (any units).
+    faces : (m, 3) array_like of int or None, optional
+        Triangles, or None for a point cloud.
+    n_eigs : int, optional
+        Number of eigenpairs N.
+    laplacian : str, optional
+        ``"auto"``, ``"mesh"`` or ``"points"`` (see :func:`resolve_laplacian`).
+    h : float or None, optional
+        Kernel width of the operator in the units of ``points``; None for its default.
+    progress : None, callable or Progress, optional
+        Where to report the stages (see :mod:`eigengrad.progress`).
+
+    Returns
+    -------
+    SpectralBasis
+        ``n_eigs`` eigenpairs on the ``n`` points.
+
+    Examples
+    --------
+    >>> from eigengrad import shapes
+    >>> vertices, faces = shapes.icosphere(2)
+    >>> basis = build_basis(vertices, faces, n_eigs=8)
+    >>> basis.n_points == vertices.shape[0], basis.n_eigs, basis.faces is not None
+    (True, 8, True)
+    """
     kind = resolve_laplacian(laplacian, faces)
     if kind == "mesh":
         return SpectralBasis.from_mesh(points, faces, n_eigs=n_eigs, h=h, progress=progress)
@@ -71,7 +128,27 @@ def _geometry_key(points, faces, n_eigs, laplacian, h) -> str:
 
 class BasisCache:
     """A small LRU cache of spectral bases keyed by the geometry (positions hash, faces, N,
-    operator), so that changing the source or K1/K2 never repeats the eigensolve."""
+    operator), so that changing the source or K1/K2 never repeats the eigensolve.
+
+    Parameters
+    ----------
+    max_entries : int, optional
+        Bases kept; the least recently used one is dropped beyond that.
+
+    Attributes
+    ----------
+    hits, misses : int
+        Lookups answered from the cache, and bases built.
+
+    Examples
+    --------
+    >>> from eigengrad import shapes
+    >>> vertices, faces = shapes.icosphere(2)
+    >>> cache = BasisCache(max_entries=2)
+    >>> first = cache.get(vertices, faces, n_eigs=8)
+    >>> cache.get(vertices, faces, n_eigs=8) is first, cache.hits, cache.misses, len(cache)
+    (True, 1, 1, 1)
+    """
 
     def __init__(self, max_entries: int = 4):
         if isinstance(max_entries, bool) or not isinstance(max_entries, (int, np.integer)) or max_entries < 1:
@@ -83,6 +160,8 @@ class BasisCache:
 
     def get(self, points, faces=None, n_eigs: int = 100, laplacian: str = "auto", h=None,
             progress=None) -> SpectralBasis:
+        """The basis for this geometry, from the cache or built (arguments as in
+        :func:`build_basis`)."""
         key = _geometry_key(points, faces, n_eigs, laplacian, h)
         if key in self._entries:
             self.hits += 1
@@ -96,6 +175,7 @@ class BasisCache:
         return basis
 
     def clear(self) -> None:
+        """Drop every cached basis."""
         self._entries.clear()
 
     def __len__(self) -> int:
@@ -103,7 +183,27 @@ class BasisCache:
 
 
 def coordinate_source(points, name: str) -> np.ndarray | None:
-    """The coordinate named ``x``/``y``/``z`` (or ``POSITION_X`` ...) as a function, else None."""
+    """The coordinate named ``x``/``y``/``z`` (or ``POSITION_X`` ...) as a function, else None.
+
+    Parameters
+    ----------
+    points : (n, 3) array_like
+        Positions.
+    name : str
+        A key of :data:`COORDINATE_NAMES` in any case, or any other name.
+
+    Returns
+    -------
+    (n,) ndarray of float64 or None
+        That coordinate of every point (a copy), or None when ``name`` is no coordinate.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> p = np.vstack([np.zeros(3), np.eye(3)])
+    >>> coordinate_source(p, "POSITION_Z").tolist(), coordinate_source(p, "height") is None
+    ([0.0, 0.0, 0.0, 1.0], True)
+    """
     axis = COORDINATE_NAMES.get(str(name).lower())
     if axis is None:
         return None
@@ -115,13 +215,32 @@ def gradient_segments(points, gradient, scale: float | None = None):
 
     Parameters
     ----------
-    points : (n, 3); gradient : (n, 3).
-    scale : length of the longest segment; default 1.5 times the mean point spacing, so the
-        picture does not depend on the units of the function or of the coordinates.
+    points : (n, 3) array_like
+        Positions.
+    gradient : (n, 3) array_like
+        The gradient at each point (any units).
+    scale : float, optional
+        Length of the longest segment, in the units of ``points``; default 1.5 times the mean
+        point spacing, so the picture does not depend on the units of the function or of the
+        coordinates.
 
     Returns
     -------
-    starts, ends : (n, 3) each; magnitudes : (n,).
+    starts : (n, 3) ndarray
+        The points.
+    ends : (n, 3) ndarray
+        The segments' other ends.
+    magnitudes : (n,) ndarray
+        The gradient's length at each point.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> p = np.vstack([np.zeros(3), np.eye(3)])
+    >>> g = np.array([[1.0, 0, 0], [2, 0, 0], [0, 0, 0], [0, 4, 0]])
+    >>> starts, ends, mag = gradient_segments(p, g, scale=0.5)
+    >>> (ends - starts)[3].tolist(), mag.tolist()
+    ([0.0, 0.5, 0.0], [1.0, 2.0, 0.0, 4.0])
     """
     p = validation.check_points(points)
     g = validation.check_vectors(gradient, p.shape, "gradient")
@@ -144,20 +263,39 @@ def resolve_basis(points, faces=None, basis=None, cache=None, n_eigs: int = 100,
 
     Parameters
     ----------
-    points : (n, 3) positions of the geometry as it is now.
-    faces : (m, 3) triangles or None.
-    basis : a :class:`~eigengrad.SpectralBasis` given by the caller, or None to take one from
-        ``cache`` (built when missing). A given basis with other positions than ``points`` (the
-        same count) is taken as another pose of the same shape: its spectrum is reused and
-        ``points`` is returned as the pose.
-    cache : a :class:`BasisCache`; None builds the basis without caching.
-    n_eigs, laplacian, h, progress : as in :func:`build_basis`, for a basis built here.
+    points : (n, 3) array_like
+        Positions of the geometry as it is now.
+    faces : (m, 3) array_like of int or None, optional
+        Triangles, or None.
+    basis : SpectralBasis or None, optional
+        A basis given by the caller, or None to take one from ``cache`` (built when missing).
+        A given basis with other positions than ``points`` (the same count) is taken as
+        another pose of the same shape: its spectrum is reused and ``points`` is returned as
+        the pose.
+    cache : BasisCache or None, optional
+        Where to look bases up; None builds the basis without caching.
+    n_eigs : int, optional
+        As in :func:`build_basis`, for a basis built here.
+    laplacian : str, optional
+        As in :func:`build_basis`.
+    h : float or None, optional
+        As in :func:`build_basis`.
+    progress : None, callable or Progress, optional
+        As in :func:`build_basis`.
 
     Returns
     -------
-    basis : SpectralBasis with ``n_points == n``.
-    pose : (n, 3) positions to evaluate at, or None for the basis' own points.
-    cached : bool, the basis was found in ``cache`` (False for a given basis or a new one).
+    basis : SpectralBasis
+        A basis with ``n_points == n``.
+    pose : (n, 3) ndarray or None
+        Positions to evaluate at, or None for the basis' own points.
+    cached : bool
+        Whether the basis was found in ``cache`` (False for a given basis or a new one).
+
+    Raises
+    ------
+    ValueError
+        For a basis or cache of the wrong type, or a basis on another number of points.
 
     Examples
     --------
@@ -192,17 +330,21 @@ def polyline_segments(polylines, indices) -> np.ndarray:
 
     Parameters
     ----------
-    polylines : sequence of (L,) point-index arrays (a closed one repeats its first index).
-    indices : (j,) the set's points; the segments index into this array, so that the points
+    polylines : sequence of (L,) array_like of int
+        Point-index arrays (a closed one repeats its first index).
+    indices : (j,) array_like of int
+        The set's points; the segments index into this array, so that the points
         ``positions[indices]`` and the segments together draw the set.
 
     Returns
     -------
-    (e, 2) int64, one row per pair of consecutive points of a polyline.
+    (e, 2) ndarray of int64
+        One row per pair of consecutive points of a polyline.
 
     Raises
     ------
-    ValueError when a polyline passes through a point that is not in ``indices``.
+    ValueError
+        When a polyline passes through a point that is not in ``indices``.
 
     Examples
     --------
@@ -227,15 +369,23 @@ def kind_counts(codes, multiplicity=None) -> dict:
 
     Parameters
     ----------
-    codes : (c,) :class:`~eigengrad.schema.Kind` codes of the critical points.
-    multiplicity : (c,) ints (a monkey saddle counts 2), or None for all 1.
+    codes : (c,) array_like of int
+        :class:`~eigengrad.schema.Kind` codes of the critical points.
+    multiplicity : (c,) array_like of int or None, optional
+        Multiplicities (a monkey saddle counts 2), or None for all 1.
 
     Returns
     -------
-    dict with, for each kind in :data:`~eigengrad.schema.CRITICAL_KINDS`, ``counts[kind]`` the
-    points and ``weighted[kind]`` the sum of their multiplicities, and ``index_sum``
-    ``= minima - saddles + maxima`` counted with multiplicity (the Euler characteristic of a
-    closed surface when the set is right).
+    dict
+        For each kind in :data:`~eigengrad.schema.CRITICAL_KINDS`, ``counts[kind]`` the points
+        and ``weighted[kind]`` the sum of their multiplicities, and ``index_sum``
+        ``= minima - saddles + maxima`` counted with multiplicity (the Euler characteristic
+        of a closed surface when the set is right).
+
+    Raises
+    ------
+    ValueError
+        When ``multiplicity`` does not have the shape of ``codes``.
 
     Examples
     --------
@@ -258,6 +408,20 @@ def critical_summary(codes, multiplicity=None, surface_euler=None) -> str:
 
     Says what is counted (points per kind, saddles also with their multiplicity where a
     degenerate one is present), what is summed, and, for a mesh, its own ``V - E + F``.
+
+    Parameters
+    ----------
+    codes : (c,) array_like of int
+        :class:`~eigengrad.schema.Kind` codes of the critical points.
+    multiplicity : (c,) array_like of int or None, optional
+        As in :func:`kind_counts`.
+    surface_euler : int or None, optional
+        The mesh's ``V - E + F``, or None for a point cloud.
+
+    Returns
+    -------
+    str
+        One line.
 
     Examples
     --------
@@ -290,10 +454,19 @@ def scale_summary(basis, scale=None, n_function=None, points=None) -> str:
 
     Parameters
     ----------
-    basis : SpectralBasis used.
-    scale : ScaleEstimate of the adaptive default, or None when K1 was given.
-    n_function : the K1 given (None: all N).
-    points : (n, 3) the deformed pose analysed, if not the basis' own.
+    basis : SpectralBasis
+        The basis used.
+    scale : ScaleEstimate or None, optional
+        The adaptive default's estimate, or None when K1 was given.
+    n_function : int or None, optional
+        The K1 given (None: all N).
+    points : (n, 3) array_like or None, optional
+        The deformed pose analysed, if not the basis' own.
+
+    Returns
+    -------
+    str
+        The function's part and the geometry's part, joined by ``"; "``.
 
     Examples
     --------
