@@ -70,16 +70,33 @@ DEGENERATE = 0.05
 class CriticalPoints:
     """Critical points of one function.
 
-    Attributes
+    Parameters
     ----------
-    indices : (c,) int, the critical points among the n points.
-    positions : (c, 3) their positions (on the pose they were computed on).
-    kinds : (c,) str, ``"minimum"``, ``"saddle"`` or ``"maximum"``.
-    codes : (c,) int, 1 minimum, 2 saddle, 3 maximum.
-    magnitude : (n,) gradient magnitude at every point.
-    labels : (n,) int, the code of every point (0 for regular points).
-    multiplicity : (c,) int, 1 except for saddles of index below -1 (a monkey saddle: 2).
-    scale : the ScaleEstimate the adaptive default inferred (None for an explicit K1).
+    indices : ndarray, shape (c,)
+        int, the critical points among the n points.
+    positions : ndarray, shape (c, 3)
+        Their positions (on the pose they were computed on).
+    kinds : ndarray, shape (c,)
+        str, ``"minimum"``, ``"saddle"`` or ``"maximum"``.
+    codes : ndarray, shape (c,)
+        int, 1 minimum, 2 saddle, 3 maximum.
+    magnitude : ndarray, shape (n,)
+        Gradient magnitude at every point.
+    labels : ndarray, shape (n,)
+        int, the code of every point (0 for regular points).
+    multiplicity : ndarray, shape (c,), optional
+        int, 1 except for saddles of index below -1 (a monkey saddle: 2); default all 1.
+    scale : ScaleEstimate or None, optional
+        The ScaleEstimate the adaptive default inferred (None for an explicit K1).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from eigengrad.critical import CriticalPoints
+    >>> cp = CriticalPoints(np.array([0, 5]), np.zeros((2, 3)), np.array(["maximum", "minimum"]),
+    ...                     np.array([3, 1]), np.zeros(6), np.array([3, 0, 0, 0, 0, 1]))
+    >>> len(cp), cp.count("maximum"), cp.euler_characteristic
+    (2, 1, 2)
     """
 
     indices: np.ndarray
@@ -123,14 +140,39 @@ def local_quadratic(points, frames, neighbor_idx, values, candidates):
 
     Parameters
     ----------
-    points : (n, 3); frames : (n, 3, 3) tangent frames (columns 0, 1 span the plane).
-    neighbor_idx : (n, k); values : (n,); candidates : (c,) indices.
+    points : ndarray, shape (n, 3)
+        Positions.
+    frames : ndarray, shape (n, 3, 3)
+        Tangent frames (columns 0, 1 span the plane).
+    neighbor_idx : ndarray, shape (n, k)
+        Neighbour indices (``k >= 5``).
+    values : ndarray, shape (n,)
+        The function.
+    candidates : array_like, shape (c,)
+        Indices of the points to fit at.
 
     Returns
     -------
-    uv : (c, k, 2) neighbour offsets in tangent coordinates.
-    grad : (c, 2) gradient and hess : (c, 2, 2) Hessian of the fit at the candidate, in
-        tangent coordinates (units of the points).
+    uv : ndarray, shape (c, k, 2)
+        Neighbour offsets in tangent coordinates, in the points' units.
+    grad : ndarray, shape (c, 2)
+        Gradient of the fit at the candidate, in tangent coordinates (values per unit length).
+    hess : ndarray, shape (c, 2, 2)
+        Hessian of the fit at the candidate, in tangent coordinates (values per unit length
+        squared).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from eigengrad import critical, neighbors
+    >>> g = np.linspace(-1, 1, 9)
+    >>> X, Y = np.meshgrid(g, g)
+    >>> p = np.stack([X.ravel(), Y.ravel(), 0 * X.ravel()], axis=1)  # a plane, origin at row 40
+    >>> idx = neighbors.knn(p, 8)[1]
+    >>> frames = np.tile(np.eye(3), (81, 1, 1))
+    >>> uv, grad, hess = critical.local_quadratic(p, frames, idx, p[:, 0] ** 2 - p[:, 1] ** 2 + p[:, 0], [40])
+    >>> uv.shape, bool(np.allclose(grad, [[1, 0]])), bool(np.allclose(hess, [[[2, 0], [0, -2]]]))
+    ((1, 8, 2), True, True)
     """
     c = np.asarray(candidates, dtype=np.int64)
     nb = neighbor_idx[c]
@@ -152,10 +194,19 @@ def classify_points(points, frames, neighbor_idx, values, candidates, classify: 
 
     Parameters
     ----------
-    points : (n, 3); frames : (n, 3, 3) tangent frames (columns 0, 1 span the plane).
-    neighbor_idx : (n, k) neighbours; values : (n,) the function; candidates : (c,) indices.
-    classify : ``"hessian"`` (default): signs of the determinant and trace of the Hessian of the
-        local quadratic fit; where that Hessian is degenerate (``|det| <= DEGENERATE`` times
+    points : ndarray, shape (n, 3)
+        Positions.
+    frames : ndarray, shape (n, 3, 3)
+        Tangent frames (columns 0, 1 span the plane).
+    neighbor_idx : ndarray, shape (n, k)
+        Neighbours.
+    values : ndarray, shape (n,)
+        The function.
+    candidates : array_like, shape (c,)
+        Indices of the points to classify.
+    classify : {"hessian", "ring", "plain"}, optional
+        ``"hessian"`` (default): signs of the determinant and trace of the Hessian of the local
+        quadratic fit; where that Hessian is degenerate (``|det| <= DEGENERATE`` times
         ``|H|^2 / 2``, as at a monkey saddle) the ring rule decides. ``"ring"``: sign changes
         around p, by angle, of ``f - f(p) - grad . (q - p)`` (the fit's linear part removed, so
         that a sample beside the true critical point still sees the shape around it): none for
@@ -164,8 +215,30 @@ def classify_points(points, frames, neighbor_idx, values, candidates, classify: 
 
     Returns
     -------
-    codes : (c,) int, 0 regular, 1 minimum, 2 saddle, 3 maximum.
-    multiplicity : (c,) int, 1 except for degenerate saddles.
+    codes : ndarray, shape (c,)
+        int, 0 regular, 1 minimum, 2 saddle, 3 maximum.
+    multiplicity : ndarray, shape (c,)
+        int, 1 except for degenerate saddles (0 for regular points).
+
+    Raises
+    ------
+    ValueError
+        If ``classify`` is not one of the three rules.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from eigengrad import critical, neighbors
+    >>> g = np.linspace(-1, 1, 9)
+    >>> X, Y = np.meshgrid(g, g)
+    >>> p = np.stack([X.ravel(), Y.ravel(), 0 * X.ravel()], axis=1)  # a plane, origin at row 40
+    >>> idx = neighbors.knn(p, 8)[1]
+    >>> frames = np.tile(np.eye(3), (81, 1, 1))
+    >>> for f in (p[:, 0] ** 2 + p[:, 1] ** 2, p[:, 0] ** 2 - p[:, 1] ** 2, -p[:, 0] ** 2 - p[:, 1] ** 2):
+    ...     print(critical.classify_points(p, frames, idx, f, [40], "ring")[0].tolist())
+    [1]
+    [2]
+    [3]
     """
     if classify not in CLASSIFIERS:
         raise ValueError(f"classify must be one of {CLASSIFIERS}, got {classify!r}")
@@ -207,19 +280,31 @@ def critical_points(basis, f, n_function=None, k: int = 10, points=None, rule: s
 
     Parameters
     ----------
-    basis : SpectralBasis of the shape.
-    f : (n,) function values at the basis' points.
-    n_function : K1, eigenvectors of the function: F is the K1-term reconstruction (fewer
-        simplify the set). Default ``None``: the adaptive reconstruction
+    basis : SpectralBasis
+        The basis of the shape.
+    f : array_like, shape (n,)
+        Function values at the basis' points.
+    n_function : int or None, optional
+        K1, eigenvectors of the function: F is the K1-term reconstruction (fewer simplify the
+        set). Default ``None``: the adaptive reconstruction
         (:func:`eigengrad.adaptive_reconstruction`), whose scale follows the noise in f.
-    k : neighbours for the fans, the clusters and the local fits (paper: 10).
-    points : (n, 3) positions of a deformed (isometric) pose; the basis is reused.
-    rule : ``"index"`` (default) or ``"magnitude"`` (the paper's rule read literally), see the
+    k : int, optional
+        Neighbours for the fans, the clusters and the local fits (paper: 10; at least 5).
+    points : array_like, shape (n, 3), optional
+        Positions of a deformed (isometric) pose; the basis is reused.
+    rule : {"index", "magnitude"}, optional
+        ``"index"`` (default) or ``"magnitude"`` (the paper's rule read literally), see the
         module docstring.
 
     Returns
     -------
-    CriticalPoints. A function that is constant (or whose K1-term reconstruction is) has none.
+    CriticalPoints
+        A function that is constant (or whose K1-term reconstruction is) has none.
+
+    Raises
+    ------
+    ValueError
+        If ``rule``, ``f``, ``n_function`` or ``k`` is out of range.
 
     Notes
     -----
@@ -227,6 +312,19 @@ def critical_points(basis, f, n_function=None, k: int = 10, points=None, rule: s
     ``rule="index"`` reports, for every cluster of points of nonzero piecewise-linear index of F
     within one k-neighbourhood, the cluster's net index at its point of smallest
     ``|grad F|``. Points on an open boundary are never critical.
+
+    Examples
+    --------
+    >>> import eigengrad as eg
+    >>> from eigengrad import critical, shapes
+    >>> v, _ = shapes.icosphere(3)
+    >>> basis = eg.SpectralBasis.from_points(v, n_eigs=16)
+    >>> cp = critical.critical_points(basis, v[:, 2], n_function=4)
+    >>> cp.kinds.tolist(), v[cp.indices, 2].tolist()  # the poles
+    (['maximum', 'minimum'], [1.0, -1.0])
+    >>> cp = critical.critical_points(basis, v[:, 0] * v[:, 1], n_function=9)
+    >>> cp.count("maximum"), cp.count("minimum"), cp.count("saddle"), cp.euler_characteristic
+    (2, 2, 2, 2)
     """
     if rule not in RULES:
         raise ValueError(f"rule must be one of {RULES}, got {rule!r}")
@@ -270,15 +368,33 @@ def merge_clusters(indices, codes, multiplicity, neighbor_idx, magnitude):
 
     Parameters
     ----------
-    indices : (c,) critical points; codes : (c,) 1 minimum, 2 saddle, 3 maximum;
-    multiplicity : (c,); neighbor_idx : (n, k), two points are linked when one is among the
-    other's neighbours; magnitude : (n,) gradient magnitude, which picks the representative.
+    indices : array_like, shape (c,)
+        Critical points.
+    codes : ndarray, shape (c,)
+        1 minimum, 2 saddle, 3 maximum.
+    multiplicity : ndarray, shape (c,)
+        Saddle multiplicities (1 for extrema).
+    neighbor_idx : ndarray, shape (n, k)
+        Two points are linked when one is among the other's neighbours.
+    magnitude : ndarray, shape (n,)
+        Gradient magnitude, which picks the representative.
 
     Returns
     -------
-    indices, codes, multiplicity of the merged set, sorted by index. A cluster of net index
-    ``+m`` keeps its ``m`` extrema of smallest magnitude, one of net ``-m`` its saddle of smallest
-    magnitude with multiplicity ``m``, one of net 0 vanishes; the Euler sum is unchanged.
+    indices, codes, multiplicity : ndarray, shape (c',)
+        The merged set, sorted by index. A cluster of net index ``+m`` keeps its ``m`` extrema of
+        smallest magnitude, one of net ``-m`` its saddle of smallest magnitude with multiplicity
+        ``m``, one of net 0 vanishes; the Euler sum is unchanged.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from eigengrad import critical
+    >>> neighbour = np.array([[1], [0], [0], [0], [0], [4]])  # points 0 and 1 are neighbours
+    >>> magnitude = np.array([0.1, 0.2, 0.0, 0.0, 0.0, 0.3])
+    >>> kept = critical.merge_clusters([0, 1, 5], np.array([3, 2, 1]), np.array([1, 1, 1]), neighbour, magnitude)
+    >>> [a.tolist() for a in kept]  # the maximum-saddle pair cancels, the minimum stays
+    [[5], [1], [1]]
     """
     c = np.asarray(indices, dtype=np.int64)
     if c.size < 2:
