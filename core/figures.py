@@ -41,7 +41,30 @@ _FORMAT_UP = {"obj": "y", "ply": "y", "off": "y", "stl": "z", "xyz": "z", "pts":
 
 def default_up(path=None, up: str | None = None) -> str:
     """The up axis of a picture: ``up`` when given, else the convention of the file's format
-    (``"y"`` for OBJ, PLY, OFF; ``"z"`` for STL, XYZ, PTS, PCD), else ``"y"``."""
+    (``"y"`` for OBJ, PLY, OFF; ``"z"`` for STL, XYZ, PTS, PCD), else ``"y"``.
+
+    Parameters
+    ----------
+    path : str or os.PathLike, optional
+        The input file, whose extension gives the convention.
+    up : str, optional
+        An axis of :data:`UP_AXES` (any case) that overrides the convention.
+
+    Returns
+    -------
+    str
+        One of :data:`UP_AXES`.
+
+    Raises
+    ------
+    ValueError
+        When ``up`` is not one of :data:`UP_AXES`.
+
+    Examples
+    --------
+    >>> default_up("scan.XYZ"), default_up("bunny.ply"), default_up(), default_up("a.stl", up="-Y")
+    ('z', 'y', 'y', '-y')
+    """
     if up is not None:
         return _check_up(up)
     ext = os.path.splitext(os.fspath(path))[1].lower().lstrip(".") if path is not None else ""
@@ -57,7 +80,33 @@ def _check_up(up) -> str:
 
 def view_angles(view=None) -> tuple[float, float]:
     """(azimuth, elevation) in degrees of a view: a name of :data:`VIEWS`, an ``"az,el"``
-    string or an (azimuth, elevation) pair; None is the default three-quarter view."""
+    string or an (azimuth, elevation) pair; None is the default three-quarter view.
+
+    Parameters
+    ----------
+    view : str, pair of float or None, optional
+        ``"front"``, ``"side"``, ``"top"``, ``"default"``, ``"az,el"`` or ``(az, el)``, in
+        degrees.
+
+    Returns
+    -------
+    azimuth, elevation : float
+        Degrees; the azimuth about the up axis from the front, the elevation in [-90, 90].
+
+    Raises
+    ------
+    ValueError
+        For an unknown name, a malformed pair or an elevation outside [-90, 90].
+
+    Examples
+    --------
+    >>> view_angles("side"), view_angles(" 45, -10 "), view_angles(None) == VIEWS["default"]
+    ((90.0, 0.0), (45.0, -10.0), True)
+    >>> view_angles((0, 120))
+    Traceback (most recent call last):
+        ...
+    ValueError: view needs a finite azimuth and an elevation in [-90, 90], got (0, 120)
+    """
     if view is None:
         return VIEWS["default"]
     if isinstance(view, str):
@@ -106,17 +155,28 @@ def view_frame(points, up: str = "y") -> tuple[np.ndarray, np.ndarray]:
     front camera looks along -z; for Z-up data x stays right and it looks along +y (Blender's
     front view).
 
+    Parameters
+    ----------
+    points : (n, 3) array_like
+        Positions (any units).
+    up : str, optional
+        The data's up axis, one of :data:`UP_AXES`.
+
     Returns
     -------
-    rotation : (3, 3) proper rotation; ``(points - centre) @ rotation`` is in the view frame.
-    centre : (3,)
+    rotation : (3, 3) ndarray
+        A proper rotation; ``(points - centre) @ rotation`` is in the view frame.
+    centre : (3,) ndarray
+        The centre of the bounding box, in the units of ``points``.
 
     Examples
     --------
     >>> import numpy as np
-    >>> rotation, _ = view_frame(np.eye(3), up="y")
+    >>> rotation, centre = view_frame(np.eye(3), up="y")
     >>> rotation.T @ [0.0, 1.0, 0.0]
     array([0., 0., 1.])
+    >>> centre.tolist()
+    [0.5, 0.5, 0.5]
     """
     p = validation.check_points(points, min_points=1)
     text = _check_up(up)
@@ -139,19 +199,40 @@ def render_result(path, points, values=None, gradient=None, critical=None, jacob
 
     Parameters
     ----------
-    path : destination ``.png``.
-    points : (n, 3) positions.
-    values : (n,) per-point values for the colours; default the gradient magnitude, else none.
-    gradient : (n, 3) vectors, drawn as arrows at ``n_arrows`` points chosen at random (fixed
-        seed) among those the camera sees.
-    critical : an object with ``positions`` (c, 3) and ``kinds`` (c,) (e.g. ``CriticalPoints``).
-    jacobi : (j, 3) positions of Jacobi points.
-    faces : (m, 3) triangles: the surface is drawn shaded instead of the points.
-    value_label : colour-bar label.
-    signed : colour ``values`` with a diverging map centred on zero.
-    view : ``"front"``, ``"side"``, ``"top"``, ``"az,el"`` or an (azimuth, elevation) pair in
+    path : str or os.PathLike
+        Destination ``.png``.
+    points : (n, 3) array_like
+        Positions (any units).
+    values : (n,) array_like, optional
+        Per-point values for the colours; default the gradient magnitude, else none.
+    gradient : (n, 3) array_like, optional
+        Vectors, drawn as arrows at ``n_arrows`` points chosen at random (fixed seed) among
+        those the camera sees.
+    critical : object, optional
+        Anything with ``positions`` (c, 3) and ``kinds`` (c,) (e.g. ``CriticalPoints``).
+    jacobi : (j, 3) array_like, optional
+        Positions of Jacobi points.
+    faces : (m, 3) array_like of int, optional
+        Triangles: the surface is drawn shaded instead of the points.
+    value_label : str, optional
+        Colour-bar label.
+    title : str, optional
+        Title above the picture.
+    n_arrows : int, optional
+        How many gradient arrows to draw at most.
+    size_px : (int, int), optional
+        Width and height of the picture in pixels.
+    signed : bool, optional
+        Colour ``values`` with a diverging map centred on zero.
+    view : str or pair of float, optional
+        ``"front"``, ``"side"``, ``"top"``, ``"az,el"`` or an (azimuth, elevation) pair in
         degrees (see :func:`view_angles`); default a three-quarter view from the front.
-    up : the data's up axis (``"x"``, ``"y"``, ``"z"``, or negated), kept up on the screen.
+    up : str, optional
+        The data's up axis (``"x"``, ``"y"``, ``"z"``, or negated), kept up on the screen.
+
+    Returns
+    -------
+    None
 
     Examples
     --------
@@ -188,15 +269,33 @@ def draw_result(ax, points, values=None, gradient=None, critical=None, jacobi=No
                 value_label: str = "gradient magnitude", title: str | None = None,
                 n_arrows: int = 200, signed: bool = False, view=None, up: str = "y",
                 colorbar: bool = True):
-    """Draw a result on a matplotlib 3D axes (``projection="3d"``); the parameters are those
-    of :func:`render_result`. Returns the function that maps (k, 3) data positions into the
-    axes' frame.
+    """Draw a result on a matplotlib 3D axes (``projection="3d"``).
+
+    Parameters
+    ----------
+    ax : mpl_toolkits.mplot3d.axes3d.Axes3D
+        The axes to draw on.
+    points, values, gradient, critical, jacobi, faces, value_label, title, n_arrows, signed, view, up
+        As in :func:`render_result`.
+    colorbar : bool, optional
+        Add a colour bar for ``values`` to the axes' figure.
+
+    Returns
+    -------
+    callable
+        The function that maps (k, 3) data positions into the axes' frame.
 
     Examples
     --------
+    Drawing needs matplotlib and takes longer than a doctest should; the figure tests draw.
+
     >>> import matplotlib.pyplot as plt                                     # doctest: +SKIP
     >>> ax = plt.figure().add_subplot(projection="3d")                      # doctest: +SKIP
-    >>> to_view = draw_result(ax, points, gradient=g, view="side", up="z")  # doctest: +SKIP
+    >>> from eigengrad import shapes                                        # doctest: +SKIP
+    >>> points = shapes.sample_sphere(500, "uniform", seed=0)               # doctest: +SKIP
+    >>> to_view = draw_result(ax, points, values=points[:, 2], view="side", up="z")  # doctest: +SKIP
+    >>> to_view(points).shape                                               # doctest: +SKIP
+    (500, 3)
     """
     p = validation.check_points(points, min_points=1)
     n = p.shape[0]
@@ -274,9 +373,26 @@ def visible_points(q: np.ndarray, towards: np.ndarray, cells: int | None = None)
 
     Parameters
     ----------
-    q : (n, 3) positions in the view frame.
-    towards : (3,) unit vector towards the camera.
-    cells : cells across the buffer (default from n, 16 to 256).
+    q : (n, 3) ndarray
+        Positions in the view frame.
+    towards : (3,) ndarray
+        Unit vector towards the camera.
+    cells : int, optional
+        Cells across the buffer (default from n, 16 to 256).
+
+    Returns
+    -------
+    (n,) ndarray of bool
+        True where a point is seen.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from eigengrad import shapes
+    >>> p = shapes.sample_sphere(2000, "uniform", seed=0)
+    >>> seen = visible_points(p, np.array([0.0, 0.0, 1.0]))
+    >>> bool(seen[p[:, 2] > 0.3].all()), bool(seen[p[:, 2] < -0.5].any())
+    (True, False)
     """
     n = q.shape[0]
     if cells is None:
