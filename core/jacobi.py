@@ -42,17 +42,32 @@ ZERO_KAPPA = 1e-9
 class JacobiSet:
     """The Jacobi set of two functions.
 
-    Attributes
+    Parameters
     ----------
-    indices : (j,) int, the points in the set.
-    positions : (j, 3) their positions (on the pose used).
-    kappa : (n,) ``<grad f x grad g, n>`` at every point.
-    mask : (n,) bool, membership of every point.
-    polylines : list of (int) index arrays, the set ordered along its pieces for drawing; a
-        closed polyline repeats its first index at the end.
-    edges : (e, 2) int mesh edges in the set (mesh reference only), else None.
-    scale : the ScaleEstimate the adaptive default inferred for f and g (None for an explicit
-        K1 and for the mesh reference).
+    indices : ndarray, shape (j,)
+        int, the points in the set.
+    positions : ndarray, shape (j, 3)
+        Their positions (on the pose used).
+    kappa : ndarray, shape (n,)
+        ``<grad f x grad g, n>`` at every point, in the units of f times g per unit length squared.
+    mask : ndarray, shape (n,)
+        bool, membership of every point.
+    polylines : list of ndarray, optional
+        int index arrays, the set ordered along its pieces for drawing; a closed polyline repeats
+        its first index at the end.
+    edges : ndarray, shape (e, 2), optional
+        int mesh edges in the set (mesh reference only), else None.
+    scale : ScaleEstimate or None, optional
+        The ScaleEstimate the adaptive default inferred for f and g (None for an explicit K1 and
+        for the mesh reference).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from eigengrad.jacobi import JacobiSet
+    >>> js = JacobiSet.empty(np.zeros(5))
+    >>> len(js), js.mask.shape, js.polylines
+    (0, (5,), [])
     """
 
     indices: np.ndarray
@@ -78,11 +93,19 @@ def chain_edges(edges: np.ndarray) -> list:
 
     Parameters
     ----------
-    edges : (e, 2) int vertex pairs.
+    edges : array_like, shape (e, 2)
+        int vertex pairs.
 
     Returns
     -------
-    list of int arrays; a cycle repeats its first vertex at the end.
+    list of ndarray
+        int vertex arrays; a cycle repeats its first vertex at the end.
+
+    Examples
+    --------
+    >>> from eigengrad import jacobi
+    >>> [c.tolist() for c in jacobi.chain_edges([[0, 1], [1, 2], [2, 3], [5, 6], [6, 7], [7, 5]])]
+    [[0, 1, 2, 3], [5, 6, 7, 5]]
     """
     edges = np.asarray(edges, dtype=np.int64).reshape(-1, 2)
     if edges.shape[0] == 0:
@@ -125,12 +148,27 @@ def order_polylines(points: np.ndarray, members: np.ndarray, link_radius: float)
 
     Parameters
     ----------
-    points : (n, 3) positions; members : (j,) indices of the points to order.
-    link_radius : points closer than this are joined (a few spacings).
+    points : ndarray, shape (n, 3)
+        Positions.
+    members : array_like, shape (j,)
+        Indices of the points to order.
+    link_radius : float
+        Points closer than this are joined (a few spacings), in the points' units.
 
     Returns
     -------
-    list of int arrays of point indices; closed polylines repeat their first index at the end.
+    list of ndarray
+        int arrays of point indices; closed polylines repeat their first index at the end.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from eigengrad import jacobi
+    >>> t = np.linspace(0, 2 * np.pi, 20, endpoint=False)
+    >>> circle = np.stack([np.cos(t), np.sin(t), 0 * t], axis=1)  # neighbours 0.31 apart
+    >>> lines = jacobi.order_polylines(circle, np.arange(20), 0.5)
+    >>> len(lines), len(lines[0]), bool(lines[0][0] == lines[0][-1])  # one closed loop
+    (1, 21, True)
     """
     members = np.asarray(members, dtype=np.int64)
     if members.size < 2:
@@ -201,18 +239,45 @@ def jacobi_set(basis, f, g, n_function=None, k: int = 10, points=None, normals=N
 
     Parameters
     ----------
-    basis : SpectralBasis of the shape.
-    f, g : (n,) function values at the basis' points.
-    n_function : K1 for both functions; fewer simplify the set. Default ``None``: the adaptive
-        scale of :func:`eigengrad.eigen_gradient`, inferred for each function from its noise.
-    k : neighbours of the gradient fits and of the sign-change test (paper: 10).
-    points : (n, 3) positions of a deformed (isometric) pose; the basis is reused.
-    normals : (n, 3) consistently oriented normals; default: from the faces of a mesh basis,
-        else the pose's tangent-frame normals oriented by propagation (outwards when closed).
+    basis : SpectralBasis
+        The basis of the shape.
+    f, g : array_like, shape (n,)
+        Function values at the basis' points.
+    n_function : int or None, optional
+        K1 for both functions; fewer simplify the set. Default ``None``: the adaptive scale of
+        :func:`eigengrad.eigen_gradient`, inferred for each function from its noise.
+    k : int, optional
+        Neighbours of the gradient fits and of the sign-change test (paper: 10).
+    points : array_like, shape (n, 3), optional
+        Positions of a deformed (isometric) pose; the basis is reused.
+    normals : array_like, shape (n, 3), optional
+        Consistently oriented normals; default: from the faces of a mesh basis, else the pose's
+        tangent-frame normals oriented by propagation (outwards when closed).
 
     Returns
     -------
-    JacobiSet; empty when f or g is constant.
+    JacobiSet
+        Empty when f or g is constant.
+
+    Raises
+    ------
+    ValueError
+        If f, g, ``n_function`` or ``normals`` is malformed.
+
+    Examples
+    --------
+    On the unit sphere ``kappa`` of ``z`` and ``x`` is ``y``: the set is the great circle ``y = 0``.
+
+    >>> import numpy as np
+    >>> import eigengrad as eg
+    >>> from eigengrad import jacobi, shapes
+    >>> v, _ = shapes.icosphere(3)
+    >>> basis = eg.SpectralBasis.from_points(v, n_eigs=16)
+    >>> js = jacobi.jacobi_set(basis, v[:, 2], v[:, 0], n_function=4)
+    >>> bool(len(js) > 30), bool(np.abs(v[js.indices, 1]).max() < 0.2), len(js.polylines)
+    (True, True, 1)
+    >>> bool(np.corrcoef(js.kappa, v[:, 1])[0, 1] > 0.99)
+    True
     """
     n = basis.n_points
     fa, f_single = validation.check_function(f, n, "f")

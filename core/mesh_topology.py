@@ -45,7 +45,29 @@ def _check_mesh(vertices, faces):
 
 
 def euler_characteristic(vertices, faces) -> int:
-    """``V - E + F`` of a triangle mesh (2 for a sphere)."""
+    """``V - E + F`` of a triangle mesh (2 for a sphere), counting only vertices that are used.
+
+    Parameters
+    ----------
+    vertices : array_like, shape (n, 3)
+        Positions.
+    faces : array_like, shape (m, 3)
+        Vertex indices of the triangles.
+
+    Returns
+    -------
+    int
+        The Euler characteristic.
+
+    Examples
+    --------
+    >>> from eigengrad import mesh_topology, shapes
+    >>> mesh_topology.euler_characteristic(*shapes.icosphere(2))
+    2
+    >>> v, f, _ = shapes.torus(around=20, tube=6)
+    >>> mesh_topology.euler_characteristic(v, f)
+    0
+    """
     v, f = _check_mesh(vertices, faces)
     edges, _, _ = mesh_edges(f)
     used = np.unique(f).size
@@ -57,15 +79,33 @@ def mesh_critical_points(vertices, faces, f) -> CriticalPoints:
 
     Parameters
     ----------
-    vertices : (n, 3); faces : (m, 3) triangles of a 2-manifold (closed, or with a boundary).
-    f : (n,) values at the vertices.
+    vertices : array_like, shape (n, 3)
+        Positions.
+    faces : array_like, shape (m, 3)
+        Triangles of a 2-manifold (closed, or with a boundary).
+    f : array_like, shape (n,)
+        Values at the vertices.
 
     Returns
     -------
-    CriticalPoints with ``multiplicity`` (1 for extrema and simple saddles, m - 1 for a saddle
-    with 2m sign changes). Vertices on the boundary and vertices whose link is not one cycle
-    (non-manifold) are not classified. A constant ``f`` has no critical points. ``magnitude``
-    is the piecewise-linear gradient's (area-averaged at the vertices).
+    CriticalPoints
+        With ``multiplicity`` (1 for extrema and simple saddles, m - 1 for a saddle with 2m sign
+        changes). Vertices on the boundary and vertices whose link is not one cycle
+        (non-manifold) are not classified. A constant ``f`` has no critical points. ``magnitude``
+        is the piecewise-linear gradient's (area-averaged at the vertices).
+
+    Raises
+    ------
+    ValueError
+        If the mesh or ``f`` is malformed.
+
+    Examples
+    --------
+    >>> from eigengrad import mesh_topology, shapes
+    >>> v, f, _ = shapes.torus(around=20, tube=6)
+    >>> cp = mesh_topology.mesh_critical_points(v, f, v[:, 0] + 0.1 * v[:, 1])  # a height function
+    >>> sorted(cp.kinds.tolist()), cp.euler_characteristic
+    (['maximum', 'minimum', 'saddle', 'saddle'], 0)
     """
     v, tri = _check_mesh(vertices, faces)
     n = v.shape[0]
@@ -87,13 +127,38 @@ def mesh_jacobi_set(vertices, faces, f, g) -> JacobiSet:
 
     Parameters
     ----------
-    vertices : (n, 3); faces : (m, 3); f, g : (n,) values at the vertices.
+    vertices : array_like, shape (n, 3)
+        Positions.
+    faces : array_like, shape (m, 3)
+        Vertex indices of the triangles.
+    f, g : array_like, shape (n,)
+        Values at the vertices.
 
     Returns
     -------
-    JacobiSet whose ``edges`` (e, 2) are the mesh edges in the set; ``indices`` and ``mask`` are
-    their vertices; ``polylines`` chain the edges; ``kappa`` is ``<grad f x grad g, n>`` from the
-    piecewise-linear gradients and the outward face normals (for display and comparison).
+    JacobiSet
+        Its ``edges`` (e, 2) are the mesh edges in the set; ``indices`` and ``mask`` are their
+        vertices; ``polylines`` chain the edges; ``kappa`` is ``<grad f x grad g, n>`` from the
+        piecewise-linear gradients and the outward face normals (for display and comparison).
+
+    Raises
+    ------
+    ValueError
+        If the mesh, ``f`` or ``g`` is malformed.
+
+    Examples
+    --------
+    On the unit sphere the set of ``z`` and ``x`` is the great circle ``y = 0`` (the mesh is
+    turned a little so that no vertex ties, see the module docstring).
+
+    >>> import numpy as np
+    >>> from eigengrad import mesh_topology, shapes
+    >>> v, f = shapes.icosphere(3)
+    >>> c, s = np.cos(0.1), np.sin(0.1)
+    >>> w = v @ np.array([[1, 0, 0], [0, c, -s], [0, s, c]]).T
+    >>> js = mesh_topology.mesh_jacobi_set(w, f, w[:, 2], w[:, 0])
+    >>> js.edges.shape[1], bool(np.abs(w[js.indices, 1]).max() < 0.1), len(js.polylines)
+    (2, True, 1)
     """
     v, tri = _check_mesh(vertices, faces)
     n = v.shape[0]
