@@ -88,19 +88,35 @@ def collect_inputs(sources) -> list[str]:
 
     Parameters
     ----------
-    sources : str or sequence of str. A folder gives its readable files (not its sub-folders);
-        a pattern with ``*``, ``?`` or ``[`` is expanded (``**`` recurses); a ``.txt``/``.lst``
-        file lists one path a line (relative to the list's folder; ``#`` starts a comment); any
-        other path is an input file. Results of earlier batches (``NAME.COMMAND.ply``) are left
-        out of folders and patterns.
+    sources : str or sequence of str
+        A folder gives its readable files (not its sub-folders); a pattern with ``*``, ``?``
+        or ``[`` is expanded (``**`` recurses); a ``.txt``/``.lst`` file lists one path a line
+        (relative to the list's folder; ``#`` starts a comment); any other path is an input
+        file. Results of earlier batches (``NAME.COMMAND.ply``) are left out of folders and
+        patterns.
 
     Returns
     -------
-    list of absolute paths, in the order given (sorted within a folder or pattern), each once.
+    list of str
+        Absolute paths, in the order given (sorted within a folder or pattern), each once.
+
+    Raises
+    ------
+    ValueError
+        When a source is none of these, a pattern matches no readable file, or nothing is
+        found at all.
 
     Examples
     --------
-    >>> collect_inputs(["scans/", "extra/*.ply", "more.txt"])   # doctest: +SKIP
+    >>> import os, tempfile
+    >>> with tempfile.TemporaryDirectory() as folder:
+    ...     for name in ("b.xyz", "a.ply", "a.critical.ply", "notes.md"):
+    ...         open(os.path.join(folder, name), "w").close()
+    ...     with open(os.path.join(folder, "more.txt"), "w") as f:
+    ...         _ = f.write("# the same scan again\\nb.xyz\\n")
+    ...     found = collect_inputs([folder, os.path.join(folder, "more.txt")])
+    >>> [os.path.basename(path) for path in found]
+    ['a.ply', 'b.xyz']
     """
     if isinstance(sources, (str, os.PathLike)):
         sources = [sources]
@@ -136,7 +152,21 @@ def collect_inputs(sources) -> list[str]:
 
 @dataclass(frozen=True)
 class Job:
-    """One file of a batch: the command line it runs and where its results go."""
+    """One file of a batch: the command line it runs and where its results go.
+
+    Attributes
+    ----------
+    command : str
+        One of :data:`COMMANDS`.
+    input : str
+        The input file.
+    output : str
+        The result ``NAME.COMMAND.ply``.
+    picture : str or None
+        The picture ``NAME.COMMAND.png``, or None.
+    options : tuple of str
+        The command's own options.
+    """
 
     command: str
     input: str
@@ -145,13 +175,53 @@ class Job:
     options: tuple[str, ...]
 
     def argv(self) -> list[str]:
+        """The arguments of ``eigengrad`` that run this job (quietly)."""
         argv = [self.command, self.input, "-o", self.output, *self.options, "--quiet"]
         return argv + (["--png", self.picture] if self.picture else [])
 
 
 def plan_jobs(command: str, inputs, options=(), out_dir=None, png: bool = False) -> list[Job]:
     """The jobs of a batch: ``NAME.COMMAND.ply`` (and ``.png``) beside each input or in
-    ``out_dir``. Two inputs that would write the same result are a ValueError."""
+    ``out_dir``.
+
+    Parameters
+    ----------
+    command : str
+        One of :data:`COMMANDS`.
+    inputs : sequence of str
+        The input files (see :func:`collect_inputs`).
+    options : sequence of str, optional
+        The command's own options, passed to every job.
+    out_dir : str or os.PathLike, optional
+        Folder for the results; default beside each input.
+    png : bool, optional
+        Also write a picture per file.
+
+    Returns
+    -------
+    list of Job
+        One per input, in order.
+
+    Raises
+    ------
+    ValueError
+        For an unknown command, an ``out_dir`` that is a file, or two inputs that would
+        write the same result.
+
+    Examples
+    --------
+    >>> import os
+    >>> jobs = plan_jobs("critical", ["/scans/bunny.ply", "/scans/cow.obj"], ["--source", "z"],
+    ...                  png=True)
+    >>> os.path.basename(jobs[1].output), os.path.basename(jobs[1].picture)
+    ('cow.critical.ply', 'cow.critical.png')
+    >>> jobs[0].argv()[:4], "--quiet" in jobs[0].argv()
+    (['critical', '/scans/bunny.ply', '-o', '/scans/bunny.critical.ply'], True)
+    >>> plan_jobs("gradient", ["/a/scan.ply", "/b/scan.xyz"], out_dir="/results")
+    Traceback (most recent call last):
+        ...
+    ValueError: '/a/scan.ply' and '/b/scan.xyz' would both write '/results/scan.gradient.ply'; ...
+    """
     if command not in COMMANDS:
         raise ValueError(f"batch runs one of {COMMANDS}, got {command!r}")
     if out_dir is not None:
@@ -203,7 +273,28 @@ def _counts(command: str, output: str) -> dict:
 
 def process_file(job: Job) -> dict:
     """Run one job through the command's own code (``eigengrad COMMAND ...``) and return its
-    summary row; an error is returned in the row, never raised, so the batch goes on."""
+    summary row; an error is returned in the row, never raised, so the batch goes on.
+
+    Parameters
+    ----------
+    job : Job
+        What to run (see :func:`plan_jobs`).
+
+    Returns
+    -------
+    dict
+        The summary row, keyed by names of :data:`SUMMARY_FIELDS`; ``status`` is ``"done"``
+        or ``"failed"`` (then ``error`` says why), ``seconds`` the wall-clock time.
+
+    Examples
+    --------
+    >>> import os, tempfile
+    >>> with tempfile.TemporaryDirectory() as folder:
+    ...     job = plan_jobs("gradient", [os.path.join(folder, "missing.ply")])[0]
+    ...     row = process_file(job)
+    >>> row["status"], "missing.ply" in row["error"]
+    ('failed', True)
+    """
     row = {"file": job.input, "output": job.output, "status": "done", "error": ""}
     started = time.perf_counter()
     try:
@@ -236,7 +327,18 @@ def _skipped_row(job: Job) -> dict:
 # -- the batch -----------------------------------------------------------------------------
 
 def default_workers() -> int:
-    """Worker processes of the local cluster: one per core available to this process."""
+    """Worker processes of the local cluster: one per core available to this process.
+
+    Returns
+    -------
+    int
+        At least 1.
+
+    Examples
+    --------
+    >>> default_workers() >= 1
+    True
+    """
     try:
         return max(1, len(os.sched_getaffinity(0)))
     except AttributeError:  # not Linux
@@ -259,26 +361,49 @@ def run_batch(command: str, sources, options=(), out_dir=None, scheduler: str | 
 
     Parameters
     ----------
-    command : ``"gradient"``, ``"critical"`` or ``"jacobi"``.
-    sources : folders, patterns, list files or files (see :func:`collect_inputs`).
-    options : the command's own options, e.g. ``["--source", "z", "--n-eigs", "50"]``.
-    out_dir : folder for the results (made if missing); default beside each input.
-    scheduler : address of an existing Dask scheduler (``tcp://host:8786``); default a local
-        cluster of ``n_workers`` processes (default one per core) with ``threads_per_worker``
-        threads each.
-    png : also write ``NAME.COMMAND.png``.
-    force : recompute files whose result exists (default: skip them).
-    progress : a bar over files on stderr (tqdm).
+    command : str
+        ``"gradient"``, ``"critical"`` or ``"jacobi"``.
+    sources : str or sequence of str
+        Folders, patterns, list files or files (see :func:`collect_inputs`).
+    options : sequence of str, optional
+        The command's own options, e.g. ``["--source", "z", "--n-eigs", "50"]``.
+    out_dir : str or os.PathLike, optional
+        Folder for the results (made if missing); default beside each input.
+    scheduler : str, optional
+        Address of an existing Dask scheduler (``tcp://host:8786``); default a local cluster
+        of ``n_workers`` processes.
+    n_workers : int, optional
+        Worker processes of the local cluster (default one per core, see
+        :func:`default_workers`).
+    threads_per_worker : int, optional
+        Threads of each local worker.
+    png : bool, optional
+        Also write ``NAME.COMMAND.png``.
+    force : bool, optional
+        Recompute files whose result exists (default: skip them).
+    progress : bool, optional
+        A bar over files on stderr (tqdm).
 
     Returns
     -------
-    list of dict, one per input in order, keyed by :data:`SUMMARY_FIELDS`; ``status`` is
-    ``"done"``, ``"skipped"`` or ``"failed"`` (with ``error``).
+    list of dict
+        One per input in order, keyed by :data:`SUMMARY_FIELDS`; ``status`` is ``"done"``,
+        ``"skipped"`` or ``"failed"`` (with ``error``).
+
+    Raises
+    ------
+    ValueError
+        For bad inputs or options, before anything runs.
+    ImportError
+        When Dask (``distributed``) is not installed.
 
     Examples
     --------
+    Not run here (a doctest starts no Dask cluster); the batch tests run batches.
+
     >>> rows = run_batch("critical", "scans/", ["--source", "z"], out_dir="results")  # doctest: +SKIP
     >>> [row["file"] for row in rows if row["status"] == "failed"]                    # doctest: +SKIP
+    []
     """
     options = [str(o) for o in options]
     _check_options(command, options)
@@ -340,7 +465,33 @@ def _file_bar(total: int, already: int, enabled: bool):
 
 
 def write_summary(path, rows) -> None:
-    """Write the summary rows as CSV (columns :data:`SUMMARY_FIELDS`), atomically."""
+    """Write the summary rows as CSV (columns :data:`SUMMARY_FIELDS`), atomically.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        Destination ``.csv``; its folder must exist.
+    rows : iterable of dict
+        Rows as :func:`run_batch` returns them; missing fields are left empty, others ignored.
+
+    Returns
+    -------
+    None
+
+    Examples
+    --------
+    >>> import os, tempfile
+    >>> rows = [{"file": "a.ply", "status": "done", "points": 300, "seconds": 0.5},
+    ...         {"file": "b.ply", "status": "failed", "error": "no such file"}]
+    >>> with tempfile.TemporaryDirectory() as folder:
+    ...     path = os.path.join(folder, "summary.csv")
+    ...     write_summary(path, rows)
+    ...     lines = open(path).read().splitlines()
+    >>> lines[0].split(",")[:4], len(lines)
+    (['file', 'status', 'points', 'seconds'], 3)
+    >>> lines[2]
+    'b.ply,failed,,,,,,,,no such file'
+    """
     buffer = io.StringIO()
     writer = csv.DictWriter(buffer, fieldnames=SUMMARY_FIELDS, extrasaction="ignore", lineterminator="\n")
     writer.writeheader()
@@ -354,6 +505,18 @@ def write_summary(path, rows) -> None:
 # -- the command ---------------------------------------------------------------------------
 
 def build_parser() -> argparse.ArgumentParser:
+    """The argument parser of ``eigengrad batch`` (the command's own options pass through).
+
+    Returns
+    -------
+    argparse.ArgumentParser
+
+    Examples
+    --------
+    >>> args, rest = build_parser().parse_known_args(["critical", "scans/", "--source", "z"])
+    >>> args.command, args.inputs, rest
+    ('critical', ['scans/'], ['--source', 'z'])
+    """
     parser = cli._Parser(
         prog="eigengrad batch", formatter_class=cli._Formatter, allow_abbrev=False,
         description="Run gradient, critical or jacobi on many files, on a Dask cluster. Options "
@@ -382,7 +545,25 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv=None) -> int:
-    """``eigengrad batch``; returns 0 when every file is done or skipped, 1 when one failed."""
+    """``eigengrad batch``: run the batch, write its summary CSV and print one line.
+
+    Parameters
+    ----------
+    argv : list of str, optional
+        The arguments after ``eigengrad batch``; default ``sys.argv[1:]``.
+
+    Returns
+    -------
+    int
+        ``EXIT_OK`` (0) when every file is done or skipped, ``EXIT_ERROR`` (1) when one failed.
+
+    Examples
+    --------
+    Not run here (a doctest starts no Dask cluster); the batch tests run it.
+
+    >>> main(["critical", "scans/", "--out-dir", "results", "--source", "z"])  # doctest: +SKIP
+    0
+    """
     argv = list(sys.argv[1:] if argv is None else argv)
     parser = build_parser()
     args, options = parser.parse_known_args(argv)
