@@ -38,8 +38,11 @@ from .validation import check_counts
 __all__ = ["main", "build_parser", "OPTIONS", "add_options", "add_version", "check_sizes", "operator_name",
            "EXIT_OK", "EXIT_ERROR", "EXIT_USAGE", "COMMANDS"]
 
+#: Exit status of a command that worked, ...
 EXIT_OK = 0
+#: ... of one that failed (bad input, a file that cannot be written), ...
 EXIT_ERROR = 1
+#: ... and of a command line that cannot work as given.
 EXIT_USAGE = 2
 # The command in progress, so that a failure can tidy its progress bar before the error line.
 _RUNS: list = []
@@ -172,14 +175,55 @@ PICTURE_OPTIONS = ("png", "view", "up")
 
 
 def add_options(parser, *names: str) -> None:
-    """Add the options ``names`` (keys of :data:`OPTIONS`) to an argparse parser or group."""
+    """Add the options ``names`` (keys of :data:`OPTIONS`) to an argparse parser or group.
+
+    Parameters
+    ----------
+    parser : argparse.ArgumentParser or argparse._ArgumentGroup
+        Where to add them.
+    *names : str
+        Keys of :data:`OPTIONS`, e.g. ``"source"``, ``"n_eigs"``.
+
+    Returns
+    -------
+    None
+
+    Examples
+    --------
+    >>> import argparse
+    >>> parser = argparse.ArgumentParser()
+    >>> add_options(parser, "source", "n_eigs")
+    >>> args = parser.parse_args(["--n-eigs", "8"])
+    >>> args.source, args.n_eigs
+    ('z', 8)
+    """
     for name in names:
         flags, keywords = OPTIONS[name]
         parser.add_argument(*flags, **keywords)
 
 
 def add_version(parser, prog: str) -> None:
-    """``--version``, as every eigengrad command prints it."""
+    """``--version``, as every eigengrad command prints it.
+
+    Parameters
+    ----------
+    parser : argparse.ArgumentParser
+        The command's parser.
+    prog : str
+        The command's name, printed before the version number.
+
+    Returns
+    -------
+    None
+
+    Examples
+    --------
+    >>> import argparse
+    >>> parser = argparse.ArgumentParser()
+    >>> add_version(parser, "eigengrad-meshlab")
+    >>> "--version" in parser.format_help()
+    True
+    """
 
     parser.add_argument("--version", action="version", version=f"{prog} {__version__}")
 
@@ -204,7 +248,20 @@ def _add_analysis_options(parser, embed: bool) -> None:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    """The ``eigengrad`` argument parser with its subcommands."""
+    """The ``eigengrad`` argument parser with its subcommands.
+
+    Returns
+    -------
+    argparse.ArgumentParser
+        With the subcommands ``gradient``, ``critical``, ``jacobi``, ``basis`` and the delegated
+        ``demo``, ``reproduce`` and ``batch``.
+
+    Examples
+    --------
+    >>> args = build_parser().parse_args(["critical", "scan.ply", "-o", "crit.ply", "--n-eigs", "50"])
+    >>> args.command, args.source, args.n_eigs, args.rule
+    ('critical', 'z', 50, 'index')
+    """
     parser = _Parser(prog="eigengrad", formatter_class=_Formatter,
                      description="Gradients, critical points and Jacobi sets of functions on point "
                                  "clouds and meshes, by eigen-gradients (Luo, Safa, Wang, SGP 2009).")
@@ -327,7 +384,36 @@ def _prepare(geometry, args):
 
 
 def check_sizes(args, n_points: int, n_eigs: int | None) -> None:
-    """The checks that need no eigensolve, before it: eigenpairs, K1/K2 and k against the points."""
+    """The checks that need no eigensolve, before it: eigenpairs, K1/K2 and k against the points.
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        Parsed options of a command (``n_eigs``, and where the command has them
+        ``n_function``, ``n_embed`` and ``k``).
+    n_points : int
+        Distinct points of the input.
+    n_eigs : int or None
+        Eigenpairs of a given (cached) basis, or None to check ``args.n_eigs``.
+
+    Returns
+    -------
+    None
+
+    Raises
+    ------
+    ValueError
+        Naming the option that does not fit the points.
+
+    Examples
+    --------
+    >>> args = build_parser().parse_args(["gradient", "scan.ply", "-o", "out.ply", "--n-eigs", "8"])
+    >>> check_sizes(args, 300, None)
+    >>> check_sizes(args, 8, None)
+    Traceback (most recent call last):
+        ...
+    ValueError: n_eigs (--n-eigs) must be between 2 and 7 for 8 distinct points, got 8
+    """
 
     if n_eigs is None:
         n_eigs = args.n_eigs
@@ -359,7 +445,22 @@ def _input_summary(prepared, n_eigs: int, kind: str, surface: bool = True) -> st
 
 
 def operator_name(kind: str) -> str:
-    """How summaries name a basis' operator."""
+    """How summaries name a basis' operator.
+
+    Parameters
+    ----------
+    kind : str
+        ``"mesh"`` or ``"points"`` (any other name is returned as it is).
+
+    Returns
+    -------
+    str
+
+    Examples
+    --------
+    >>> operator_name("mesh"), operator_name("points")
+    ('mesh-Laplace', 'Voronoi-Laplace')
+    """
     return {"mesh": "mesh-Laplace", "points": "Voronoi-Laplace"}.get(kind, kind)
 
 
@@ -525,6 +626,7 @@ def _cmd_basis(args) -> int:
     return EXIT_OK
 
 
+#: The analysis commands, by name: each takes the parsed arguments and returns the exit status.
 COMMANDS = {"gradient": _cmd_gradient, "critical": _cmd_critical, "jacobi": _cmd_jacobi,
              "basis": _cmd_basis}
 
@@ -552,7 +654,33 @@ def _fail(message: str, status: int) -> int:
 
 
 def main(argv=None) -> int:
-    """Run the command line; returns the exit status (0 ok, 1 error, 2 usage)."""
+    """Run the command line; returns the exit status (0 ok, 1 error, 2 usage).
+
+    Parameters
+    ----------
+    argv : list of str, optional
+        The arguments after ``eigengrad``; default ``sys.argv[1:]``.
+
+    Returns
+    -------
+    int
+        :data:`EXIT_OK` (0), :data:`EXIT_ERROR` (1, one line on stderr), :data:`EXIT_USAGE`
+        (2) or 130 when interrupted.
+
+    Examples
+    --------
+    >>> import os, tempfile
+    >>> import numpy as np
+    >>> from eigengrad import shapes
+    >>> with tempfile.TemporaryDirectory() as folder:
+    ...     scan = os.path.join(folder, "sphere.xyz")
+    ...     np.savetxt(scan, shapes.sample_sphere(300, "uniform", seed=0))
+    ...     out = os.path.join(folder, "grad.ply")
+    ...     status = main(["gradient", scan, "-o", out, "--n-eigs", "8", "--quiet"])
+    ...     written = os.path.exists(out)
+    >>> status == EXIT_OK, written
+    (True, True)
+    """
     argv = list(sys.argv[1:] if argv is None else argv)
     _RUNS.clear()
     try:
