@@ -58,16 +58,30 @@ PROBES = 2
 class ScaleEstimate:
     """The scale inferred from a function (or m functions) on a basis.
 
-    Attributes
+    Parameters
     ----------
-    noise : float or (m,) standard deviation of the noise in f, in the units of f.
-    relative_noise : float or (m,) ``noise / (max f - min f)`` (0 for a constant f).
-    n_function : int or (m,) the K1 chosen (eigenvectors of the low-pass reconstruction).
-    kept : float or (m,) mean over the points of ``w``, the fraction of the residual beyond the
-        K1-term reconstruction that is kept (1: the data as given, 0: the reconstruction only).
-    weights : (n,) or (n, m) ``w`` at every point.
-    rounds : (n,) or (n, m) int, the rounds of neighbour averaging of the residual chosen at
-        every point (-1 where it was dropped).
+    noise : float or ndarray, shape (m,)
+        Standard deviation of the noise in f, in the units of f.
+    relative_noise : float or ndarray, shape (m,)
+        ``noise / (max f - min f)`` (0 for a constant f).
+    n_function : int or ndarray, shape (m,)
+        The K1 chosen (eigenvectors of the low-pass reconstruction).
+    kept : float or ndarray, shape (m,)
+        Mean over the points of ``w``, the fraction of the residual beyond the K1-term
+        reconstruction that is kept (1: the data as given, 0: the reconstruction only).
+    weights : ndarray, shape (n,) or (n, m)
+        ``w`` at every point, in [0, 1].
+    rounds : ndarray, shape (n,) or (n, m)
+        int, the rounds of neighbour averaging of the residual chosen at every point (-1 where it
+        was dropped).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from eigengrad.scale import ScaleEstimate
+    >>> est = ScaleEstimate(0.5, 0.25, 12, 0.5, np.full(3, 0.5), np.zeros(3, int))
+    >>> est.summary()
+    'adaptive: noise 0.5 (25% of range), K1 = 12, kept 50%'
     """
 
     noise: float | np.ndarray
@@ -91,12 +105,24 @@ def fit_residual_weights(uv: np.ndarray) -> np.ndarray:
 
     Parameters
     ----------
-    uv : (n, k, 2) neighbour offsets in tangent coordinates.
+    uv : ndarray, shape (n, k, 2)
+        Neighbour offsets in tangent coordinates (``k >= 5``).
 
     Returns
     -------
-    (n, k + 1) ``R`` such that ``R @ [f(p), f(q_1), ..., f(q_k)]`` is the residual at p divided by
-    its standard deviation under unit white noise (``R`` has unit norm per row).
+    ndarray, shape (n, k + 1)
+        ``R`` such that ``R @ [f(p), f(q_1), ..., f(q_k)]`` is the residual at p divided by its
+        standard deviation under unit white noise (``R`` has unit norm per row; unit-free).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from eigengrad import scale
+    >>> uv = np.random.default_rng(0).normal(size=(4, 10, 2))
+    >>> R = scale.fit_residual_weights(uv)
+    >>> quadratic = np.concatenate([np.ones((4, 1)), 1 + uv[..., 0] * uv[..., 1] - uv[..., 1]], axis=1)
+    >>> R.shape, bool(np.allclose(np.linalg.norm(R, axis=1), 1)), bool(np.abs((R * quadratic).sum(1)).max() < 1e-8)
+    ((4, 11), True, True)
     """
     X, XtX, _ = quadratic_normal_equations(uv)
     unit = np.zeros((X.shape[0], X.shape[-1], 1))
@@ -109,13 +135,55 @@ def fit_residual_weights(uv: np.ndarray) -> np.ndarray:
 
 
 def noise_sd(residuals: np.ndarray) -> np.ndarray:
-    """(m,) robust standard deviation (scaled MAD) of standardised residuals (n, m)."""
+    """Robust standard deviation (scaled median absolute deviation) of standardised residuals.
+
+    Parameters
+    ----------
+    residuals : ndarray, shape (n, m)
+        Residuals of m functions, as from :func:`fit_residual_weights`.
+
+    Returns
+    -------
+    ndarray, shape (m,)
+        The standard deviations, in the residuals' units.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from eigengrad import scale
+    >>> sd = scale.noise_sd(np.random.default_rng(0).normal(scale=2.0, size=(2000, 1)))
+    >>> sd.shape, bool(abs(sd[0] - 2.0) < 0.15)
+    ((1,), True)
+    """
     centre = np.median(residuals, axis=0)
     return MAD_TO_SD * np.median(np.abs(residuals - centre), axis=0)
 
 
 def coefficient_variance(basis) -> np.ndarray:
-    """(N,) ``v_i = sum_j A_j^2 phi_i(p_j)^2``: the variance of ``alpha_i`` under unit white noise."""
+    """The variance of each coefficient ``alpha_i`` under unit white noise.
+
+    ``v_i = sum_j A_j^2 phi_i(p_j)^2``; cached on the basis.
+
+    Parameters
+    ----------
+    basis : SpectralBasis
+        The basis (its ``areas`` and ``eigenvectors``).
+
+    Returns
+    -------
+    ndarray, shape (N,)
+        Positive, in the points' units squared (an area): about the mean area for even samplings.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> import eigengrad as eg
+    >>> from eigengrad import scale, shapes
+    >>> basis = eg.SpectralBasis.from_points(shapes.icosphere(2)[0], n_eigs=4)
+    >>> v = scale.coefficient_variance(basis)
+    >>> v.shape, bool(np.allclose(v, basis.areas.mean(), rtol=0.1))
+    ((4,), True)
+    """
     v = basis.__dict__.get("_coefficient_variance")
     if v is None:
         v = np.einsum("i,ij,ij->j", basis.areas ** 2, basis.eigenvectors, basis.eigenvectors)
@@ -125,18 +193,36 @@ def coefficient_variance(basis) -> np.ndarray:
 
 def choose_n_function(eigenvalues: np.ndarray, variance: np.ndarray, alpha: np.ndarray,
                       sigma: np.ndarray) -> np.ndarray:
-    """(m,) K1 minimising Stein's unbiased estimate of the Dirichlet error of the reconstruction.
+    """K1 minimising Stein's unbiased estimate of the Dirichlet error of the reconstruction.
 
     Parameters
     ----------
-    eigenvalues, variance : (K,) the first K eigenvalues and :func:`coefficient_variance`.
-    alpha : (K, m) coefficients of f; sigma : (m,) noise standard deviations.
+    eigenvalues : ndarray, shape (K,)
+        The first K eigenvalues.
+    variance : ndarray, shape (K,)
+        Their :func:`coefficient_variance`.
+    alpha : ndarray, shape (K, m)
+        Coefficients of the m functions.
+    sigma : ndarray, shape (m,)
+        Noise standard deviations, in the units of f.
 
     Returns
     -------
-    (m,) int in [1, K]: adding term i changes the estimated error by
-    ``lambda_i (2 sigma^2 v_i - alpha_i^2)`` (its noise against its signal, ``alpha_i^2 -
-    sigma^2 v_i``), and K1 is where the running sum is lowest.
+    ndarray, shape (m,)
+        int in [1, K]: adding term i changes the estimated error by
+        ``lambda_i (2 sigma^2 v_i - alpha_i^2)`` (its noise against its signal, ``alpha_i^2 -
+        sigma^2 v_i``), and K1 is where the running sum is lowest.
+
+    Examples
+    --------
+    A function with four strong coefficients and noise in the others keeps those four:
+
+    >>> import numpy as np
+    >>> from eigengrad import scale
+    >>> lam = np.array([0, 2, 2, 2, 6, 6, 6, 6, 6.0])
+    >>> alpha = np.array([1, 1, 1, 1, 0, 0, 0, 0, 0.0])[:, None]
+    >>> scale.choose_n_function(lam, np.full(9, 0.01), alpha, np.array([0.1])).tolist()
+    [4]
     """
     step = eigenvalues[:, None] * (2.0 * variance[:, None] * sigma[None, :] ** 2 - alpha ** 2)
     return np.argmin(np.cumsum(step, axis=0), axis=0) + 1
@@ -147,13 +233,26 @@ def stencil_matrix(weights: np.ndarray, idx: np.ndarray, centre: np.ndarray | No
 
     Parameters
     ----------
-    weights : (r, k + 1) the weight of the centre, then of each neighbour.
-    idx : (r, k) the neighbours; centre : (r,) the centre points (default ``arange(r)``, r = n).
+    weights : ndarray, shape (r, k + 1)
+        The weight of the centre, then of each neighbour.
+    idx : ndarray, shape (r, k)
+        The neighbours.
+    centre : ndarray, shape (r,), optional
+        The centre points (default ``arange(r)``, r = n).
 
     Returns
     -------
-    (r, n) CSR matrix, n the number of points (``centre.max() + 1``); repeated columns add up,
-    as the stencil does.
+    scipy.sparse.csr_matrix, shape (r, n)
+        n the number of points (``centre.max() + 1``); repeated columns add up, as the stencil
+        does.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from eigengrad import scale
+    >>> S = scale.stencil_matrix(np.array([[1.0, -1.0], [2.0, -2.0]]), np.array([[1], [0]]))
+    >>> S.toarray().tolist()
+    [[1.0, -1.0], [-2.0, 2.0]]
     """
     r, k = idx.shape
     centre = np.arange(r) if centre is None else np.asarray(centre)
@@ -163,20 +262,90 @@ def stencil_matrix(weights: np.ndarray, idx: np.ndarray, centre: np.ndarray | No
 
 
 def averaging_matrix(idx: np.ndarray) -> sp.csr_matrix:
-    """(n, n) sparse mean over each point and its k neighbours ``idx`` (n, k)."""
+    """Sparse mean over each point and its k neighbours.
+
+    Parameters
+    ----------
+    idx : ndarray, shape (n, k)
+        Neighbour indices.
+
+    Returns
+    -------
+    scipy.sparse.csr_matrix, shape (n, n)
+        Rows of ``k + 1`` entries ``1 / (k + 1)``, summing to 1.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from eigengrad import neighbors, scale, shapes
+    >>> v, _ = shapes.icosphere(2)
+    >>> A = scale.averaging_matrix(neighbors.knn(v, 6)[1])
+    >>> A.shape, bool(np.allclose(A.sum(axis=1), 1))
+    ((162, 162), True)
+    """
     return stencil_matrix(np.full((idx.shape[0], idx.shape[1] + 1), 1.0 / (idx.shape[1] + 1)), idx)
 
 
 def averaged(values: np.ndarray, average: sp.spmatrix, rounds: int | None = None) -> np.ndarray:
-    """``values`` after ``rounds`` (default :data:`RISK_ROUNDS`) rounds of ``average``."""
+    """``values`` after ``rounds`` rounds of ``average``.
+
+    Parameters
+    ----------
+    values : ndarray, shape (n,) or (n, m)
+        Values at the points.
+    average : scipy.sparse matrix, shape (n, n)
+        Averaging operator, as from :func:`averaging_matrix`.
+    rounds : int, optional
+        Rounds applied; default :data:`RISK_ROUNDS`.
+
+    Returns
+    -------
+    ndarray
+        The averaged values, of the shape of ``values``.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from eigengrad import neighbors, scale, shapes
+    >>> v, _ = shapes.icosphere(2)
+    >>> A = scale.averaging_matrix(neighbors.knn(v, 6)[1])
+    >>> z = np.random.default_rng(0).normal(size=162)
+    >>> bool(scale.averaged(z, A, 4).std() < 0.5 * z.std()), bool(np.allclose(scale.averaged(np.ones(162), A), 1))
+    (True, True)
+    """
     for _ in range(RISK_ROUNDS if rounds is None else rounds):
         values = average @ values
     return values
 
 
 def smoothed(values: np.ndarray, average: sp.spmatrix, rounds=None) -> list:
-    """``values`` (n, m) after each number of rounds of ``average`` in ``rounds`` (default
-    :data:`SMOOTHING_ROUNDS`, ascending)."""
+    """``values`` after each number of rounds of ``average`` in ``rounds``.
+
+    Parameters
+    ----------
+    values : ndarray, shape (n, m)
+        Values at the points.
+    average : scipy.sparse matrix, shape (n, n)
+        Averaging operator, as from :func:`averaging_matrix`.
+    rounds : sequence of int, optional
+        Ascending round counts; default :data:`SMOOTHING_ROUNDS`.
+
+    Returns
+    -------
+    list of ndarray, shape (n, m)
+        One array per entry of ``rounds``.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from eigengrad import neighbors, scale, shapes
+    >>> v, _ = shapes.icosphere(2)
+    >>> A = scale.averaging_matrix(neighbors.knn(v, 6)[1])
+    >>> z = np.random.default_rng(0).normal(size=(162, 1))
+    >>> out = scale.smoothed(z, A, (0, 2, 5))
+    >>> len(out), bool(np.array_equal(out[0], z)), bool(np.allclose(out[2], scale.averaged(z, A, 5)))
+    (3, True, True)
+    """
     out, cur, done = [], values, 0
     rounds = SMOOTHING_ROUNDS if rounds is None else rounds
     for r in rounds:
@@ -190,10 +359,32 @@ def smoothed(values: np.ndarray, average: sp.spmatrix, rounds=None) -> list:
 def smoothing_noise_ratios(gradient_of, average: sp.spmatrix, rounds=None):
     """How much noise each smoothing leaves in the gradient, relative to none.
 
-    ``gradient_of(values (n, m)) -> (n, 2, m)``; ``average`` the (n, n) averaging operator.
-    Returns ``c`` (J,) the noise power of the smoothed gradients and ``d`` (J,) that of their
-    differences from the unsmoothed one, both divided by the unsmoothed gradient's noise power
-    (white-noise probes with a fixed seed: no dependence on f).
+    Parameters
+    ----------
+    gradient_of : callable
+        ``gradient_of(values (n, m)) -> (n, 2, m)``, a linear gradient estimate.
+    average : scipy.sparse matrix, shape (n, n)
+        The averaging operator.
+    rounds : sequence of int, optional
+        Ascending round counts; default :data:`SMOOTHING_ROUNDS`.
+
+    Returns
+    -------
+    c : ndarray, shape (J,)
+        The noise power of the smoothed gradients, over the unsmoothed gradient's (``c[0] = 1``).
+    d : ndarray, shape (J,)
+        That of their differences from the unsmoothed one, over the same (``d[0] = 0``).
+        White-noise probes with a fixed seed: no dependence on f.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from eigengrad import neighbors, scale, shapes
+    >>> v, _ = shapes.icosphere(2)
+    >>> A = scale.averaging_matrix(neighbors.knn(v, 6)[1])
+    >>> c, d = scale.smoothing_noise_ratios(lambda s: np.stack([s, s], axis=1), A)
+    >>> c.shape, float(c[0]), float(d[0]), bool(np.all(np.diff(c) < 0))
+    ((6,), 1.0, 0.0, True)
     """
     z = np.random.default_rng(0).standard_normal((average.shape[0], PROBES))
     h = [gradient_of(s) for s in smoothed(z, average, rounds)]
@@ -208,22 +399,45 @@ def select_smoothing(h: list, noise_power: np.ndarray, c: np.ndarray, d: np.ndar
 
     Parameters
     ----------
-    h : J arrays (n, 2, m), the residual's gradient after each smoothing (``h[0]`` none).
-    noise_power : (n, m) expected ``|h[0]|^2`` of the noise alone, already averaged like the
-        estimates (it is f's noise variance times a map of the geometry); c, d : (J,) from
-        :func:`smoothing_noise_ratios`.
-    average : (n, n) averaging operator; the estimates are averaged ``RISK_ROUNDS`` times.
+    h : list of ndarray, shape (n, 2, m)
+        J arrays, the residual's gradient after each smoothing (``h[0]`` none).
+    noise_power : ndarray, shape (n, m)
+        Expected ``|h[0]|^2`` of the noise alone, already averaged like the estimates (it is f's
+        noise variance times a map of the geometry).
+    c, d : ndarray, shape (J,)
+        From :func:`smoothing_noise_ratios`.
+    average : scipy.sparse matrix, shape (n, n)
+        Averaging operator; the estimates are averaged ``RISK_ROUNDS`` times.
 
     Returns
     -------
-    choice : (n, m) int, the candidate chosen, or -1 where dropping the residual is best.
-    weight : (n, m) in [0, 1], the positive-part Wiener weight of the chosen candidate (0 for -1).
+    choice : ndarray, shape (n, m)
+        int, the candidate chosen, or -1 where dropping the residual is best.
+    weight : ndarray, shape (n, m)
+        In [0, 1], the positive-part Wiener weight of the chosen candidate (0 for -1).
 
     Notes
     -----
     With ``h[0]`` as the unbiased reference, the squared error of candidate j is estimated as
     ``max(|h_j - h_0|^2 - d_j N, 0) + c_j N`` and that of dropping the residual as
     ``max(|h_0|^2 - N, 0)``, N the noise power.
+
+    Examples
+    --------
+    A residual far above the noise is kept whole, one far below it is dropped:
+
+    >>> import numpy as np
+    >>> from eigengrad import neighbors, scale, shapes
+    >>> v, _ = shapes.icosphere(2)
+    >>> A = scale.averaging_matrix(neighbors.knn(v, 6)[1])
+    >>> c, d = scale.smoothing_noise_ratios(lambda s: np.stack([s, s], axis=1), A, (0, 1))
+    >>> h = [np.ones((162, 2, 1)), 0.9 * np.ones((162, 2, 1))]
+    >>> choice, weight = scale.select_smoothing(h, np.full((162, 1), 1e-6), c, d, A)
+    >>> np.unique(choice).tolist(), bool(weight.min() > 0.99)
+    ([0], True)
+    >>> choice, weight = scale.select_smoothing(h, np.full((162, 1), 100.0), c, d, A)
+    >>> np.unique(choice).tolist(), float(weight.max())
+    ([-1], 0.0)
     """
     J, m = len(h), noise_power.shape[1]
     maps = [np.einsum("nim,nim->nm", g, g) for g in h] + [np.einsum("nim,nim->nm", g - h[0], g - h[0])
