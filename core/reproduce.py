@@ -45,13 +45,53 @@ CONTRAST = 3.0
 
 
 def paper_tables() -> dict:
-    """The paper's numbers (re-typed from its tables)."""
+    """The paper's numbers (re-typed from its tables).
+
+    Returns
+    -------
+    dict
+        Keyed by table: ``"table2_laplacian_error_L2_Linf_percent"``,
+        ``"table3_gradient_error"``, ``"figure3b_noise"``, ... ; each with a ``"_setup"`` text
+        and one entry per sphere or noise case. Errors are percentages, angles degrees.
+
+    Examples
+    --------
+    >>> tables = paper_tables()
+    >>> tables["table2_laplacian_error_L2_Linf_percent"]["functions"]
+    ['x', 'x^2', 'e^x']
+    >>> sorted(tables["table3_gradient_error"]["uniform_2562"])
+    ['f1', 'f2']
+    """
     text = resources.files("eigengrad").joinpath("data/paper_tables.json").read_text()
     return json.loads(text)
 
 
 def gradient_errors(g: np.ndarray, truth: np.ndarray) -> dict:
-    """Magnitude error (%), median and mean angle (degrees) of a field against the truth."""
+    """Magnitude error (%), median and mean angle (degrees) of a field against the truth.
+
+    Parameters
+    ----------
+    g : (n, 3) ndarray
+        The estimated gradient at each point.
+    truth : (n, 3) ndarray
+        The exact gradient at each point.
+
+    Returns
+    -------
+    dict
+        ``"magnitude"``: ``100 * sum | |g| - |truth| | / sum |truth|`` (percent);
+        ``"median_angle"`` and ``"mean_angle"``: the angle between ``g`` and ``truth`` over the
+        points (degrees).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> truth = np.array([[1.0, 0, 0], [0, 2, 0], [0, 0, 1]])
+    >>> estimate = np.array([[0.0, 1, 0], [0, 2, 0], [0, 0, 1]])
+    >>> e = gradient_errors(estimate, truth)
+    >>> round(e["magnitude"]), round(e["median_angle"]), round(e["mean_angle"])
+    (0, 0, 30)
+    """
     ng, nt = np.linalg.norm(g, axis=1), np.linalg.norm(truth, axis=1)
     cos = np.einsum("ij,ij->i", g, truth) / np.maximum(ng * nt, 1e-300)
     ang = np.degrees(np.arccos(np.clip(cos, -1.0, 1.0)))
@@ -83,7 +123,37 @@ def table2(seeds=(0, 1, 2), sampler: str = SAMPLER, with_pcd: bool = True, contr
            spacing: str = "cvt", h=None) -> dict:
     """Table 2: L2 / Linf errors (%) of ``L f`` for x, x^2, e^x on the three spheres.
 
-    ``h``: the kernel width of every operator (None: the default; ``"global"``: the single width).
+    Parameters
+    ----------
+    seeds : sequence of int, optional
+        Random samplings averaged per cell on the non-uniform spheres.
+    sampler : str, optional
+        The non-uniform density: ``"polar"``, ``"patches"`` or ``"stripes"``.
+    with_pcd : bool, optional
+        Also the (slow) PCD-Laplace rows.
+    contrast : float, optional
+        Density contrast of the non-uniform spheres.
+    spacing : str, optional
+        How the non-uniform points are spaced: ``"cvt"``, ``"blue"`` or ``"random"``.
+    h : float, str or None, optional
+        The kernel width of every operator (None: the default; ``"global"``: the single
+        width).
+
+    Returns
+    -------
+    dict
+        ``out[sphere][operator]`` with ``"mean"`` and ``"std"``: (3, 2) nested lists, one row
+        per function, the L2 and Linf errors in percent.
+
+    Examples
+    --------
+    Each call takes longer than a doctest should, so this example is not run here; the test
+    suite checks the same cells against the paper's (tests/test_laplacian.py) and
+    ``make reproduce`` runs it.
+
+    >>> cells = table2(seeds=(0,), with_pcd=False)                  # doctest: +SKIP
+    >>> sorted(cells["uniform_2562"])                               # doctest: +SKIP
+    ['Voronoi-L', 'mesh-L']
     """
     out = {}
     funcs = [shapes.FUNCTIONS[k] for k in ("x", "x^2", "e^x")]
@@ -106,7 +176,41 @@ def table2(seeds=(0, 1, 2), sampler: str = SAMPLER, with_pcd: bool = True, contr
 
 def table3(seeds=(0, 1, 2), sampler: str = SAMPLER, n_eigs: int = 100, method: str | None = None,
            contrast: float = CONTRAST, spacing: str = "cvt", h=None) -> dict:
-    """Table 3: magnitude error (%) and median angle (deg) of eigen-gradients of f1 = x and f2."""
+    """Table 3: magnitude error (%) and median angle (deg) of eigen-gradients of f1 = x and f2.
+
+    Parameters
+    ----------
+    seeds : sequence of int, optional
+        Random samplings averaged per cell on the non-uniform spheres.
+    sampler : str, optional
+        The non-uniform density: ``"polar"``, ``"patches"`` or ``"stripes"``.
+    n_eigs : int, optional
+        Eigenpairs N of each basis.
+    method : str or None, optional
+        ``"chain"`` or ``"paper"`` (None: :func:`eigengrad.eigen_gradient`'s default).
+    contrast : float, optional
+        Density contrast of the non-uniform spheres.
+    spacing : str, optional
+        How the non-uniform points are spaced.
+    h : float, str or None, optional
+        The kernel width of every operator.
+
+    Returns
+    -------
+    dict
+        ``out[sphere][operator]`` with ``"f1"``, ``"f2"`` (magnitude error in percent, median
+        angle in degrees) and their ``"std_f1"``, ``"std_f2"`` over the seeds.
+
+    Examples
+    --------
+    Each call takes longer than a doctest should, so this example is not run here; the test
+    suite checks the same cells against the paper's (tests/test_gradient.py) and
+    ``make reproduce`` runs it.
+
+    >>> cells = table3(seeds=(0,))                                  # doctest: +SKIP
+    >>> len(cells["nonuniform_2000"]["mesh-L"]["f1"])               # doctest: +SKIP
+    2
+    """
     kw = {} if method is None else {"method": method}
     out = {}
     funcs = {"f1": shapes.FUNCTIONS["x"], "f2": shapes.FUNCTIONS["f2"]}
@@ -151,7 +255,45 @@ def figure3b(seeds=(0, 1, 2), sampler: str = SAMPLER, n: int = 2000, n_eigs: int
              method: str | None = None, contrast: float = CONTRAST, spacing: str = "cvt",
              smooth_geometry: bool = False, h=None) -> dict:
     """Figure 3(b): mean angle (deg) and length error (%) of the eigen-gradient and the
-    quadratic fit of f3 = (sin 5x + 5)(y^3 + 5) e^z under noise."""
+    quadratic fit of f3 = (sin 5x + 5)(y^3 + 5) e^z under noise.
+
+    Parameters
+    ----------
+    seeds : sequence of int, optional
+        Random samplings (and noise draws) averaged per case.
+    sampler : str, optional
+        The non-uniform density.
+    n : int, optional
+        Points per sphere.
+    n_eigs : int, optional
+        Eigenpairs N of each basis.
+    method : str or None, optional
+        ``"chain"`` or ``"paper"`` (None: the default).
+    contrast : float, optional
+        Density contrast of the sphere.
+    spacing : str, optional
+        How the points are spaced.
+    smooth_geometry : bool, optional
+        Pass ``smooth_geometry=True`` to :func:`eigengrad.eigen_gradient`.
+    h : float, str or None, optional
+        The kernel width of every operator.
+
+    Returns
+    -------
+    dict
+        For each case of ``NOISE_CASES``, ``"mean"`` and ``"std"``: [eigen-gradient mean angle
+        (deg), its length error (%), quadratic fit mean angle (deg), its length error (%)].
+
+    Examples
+    --------
+    Each call takes longer than a doctest should, so this example is not run here; the test
+    suite checks the eigen-gradient's cells against the paper's (tests/test_gradient.py) and
+    ``make reproduce`` runs it.
+
+    >>> cells = figure3b(seeds=(0,))                                # doctest: +SKIP
+    >>> sorted(cells)                                               # doctest: +SKIP
+    ['both_noises', 'function_noise_3pc', 'no_noise', 'surface_noise_1pc']
+    """
     kw = {} if method is None else {"method": method}
     if smooth_geometry:
         kw["smooth_geometry"] = True
@@ -292,6 +434,25 @@ def report(results: dict, paper: dict) -> tuple[str, list[str]]:
 
 
 def main(argv=None) -> int:
+    """``eigengrad reproduce``: compute the tables, print ours beside the paper's.
+
+    Parameters
+    ----------
+    argv : list of str, optional
+        The arguments after ``eigengrad reproduce``; default ``sys.argv[1:]``.
+
+    Returns
+    -------
+    int
+        0 (the acceptance cells missed are printed, not an error).
+
+    Examples
+    --------
+    Takes minutes, so not run here; ``make reproduce`` runs it.
+
+    >>> main(["--seeds", "1", "--only", "table2", "--no-pcd", "--no-real-shape"])  # doctest: +SKIP
+    0
+    """
     parser = argparse.ArgumentParser(
         prog="eigengrad reproduce", formatter_class=argparse.ArgumentDefaultsHelpFormatter,
         description="Reproduce the paper's Tables 2 and 3 and figure 3(b); print ours beside theirs.")
