@@ -26,7 +26,46 @@ SCALES = (5, 10, 20, 50, 100, 300)
 
 def run_demo(n_points: int = 2000, seed: int = 0, scales=SCALES, output_dir: str = ".",
              pictures: bool = True, out=sys.stdout) -> dict:
-    """Compute the figure-2 sequence; returns the table rows and the written file names."""
+    """Compute the figure-2 sequence; returns the table rows and the written file names.
+
+    Parameters
+    ----------
+    n_points : int, optional
+        Points sampled on the unit sphere (more than ``max(scales)``).
+    seed : int, optional
+        The random sampling.
+    scales : sequence of int, optional
+        Numbers of eigenvectors K1 of the sequence; the basis has ``max(scales)``.
+    output_dir : str, optional
+        Folder for the two PNG figures.
+    pictures : bool, optional
+        Write the figures (needs matplotlib).
+    out : file-like, optional
+        Where the table is printed.
+
+    Returns
+    -------
+    dict
+        ``"rows"``: (name, errors) pairs, one per scale and one for the quadratic fit, the
+        errors as :func:`eigengrad.reproduce.gradient_errors` gives them; ``"files"``: the PNG
+        files written.
+
+    Examples
+    --------
+    A small run without pictures:
+
+    >>> import io
+    >>> result = run_demo(n_points=300, scales=(5, 10), pictures=False, out=io.StringIO())
+    >>> [name for name, _ in result["rows"]], result["files"]
+    (['eigen, 5 eigenvectors', 'eigen, 10 eigenvectors', 'quadratic fit, k = 15'], [])
+
+    The full demonstration (2000 points, six scales, two figures) takes longer than a doctest
+    should; ``make demo`` runs it:
+
+    >>> result = run_demo(output_dir="pictures")                     # doctest: +SKIP
+    >>> [os.path.basename(name) for name in result["files"]]          # doctest: +SKIP
+    ['eigengrad_demo_field.png', 'eigengrad_demo_errors.png']
+    """
     t0 = time.perf_counter()
     p = shapes.sample_sphere(n_points, "polar", seed)
     fn = shapes.FUNCTIONS["f3"]
@@ -98,6 +137,25 @@ def _figures(p, fields, rows, scales, output_dir):
 
 
 def main(argv=None) -> int:
+    """``eigengrad demo``: print the table and write the figures.
+
+    Parameters
+    ----------
+    argv : list of str, optional
+        The arguments after ``eigengrad demo``; default ``sys.argv[1:]``.
+
+    Returns
+    -------
+    int
+        0 (bad arguments exit with status 2, as argparse does).
+
+    Examples
+    --------
+    Takes longer than a doctest should; ``make demo`` runs it:
+
+    >>> main(["--output-dir", "pictures"])                            # doctest: +SKIP
+    0
+    """
     parser = argparse.ArgumentParser(prog="eigengrad demo", formatter_class=argparse.ArgumentDefaultsHelpFormatter,
                                      description=__doc__.splitlines()[0])
     parser.add_argument("--points", type=int, default=2000, help="points on the sphere")
