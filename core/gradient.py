@@ -80,6 +80,33 @@ def pose_neighbourhoods(basis, k: int, points=None) -> tuple[PointGeometry, np.n
     ``points=None`` is the basis' own pose; a deformed pose of the same shape (same number of
     points) gets its own neighbourhoods, kept on the basis for the next call with that pose.
     A mesh basis' neighbourhoods follow the mesh (:func:`_mesh_pose`).
+
+    Parameters
+    ----------
+    basis : SpectralBasis
+        The basis of the shape.
+    k : int
+        Neighbours per point.
+    points : array_like, shape (n, 3), optional
+        Positions of a deformed pose; default the basis' own.
+
+    Returns
+    -------
+    geometry : PointGeometry
+        The pose's points, tree, spacing and tangent frames.
+    idx : ndarray, shape (n, k) or (n, w)
+        Neighbour indices (a mesh's ring neighbours may be wider than k).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> import eigengrad as eg
+    >>> from eigengrad import shapes
+    >>> p = shapes.sample_sphere(600, "uniform", seed=0)
+    >>> basis = eg.SpectralBasis.from_points(p, n_eigs=20)
+    >>> geom, idx = eg.gradient.pose_neighbourhoods(basis, 10, points=2 * p)
+    >>> idx.shape, bool(np.allclose(geom.points, 2 * p))
+    ((600, 10), True)
     """
     geom = _pose_geometry(basis, points)
     k = validation.check_k(k, geom.points.shape[0])
@@ -187,8 +214,8 @@ def pose_geometry_noise(basis, points=None) -> GeometryNoise:
     >>> import numpy as np
     >>> import eigengrad as eg
     >>> from eigengrad.shapes import sample_sphere
-    >>> p = sample_sphere(2000, "uniform", seed=0)
-    >>> basis = eg.SpectralBasis.from_points(p, n_eigs=30)
+    >>> p = sample_sphere(600, "uniform", seed=0)
+    >>> basis = eg.SpectralBasis.from_points(p, n_eigs=20)
     >>> pose_geometry_noise(basis).clean
     True
     """
@@ -353,11 +380,41 @@ def _adaptive(basis, f, k, points, n_embed, smooth_geometry):
 def adaptive_gradient(basis, f, k: int = 10, points=None, n_embed=None, smooth_geometry=None):
     """The adaptive default's gradient, the function it differentiates and the scale, in one pass.
 
+    Parameters
+    ----------
+    basis : SpectralBasis
+        The basis of the shape.
+    f : array_like, shape (n,) or (n, m)
+        Function values at the basis' points.
+    k : int, optional
+        Neighbours of the tangent-plane fits.
+    points : array_like, shape (n, 3), optional
+        Positions of a deformed pose; the basis' own by default.
+    n_embed : int, optional
+        Upper bound on K1 (default all N).
+    smooth_geometry : bool or None, optional
+        As for :func:`eigen_gradient`.
+
     Returns
     -------
-    grad : (n, 3) or (n, m, 3), as :func:`eigen_gradient` with ``n_function=None``.
-    F : same shape as f, as :func:`adaptive_reconstruction`.
-    scale : ScaleEstimate.
+    grad : ndarray, shape (n, 3) or (n, m, 3)
+        As :func:`eigen_gradient` with ``n_function=None``.
+    F : ndarray
+        Same shape as f, as :func:`adaptive_reconstruction`.
+    scale : ScaleEstimate
+        What was inferred.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> import eigengrad as eg
+    >>> from eigengrad import shapes
+    >>> p = shapes.sample_sphere(600, "uniform", seed=0)
+    >>> basis = eg.SpectralBasis.from_points(p, n_eigs=20)
+    >>> grad, F, scale = eg.gradient.adaptive_gradient(basis, p[:, 0])
+    >>> exact = shapes.surface_gradient(shapes.FUNCTIONS["x"], p)
+    >>> grad.shape, F.shape, bool(np.abs(grad - exact).max() < 0.02)
+    ((600, 3), (600,), True)
     """
     _, single, geom, _, recon, low, high, w, est, residual = _adaptive(basis, f, k, points, n_embed, smooth_geometry)
     g = _to_ambient(geom.frames, low + w[:, None, :] * high)
@@ -373,22 +430,39 @@ def adaptive_reconstruction(basis, f, k: int = 10, points=None, n_embed=None, sm
 
     Parameters
     ----------
-    basis, f, k, points, n_embed, smooth_geometry : as for :func:`eigen_gradient`.
+    basis : SpectralBasis
+        As for :func:`eigen_gradient`.
+    f : array_like, shape (n,) or (n, m)
+        As for :func:`eigen_gradient`.
+    k : int, optional
+        As for :func:`eigen_gradient`.
+    points : array_like, shape (n, 3), optional
+        As for :func:`eigen_gradient`.
+    n_embed : int, optional
+        As for :func:`eigen_gradient`.
+    smooth_geometry : bool or None, optional
+        As for :func:`eigen_gradient`.
 
     Returns
     -------
-    F : same shape as f.
-    scale : ScaleEstimate.
+    F : ndarray
+        Same shape as f, in the units of f.
+    scale : ScaleEstimate
+        What was inferred.
 
     Examples
     --------
+    >>> import numpy as np
     >>> import eigengrad as eg
     >>> from eigengrad import shapes
-    >>> p = shapes.sample_sphere(1000, "polar", seed=0)
-    >>> basis = eg.SpectralBasis.from_points(p, n_eigs=30)
-    >>> F, scale = eg.adaptive_reconstruction(basis, p[:, 2])
-    >>> F.shape, scale.n_function <= 30
-    ((1000,), True)
+    >>> p = shapes.sample_sphere(600, "uniform", seed=0)
+    >>> basis = eg.SpectralBasis.from_points(p, n_eigs=20)
+    >>> noisy = p[:, 2] + 0.1 * np.random.default_rng(0).standard_normal(len(p))
+    >>> F, scale = eg.adaptive_reconstruction(basis, noisy)
+    >>> F.shape, scale.n_function <= 20
+    ((600,), True)
+    >>> bool(np.abs(F - p[:, 2]).mean() < 0.5 * np.abs(noisy - p[:, 2]).mean())
+    True
     """
     _, F, est = adaptive_gradient(basis, f, k, points, n_embed, smooth_geometry)
     return F, est
@@ -402,23 +476,29 @@ def estimate_noise(basis, f, k: int = 10, points=None):
 
     Parameters
     ----------
-    basis : SpectralBasis of the shape.
-    f : (n,) or (n, m) function values at the basis' points.
-    k : neighbours of the local quadratic fits (at least 5).
-    points : (n, 3) positions of a deformed pose; the basis' own by default.
+    basis : SpectralBasis
+        The basis of the shape.
+    f : array_like, shape (n,) or (n, m)
+        Function values at the basis' points.
+    k : int, optional
+        Neighbours of the local quadratic fits (at least 5).
+    points : array_like, shape (n, 3), optional
+        Positions of a deformed pose; the basis' own by default.
 
     Returns
     -------
-    float, or (m,) for m functions, in the units of f; 0 for a constant f.
+    float or ndarray, shape (m,)
+        In the units of f; 0 for a constant f.
 
     Examples
     --------
-    >>> import numpy as np, eigengrad as eg
+    >>> import numpy as np
+    >>> import eigengrad as eg
     >>> from eigengrad import shapes
-    >>> p = shapes.sample_sphere(1500, "polar", seed=0)
-    >>> basis = eg.SpectralBasis.from_points(p, n_eigs=40)
+    >>> p = shapes.sample_sphere(600, "uniform", seed=0)
+    >>> basis = eg.SpectralBasis.from_points(p, n_eigs=20)
     >>> f = p[:, 0] + 0.05 * np.random.default_rng(0).standard_normal(len(p))
-    >>> abs(eg.estimate_noise(basis, f) / 0.05 - 1) < 0.1
+    >>> bool(abs(eg.estimate_noise(basis, f) / 0.05 - 1) < 0.1)
     True
     """
     a, single = validation.check_function(f, basis.n_points)
@@ -434,24 +514,36 @@ def infer_scale(basis, f, k: int = 10, points=None, n_embed=None, smooth_geometr
 
     Parameters
     ----------
-    basis, f, k, points, n_embed, smooth_geometry : as for :func:`eigen_gradient`; K1 is at most
-        ``n_embed`` (default all N).
+    basis : SpectralBasis
+        As for :func:`eigen_gradient`.
+    f : array_like, shape (n,) or (n, m)
+        As for :func:`eigen_gradient`.
+    k : int, optional
+        As for :func:`eigen_gradient`.
+    points : array_like, shape (n, 3), optional
+        As for :func:`eigen_gradient`.
+    n_embed : int, optional
+        K1 is at most ``n_embed`` (default all N).
+    smooth_geometry : bool or None, optional
+        As for :func:`eigen_gradient`.
 
     Returns
     -------
-    ScaleEstimate: the noise, K1 and the kept fraction of the residual, per function; its
-    ``summary()`` is one line for a front end.
+    ScaleEstimate
+        The noise, K1 and the kept fraction of the residual, per function; its ``summary()`` is
+        one line for a front end.
 
     Examples
     --------
-    >>> import numpy as np, eigengrad as eg
+    >>> import numpy as np
+    >>> import eigengrad as eg
     >>> from eigengrad import shapes
-    >>> p = shapes.sample_sphere(1500, "polar", seed=0)
-    >>> basis = eg.SpectralBasis.from_points(p, n_eigs=40)
-    >>> eg.infer_scale(basis, p[:, 0] * p[:, 1]).kept > 0.9
+    >>> p = shapes.sample_sphere(600, "uniform", seed=0)
+    >>> basis = eg.SpectralBasis.from_points(p, n_eigs=20)
+    >>> bool(eg.infer_scale(basis, p[:, 0] * p[:, 1]).kept > 0.9)
     True
     >>> noisy = p[:, 0] + 0.1 * np.random.default_rng(0).standard_normal(len(p))
-    >>> eg.infer_scale(basis, noisy).kept < 0.5
+    >>> bool(eg.infer_scale(basis, noisy).kept < 0.5)
     True
     """
     return _adaptive(basis, f, k, points, n_embed, smooth_geometry)[-2]
@@ -499,28 +591,57 @@ def eigen_gradient(basis, f, n_function=None, n_embed=None, t=None, k: int = 10,
     Parameters
     ----------
     basis : SpectralBasis
-    f : (n,) or (n, m) function values at the basis' points.
-    n_function : K1, eigenvectors used for the function: the gradient of the K1-term
-        reconstruction, the paper's. Default ``None``, "adaptive" (``method="chain"``): K1 and how
-        much of f beyond the reconstruction to keep, point by point, are inferred from the noise
-        in f (:mod:`eigengrad.scale`; :func:`infer_scale` tells what was inferred). With
+        The basis of the shape.
+    f : array_like, shape (n,) or (n, m)
+        Function values at the basis' points.
+    n_function : int or None, optional
+        K1, eigenvectors used for the function: the gradient of the K1-term reconstruction, the
+        paper's. Default ``None``, "adaptive" (``method="chain"``): K1 and how much of f beyond the
+        reconstruction to keep, point by point, are inferred from the noise in f
+        (:mod:`eigengrad.scale`; :func:`infer_scale` tells what was inferred). With
         ``method="paper"`` the default is all N (K2).
-    n_embed : K2 >= K1, eigenvectors of the embedding (default: all N); ``method="paper"`` only.
-    t : diffusion time (default ``30 d0^2``, d0 the mean distance to the k nearest neighbours).
-    k : neighbours of the tangent-plane fits (paper: 10).
-    points : (n, 3) positions of a deformed (isometric) pose of the same shape; the spectral
-        part is reused and the tangent planes come from the pose.
-    method : ``"chain"`` or ``"paper"`` (see the module docstring).
-    smooth_geometry : None (default), True or False. None: the noise in the positions is
-        estimated (:func:`eigengrad.estimate_geometry_noise`) and, where there is any, taken out
-        of them before the tangent planes and offsets are fitted, as much as it calls for
-        (:func:`eigengrad.geometry_noise.denoised_positions`); clean positions, and a mesh
-        basis' vertices, are used as they are. True: fit them to the low-pass reconstruction
-        of the positions from K2 eigenvectors (the paper's smoothing). False: to the raw positions.
+    n_embed : int or None, optional
+        K2 >= K1, eigenvectors of the embedding (default: all N); ``method="paper"`` only.
+    t : float, optional
+        Diffusion time, in the points' units squared (default ``30 d0^2``, d0 the mean distance
+        to the k nearest neighbours).
+    k : int, optional
+        Neighbours of the tangent-plane fits (paper: 10).
+    points : array_like, shape (n, 3), optional
+        Positions of a deformed (isometric) pose of the same shape; the spectral part is reused
+        and the tangent planes come from the pose.
+    method : {"chain", "paper"}, optional
+        The estimator of Step 3 (see the module docstring).
+    smooth_geometry : bool or None, optional
+        None (default): the noise in the positions is estimated
+        (:func:`eigengrad.estimate_geometry_noise`) and, where there is any, taken out of them
+        before the tangent planes and offsets are fitted, as much as it calls for
+        (:func:`eigengrad.geometry_noise.denoised_positions`); clean positions, and a mesh basis'
+        vertices, are used as they are. True: fit them to the low-pass reconstruction of the
+        positions from K2 eigenvectors (the paper's smoothing). False: to the raw positions.
 
     Returns
     -------
-    grad : (n, 3) for one function, (n, m, 3) for m functions; tangent to the (smoothed) surface.
+    grad : ndarray, shape (n, 3) or (n, m, 3)
+        (n, 3) for one function, (n, m, 3) for m functions; tangent to the (smoothed) surface, in
+        the units of f per unit of the points' length.
+
+    Examples
+    --------
+    The gradient of ``x`` on the unit sphere is ``e_x`` minus its normal part:
+
+    >>> import numpy as np
+    >>> import eigengrad as eg
+    >>> from eigengrad import shapes
+    >>> p = shapes.sample_sphere(600, "uniform", seed=0)
+    >>> basis = eg.SpectralBasis.from_points(p, n_eigs=20)
+    >>> exact = shapes.surface_gradient(shapes.FUNCTIONS["x"], p)
+    >>> g = eg.eigen_gradient(basis, p[:, 0], n_function=4)
+    >>> g.shape, bool(np.abs(g - exact).max() < 0.05)
+    ((600, 3), True)
+    >>> g2 = eg.eigen_gradient(basis, np.stack([p[:, 0], 3 * p[:, 0]], axis=1), n_function=4)
+    >>> g2.shape, bool(np.allclose(g2[:, 1], 3 * g))
+    ((600, 2, 3), True)
     """
     if method == "chain" and n_function is None:
         return adaptive_gradient(basis, f, k, points, n_embed, smooth_geometry)[0]
@@ -535,7 +656,47 @@ def eigen_gradient(basis, f, n_function=None, n_embed=None, t=None, k: int = 10,
 
 def eigen_gradient_magnitude(basis, f, n_function=None, n_embed=None, t=None, k: int = 10,
                              points=None, method: str = DEFAULT_METHOD, smooth_geometry=None):
-    """``|grad f|`` at every point: (n,) or (n, m). With ``method="paper"`` the pull-back is skipped."""
+    """``|grad f|`` at every point. With ``method="paper"`` the pull-back is skipped.
+
+    Parameters
+    ----------
+    basis : SpectralBasis
+        As for :func:`eigen_gradient`.
+    f : array_like, shape (n,) or (n, m)
+        As for :func:`eigen_gradient`.
+    n_function : int or None, optional
+        As for :func:`eigen_gradient`.
+    n_embed : int or None, optional
+        As for :func:`eigen_gradient`.
+    t : float, optional
+        As for :func:`eigen_gradient`.
+    k : int, optional
+        As for :func:`eigen_gradient`.
+    points : array_like, shape (n, 3), optional
+        As for :func:`eigen_gradient`.
+    method : {"chain", "paper"}, optional
+        As for :func:`eigen_gradient`.
+    smooth_geometry : bool or None, optional
+        As for :func:`eigen_gradient`.
+
+    Returns
+    -------
+    ndarray, shape (n,) or (n, m)
+        Non-negative, in the units of f per unit of the points' length.
+
+    Examples
+    --------
+    On the unit sphere ``|grad x| = sqrt(1 - x^2)``:
+
+    >>> import numpy as np
+    >>> import eigengrad as eg
+    >>> from eigengrad import shapes
+    >>> p = shapes.sample_sphere(600, "uniform", seed=0)
+    >>> basis = eg.SpectralBasis.from_points(p, n_eigs=20)
+    >>> m = eg.eigen_gradient_magnitude(basis, p[:, 0], n_function=4)
+    >>> m.shape, bool(np.abs(m - np.sqrt(1 - p[:, 0] ** 2)).max() < 0.05)
+    ((600,), True)
+    """
     if method == "paper":
         a, single, k1, k2, geom, idx, alpha = _prepare(basis, f, n_function, n_embed, k, points, method,
                                                        smooth_geometry)
