@@ -4,10 +4,12 @@ One test per module of ``eigengrad`` (``core/`` and ``core/solvers/``); the adap
 host libraries (PyMeshLab, Open3D) are left to their own tests.
 """
 
+import contextlib
 import doctest
 import importlib
 import pkgutil
 
+import numpy as np
 import pytest
 
 import eigengrad
@@ -17,6 +19,14 @@ SKIPPED = ("eigengrad.meshlab_filter", "eigengrad.open3d_ext")
 # Modules whose examples need an optional library, by the library they need.
 NEEDS = {}
 OPTIONFLAGS = doctest.ELLIPSIS | doctest.NORMALIZE_WHITESPACE
+
+
+def _printing():
+    """numpy >= 2 shows a scalar as ``np.float64(3.0)``; the examples are written as numpy 1
+    prints it (``3.0``), and numpy 2's legacy printing mode reads them the same way."""
+    if int(np.__version__.split(".")[0]) >= 2:
+        return np.printoptions(legacy="1.25")
+    return contextlib.nullcontext()
 
 
 def _module_names():
@@ -36,7 +46,8 @@ def test_examples(name):
     for library in NEEDS.get(name, ()):
         pytest.importorskip(library)
     module = importlib.import_module(name)
-    result = doctest.testmod(module, optionflags=OPTIONFLAGS)
+    with _printing():
+        result = doctest.testmod(module, optionflags=OPTIONFLAGS)
     assert result.failed == 0, f"{result.failed} of {result.attempted} examples of {name} failed"
 
 
