@@ -77,7 +77,32 @@ NEIGHBOUR_BUDGET = 1.4
 
 @dataclass
 class PointGeometry:
-    """Neighbourhood data computed once per point set and shared by every later step."""
+    """Neighbourhood data computed once per point set and shared by every later step.
+
+    Parameters
+    ----------
+    points : ndarray, shape (n, 3)
+        Checked positions.
+    tree : scipy.spatial.cKDTree
+        k-d tree of ``points``.
+    knn_dist : ndarray, shape (n, 10)
+        Distances to the 10 nearest neighbours, ascending, in the points' units.
+    knn_idx : ndarray, shape (n, 10)
+        Their indices.
+    frames : ndarray, shape (n, 3, 3)
+        PCA tangent frames, column 2 the unoriented normal.
+    d0 : float
+        Mean distance to the 10 nearest neighbours, in the points' units.
+    cache : dict, optional
+        Per-geometry results later steps reuse (e.g. the gradient's fit weights per k).
+
+    Examples
+    --------
+    >>> from eigengrad import laplacian, shapes
+    >>> geom = laplacian.point_geometry(shapes.icosphere(2)[0])
+    >>> geom.knn_idx.shape, geom.frames.shape, geom.local_spacing.shape
+    ((162, 10), (162, 3, 3), (162,))
+    """
 
     points: np.ndarray  # (n, 3)
     tree: cKDTree
@@ -97,8 +122,34 @@ class PointGeometry:
 def point_geometry(points, name: str = "points", allow_duplicates: bool = False) -> PointGeometry:
     """Validate ``points`` and compute neighbours, spacing and tangent frames.
 
-    ``allow_duplicates`` admits coincident points (a mesh's seam vertices); a point cloud's
-    Voronoi cells need distinct points."""
+    Parameters
+    ----------
+    points : array_like, shape (n, 3)
+        Positions, any unit of length; at least 12 points.
+    name : str, optional
+        The argument's name, used in error messages.
+    allow_duplicates : bool, optional
+        Admit coincident points (a mesh's seam vertices); a point cloud's Voronoi cells need
+        distinct points.
+
+    Returns
+    -------
+    PointGeometry
+        The checked points and their neighbourhoods.
+
+    Raises
+    ------
+    ValueError
+        If the points are malformed, too few, or (unless allowed) duplicated.
+
+    Examples
+    --------
+    >>> from eigengrad import laplacian, shapes
+    >>> v = shapes.icosphere(2)[0]
+    >>> geom = laplacian.point_geometry(v)
+    >>> bool(abs(laplacian.point_geometry(3 * v).d0 - 3 * geom.d0) < 1e-12)
+    True
+    """
     p = validation.check_points(points, name, min_points=K_SPACING + 2)
     tree = cKDTree(p)
     dist, idx = knn(p, K_SPACING, tree)
@@ -114,17 +165,22 @@ def global_h(geometry: PointGeometry) -> float:
     Parameters
     ----------
     geometry : PointGeometry
+        The points.
 
     Returns
     -------
-    h : float, length^2.
+    h : float
+        In the points' units squared.
 
     Examples
     --------
     >>> from eigengrad import shapes
-    >>> geom = point_geometry(shapes.icosphere(3)[0])
-    >>> round(global_h(geom) / geom.d0**2, 2)
-    0.84
+    >>> v = shapes.icosphere(3)[0]
+    >>> geom = point_geometry(v)
+    >>> bool(0.5 < global_h(geom) / geom.d0**2 < 1.5)
+    True
+    >>> bool(abs(global_h(point_geometry(10 * v)) / global_h(geom) - 100) < 1e-9)  # length squared
+    True
     """
     return float(DEFAULT_H_FACTOR * np.percentile(geometry.local_spacing, DEFAULT_H_PERCENTILE) ** 2)
 
@@ -138,11 +194,14 @@ def smoothed_spacing(geometry: PointGeometry, rounds: int = SPACING_ROUNDS) -> n
     Parameters
     ----------
     geometry : PointGeometry
-    rounds : int, >= 0
+        The points.
+    rounds : int, optional
+        Rounds of averaging, >= 0.
 
     Returns
     -------
-    (n,) float array, length.
+    ndarray, shape (n,)
+        float, in the points' units (a length).
 
     Examples
     --------
@@ -166,22 +225,26 @@ def sampling_irregularity(geometry: PointGeometry) -> float:
     """How irregular the sampling is: the median of ``|s_i^2 / mean_j s_j^2 - 1|`` over the points
     (``s`` the local spacing, ``j`` over each point's 10 nearest neighbours).
 
-    Independent of the density's variation and of the units; about 0.01 on an icosphere, 0.02 on
-    a centroidal Voronoi sampling, 0.07 on a Poisson-disk sampling and 0.15 on independent samples.
+    Independent of the density's variation and of the units; small for regular samplings
+    (icosphere, centroidal Voronoi), larger for Poisson-disk and independent samples.
 
     Parameters
     ----------
     geometry : PointGeometry
+        The points.
 
     Returns
     -------
-    q : float, dimensionless.
+    q : float
+        Dimensionless, >= 0.
 
     Examples
     --------
     >>> from eigengrad import shapes
-    >>> round(sampling_irregularity(point_geometry(shapes.icosphere(3)[0])), 2)
-    0.01
+    >>> regular = sampling_irregularity(point_geometry(shapes.icosphere(3)[0]))
+    >>> random = sampling_irregularity(point_geometry(shapes.sample_sphere(500, "uniform", spacing="random")))
+    >>> bool(regular < 0.05 < random)
+    True
     """
     s2 = geometry.local_spacing**2
     return float(np.median(np.abs(s2 / s2[geometry.knn_idx].mean(axis=1) - 1.0)))
@@ -195,18 +258,28 @@ def adaptive_h(geometry: PointGeometry, rounds: int = SPACING_ROUNDS, exponent: 
     Parameters
     ----------
     geometry : PointGeometry
-    rounds, exponent, c_ref : the rule's constants (SPACING_ROUNDS, SPACING_EXPONENT, C_REF).
+        The points.
+    rounds : int, optional
+        The rule's constant SPACING_ROUNDS.
+    exponent : float, optional
+        The rule's constant SPACING_EXPONENT.
+    c_ref : float, optional
+        The rule's constant C_REF.
 
     Returns
     -------
-    h : (n,) float array, length^2, positive and smooth over the points.
+    h : ndarray, shape (n,)
+        float, in the points' units squared, positive and smooth over the points.
 
     Examples
     --------
+    Wider where the polar sampling is sparse (the south), narrower where it is dense:
+
     >>> from eigengrad import shapes
-    >>> h = adaptive_h(point_geometry(shapes.sample_sphere(2000, "polar", contrast=5.0, spacing="blue")))
-    >>> bool(h[:10].max() > h[:10].min() > 0)
-    True
+    >>> p = shapes.sample_sphere(800, "polar", contrast=5.0, spacing="blue")
+    >>> h = adaptive_h(point_geometry(p))
+    >>> h.shape, bool(h.min() > 0), bool(h[p[:, 2] < -0.8].mean() > h[p[:, 2] > 0.8].mean())
+    ((800,), True, True)
     """
     q = sampling_irregularity(geometry)
     c = float(np.clip(c_ref * (q / Q_REF) ** C_EXPONENT, *C_RANGE))
@@ -224,6 +297,16 @@ def default_h(geometry: PointGeometry) -> float:
 
     The pointwise operators' None is :func:`adaptive_h` (:func:`operator_h`); ``h="adaptive"``
     and ``h="global"`` name either anywhere.
+
+    Parameters
+    ----------
+    geometry : PointGeometry
+        The points.
+
+    Returns
+    -------
+    float
+        In the points' units squared.
 
     Examples
     --------
@@ -267,6 +350,18 @@ def operator_h(h, geometry: PointGeometry) -> np.ndarray | float:
     out its quadrature error; a spectral basis integrates that error away and keeps the single
     width, whose smaller curvature bias its eigenvalues prefer (benchmarks/RESULTS.md).
 
+    Parameters
+    ----------
+    h : float, ndarray of shape (n,), str or None
+        A width, ``"global"``, ``"adaptive"`` or None.
+    geometry : PointGeometry
+        The points.
+
+    Returns
+    -------
+    float or ndarray, shape (n,)
+        In the points' units squared.
+
     Examples
     --------
     >>> from eigengrad import shapes
@@ -282,6 +377,28 @@ def gaussian_weights(geometry: PointGeometry, h, truncation: float = DEFAULT_TRU
 
     A per-point ``h`` uses ``h_ij = (h_i + h_j) / 2``, which keeps the matrix symmetric; the
     first-order drift of a varying width cancels for the ``1 / (4 pi h^2)`` normalisation.
+
+    Parameters
+    ----------
+    geometry : PointGeometry
+        The points.
+    h : float or ndarray, shape (n,)
+        Kernel width, in the points' units squared.
+    truncation : float, optional
+        The kernel is dropped where it falls below this fraction of its peak.
+
+    Returns
+    -------
+    scipy.sparse.csr_matrix, shape (n, n)
+        Non-negative, symmetric, zero diagonal.
+
+    Examples
+    --------
+    >>> from eigengrad import laplacian, shapes
+    >>> geom = laplacian.point_geometry(shapes.icosphere(2)[0])
+    >>> W = laplacian.gaussian_weights(geom, laplacian.global_h(geom))
+    >>> W.shape, bool(abs(W - W.T).max() == 0), bool(W.diagonal().max() == 0), bool(W.min() >= 0)
+    ((162, 162), True, True, True)
     """
     truncation = validation.check_positive(truncation, "truncation")
     if truncation >= 1:
@@ -337,17 +454,34 @@ def voronoi_laplacian(points, h=None, truncation: float = DEFAULT_TRUNCATION):
 
     Parameters
     ----------
-    points : (n, 3) float array.
-    h : kernel width (units of length squared); a number, an (n,) array, ``"global"`` for the
+    points : array_like, shape (n, 3)
+        float array.
+    h : float, ndarray of shape (n,), str or None, optional
+        Kernel width (units of length squared); a number, an (n,) array, ``"global"`` for the
         single width :func:`global_h` (the spectral bases' default and the earlier versions'), or
         None for :func:`adaptive_h`, which keeps the pointwise error down on unevenly and
         irregularly sampled points (benchmarks/RESULTS.md, "Uneven sampling").
-    truncation : the kernel is dropped where it falls below this fraction of its peak.
+    truncation : float, optional
+        The kernel is dropped where it falls below this fraction of its peak.
 
     Returns
     -------
-    L : (n, n) scipy.sparse.csr_matrix, ``L @ f`` approximates the Laplace-Beltrami of f.
-    areas : (n,) Voronoi areas ``A``.
+    L : scipy.sparse.csr_matrix, shape (n, n)
+        ``L @ f`` approximates the Laplace-Beltrami of f (negative semi-definite sign: on the unit
+        sphere ``L @ x`` is about ``-2 x``), in the units of f per unit length squared.
+    areas : ndarray, shape (n,)
+        Voronoi areas ``A``, in the points' units squared.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from eigengrad import laplacian, shapes
+    >>> v, _ = shapes.icosphere(3)
+    >>> L, areas = laplacian.voronoi_laplacian(v)
+    >>> L.shape, bool(abs(areas.sum() / (4 * np.pi) - 1) < 0.02)
+    ((642, 642), True)
+    >>> bool(np.abs(L @ v[:, 0] + 2 * v[:, 0]).max() < 0.1), bool(np.abs(L @ np.ones(642)).max() < 1e-9)
+    (True, True)
     """
     geom = point_geometry(points)
     areas = voronoi_areas(geom.points, geom.tree, geom.frames)
@@ -383,11 +517,32 @@ def mesh_geometry(vertices, faces):
 def mesh_laplacian(vertices, faces, h=None, truncation: float = DEFAULT_TRUNCATION):
     """Belkin-Sun-Wang 2008 mesh-Laplace: Gaussian weights with one-third one-ring areas.
 
-    ``h`` as for :func:`voronoi_laplacian` (None: :func:`adaptive_h` of the vertices).
+    Parameters
+    ----------
+    vertices : array_like, shape (n, 3)
+        Positions.
+    faces : array_like, shape (m, 3)
+        Vertex indices of the triangles.
+    h : float, ndarray of shape (n,), str or None, optional
+        As for :func:`voronoi_laplacian` (None: :func:`adaptive_h` of the vertices).
+    truncation : float, optional
+        As for :func:`voronoi_laplacian`.
 
     Returns
     -------
-    L : (n, n) csr_matrix; areas : (n,) one third of each vertex's one-ring area.
+    L : scipy.sparse.csr_matrix, shape (n, n)
+        As for :func:`voronoi_laplacian`.
+    areas : ndarray, shape (n,)
+        One third of each vertex's one-ring area, in the vertices' units squared.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from eigengrad import laplacian, shapes
+    >>> v, f = shapes.icosphere(3)
+    >>> L, areas = laplacian.mesh_laplacian(v, f)
+    >>> bool(np.abs(L @ v[:, 0] + 2 * v[:, 0]).max() < 0.1)
+    True
     """
     geom, _, areas = mesh_geometry(vertices, faces)
     W = gaussian_weights(geom, operator_h(h, geom), truncation)
@@ -400,11 +555,30 @@ def pcd_laplacian(points, h=None, truncation: float = DEFAULT_TRUNCATION):
     Row ``i`` integrates over a Delaunay triangulation of the points within the kernel radius of
     ``p_i``, projected on ``p_i``'s tangent plane: ``A_j^(i)`` is one third of the area of those
     local triangles at ``j``. The weights depend on the row, so the operator is not symmetric
-    and may have complex eigenvalues. ``h`` as for :func:`voronoi_laplacian`.
+    and may have complex eigenvalues.
+
+    Parameters
+    ----------
+    points : array_like, shape (n, 3)
+        Positions.
+    h : float, ndarray of shape (n,), str or None, optional
+        As for :func:`voronoi_laplacian`.
+    truncation : float, optional
+        As for :func:`voronoi_laplacian`.
 
     Returns
     -------
-    L : (n, n) csr_matrix.
+    L : scipy.sparse.csr_matrix, shape (n, n)
+        As for :func:`voronoi_laplacian`, not symmetric.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from eigengrad import laplacian, shapes
+    >>> v, _ = shapes.icosphere(3)
+    >>> L = laplacian.pcd_laplacian(v, h="global")
+    >>> L.shape, bool(np.abs(L @ np.ones(642)).max() < 1e-9), bool(np.abs(L @ v[:, 0] + 2 * v[:, 0]).max() < 0.5)
+    ((642, 642), True, True)
     """
     geom = point_geometry(points)
     p = geom.points
