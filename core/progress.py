@@ -267,17 +267,35 @@ class ProcessRun:
         self.process = None
 
     def start(self) -> None:
+        """Start the child process; its reports queue up until :meth:`wait` relays them."""
         self.process = self._context.Process(target=_child_main, daemon=True,
                                              args=(self._queue, self.function, self.args, self.kwargs))
         self.process.start()
 
     @property
     def pid(self) -> int | None:
+        """The child's process id, or None before :meth:`start`."""
         return None if self.process is None else self.process.pid
 
     def wait(self, poll_seconds: float = 0.1):
         """Relay progress until the child is done; its result, or its exception raised here.
-        An exception raised by the progress callback terminates the child and propagates."""
+        An exception raised by the progress callback terminates the child and propagates.
+
+        Parameters
+        ----------
+        poll_seconds : float, optional
+            How long to wait for a report before checking that the child is still alive.
+
+        Returns
+        -------
+        object
+            What ``function`` returned in the child.
+
+        Raises
+        ------
+        ProcessEnded
+            When the child ended without a result.
+        """
         import queue as queues
 
         try:
@@ -303,6 +321,7 @@ class ProcessRun:
             self.terminate()
 
     def terminate(self) -> None:
+        """Stop the child if it still runs, and wait (at most 5 s) for it to end."""
         if self.process is not None and self.process.is_alive():
             self.process.terminate()
         if self.process is not None:
