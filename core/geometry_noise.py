@@ -52,15 +52,28 @@ CLEAN_FRACTION = 0.02
 class GeometryNoise:
     """The noise inferred in a point set's positions.
 
-    Attributes
+    Parameters
     ----------
-    sd : standard deviation of the noise along the normal, in the points' units (for isotropic
+    sd : float
+        Standard deviation of the noise along the normal, in the points' units (for isotropic
         Gaussian noise, the standard deviation of each coordinate).
-    rms : ``sqrt(3) sd``, the RMS length of isotropic noise vectors.
-    relative : ``rms`` over the diameter (twice the largest distance from the centroid).
-    spacing : d0, the mean distance of a point to its 10 nearest neighbours.
-    k : the neighbour count whose residual gave the estimate.
-    clean : whether ``sd < CLEAN_FRACTION * spacing`` (the geometry is then used as it is).
+    rms : float
+        ``sqrt(3) sd``, the RMS length of isotropic noise vectors, in the points' units.
+    relative : float
+        ``rms`` over the diameter (twice the largest distance from the centroid); unit-free.
+    spacing : float
+        d0, the mean distance of a point to its 10 nearest neighbours, in the points' units.
+    k : int
+        The neighbour count whose residual gave the estimate.
+    clean : bool
+        Whether ``sd < CLEAN_FRACTION * spacing`` (the geometry is then used as it is).
+
+    Examples
+    --------
+    >>> from eigengrad import shapes
+    >>> est = estimate_geometry_noise(shapes.icosphere(3)[0])
+    >>> est.clean, bool(est.sd < est.spacing)
+    (True, True)
     """
 
     sd: float
@@ -102,9 +115,12 @@ def estimate_geometry_noise(points, scales=NOISE_SCALES, tree: cKDTree | None = 
 
     Parameters
     ----------
-    points : (n, 3) positions (a point cloud or a mesh's vertices), n > the largest scale.
-    scales : neighbour counts of the local quadratic fits (see the module docstring).
-    tree : optional k-d tree of the points, to reuse.
+    points : array_like, shape (n, 3)
+        Positions (a point cloud or a mesh's vertices), n > the largest scale.
+    scales : tuple of int, optional
+        Neighbour counts of the local quadratic fits (see the module docstring).
+    tree : scipy.spatial.cKDTree, optional
+        k-d tree of the points, to reuse.
 
     Returns
     -------
@@ -117,11 +133,11 @@ def estimate_geometry_noise(points, scales=NOISE_SCALES, tree: cKDTree | None = 
     >>> import numpy as np
     >>> import eigengrad as eg
     >>> from eigengrad.shapes import sample_sphere
-    >>> p = sample_sphere(4000, "uniform", seed=0)
+    >>> p = sample_sphere(1000, "uniform", seed=0)
     >>> noisy = p + 0.01 * np.random.default_rng(0).standard_normal(p.shape)
     >>> est = eg.estimate_geometry_noise(noisy)
-    >>> bool(abs(est.sd - 0.01) < 0.0025)
-    True
+    >>> bool(abs(est.sd - 0.01) < 0.0025), est.clean
+    (True, False)
     >>> eg.estimate_geometry_noise(p).clean
     True
     """
@@ -177,15 +193,40 @@ def denoised_positions(points: np.ndarray, lowpass: np.ndarray, noise_sd: float,
 
     Parameters
     ----------
-    points : (n, 3) positions; lowpass : (n, 3) their low-pass reconstruction (e.g. a spectral
-        basis' :meth:`~eigengrad.SpectralBasis.reconstruct` of the positions).
-    noise_sd : standard deviation of the noise per coordinate (:func:`estimate_geometry_noise`).
-    neighbor_idx : (n, k) neighbours of the means.
-    rounds : number of neighbour means (bands ``rounds + 1``).
+    points : ndarray, shape (n, 3)
+        Positions.
+    lowpass : ndarray, shape (n, 3)
+        Their low-pass reconstruction (e.g. a spectral basis'
+        :meth:`~eigengrad.SpectralBasis.reconstruct` of the positions).
+    noise_sd : float
+        Standard deviation of the noise per coordinate (:func:`estimate_geometry_noise`), in the
+        points' units.
+    neighbor_idx : ndarray, shape (n, k)
+        Neighbours of the means.
+    rounds : int, optional
+        Number of neighbour means (bands ``rounds + 1``).
 
     Returns
     -------
-    (n, 3) ``lowpass`` plus the kept bands; ``noise_sd = 0`` returns the points themselves.
+    ndarray, shape (n, 3)
+        ``lowpass`` plus the kept bands; ``noise_sd = 0`` returns the points themselves.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> import eigengrad as eg
+    >>> from eigengrad import neighbors, shapes
+    >>> p = shapes.sample_sphere(1000, "uniform", seed=0)
+    >>> noisy = p + 0.02 * np.random.default_rng(0).standard_normal(p.shape)
+    >>> lowpass = eg.SpectralBasis.from_points(noisy, n_eigs=20).reconstruct(noisy)
+    >>> idx = neighbors.knn(noisy, 10)[1]
+    >>> out = denoised_positions(noisy, lowpass, 0.02, idx)
+    >>> def off_sphere(q):
+    ...     return np.abs(np.linalg.norm(q, axis=1) - 1).mean()
+    >>> bool(off_sphere(out) < 0.5 * off_sphere(noisy))
+    True
+    >>> bool(np.array_equal(denoised_positions(noisy, lowpass, 0.0, idx), noisy))
+    True
     """
     p = np.asarray(points, dtype=np.float64)
     if noise_sd <= 0:

@@ -43,16 +43,30 @@ def orient_normals(points, normals, k: int = 10, neighbor_idx=None) -> np.ndarra
 
     Parameters
     ----------
-    points : (n, 3) positions.
-    normals : (n, 3) normals of either sign (e.g. column 2 of the tangent frames).
-    k : neighbours of each point in the graph (ignored when ``neighbor_idx`` is given).
-    neighbor_idx : optional (n, k) neighbour indices to reuse.
+    points : array_like, shape (n, 3)
+        Positions.
+    normals : array_like, shape (n, 3)
+        Normals of either sign (e.g. column 2 of the tangent frames).
+    k : int, optional
+        Neighbours of each point in the graph (ignored when ``neighbor_idx`` is given).
+    neighbor_idx : ndarray, shape (n, k), optional
+        Neighbour indices to reuse.
 
     Returns
     -------
-    (n, 3) unit normals, ``+/-`` the input's, consistent along the graph; in each connected
-    piece the one at the point farthest from the piece's centroid points away from it (outwards
-    on a closed surface; a fixed, unit-free choice on an open one).
+    ndarray, shape (n, 3)
+        Unit normals, ``+/-`` the input's, consistent along the graph; in each connected piece
+        the one at the point farthest from the piece's centroid points away from it (outwards on a
+        closed surface; a fixed, unit-free choice on an open one).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from eigengrad import neighbors, normals, shapes
+    >>> v, _ = shapes.icosphere(2)
+    >>> unoriented = neighbors.tangent_frames(v, neighbors.knn(v, 10)[1])[:, :, 2]
+    >>> bool(np.einsum("nd,nd->n", normals.orient_normals(v, unoriented), v).min() > 0.99)  # outwards
+    True
     """
     p = validation.check_points(points)
     n = p.shape[0]
@@ -106,9 +120,26 @@ def mesh_vertex_normals(vertices, faces) -> np.ndarray:
     The faces' winding fixes the orientation; if the mesh encloses a negative volume (inward
     winding) all normals are flipped, so that closed meshes always get outward normals.
 
+    Parameters
+    ----------
+    vertices : array_like, shape (n, 3)
+        Positions.
+    faces : array_like, shape (m, 3)
+        Vertex indices of the triangles.
+
     Returns
     -------
-    (n, 3) unit normals.
+    ndarray, shape (n, 3)
+        Unit normals.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from eigengrad import normals, shapes
+    >>> v, f = shapes.icosphere(2)
+    >>> inward = f[:, ::-1]  # wound the other way: still outwards
+    >>> bool(np.einsum("nd,nd->n", normals.mesh_vertex_normals(v, inward), v).min() > 0.99)
+    True
     """
     v = validation.check_points(vertices, "vertices", min_points=3)
     f = validation.check_faces(faces, v.shape[0])
@@ -151,13 +182,18 @@ def mesh_frames(vertices, faces, neighbor_idx) -> np.ndarray:
 
     Parameters
     ----------
-    vertices : (n, 3); faces : (m, 3).
-    neighbor_idx : (n, k) neighbours along the mesh (:func:`eigengrad.neighbors.mesh_ring_neighbours`).
+    vertices : array_like, shape (n, 3)
+        Positions.
+    faces : array_like, shape (m, 3)
+        Vertex indices of the triangles.
+    neighbor_idx : ndarray, shape (n, k)
+        Neighbours along the mesh (:func:`eigengrad.neighbors.mesh_ring_neighbours`).
 
     Returns
     -------
-    (n, 3, 3) frames: columns 0 and 1 span the tangent plane (column 0 the neighbours' direction
-    of largest spread), column 2 the unit normal, outwards where the faces are wound consistently.
+    ndarray, shape (n, 3, 3)
+        Frames: columns 0 and 1 span the tangent plane (column 0 the neighbours' direction of
+        largest spread), column 2 the unit normal, outwards where the faces are wound consistently.
 
     Examples
     --------
@@ -209,7 +245,28 @@ def mesh_frames(vertices, faces, neighbor_idx) -> np.ndarray:
 
 
 def orientation_agreement(normals, reference) -> float:
-    """Fraction of rows where two normal fields point the same way (``n . r > 0``)."""
+    """Fraction of rows where two normal fields point the same way (``n . r > 0``).
+
+    Parameters
+    ----------
+    normals : array_like, shape (n, 3)
+        One normal field.
+    reference : array_like, shape (n, 3)
+        The other.
+
+    Returns
+    -------
+    float
+        In [0, 1].
+
+    Examples
+    --------
+    >>> from eigengrad import normals, shapes
+    >>> v, f = shapes.icosphere(1)
+    >>> n = normals.mesh_vertex_normals(v, f)
+    >>> normals.orientation_agreement(n, v), normals.orientation_agreement(-n, v)
+    (1.0, 0.0)
+    """
     a = np.asarray(normals, dtype=np.float64)
     b = np.asarray(reference, dtype=np.float64)
     if a.shape != b.shape or a.ndim != 2 or a.shape[1] != 3:
