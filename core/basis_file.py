@@ -47,18 +47,37 @@ def write_basis(path, points, areas, eigenvalues, eigenvectors, faces, h, kind, 
     Parameters
     ----------
     path : str or os.PathLike
+        The file to write (``.npz``).
     points : (n, 3) array
+        Positions the basis was built on.
     areas : (n,) array
+        Area weights, length^2.
     eigenvalues : (N,) array
+        Ascending, 1 / length^2.
     eigenvectors : (n, N) array
+        D-orthonormal.
     faces : (m, 3) int array or None
+        Triangles of a mesh basis.
     h : float or (n,) array
+        Kernel width, length^2.
     kind : {"points", "mesh"}
-    d0, residual : float
+        The operator.
+    d0 : float
+        Mean spacing of the points, length.
+    residual : float
+        Relative residual of the eigenpairs.
 
     Examples
     --------
-    See :meth:`eigengrad.SpectralBasis.save`.
+    Usually called by :meth:`eigengrad.SpectralBasis.save`:
+
+    >>> import os, tempfile
+    >>> import numpy as np
+    >>> path = os.path.join(tempfile.mkdtemp(), "basis.npz")
+    >>> p = np.random.default_rng(0).normal(size=(5, 3))
+    >>> write_basis(path, p, np.ones(5), np.arange(3.0), np.eye(5)[:, :3], None, 0.1, "points", 1.0, 0.0)
+    >>> os.path.exists(path), sorted(read_basis(path))[:3]
+    (True, ['areas', 'd0', 'eigenvalues'])
     """
     with atomic_output(os.fspath(path)) as tmp:
         with open(tmp, "wb") as fh:
@@ -76,6 +95,7 @@ def read_basis(path) -> dict:
     Parameters
     ----------
     path : str or os.PathLike
+        A file written by :func:`write_basis`.
 
     Returns
     -------
@@ -90,7 +110,21 @@ def read_basis(path) -> dict:
 
     Examples
     --------
-    See :meth:`eigengrad.SpectralBasis.load`.
+    Usually called by :meth:`eigengrad.SpectralBasis.load`:
+
+    >>> import os, tempfile
+    >>> import numpy as np
+    >>> path = os.path.join(tempfile.mkdtemp(), "basis.npz")
+    >>> p = np.random.default_rng(0).normal(size=(5, 3))
+    >>> write_basis(path, p, np.ones(5), np.arange(3.0), np.eye(5)[:, :3], None, 0.1, "points", 1.0, 0.0)
+    >>> fields = read_basis(path)
+    >>> bool(np.array_equal(fields["points"], p)), fields["faces"] is None, fields["kind"]
+    (True, True, 'points')
+    >>> try:
+    ...     read_basis(os.path.join(tempfile.mkdtemp(), "missing.npz"))
+    ... except ValueError:
+    ...     print("refused")
+    refused
     """
     path = os.fspath(path)
     try:

@@ -381,8 +381,12 @@ def merge_clusters(indices, codes, multiplicity, neighbor_idx, magnitude):
 
     Returns
     -------
-    indices, codes, multiplicity : ndarray, shape (c',)
-        The merged set, sorted by index. A cluster of net index ``+m`` keeps its ``m`` extrema of
+    indices : ndarray, shape (c',)
+        The merged set's points, sorted by index.
+    codes : ndarray, shape (c',)
+        Their codes.
+    multiplicity : ndarray, shape (c',)
+        Their multiplicities. A cluster of net index ``+m`` keeps its ``m`` extrema of
         smallest magnitude, one of net ``-m`` its saddle of smallest magnitude with multiplicity
         ``m``, one of net 0 vanishes; the Euler sum is unchanged.
 

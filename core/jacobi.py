@@ -241,8 +241,10 @@ def jacobi_set(basis, f, g, n_function=None, k: int = 10, points=None, normals=N
     ----------
     basis : SpectralBasis
         The basis of the shape.
-    f, g : array_like, shape (n,)
-        Function values at the basis' points.
+    f : array_like, shape (n,)
+        The first function's values at the basis' points.
+    g : array_like, shape (n,)
+        The second function's values at the basis' points.
     n_function : int or None, optional
         K1 for both functions; fewer simplify the set. Default ``None``: the adaptive scale of
         :func:`eigengrad.eigen_gradient`, inferred for each function from its noise.

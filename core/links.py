@@ -46,8 +46,12 @@ class Fans:
 
     Attributes
     ----------
-    centre, a, b : (t,) int arrays
-        Triangle ``(centre, a, b)``; ``(a, b)`` is a link edge of ``centre``.
+    centre : (t,) int array
+        The point whose fan holds triangle ``(centre, a, b)``.
+    a : (t,) int array
+        First link vertex of the triangle.
+    b : (t,) int array
+        Second link vertex: ``(a, b)`` is a link edge of ``centre``.
     closed : (n,) bool array
         The link of the point is one closed cycle (False on a boundary, at a non-manifold
         vertex, or where a cloud's neighbours leave a gap of half a turn or more).

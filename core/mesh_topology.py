@@ -131,8 +131,10 @@ def mesh_jacobi_set(vertices, faces, f, g) -> JacobiSet:
         Positions.
     faces : array_like, shape (m, 3)
         Vertex indices of the triangles.
-    f, g : array_like, shape (n,)
-        Values at the vertices.
+    f : array_like, shape (n,)
+        The first function's values at the vertices.
+    g : array_like, shape (n,)
+        The second function's values at the vertices.
 
     Returns
     -------

@@ -179,8 +179,10 @@ def quadratic_design(u: np.ndarray, v: np.ndarray, constant: bool = True) -> np.
 
     Parameters
     ----------
-    u, v : ndarray, shape (n, k)
-        Tangent coordinates of each point's neighbours.
+    u : ndarray, shape (n, k)
+        First tangent coordinate of each point's neighbours.
+    v : ndarray, shape (n, k)
+        Second tangent coordinate of each point's neighbours, in the unit of ``u``.
     constant : bool, optional
         Include the constant column first.
 

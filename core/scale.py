@@ -404,8 +404,10 @@ def select_smoothing(h: list, noise_power: np.ndarray, c: np.ndarray, d: np.ndar
     noise_power : ndarray, shape (n, m)
         Expected ``|h[0]|^2`` of the noise alone, already averaged like the estimates (it is f's
         noise variance times a map of the geometry).
-    c, d : ndarray, shape (J,)
-        From :func:`smoothing_noise_ratios`.
+    c : ndarray, shape (J,)
+        Noise power ratios of the smoothed gradients, from :func:`smoothing_noise_ratios`.
+    d : ndarray, shape (J,)
+        Noise power ratios of their differences, from :func:`smoothing_noise_ratios`.
     average : scipy.sparse matrix, shape (n, n)
         Averaging operator; the estimates are averaged ``RISK_ROUNDS`` times.
 

@@ -384,8 +384,10 @@ def check_counts(n_function, n_embed, n_eigs: int) -> tuple[int, int]:
 
     Returns
     -------
-    k1, k2 : int
-        The resolved counts.
+    k1 : int
+        The resolved K1.
+    k2 : int
+        The resolved K2.
 
     Raises
     ------

@@ -33,8 +33,10 @@ def auto_solver(n: int, n_eigs: int, companion: bool = True, multilevel: bool = 
 
     Parameters
     ----------
-    n, n_eigs : int
-        Points and eigenpairs.
+    n : int
+        Points.
+    n_eigs : int
+        Eigenpairs.
     companion : bool
         Whether a sparse companion operator is at hand (needed by "ritz").
     multilevel : bool
@@ -66,6 +68,23 @@ def auto_solver(n: int, n_eigs: int, companion: bool = True, multilevel: bool = 
 def check_solver(solver, allowed=SOLVERS) -> str:
     """``solver`` if it is one of ``allowed``, else a ValueError naming the choices.
 
+    Parameters
+    ----------
+    solver : str
+        The solver asked for.
+    allowed : tuple of str, optional
+        The solvers accepted; default :data:`SOLVERS`.
+
+    Returns
+    -------
+    str
+        ``solver``.
+
+    Raises
+    ------
+    ValueError
+        If ``solver`` is not one of ``allowed``.
+
     Examples
     --------
     >>> check_solver("ritz")
@@ -83,6 +102,23 @@ def check_solver(solver, allowed=SOLVERS) -> str:
 
 def check_n_eigs(n_eigs, n: int) -> int:
     """``n_eigs`` as an int, if ``2 <= n_eigs < n``; else a ValueError echoing it.
+
+    Parameters
+    ----------
+    n_eigs : int
+        Eigenpairs asked for.
+    n : int
+        Points.
+
+    Returns
+    -------
+    int
+        ``n_eigs``.
+
+    Raises
+    ------
+    ValueError
+        If ``n_eigs`` is not an integer in ``[2, n)``.
 
     Examples
     --------
@@ -103,6 +139,21 @@ def check_n_eigs(n_eigs, n: int) -> int:
 def check_truncation(truncation) -> float:
     """``truncation`` as a float if it is in (0, 1); else a ValueError echoing it.
 
+    Parameters
+    ----------
+    truncation : float
+        Kernel cut-off, a fraction of its peak.
+
+    Returns
+    -------
+    float
+        ``truncation``.
+
+    Raises
+    ------
+    ValueError
+        If ``truncation`` is not a number in (0, 1).
+
     Examples
     --------
     >>> check_truncation(1e-4)
@@ -120,6 +171,23 @@ def check_truncation(truncation) -> float:
 
 def check_single_width(h, solver: str = "multilevel"):
     """``h`` if it is a single kernel width, as the two-level solver needs; else a ValueError.
+
+    Parameters
+    ----------
+    h : float
+        Kernel width, length^2.
+    solver : str, optional
+        The solver's name, for the message.
+
+    Returns
+    -------
+    float
+        ``h``.
+
+    Raises
+    ------
+    ValueError
+        If ``h`` is a per-point array.
 
     Examples
     --------

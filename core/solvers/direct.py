@@ -159,16 +159,50 @@ def solve_spectrum(W: sp.spmatrix, areas: np.ndarray, n_eigs: int, solver: str =
 def solve_spectrum_products(W, areas, n_eigs, solver="auto", progress=None, companion=None):
     """:func:`solve_spectrum`, and ``K`` times the eigenvectors where the solver has them.
 
+    Parameters
+    ----------
+    W : (n, n) sparse matrix
+        As for :func:`solve_spectrum`.
+    areas : (n,) array
+        As for :func:`solve_spectrum`.
+    n_eigs : int
+        As for :func:`solve_spectrum`.
+    solver : str
+        As for :func:`solve_spectrum`.
+    progress : callable or Progress, optional
+        As for :func:`solve_spectrum`.
+    companion : (n, n) sparse matrix, optional
+        As for :func:`solve_spectrum`; "ritz" needs it.
+
     Returns
     -------
     eigenvalues : (n_eigs,) array
+        Ascending, >= 0, in 1 / length^2.
     eigenvectors : (n, n_eigs) array
+        D-orthonormal, sign-fixed.
     stiffness_eigenvectors : (n, n_eigs) array or None
         ``K @ eigenvectors`` for "ritz" (so that the residual needs no further product), else None.
 
+    Raises
+    ------
+    ValueError
+        If ``n_eigs``, ``solver`` or a matrix's shape is wrong, or "ritz" has no companion.
+
     Examples
     --------
-    See :func:`solve_spectrum`.
+    >>> import numpy as np
+    >>> from eigengrad import shapes
+    >>> from eigengrad.areas import voronoi_cells
+    >>> from eigengrad.laplacian import gaussian_weights, point_geometry, resolve_h
+    >>> from eigengrad.solvers.subspace import stiffness_product
+    >>> geom = point_geometry(shapes.icosphere(2)[0])
+    >>> areas, companion = voronoi_cells(geom.points, geom.tree, geom.frames)
+    >>> W = gaussian_weights(geom, resolve_h(None, geom))
+    >>> vals, phi, Kphi = solve_spectrum_products(W, areas, 4, "ritz", companion=companion)
+    >>> bool(np.allclose(Kphi, stiffness_product(W, areas, phi)))
+    True
+    >>> solve_spectrum_products(W, areas, 4, "dense")[2] is None
+    True
     """
     n = areas.shape[0]
     n_eigs = check_n_eigs(n_eigs, n)

@@ -77,6 +77,11 @@ def check_connected_kernel(W: sp.csr_matrix, geom: PointGeometry) -> None:
         Gaussian weights.
     geom : PointGeometry
 
+    Raises
+    ------
+    ValueError
+        If more than 1% of the rows of ``W`` are empty, naming the first of them.
+
     Examples
     --------
     >>> import numpy as np, scipy.sparse as sp

@@ -41,6 +41,11 @@ def has_cholespy() -> bool:
 def default_factor() -> str:
     """``"cholespy"`` when installed, else ``"superlu"`` (always there, with scipy).
 
+    Returns
+    -------
+    str
+        One of :data:`FACTORIZATIONS`.
+
     Examples
     --------
     >>> default_factor() in FACTORIZATIONS

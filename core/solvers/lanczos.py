@@ -86,8 +86,10 @@ def recover_missed_copies(S, op, vals, vecs, block: int = 8, steps: int = 40):
     vals : (k,) array
     vecs : (n, k) array
         Orthonormal.
-    block, steps : int
-        Size of the random block and number of inverse iterations.
+    block : int
+        Size of the random block.
+    steps : int
+        Number of inverse iterations.
 
     Returns
     -------

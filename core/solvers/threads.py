@@ -35,6 +35,11 @@ THREAD_CONTROL = True
 def available_cores() -> int:
     """The cores this process may run on (its CPU affinity where the platform has one).
 
+    Returns
+    -------
+    int
+        At least 1.
+
     Examples
     --------
     >>> available_cores() >= 1
@@ -47,6 +52,11 @@ def available_cores() -> int:
 
 def user_thread_settings() -> dict[str, str]:
     """The thread variables of :data:`USER_VARIABLES` that are set (non-empty) in the environment.
+
+    Returns
+    -------
+    dict of str to str
+        Variable name to its value.
 
     Examples
     --------
@@ -61,6 +71,11 @@ def worker_count() -> int:
     """How many worker threads eigengrad's own thread pools use.
 
     Every available core, or fewer where the user's ``OMP_NUM_THREADS`` says so.
+
+    Returns
+    -------
+    int
+        Between 1 and :func:`available_cores`.
 
     Examples
     --------
@@ -106,6 +121,16 @@ def limited_blas():
 
 def with_limited_blas(function):
     """Decorator: run ``function`` inside :func:`limited_blas`.
+
+    Parameters
+    ----------
+    function : callable
+        The function to wrap.
+
+    Returns
+    -------
+    callable
+        ``function`` wrapped, with its name and docstring.
 
     Examples
     --------
