@@ -1,9 +1,15 @@
 """eigengrad: gradients, critical points and Jacobi sets of functions on point clouds and
 meshes, by the eigen-gradients of Luo, Safa and Wang (SGP 2009).
 
+>>> import numpy as np
 >>> import eigengrad as eg
->>> basis = eg.SpectralBasis.from_points(points, n_eigs=100)   # doctest: +SKIP
->>> grad = eg.eigen_gradient(basis, f)                          # doctest: +SKIP
+>>> from eigengrad import shapes
+>>> points = shapes.sample_sphere(600, "uniform", seed=0)
+>>> basis = eg.SpectralBasis.from_points(points, n_eigs=20)
+>>> grad = eg.eigen_gradient(basis, points[:, 2])   # the gradient of the height z
+>>> exact = np.array([0.0, 0.0, 1.0]) - points[:, 2:] * points   # e_z minus its normal part
+>>> grad.shape, bool(np.abs(grad - exact).max() < 0.02)
+((600, 3), True)
 """
 
 from .baselines import fit_gradient, laplace_smoothing, mesh_gradient, smoothness

@@ -145,10 +145,19 @@ class SpectralBasis:
         Parameters
         ----------
         vertices : (n, 3) array
+            Positions, any units of length.
         faces : (m, 3) int array
             Triangles, indices into ``vertices``.
-        n_eigs, h, truncation, solver, progress
+        n_eigs : int
+            As for :meth:`from_points`.
+        h : float, (n,) array or None
+            As for :meth:`from_points`.
+        truncation : float
+            As for :meth:`from_points`.
+        solver : str
             As for :meth:`from_points`; the sparse companion of "ritz" is the cotangent Laplacian.
+        progress : callable, Progress or None
+            As for :meth:`from_points`.
 
         Returns
         -------
@@ -234,12 +243,14 @@ class SpectralBasis:
         Parameters
         ----------
         f : (n,) or (n, m) array
+            One function, or m functions as columns, at the points.
         n_function : int, optional
             K1 (all N by default).
 
         Returns
         -------
         array of the shape of ``f``
+            In the units of ``f``.
 
         Examples
         --------
@@ -273,6 +284,7 @@ class SpectralBasis:
         Parameters
         ----------
         path : str or os.PathLike
+            The file to write.
 
         Examples
         --------
@@ -294,14 +306,28 @@ class SpectralBasis:
         Parameters
         ----------
         path : str or os.PathLike
+            A file written by :meth:`save`.
 
         Returns
         -------
         SpectralBasis
             Its neighbours and tangent frames are rebuilt when first needed.
 
+        Raises
+        ------
+        ValueError
+            For a missing, foreign, truncated, newer or inconsistent file.
+
         Examples
         --------
-        See :meth:`save`.
+        >>> import numpy as np, eigengrad as eg, tempfile, os
+        >>> from eigengrad import shapes
+        >>> v, f = shapes.icosphere(2)
+        >>> basis = eg.SpectralBasis.from_mesh(v, f, n_eigs=4)
+        >>> path = os.path.join(tempfile.mkdtemp(), "sphere.npz")
+        >>> basis.save(path)
+        >>> loaded = eg.SpectralBasis.load(path)
+        >>> loaded.kind, bool(np.array_equal(loaded.faces, f)), loaded.fingerprint() == basis.fingerprint()
+        ('mesh', True, True)
         """
         return cls(**read_basis(path))
