@@ -290,8 +290,8 @@ def quadratic_gradient_weights(uv: np.ndarray) -> np.ndarray:
 def _cholesky_solve(L: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Solve ``L L^T x = b`` for a batch of small factors: L (n, d, d) lower, b (n, d, r).
 
-    Substitution row by row over the whole batch (numpy's batched ``solve`` costs about ten
-    times more on 6 x 6 systems).
+    Substitution row by row over the whole batch, cheaper than numpy's batched ``solve`` on
+    systems this small.
     """
     d = L.shape[-1]
     y = np.empty_like(b)
