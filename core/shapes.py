@@ -311,8 +311,8 @@ class TestFunction:
     >>> from eigengrad import shapes
     >>> fn = shapes.FUNCTIONS["xyz"]
     >>> p = np.array([[1.0, 2.0, 3.0]])
-    >>> fn.value(p), fn.gradient(p), fn.hessian(p)[0, 0, 1]
-    (array([6.]), array([[6., 3., 2.]]), 3.0)
+    >>> fn.value(p).tolist(), fn.gradient(p).tolist(), float(fn.hessian(p)[0, 0, 1])
+    ([6.0], [[6.0, 3.0, 2.0]], 3.0)
     """
 
     name: str
