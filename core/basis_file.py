@@ -26,6 +26,7 @@ def points_hash(points: np.ndarray) -> str:
     Parameters
     ----------
     points : (n, 3) array
+        Positions; any float dtype is hashed as float64.
 
     Returns
     -------

@@ -76,6 +76,7 @@ def mesh_edges(faces: np.ndarray):
     Parameters
     ----------
     faces : (m, 3) int array
+        Vertex indices of the triangles.
 
     Returns
     -------
@@ -118,6 +119,7 @@ def mesh_fans(faces: np.ndarray, n: int) -> Fans:
     Parameters
     ----------
     faces : (m, 3) int array
+        Vertex indices of the triangles.
     n : int
         Number of vertices.
 
@@ -283,6 +285,7 @@ def tangent_fans(points: np.ndarray, frames: np.ndarray, neighbor_idx: np.ndarra
     Parameters
     ----------
     points : (n, 3) array
+        Positions.
     frames : (n, 3, 3) array
         Tangent frames (columns 0, 1 span the plane).
     neighbor_idx : (n, k) int array
@@ -417,6 +420,7 @@ def link_index(values: np.ndarray, fans: Fans):
     values : (n,) array
         Any units (only compared).
     fans : Fans
+        The triangles around each point (:func:`mesh_fans` or :func:`tangent_fans`).
 
     Returns
     -------

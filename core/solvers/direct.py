@@ -40,6 +40,7 @@ def symmetric_form(W: sp.spmatrix, areas: np.ndarray) -> sp.csc_matrix:
     W : (n, n) sparse matrix
         Symmetric non-negative weights, zero diagonal.
     areas : (n,) array
+        Positive area weights ``A`` (the diagonal of ``D``), length^2.
 
     Returns
     -------
@@ -66,6 +67,7 @@ def graph_symmetric_form(W: sp.spmatrix, areas: np.ndarray) -> sp.csc_matrix:
     W : (n, n) sparse matrix
         Symmetric non-negative weights (a companion's).
     areas : (n,) array
+        Positive area weights ``A``, length^2.
 
     Returns
     -------
@@ -88,8 +90,11 @@ def companion_operator(companion: sp.spmatrix, areas: np.ndarray, progress=None)
     Parameters
     ----------
     companion : (n, n) sparse matrix
+        Symmetric non-negative weights of the companion (zero diagonal).
     areas : (n,) array
+        Positive area weights ``A``, length^2.
     progress : Progress, optional
+        Told about the factorisation's solves.
 
     Returns
     -------
@@ -100,8 +105,11 @@ def companion_operator(companion: sp.spmatrix, areas: np.ndarray, progress=None)
     --------
     >>> import numpy as np, scipy.sparse as sp
     >>> W = sp.csr_matrix(np.array([[0.0, 1.0], [1.0, 0.0]]))
-    >>> companion_operator(W, np.ones(2)).shape
-    (2, 2)
+    >>> op = companion_operator(W, np.ones(2))
+    >>> S, shift = graph_symmetric_form(W, np.ones(2)), unit_free_shift(np.ones(2))
+    >>> x = np.array([1.0, -2.0])
+    >>> op.shape, bool(np.allclose(op.matvec(S @ x + shift * x), x))
+    ((2, 2), True)
     """
     return shift_invert_operator(graph_symmetric_form(companion, areas), unit_free_shift(areas),
                                  default_factor(), progress)
@@ -128,6 +136,7 @@ def solve_spectrum(W: sp.spmatrix, areas: np.ndarray, n_eigs: int, solver: str =
         dense solver for small problems, else ``"ritz"`` when a companion is given, else
         cholespy when installed, else SuperLU (:func:`~eigengrad.solvers.choice.auto_solver`).
     progress : callable or Progress, optional
+        ``progress(stage, done, total)`` or a :class:`~eigengrad.Progress`.
     companion : (n, n) sparse matrix, optional
         Symmetric weights of a sparse Laplacian on the same points whose graph Laplacian is
         semi-definite (the Voronoi cells' finite-volume weights, or a mesh's cotangent weights).

@@ -76,6 +76,7 @@ def check_connected_kernel(W: sp.csr_matrix, geom: PointGeometry) -> None:
     W : (n, n) scipy.sparse.csr_matrix
         Gaussian weights.
     geom : PointGeometry
+        The n points (for the message).
 
     Raises
     ------
@@ -116,10 +117,12 @@ def basis_spectrum(geom: PointGeometry, areas: np.ndarray, h_value, truncation: 
     truncation : float
         Kernel cut-off, in (0, 1).
     n_eigs : int
+        Eigenpairs, ``2 <= n_eigs < n``.
     solver : str
         ``"auto"`` (:func:`~eigengrad.solvers.choice.auto_solver`), ``"multilevel"``, or a
         single-level solver of :func:`~eigengrad.solvers.direct.solve_spectrum`.
     progress : callable or Progress, optional
+        ``progress(stage, done, total)`` or a :class:`~eigengrad.Progress`.
     companion : (n, n) sparse matrix, optional
         Weights of a sparse semi-definite Laplacian on the same points.
 

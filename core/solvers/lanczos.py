@@ -26,6 +26,7 @@ def eigsh_smallest(S: sp.spmatrix, k: int, shift: float, solver: str, prog: Prog
     Parameters
     ----------
     S : (n, n) sparse matrix
+        Symmetric positive semi-definite.
     k : int
         ``1 <= k < n``.
     shift : float
@@ -33,6 +34,7 @@ def eigsh_smallest(S: sp.spmatrix, k: int, shift: float, solver: str, prog: Prog
     solver : {"dense", "cholespy", "superlu"}
         The dense LAPACK solver, or shift-invert Lanczos with that factorisation.
     prog : Progress
+        Told about the solves.
     recover : bool
         Look for copies of repeated eigenvalues that Lanczos missed
         (:func:`recover_missed_copies`).
@@ -81,9 +83,11 @@ def recover_missed_copies(S, op, vals, vecs, block: int = 8, steps: int = 40):
     Parameters
     ----------
     S : (n, n) sparse matrix
+        Symmetric positive semi-definite.
     op : LinearOperator
         ``(S + shift I)^-1`` with a ``solve_many`` method.
     vals : (k,) array
+        Eigenvalues found.
     vecs : (n, k) array
         Orthonormal.
     block : int
@@ -94,6 +98,7 @@ def recover_missed_copies(S, op, vals, vecs, block: int = 8, steps: int = 40):
     Returns
     -------
     vals : (k + j,) array
+        Eigenvalues, those found then those recovered.
     vecs : (n, k + j) array
         The input pairs followed by the ``j >= 0`` recovered ones.
 

@@ -56,6 +56,7 @@ def spread_subsample(points: np.ndarray, m: int) -> np.ndarray:
     Parameters
     ----------
     points : (n, 3) array
+        Positions.
     m : int
         Points wanted; all ``n`` when ``m >= n``.
 
@@ -111,6 +112,7 @@ def kernel_row_blocks(tree: cKDTree, rows_points: np.ndarray, h: float, truncati
     tree : scipy.spatial.cKDTree
         Over ``tree.n`` points.
     rows_points : (r, 3) array
+        Positions of the rows, in the tree points' units.
     h : float
         Kernel width, length^2.
     truncation : float
@@ -249,6 +251,7 @@ def multilevel_spectrum(geom: PointGeometry, areas: np.ndarray, h: float, trunca
     coarse_points : int, optional
         Subsample size; by default ``COARSE_PER_EIG`` per eigenpair within ``COARSE_POINTS``.
     progress : callable or Progress, optional
+        ``progress(stage, done, total)`` or a :class:`~eigengrad.Progress`.
     companion : (n, n) sparse matrix, optional
         Weights of a semi-definite Laplacian on the same points (the Voronoi cells'
         finite-volume weights, a mesh's cotangent weights); with it, ``corrections``

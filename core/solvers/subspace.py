@@ -23,10 +23,12 @@ def stiffness_product(W: sp.spmatrix, areas: np.ndarray, Q: np.ndarray) -> np.nd
     areas : (n,) array
         Positive area weights ``A``.
     Q : (n, m) array
+        Block of vectors.
 
     Returns
     -------
     (n, m) array
+        ``K @ Q``; zero for constant columns.
 
     Examples
     --------
@@ -44,14 +46,18 @@ def d_gram(A: np.ndarray, B: np.ndarray, areas: np.ndarray, rows: int = 65536) -
     Parameters
     ----------
     A : (n, p) array
+        Left block.
     B : (n, q) array
+        Right block.
     areas : (n,) array
+        Area weights, the diagonal of ``D``.
     rows : int
         Rows per block.
 
     Returns
     -------
     (p, q) array
+        ``A^T D B``.
 
     Examples
     --------
@@ -80,6 +86,7 @@ def d_orthonormal_complement(X: np.ndarray, basis: np.ndarray, areas: np.ndarray
     basis : (n, m) array
         D-orthonormal.
     areas : (n,) array
+        Area weights, the diagonal of ``D``.
     drop : float
         Relative threshold below which a direction counts as already spanned.
 
@@ -114,7 +121,9 @@ def rayleigh_ritz(Q: np.ndarray, areas: np.ndarray, n_eigs: int, KQ: np.ndarray)
     Q : (n, m) array
         ``m >= n_eigs`` independent columns.
     areas : (n,) array
+        Area weights, the diagonal of ``D``.
     n_eigs : int
+        Ritz pairs wanted, ``<= m``.
     KQ : (n, m) array
         ``K @ Q``.
 
@@ -159,11 +168,13 @@ def preconditioned_corrections(vals, phi, Kphi, areas, op, apply_K, steps: int, 
     Parameters
     ----------
     vals : (m,) array
+        Ritz values, ascending.
     phi : (n, m) array
         D-orthonormal Ritz vectors.
     Kphi : (n, m) array
         ``K @ phi``.
     areas : (n,) array
+        Area weights, the diagonal of ``D``.
     op : LinearOperator
         A preconditioner with ``solve_many`` (the companion's shift-inverted symmetric form).
     apply_K : callable
@@ -176,8 +187,11 @@ def preconditioned_corrections(vals, phi, Kphi, areas, op, apply_K, steps: int, 
     Returns
     -------
     vals : (m,) array
+        Improved Ritz values, ascending.
     phi : (n, m) array
+        Their D-orthonormal vectors.
     Kphi : (n, m) array
+        ``K @ phi``.
 
     Examples
     --------
@@ -228,10 +242,13 @@ def relative_residual(Kvecs, vecs, vals, areas, rows: int = 65536) -> float:
     Kvecs : (n, m) array
         ``K @ vecs``.
     vecs : (n, m) array
+        Eigenvector estimates.
     vals : (m,) array
         Ascending.
     areas : (n,) array
+        Area weights, the diagonal of ``D``.
     rows : int
+        Rows per block.
 
     Returns
     -------
@@ -261,11 +278,14 @@ def canonical_signs(phi: np.ndarray, areas: np.ndarray) -> np.ndarray:
     Parameters
     ----------
     phi : (n, m) array
+        Eigenvectors as columns.
     areas : (n,) array
+        Area weights.
 
     Returns
     -------
     (m,) array of +1.0 and -1.0
+        Multiply the columns of ``phi`` by them.
 
     Examples
     --------
