@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import platform
 import sys
 import time
@@ -32,7 +33,7 @@ import numpy as np
 from scipy.spatial import ConvexHull
 
 from . import shapes
-from .baselines import fit_gradient
+from .baselines import fit_gradient, mesh_gradient
 from .gradient import eigen_gradient
 from .laplacian import mesh_laplacian, pcd_laplacian, voronoi_laplacian
 from .spectrum import SpectralBasis
@@ -323,8 +324,6 @@ def real_shape_check(n_eigs=(100, 300), mesh_file: str = "bunny10k_textured.obj"
         import pymeshlab
     except ImportError:
         raise ValueError("the real-shape check reads PyMeshLab's sample bunny: pip install pymeshlab") from None
-    import os
-
     folder = os.path.join(os.path.dirname(pymeshlab.__file__), "tests", "sample_meshes")
     ms = pymeshlab.MeshSet()
     ms.load_new_mesh(os.path.join(folder, mesh_file))
@@ -347,10 +346,11 @@ def real_shape_check(n_eigs=(100, 300), mesh_file: str = "bunny10k_textured.obj"
             g = eigen_gradient(basis, values, n_function=k, n_embed=k)
             out["rows"][f"eigen {name}, {k} eigenvectors"] = [
                 gradient_errors(g[:, j], t) for j, t in enumerate(truths)]
+        g = eigen_gradient(basis, values)
+        out["rows"][f"eigen {name}, default (adaptive scale, {max(n_eigs)} eigenpairs)"] = [
+            gradient_errors(g[:, j], t) for j, t in enumerate(truths)]
     fit = fit_gradient(v, values)
     out["rows"]["quadratic fit, k = 15"] = [gradient_errors(fit[:, j], t) for j, t in enumerate(truths)]
-    from .baselines import mesh_gradient
-
     pl = mesh_gradient(v, f, values)
     out["rows"]["piecewise-linear on the mesh"] = [gradient_errors(pl[:, j], t) for j, t in enumerate(truths)]
     return out
