@@ -100,8 +100,10 @@ def test_batch_equals_the_command_file_by_file(scans, tmp_path, cluster):
         mine, theirs = meshio.read_geometry(str(out / f"scan{i}.critical.ply")), meshio.read_geometry(str(alone))
         labels = meshio.source_function(mine, "eigengrad_critical")
         np.testing.assert_array_equal(labels, meshio.source_function(theirs, "eigengrad_critical"))
-        np.testing.assert_array_equal(meshio.source_function(mine, "eigengrad_magnitude"),
-                                      meshio.source_function(theirs, "eigengrad_magnitude"))
+        # A worker runs BLAS on its own number of threads: equal to round-off, not bit for bit.
+        magnitude = meshio.source_function(theirs, "eigengrad_magnitude")
+        np.testing.assert_allclose(meshio.source_function(mine, "eigengrad_magnitude"), magnitude,
+                                   rtol=0, atol=1e-10 * np.abs(magnitude).max())
         row = by_name[name]
         assert row["points"] == mine.n_points == (300, 350, 400)[i]
         assert [row["minima"], row["saddles"], row["maxima"]] == [
