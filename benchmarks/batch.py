@@ -15,6 +15,7 @@ import tempfile
 import time
 
 import numpy as np
+from report import print_table, update_section
 
 from eigengrad import batch, meshio, shapes
 
@@ -35,6 +36,8 @@ def main(argv=None) -> int:
     parser.add_argument("--points", type=int, default=10_000)
     parser.add_argument("--n-eigs", type=int, default=30)
     parser.add_argument("--output", default=os.path.join(HERE, "results_batch.md"))
+    parser.add_argument("--section", default=None,
+                    help="also put the table in this marked section of benchmarks/RESULTS.md")
     args = parser.parse_args(argv)
     options = ["--source", "z", "--n-eigs", str(args.n_eigs)]
     rows = []
@@ -68,8 +71,7 @@ def main(argv=None) -> int:
         f"Command: `OPENBLAS_NUM_THREADS=1 .venv/bin/python benchmarks/batch.py --files {args.files} "
         f"--points {args.points} --n-eigs {args.n_eigs}`",
         "",
-        f"Machine: {platform.machine()}, {os.cpu_count()} cores shared with other jobs (loaded: "
-        f"the times are noisy, compare within this run), Python {platform.python_version()}, "
+        f"Machine: {platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}, "
         f"OPENBLAS_NUM_THREADS={os.environ.get('OPENBLAS_NUM_THREADS', 'unset')}; 1-minute load "
         f"average {load_before:.1f} before and {os.getloadavg()[0]:.1f} after the runs.",
         "",
@@ -83,10 +85,9 @@ def main(argv=None) -> int:
     for name, seconds, _ in rows:
         lines.append(f"| {name} | {seconds:.1f} | {seconds / args.files:.2f} | {base / seconds:.2f}x |")
     lines += ["", f"Same critical points in every file in all three runs: {same}; failed files: {failed}.", ""]
-    text = "\n".join(lines)
-    with open(args.output, "w", encoding="utf-8") as fh:
-        fh.write(text)
-    print(text)
+    text = print_table(lines, args.output, append=False)
+    if args.section:
+        update_section(args.section, text)
     return 0
 
 

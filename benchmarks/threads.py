@@ -22,7 +22,7 @@ import sys
 import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from report import print_table  # noqa: E402
+from report import print_table, update_section  # noqa: E402
 from speed import bunny_points  # noqa: E402  (the benchmark folder is no package)
 
 CHILD = r"""
@@ -78,6 +78,8 @@ def main(argv=None) -> None:
     ap.add_argument("--runs", type=int, default=5)
     ap.add_argument("--folder", default="/tmp")
     ap.add_argument("--markdown")
+    ap.add_argument("--section", default=None,
+                    help="also put the table in this marked section of benchmarks/RESULTS.md")
     args = ap.parse_args(argv)
     lines = [f"Machine: {platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}; "
              f"command: `python benchmarks/threads.py {' '.join(argv or sys.argv[1:])}`; {args.n_eigs} eigenpairs, "
@@ -96,7 +98,9 @@ def main(argv=None) -> None:
             lines.append(f"| {name} | {s} | {np.median(t):.2f} | {t.min():.2f} | {t.max():.2f} | "
                          f"{t.max() / t.min():.2f} | {residual[s]:.1e} |")
             print(lines[-1], flush=True)
-    print_table(lines, args.markdown)
+    text = print_table(lines, args.markdown)
+    if args.section:
+        update_section(args.section, text)
 
 
 if __name__ == "__main__":
