@@ -39,6 +39,7 @@ from .figures import view_angles
 from .fileio import atomic_output
 from .meshio import READ_FORMATS, read_geometry, source_function
 from .pipeline import kind_counts
+from .solvers.threads import available_cores
 
 __all__ = ["COMMANDS", "collect_inputs", "plan_jobs", "process_file", "run_batch", "write_summary",
            "SUMMARY_FIELDS", "main"]
@@ -339,10 +340,7 @@ def default_workers() -> int:
     >>> default_workers() >= 1
     True
     """
-    try:
-        return max(1, len(os.sched_getaffinity(0)))
-    except AttributeError:  # not Linux
-        return max(1, os.cpu_count() or 1)
+    return available_cores()
 
 
 def _client(distributed, scheduler, n_workers, threads_per_worker):
