@@ -56,10 +56,11 @@ def sphere_xyz(small_icosphere):
     return vertices, faces, shapes.FUNCTIONS["xyz"].value(vertices)
 
 
-def test_gradient_attributes_shapes_and_equality_with_core(bunny, cache):
+def test_gradient_attributes_shapes_and_equality_with_core(bunny):
     vertices, faces = bunny
     ms = meshset(vertices, faces)
-    measures = egm.eigen_gradient(ms, source="y", n_eigs=N_EIGS, cache=cache)
+    # A cache of its own: whether the basis is reused must not depend on which test ran first.
+    measures = egm.eigen_gradient(ms, source="y", n_eigs=N_EIGS, cache=BasisCache())
     mesh = ms.current_mesh()
     n = vertices.shape[0]
     gradient = mesh.vertex_custom_point_attribute_matrix(egm.GRADIENT_ATTRIBUTE)
