@@ -714,3 +714,23 @@ def test_command_refuses_repeated_points_naming_clean(tmp_path, capsys):
     ms = pymeshlab.MeshSet()
     egm.load_mesh(ms, output)
     assert ms.current_mesh().vertex_number() == 300
+
+
+def test_readme_command_runs_as_written(tmp_path):
+    """meshlab_filter/README.md's command line, as written, on PyMeshLab's bone: its summary
+    line is the one the README shows, and the picture is written."""
+    import shlex
+    import shutil
+
+    text = open(os.path.join(os.path.dirname(__file__), os.pardir, "meshlab_filter", "README.md")).read()
+    block = text[text.index("$ eigengrad-meshlab bone.ply"):]
+    command, shown = block.splitlines()[:2]
+    shutil.copy(egm.sample_mesh_path("bone.ply"), tmp_path / "bone.ply")
+    done = subprocess.run([sys.executable, "-m", "eigengrad.meshlab_filter.cli", *shlex.split(command)[2:]],
+                          capture_output=True, text=True, timeout=300, cwd=tmp_path)
+    assert done.returncode == 0, done.stderr
+    summary = done.stdout.strip()
+    # Counts and sizes exactly; the inferred noise to the printed digits may move with BLAS.
+    assert summary.split("; adaptive:")[0] == shown.split("; adaptive:")[0]
+    assert summary.split("mesh vertices used as given; ")[1] == shown.split("mesh vertices used as given; ")[1]
+    assert sorted(os.listdir(tmp_path)) == ["bone.ply", "bone_z.ply", "bone_z.png"]
