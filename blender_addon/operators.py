@@ -25,6 +25,7 @@ from bpy.props import BoolProperty, EnumProperty, FloatProperty, StringProperty
 
 import eigengrad
 from eigengrad import pipeline
+from eigengrad.gradient import gradient_and_scale
 from eigengrad.progress import ProcessEnded, ProcessRun, Progress
 
 from . import convert, properties
@@ -439,12 +440,8 @@ class EIGENGRAD_OT_gradient(_EigengradOperator, bpy.types.Operator):
     @staticmethod
     def compute(options, geometry, functions, basis, pose):
         n_function, n_embed = _count(options["n_function"]), _count(options["n_embed"])
-        if n_function is None:
-            grad, _, inferred = eigengrad.adaptive_gradient(basis, functions[0], k=options["k"], points=pose,
-                                                            n_embed=n_embed)
-        else:
-            grad, inferred = eigengrad.eigen_gradient(basis, functions[0], n_function=n_function, n_embed=n_embed,
-                                                      k=options["k"], points=pose), None
+        grad, inferred = gradient_and_scale(basis, functions[0], n_function=n_function, n_embed=n_embed,
+                                            k=options["k"], points=pose)
         length = options["length_scale"] if options["length_scale"] > 0 else None
         starts, ends, magnitude = pipeline.gradient_segments(geometry.shown, grad, length)
         return (grad, magnitude, starts, ends, basis.d0), pipeline.scale_summary(basis, inferred, n_function, pose)

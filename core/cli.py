@@ -26,7 +26,7 @@ from . import __version__, figures, meshio, schema
 from .cleaning import prepare_input
 from .critical import critical_points
 from .fileio import atomic_output
-from .gradient import adaptive_gradient, eigen_gradient
+from .gradient import eigen_gradient, gradient_and_scale
 from .jacobi import jacobi_set
 from .mesh_topology import euler_characteristic
 from .meshio import source_function
@@ -562,12 +562,8 @@ def _start(args, *sources: str):
 def _cmd_gradient(args) -> int:
     run, prepared, (f,), basis = _start(args, args.source)
     run.stage("gradient")
-    if args.n_function is None and args.method == "chain":
-        gradient, _, scale = adaptive_gradient(basis, f, k=args.k, n_embed=args.n_embed)
-    else:
-        scale = None
-        gradient = eigen_gradient(basis, f, n_function=args.n_function, n_embed=args.n_embed, t=args.t,
-                                  k=args.k, method=args.method)
+    gradient, scale = gradient_and_scale(basis, f, n_function=args.n_function, n_embed=args.n_embed, t=args.t,
+                                         k=args.k, method=args.method)
     magnitude = np.linalg.norm(gradient, axis=1)
     run.done()
     _write_results(run, args, prepared, _gradient_properties(gradient, magnitude), schema.MAGNITUDE,

@@ -60,7 +60,7 @@ from .scale import (
 from .spectrum import points_hash
 
 __all__ = ["eigen_gradient", "eigen_gradient_magnitude", "estimate_noise", "infer_scale", "adaptive_reconstruction",
-           "adaptive_gradient",
+           "adaptive_gradient", "gradient_and_scale",
            "pose_neighbourhoods", "DEFAULT_METHOD", "METHODS", "DEFAULT_T_FACTOR"]
 
 METHODS = ("chain", "paper")
@@ -652,6 +652,38 @@ def eigen_gradient(basis, f, n_function=None, n_embed=None, t=None, k: int = 10,
     else:
         g = _paper(basis, geom, idx, alpha, k1, k2, _resolve_t(t, geom, idx, basis.eigenvalues[k2 - 1]), False)
     return g[:, 0, :] if single else g
+
+
+def gradient_and_scale(basis, f, n_function=None, n_embed=None, t=None, k: int = 10, points=None,
+                       method: str = DEFAULT_METHOD, smooth_geometry=None):
+    """:func:`eigen_gradient` with the scale its default inferred, for a front end to report.
+
+    Parameters
+    ----------
+    basis, f, n_function, n_embed, t, k, points, method, smooth_geometry
+        As for :func:`eigen_gradient`.
+
+    Returns
+    -------
+    grad : ndarray, shape (n, 3) or (n, m, 3)
+        The eigen-gradient, as :func:`eigen_gradient` returns it.
+    scale : ScaleEstimate or None
+        What the adaptive default inferred; None when K1 was given or ``method="paper"``.
+
+    Examples
+    --------
+    >>> import eigengrad as eg
+    >>> from eigengrad import shapes
+    >>> p = shapes.sample_sphere(600, "uniform", seed=0)
+    >>> basis = eg.SpectralBasis.from_points(p, n_eigs=15)
+    >>> g, scale = gradient_and_scale(basis, p[:, 2])
+    >>> g.shape, scale.n_function <= 15, gradient_and_scale(basis, p[:, 2], n_function=10)[1] is None
+    ((600, 3), True, True)
+    """
+    if method == "chain" and n_function is None:
+        grad, _, scale = adaptive_gradient(basis, f, k, points, n_embed, smooth_geometry)
+        return grad, scale
+    return eigen_gradient(basis, f, n_function, n_embed, t, k, points, method, smooth_geometry), None
 
 
 def eigen_gradient_magnitude(basis, f, n_function=None, n_embed=None, t=None, k: int = 10,

@@ -28,7 +28,7 @@ import scipy.sparse as sp
 from scipy.sparse import csgraph
 
 from . import validation
-from .gradient import adaptive_gradient, eigen_gradient, pose_neighbourhoods
+from .gradient import gradient_and_scale, pose_neighbourhoods
 from .normals import mesh_vertex_normals, orient_normals
 from .scale import ScaleEstimate
 
@@ -291,11 +291,8 @@ def jacobi_set(basis, f, g, n_function=None, k: int = 10, points=None, normals=N
 
     geom, idx = pose_neighbourhoods(basis, k, points)
     both = np.concatenate([fa, ga], axis=1)
-    if n_function is None:
-        # Each function's adaptive scale (eigengrad.scale), as eigen_gradient's default.
-        grads, _, inferred = adaptive_gradient(basis, both, k=k, points=points)
-    else:
-        grads, inferred = eigen_gradient(basis, both, n_function=n_function, k=k, points=points), None
+    # Default: each function's adaptive scale (eigengrad.scale), as eigen_gradient's.
+    grads, inferred = gradient_and_scale(basis, both, n_function=n_function, k=k, points=points)
     nrm = _resolve_normals(basis, geom.points, normals)
     if nrm is None:
         nrm = orient_normals(geom.points, geom.frames[:, :, 2], neighbor_idx=geom.knn_idx)

@@ -20,8 +20,7 @@ from .. import critical as core_critical
 from .. import jacobi as core_jacobi
 from .. import schema
 from ..cleaning import prepare_input
-from ..gradient import adaptive_gradient
-from ..gradient import eigen_gradient as core_eigen_gradient
+from ..gradient import gradient_and_scale
 from ..pipeline import BasisCache, coordinate_source, kind_counts, polyline_segments, resolve_basis, scale_summary
 from ..validation import check_function
 
@@ -341,12 +340,8 @@ def eigen_gradient(ms, source="quality", n_eigs: int = 100, n_function=None, n_e
     """
     f = vertex_function(ms, source)
     spectral, pose, reused = _basis(ms, n_eigs, laplacian, h, progress, cache, basis)
-    if n_function is None and method == "chain":
-        gradient, _, scale = adaptive_gradient(spectral, f, k=k, points=pose, n_embed=n_embed)
-    else:
-        scale = None
-        gradient = core_eigen_gradient(spectral, f, n_function=n_function, n_embed=n_embed, t=t, k=k,
-                                       points=pose, method=method)
+    gradient, scale = gradient_and_scale(spectral, f, n_function=n_function, n_embed=n_embed, t=t, k=k,
+                                         points=pose, method=method)
     magnitude = np.linalg.norm(gradient, axis=1)
     set_vertex_point_attribute(ms, GRADIENT_ATTRIBUTE, gradient)
     for column, name in enumerate(GRADIENT_COMPONENT_ATTRIBUTES):

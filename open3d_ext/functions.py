@@ -13,6 +13,7 @@ import numpy as np
 
 import eigengrad as eg
 from eigengrad import pipeline, schema
+from eigengrad.gradient import gradient_and_scale
 from eigengrad.spectrum import SpectralBasis
 
 from .convert import Host, open3d, read_geometry, read_values, to_tensor
@@ -124,12 +125,8 @@ def eigen_gradient(geometry, values, n_eigs: int = 100, n_function=None, n_embed
     host = read_geometry(geometry)
     f = read_values(host, values)
     used, pose = _resolve_basis(host, basis, n_eigs, laplacian, h, progress)
-    if n_function is None and method == "chain":
-        grad, _, scale = eg.adaptive_gradient(used, f, k=k, points=pose, n_embed=n_embed)
-    else:
-        scale = None
-        grad = eg.eigen_gradient(used, f, n_function=n_function, n_embed=n_embed, t=t, k=k,
-                                 points=pose, method=method)
+    grad, scale = gradient_and_scale(used, f, n_function=n_function, n_embed=n_embed, t=t, k=k, points=pose,
+                                     method=method)
     if store and host.is_tensor:
         gradient_tensor = to_tensor(host, grad)
         magnitude_tensor = to_tensor(host, np.linalg.norm(grad, axis=1)[:, None])
