@@ -30,7 +30,8 @@ from .direct import companion_operator, solve_spectrum
 from .subspace import canonical_signs, preconditioned_corrections, rayleigh_ritz
 from .threads import with_limited_blas, worker_count
 
-__all__ = ["multilevel_spectrum", "spread_subsample", "kernel_row_blocks", "BlockedStiffness", "COARSE_POINTS"]
+__all__ = ["multilevel_spectrum", "spread_subsample", "in_tree_order", "kernel_row_blocks", "BlockedStiffness",
+           "COARSE_POINTS"]
 
 #: Subsample size: this many points per eigenpair asked for, within the bounds below (chosen
 #: with one correction step; benchmarks/RESULTS.md, "The solvers").
@@ -120,7 +121,8 @@ def kernel_row_blocks(tree: cKDTree, rows_points: np.ndarray, h: float, truncati
     exclude_self_offset : int, optional
         When the rows are the tree's own points starting at that index: drop the diagonal.
     workers : int
-        Threads of the k-d tree queries (1 inside a thread pool that already uses every core).
+        Threads of the k-d tree queries: -1 for :func:`~eigengrad.solvers.threads.worker_count`,
+        1 inside a thread pool that already uses every core.
 
     Returns
     -------
@@ -136,19 +138,68 @@ def kernel_row_blocks(tree: cKDTree, rows_points: np.ndarray, h: float, truncati
     """
     cut = 4.0 * np.log(1.0 / truncation)
     radius = float(np.sqrt(cut * h))
-    counts = tree.query_ball_point(rows_points, radius, return_length=True, workers=workers)
-    kmax = max(1, int(counts.max()))
-    dist, idx = tree.query(rows_points, k=kmax, distance_upper_bound=radius, workers=workers)
-    dist, idx = dist.reshape(len(rows_points), -1), idx.reshape(len(rows_points), -1)
-    keep = idx < tree.n
+    r = len(rows_points)
+    parts = 1 if workers == 1 else min(r, worker_count() if workers in (-1, None) else max(1, int(workers)))
+    bounds = np.linspace(0, r, parts + 1).astype(int)
+
+    def pairs(lo, hi):
+        # A dual-tree traversal (rows' tree against the points') finds every pair within the
+        # radius at once; it releases the GIL, so that row blocks run in parallel threads.
+        found = cKDTree(rows_points[lo:hi]).sparse_distance_matrix(tree, radius, output_type="ndarray")
+        return found["i"] + lo, found["j"], found["v"]
+
+    if parts == 1:
+        found = [pairs(0, r)]
+    else:
+        with ThreadPoolExecutor(max_workers=parts) as pool:
+            found = list(pool.map(lambda b: pairs(*b), zip(bounds[:-1], bounds[1:])))
+    i, j, d = (np.concatenate(a) for a in zip(*found))
     if exclude_self_offset is not None:
-        keep &= idx != np.arange(len(rows_points))[:, None] + exclude_self_offset
-    # Row-major selection keeps each row's entries together: the CSR arrays directly, with no
-    # COO sort (the products below do not need sorted column indices).
-    indptr = np.concatenate([[0], np.cumsum(keep.sum(axis=1))])
-    d = dist[keep]
+        keep = j != i + exclude_self_offset
+        i, j, d = i[keep], j[keep], d[keep]
     w = np.exp(-(d * d) / (4.0 * h)) / (4.0 * np.pi * h * h)
-    return sp.csr_matrix((w, idx[keep], indptr), shape=(len(rows_points), tree.n))
+    return sp.csr_matrix((w, (i, j)), shape=(r, tree.n))
+
+
+def in_tree_order(geom: PointGeometry) -> tuple[PointGeometry, np.ndarray]:
+    """The same geometry with its points in the leaf order of its k-d tree.
+
+    Points close in space become close in memory, so that a row block of the Gaussian
+    operator and its products read a few contiguous stretches of a block of vectors instead
+    of rows scattered over all of it (the products are bound by memory, not arithmetic).
+
+    Parameters
+    ----------
+    geom : PointGeometry
+        Of n points.
+
+    Returns
+    -------
+    ordered : PointGeometry
+        Point ``i`` of ``ordered`` is point ``order[i]`` of ``geom``; its neighbour indices
+        are renumbered to match and its tree is rebuilt on the ordered points.
+    order : (n,) int array
+        A permutation of ``range(n)``.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from eigengrad import shapes
+    >>> from eigengrad.laplacian import point_geometry
+    >>> geom = point_geometry(shapes.icosphere(2)[0])
+    >>> ordered, order = in_tree_order(geom)
+    >>> bool(np.array_equal(ordered.points, geom.points[order]))
+    True
+    >>> bool(np.array_equal(order[ordered.knn_idx], geom.knn_idx[order]))
+    True
+    """
+    order = np.asarray(geom.tree.indices, dtype=np.intp)
+    inverse = np.empty_like(order)
+    inverse[order] = np.arange(order.size)
+    points = geom.points[order]
+    ordered = PointGeometry(points, cKDTree(points), geom.knn_dist[order], inverse[geom.knn_idx[order]],
+                            geom.frames[order], geom.d0)
+    return ordered, order
 
 
 def _over_row_blocks(n: int, work) -> None:
@@ -294,6 +345,12 @@ def multilevel_spectrum(geom: PointGeometry, areas: np.ndarray, h: float, trunca
     if isinstance(corrections, bool) or not isinstance(corrections, (int, np.integer)) or corrections < 0:
         raise ValueError(f"corrections must be a non-negative integer, got {corrections!r}")
     m = coarse_points or int(np.clip(COARSE_PER_EIG * n_eigs, COARSE_MIN, COARSE_MAX))
+    # Everything below runs on the points in their tree's leaf order (in_tree_order); the
+    # eigenvectors are put back in the caller's order at the end.
+    geom, order = in_tree_order(geom)
+    areas = areas[order]
+    if companion is not None:
+        companion = sp.csr_matrix(companion)[order][:, order]
     prog.start("subsample", total=1)
     sub = spread_subsample(geom.points, m)
     coarse = point_geometry(geom.points[sub])
@@ -336,4 +393,9 @@ def multilevel_spectrum(geom: PointGeometry, areas: np.ndarray, h: float, trunca
     vals, phi, Kphi = vals[:n_eigs], phi[:, :n_eigs], Kphi[:, :n_eigs]
     prog.close()
     signs = canonical_signs(phi, areas)
-    return np.maximum(vals, 0.0), phi * signs, Kphi * signs
+    inverse = np.empty_like(order)
+    inverse[order] = np.arange(n)
+    phi, Kphi = phi[inverse], Kphi[inverse]
+    phi *= signs
+    Kphi *= signs
+    return np.maximum(vals, 0.0), phi, Kphi
