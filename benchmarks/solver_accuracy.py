@@ -1,12 +1,19 @@
 """How close the fast solvers come to the exact eigenpairs of the Gaussian operator.
 
 On a Poisson-disk sampling of PyMeshLab's bunny (as in ``speed.py``): the exact shift-invert
-solve (cholespy) against "ritz" and "multilevel" (with and without its correction step), for
-100 eigenpairs. Columns: time; the largest and median relative eigenvalue error; the smallest
-cosine of the principal angles between the first 50 eigenvectors' span and the exact one; and
-how much the eigen-gradient of f = z moves, relative to the exact basis's.
+solve (cholespy) against "ritz" and "multilevel" in several settings (correction steps, extra
+coarse eigenpairs kept), for 100 eigenpairs. Columns: time; the largest and median relative
+eigenvalue error; the smallest cosine of the principal angles between the first 50
+eigenvectors' span and the exact one; and how much the default eigen-gradient
+(``eigen_gradient(basis, f)``) moves, relative L2, from the exact basis's, for the height f = z
+and for a smooth function of all three coordinates.
+
+The exact solve is the slow part (minutes at 100,000 points); ``--exact-cache FILE`` keeps its
+eigenpairs in a ``.npz`` file and reuses them when the points and the number of pairs match.
 
     python benchmarks/solver_accuracy.py --points 30000 --markdown benchmarks/results_solver_accuracy.md
+    python benchmarks/solver_accuracy.py --points 100000 --no-ritz --multilevel 1:0.6 2:0.6 2:0.3 \\
+        --exact-cache /tmp/exact_100000.npz --markdown benchmarks/results_solver_accuracy.md
 """
 
 from __future__ import annotations
@@ -20,8 +27,41 @@ import time
 import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from report import print_table  # noqa: E402
+from report import print_table, update_section  # noqa: E402
 from speed import bunny_points  # noqa: E402
+
+
+def test_functions(p: np.ndarray) -> dict[str, np.ndarray]:
+    """The height and a smooth function of all three coordinates, each of unit range."""
+    u = (p - p.mean(axis=0)) / np.ptp(p, axis=0)
+    smooth = np.sin(3.0 * u[:, 0]) * np.cos(2.0 * u[:, 1]) + u[:, 2] ** 2
+    return {"z": u[:, 2], "smooth": smooth / np.ptp(smooth)}
+
+
+def exact_eigenpairs(p: np.ndarray, n_eigs: int, cache: str | None):
+    """The exact (cholespy shift-invert) eigenpairs of ``p``, their seconds, and whether they were cached."""
+    import eigengrad as eg
+
+    if cache and os.path.exists(cache):
+        saved = np.load(cache)
+        if saved["points"].shape == p.shape and np.array_equal(saved["points"], p) and int(saved["n_eigs"]) == n_eigs:
+            return saved["eigenvalues"], saved["eigenvectors"], float(saved["seconds"]), True
+    t0 = time.perf_counter()
+    basis = eg.SpectralBasis.from_points(p, n_eigs, solver="cholespy")
+    seconds = time.perf_counter() - t0
+    if cache:
+        np.savez(cache, points=p, n_eigs=n_eigs, eigenvalues=basis.eigenvalues,
+                 eigenvectors=basis.eigenvectors, seconds=seconds)
+    return basis.eigenvalues, basis.eigenvectors, seconds, False
+
+
+def parse_setting(text: str) -> tuple[int, float]:
+    """``"corrections:oversample"``, e.g. ``"1:0.6"``."""
+    try:
+        corrections, oversample = text.split(":")
+        return int(corrections), float(oversample)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected CORRECTIONS:OVERSAMPLE such as 1:0.6, got {text!r}") from None
 
 
 def main(argv=None) -> int:
@@ -29,7 +69,13 @@ def main(argv=None) -> int:
                                  description=__doc__.splitlines()[0])
     ap.add_argument("--points", type=int, default=30000)
     ap.add_argument("--n-eigs", type=int, default=100)
+    ap.add_argument("--multilevel", type=parse_setting, nargs="+", default=None,
+                    help="multilevel settings CORRECTIONS:OVERSAMPLE (default: 0, 1 and 2 corrections at the "
+                         "default oversampling, and the default)")
+    ap.add_argument("--no-ritz", action="store_true", help="skip the single-level 'ritz' solver")
+    ap.add_argument("--exact-cache", default=None, help=".npz file keeping the exact eigenpairs between runs")
     ap.add_argument("--markdown", default=None, help="append the table to this file")
+    ap.add_argument("--section", default=None, help="also put the table in this marked section of benchmarks/RESULTS.md")
     args = ap.parse_args(argv)
 
     import eigengrad as eg
@@ -38,42 +84,58 @@ def main(argv=None) -> int:
     from eigengrad.solvers import multilevel
 
     p, _ = bunny_points(args.points)
-    f = (p[:, 2] - p[:, 2].mean()) / np.ptp(p[:, 2])
-    t0 = time.perf_counter()
-    exact = eg.SpectralBasis.from_points(p, args.n_eigs, solver="cholespy")
-    rows = [("exact (cholespy shift-invert)", time.perf_counter() - t0, exact)]
-    t0 = time.perf_counter()
-    ritz = eg.SpectralBasis.from_points(p, args.n_eigs, solver="ritz")
-    rows.append(("ritz", time.perf_counter() - t0, ritz))
+    functions = test_functions(p)
     geom = point_geometry(p)
     areas, companion = voronoi_cells(geom.points, geom.tree, geom.frames)
     h = default_h(geom)
-    for corrections in (0, 1, 2):
+    exact_vals, exact_vecs, exact_seconds, cached = exact_eigenpairs(p, args.n_eigs, args.exact_cache)
+    exact = eg.SpectralBasis(p, areas, exact_vals, exact_vecs, None, h, "points", geom.d0, 0.0, geom)
+    rows = [("exact (cholespy shift-invert)" + (", cached" if cached else ""), exact_seconds, exact)]
+    if not args.no_ritz:
         t0 = time.perf_counter()
-        vals, phi, _ = multilevel.multilevel_spectrum(geom, areas, h, DEFAULT_TRUNCATION, args.n_eigs,
-                                                      companion=companion, corrections=corrections)
+        ritz = eg.SpectralBasis.from_points(p, args.n_eigs, solver="ritz")
+        rows.append(("ritz", time.perf_counter() - t0, ritz))
+    default = (multilevel.CORRECTIONS, multilevel.OVERSAMPLE)
+    settings = args.multilevel or sorted({(0, default[1]), (1, default[1]), (2, default[1]), default})
+    for corrections, oversample in settings:
+        saved = multilevel.OVERSAMPLE
+        multilevel.OVERSAMPLE = oversample
+        try:
+            t0 = time.perf_counter()
+            vals, phi, _ = multilevel.multilevel_spectrum(geom, areas, h, DEFAULT_TRUNCATION, args.n_eigs,
+                                                          companion=companion, corrections=corrections)
+            seconds = time.perf_counter() - t0
+        finally:
+            multilevel.OVERSAMPLE = saved
         basis = eg.SpectralBasis(p, areas, vals, phi, None, h, "points", geom.d0, 0.0, geom)
-        label = f"multilevel, {corrections} correction{'s' if corrections != 1 else ''}"
-        if corrections == multilevel.CORRECTIONS:
+        label = f"multilevel, {corrections} correction{'s' if corrections != 1 else ''}, oversample {oversample:g}"
+        if (corrections, oversample) == default:
             label += " (default)"
-        rows.append((label, time.perf_counter() - t0, basis))
+        rows.append((label, seconds, basis))
 
-    g_exact = eg.eigen_gradient(exact, f)
-    lines = [f"Machine: {platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}; "
-             f"command: `python benchmarks/solver_accuracy.py --points {args.points} --n-eigs {args.n_eigs}`; "
+    reference = {name: eg.eigen_gradient(exact, f) for name, f in functions.items()}
+    lines = [f"Machine: {platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}, "
+             f"load average {os.getloadavg()[0]:.1f} at the end; "
+             f"command: `python benchmarks/solver_accuracy.py {' '.join(sys.argv[1:] if argv is None else argv)}`; "
              f"{args.points} points of the bunny, {args.n_eigs} eigenpairs. The multilevel rows exclude "
              "the neighbours and areas (shared), the others include them.", "",
-             "| solver | seconds | eigenvalue error, max | median | min cosine, first 50 | gradient of z moves by |",
-             "|---|---|---|---|---|---|"]
+             "| solver | seconds | eigenvalue error, max | median | min cosine, first 50 | "
+             "default gradient moves by, f = z | smooth f |",
+             "|---|---|---|---|---|---|---|"]
     for label, seconds, basis in rows:
         rel = np.abs(basis.eigenvalues[1:] / exact.eigenvalues[1:] - 1)
         m = min(50, args.n_eigs)
         cos = np.linalg.svd(exact.eigenvectors[:, :m].T @ (areas[:, None] * basis.eigenvectors[:, :m]),
                             compute_uv=False).min()
-        g = eg.eigen_gradient(basis, f)
-        moved = 100 * np.linalg.norm(g - g_exact) / np.linalg.norm(g_exact)
-        lines.append(f"| {label} | {seconds:.1f} | {rel.max():.1e} | {np.median(rel):.1e} | {cos:.6f} | {moved:.2f}% |")
-    print_table(lines, args.markdown)
+        moved = []
+        for name, f in functions.items():
+            g = eg.eigen_gradient(basis, f)
+            moved.append(100 * np.linalg.norm(g - reference[name]) / np.linalg.norm(reference[name]))
+        lines.append(f"| {label} | {seconds:.1f} | {rel.max():.1e} | {np.median(rel):.1e} | {cos:.6f} | "
+                     f"{moved[0]:.2f}% | {moved[1]:.2f}% |")
+    text = print_table(lines, args.markdown)
+    if args.section:
+        update_section(args.section, text)
     return 0
 
 
