@@ -84,7 +84,11 @@ def spread_subsample(points: np.ndarray, m: int) -> np.ndarray:
     for _ in range(30):
         size = np.sqrt(a * b)
         keys = np.floor((points - lo) / size).astype(np.int64)
-        _, inverse, counts = np.unique(keys, axis=0, return_inverse=True, return_counts=True)
+        # One integer per voxel, ordered as the voxels' (x, y, z) keys: a 1-d unique is many
+        # times faster than a unique of rows.
+        span = keys.max(axis=0) + 1
+        flat = (keys[:, 0] * span[1] + keys[:, 1]) * span[2] + keys[:, 2]
+        _, inverse, counts = np.unique(flat, return_inverse=True, return_counts=True)
         occupied = counts.size
         best = (size, keys, inverse.ravel())
         if abs(occupied - m) <= 0.02 * m:

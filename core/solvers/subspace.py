@@ -220,10 +220,11 @@ def preconditioned_corrections(vals, phi, Kphi, areas, op, apply_K, steps: int, 
         if correction.shape[1] == 0:  # converged: nothing new to add
             break
         Kc = apply_K(correction)
-        # [phi, correction] is D-orthonormal: the projected problem is a standard one.
-        off = 0.5 * (phi.T @ Kc + (correction.T @ Kphi).T)
-        Kr = np.block([[0.5 * (phi.T @ Kphi + Kphi.T @ phi), off],
-                       [off.T, 0.5 * (correction.T @ Kc + Kc.T @ correction)]])
+        # [phi, correction] is D-orthonormal: the projected problem is a standard one. K is
+        # symmetric, so each block needs one product (made symmetric where it is square).
+        top, off, corner = phi.T @ Kphi, phi.T @ Kc, correction.T @ Kc
+        Kr = np.block([[0.5 * (top + top.T), off],
+                       [off.T, 0.5 * (corner + corner.T)]])
         vals, Y = sla.eigh(Kr, subset_by_index=[0, m - 1])
         phi = _combine(phi, correction, Y[:m], Y[m:])
         del correction
