@@ -25,23 +25,36 @@ import numpy as np
 from report import print_table, update_section
 
 
-def bunny_points(n: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
-    """``n`` Poisson-disk samples of the bunny and the unit surface normals there."""
-    import pymeshlab
-
-    folder = os.path.join(os.path.dirname(pymeshlab.__file__), "tests", "sample_meshes")
-    ms = pymeshlab.MeshSet()
-    ms.load_new_mesh(os.path.join(folder, "bunny.obj"))
+def sample_mesh(ms, n: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """``n`` Poisson-disk samples of the current mesh of the PyMeshLab MeshSet ``ms`` and the
+    unit surface normals there."""
+    mesh = ms.current_mesh_id()
     # Ask for a few more samples than needed, then keep a random subset of exactly n.
     ms.generate_sampling_poisson_disk(samplenum=int(n * 1.15), exactnumflag=False)
     if ms.current_mesh().vertex_number() < n:
-        ms.set_current_mesh(0)
+        ms.set_current_mesh(mesh)
         ms.generate_sampling_montecarlo(samplenum=n)
     p = ms.current_mesh().vertex_matrix().astype(np.float64)
     normals = ms.current_mesh().vertex_normal_matrix().astype(np.float64)
     normals /= np.linalg.norm(normals, axis=1, keepdims=True)
     keep = np.random.default_rng(seed).choice(p.shape[0], n, replace=False)
     return p[keep], normals[keep]
+
+
+def sample_meshes_folder() -> str:
+    """PyMeshLab's folder of sample meshes (bunny, airplane, cow, ...)."""
+    import pymeshlab
+
+    return os.path.join(os.path.dirname(pymeshlab.__file__), "tests", "sample_meshes")
+
+
+def bunny_points(n: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """``n`` Poisson-disk samples of the bunny and the unit surface normals there."""
+    import pymeshlab
+
+    ms = pymeshlab.MeshSet()
+    ms.load_new_mesh(os.path.join(sample_meshes_folder(), "bunny.obj"))
+    return sample_mesh(ms, n, seed)
 
 
 def height_gradient_error(p: np.ndarray, normals: np.ndarray, gradient: np.ndarray) -> tuple[float, float]:
@@ -97,22 +110,23 @@ def run_peer(p: np.ndarray, n_eigs: int) -> dict:
     return {"operator": t_op, "eigensolve": t_eig, "total": t_op + t_eig, "nnz_per_row": L.nnz / L.shape[0]}
 
 
-def _child(kind: str, n: int, n_eigs: int, solver: str) -> None:
-    """Run one side in this process and print its timings and peak memory as JSON."""
+def child_result(kind: str, p: np.ndarray, normals: np.ndarray, n_eigs: int, solver: str) -> None:
+    """Run one side on ``p`` in this process and print its timings and peak memory as JSON
+    (the line ``RESULT {...}`` that :func:`run_child` reads)."""
     import json
 
-    p, normals = bunny_points(n)
     out = run_peer(p, n_eigs) if kind == "peer" else run_eigengrad(p, normals, n_eigs, solver)
     out["peak_gb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024**2
     print("RESULT " + json.dumps(out), flush=True)
 
 
-def _run_child(kind: str, n: int, n_eigs: int, solver: str, timeout: float) -> dict | None:
+def run_child(script: str, args: list[str], timeout: float) -> dict | None:
+    """``python script --child ARGS`` in a process of its own: the dict its :func:`child_result`
+    printed, or None when it failed or ran past ``timeout`` seconds (its error output is shown)."""
     import json
     import subprocess
 
-    cmd = [sys.executable, __file__, "--child", kind, "--points", str(n), "--n-eigs", str(n_eigs),
-           "--solvers", solver]
+    cmd = [sys.executable, script, "--child", *args]
     try:
         proc = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout)
     except subprocess.TimeoutExpired:
@@ -122,6 +136,15 @@ def _run_child(kind: str, n: int, n_eigs: int, solver: str, timeout: float) -> d
             return json.loads(line[7:])
     sys.stderr.write(proc.stderr[-2000:])
     return None
+
+
+def _child(kind: str, n: int, n_eigs: int, solver: str) -> None:
+    p, normals = bunny_points(n)
+    child_result(kind, p, normals, n_eigs, solver)
+
+
+def _run_child(kind: str, n: int, n_eigs: int, solver: str, timeout: float) -> dict | None:
+    return run_child(__file__, [kind, "--points", str(n), "--n-eigs", str(n_eigs), "--solvers", solver], timeout)
 
 
 def main(argv=None) -> int:
