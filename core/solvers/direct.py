@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 import scipy.sparse as sp
+from scipy.sparse.csgraph import reverse_cuthill_mckee
 
 from ..progress import Progress
 from .choice import SINGLE_LEVEL, auto_solver, check_n_eigs, check_solver
@@ -113,6 +114,33 @@ def companion_operator(companion: sp.spmatrix, areas: np.ndarray, progress=None)
     """
     return shift_invert_operator(graph_symmetric_form(companion, areas), unit_free_shift(areas),
                                  default_factor(), progress)
+
+
+def _ritz(W, areas, companion, n_eigs, shift, factor, prog):
+    """The "ritz" solver: the companion's eigenvectors, then Rayleigh-Ritz and corrections with
+    the Gaussian operator; eigenpairs and ``K`` times them, not yet sign-fixed."""
+    n = areas.shape[0]
+    # Solve in a bandwidth-reducing order of the companion's graph (the points' neighbourhoods):
+    # the Gaussian operator's products, bound by memory, then read nearby rows of the vectors.
+    order = reverse_cuthill_mckee(sp.csr_matrix(companion), symmetric_mode=True).astype(np.intp)
+    W = sp.csr_matrix(W)[order][:, order]
+    companion = sp.csr_matrix(companion)[order][:, order]
+    areas = areas[order]
+    k_s = min(n - 1, n_eigs + max(10, int(RITZ_OVERSAMPLE * n_eigs)))
+    # The Rayleigh-Ritz steps below absorb a missed copy; no recovery pass is needed here.
+    _, psi, op = eigsh_smallest(graph_symmetric_form(companion, areas), k_s, shift, factor, prog,
+                                recover=False)
+
+    def apply_K(Q):
+        return stiffness_product(W, areas, Q)
+
+    # Iterate on all k_s pairs (the last few converge slowest) and keep the first n_eigs.
+    Q = psi / np.sqrt(areas)[:, None]
+    vals, phi, Kphi = rayleigh_ritz(Q, areas, k_s, apply_K(Q))
+    vals, phi, Kphi = preconditioned_corrections(vals, phi, Kphi, areas, op, apply_K, RITZ_CORRECTIONS)
+    inverse = np.empty_like(order)
+    inverse[order] = np.arange(n)
+    return vals[:n_eigs], phi[inverse, :n_eigs], Kphi[inverse, :n_eigs]
 
 
 @with_limited_blas
@@ -229,19 +257,7 @@ def solve_spectrum_products(W, areas, n_eigs, solver="auto", progress=None, comp
     prog.start("eigensolve", total=100)
     sqrt_a = np.sqrt(areas)
     if solver == "ritz":
-        k_s = min(n - 1, n_eigs + max(10, int(RITZ_OVERSAMPLE * n_eigs)))
-        # The Rayleigh-Ritz steps below absorb a missed copy; no recovery pass is needed here.
-        _, psi, op = eigsh_smallest(graph_symmetric_form(companion, areas), k_s, shift, factor, prog,
-                                    recover=False)
-
-        def apply_K(Q):
-            return stiffness_product(W, areas, Q)
-
-        # Iterate on all k_s pairs (the last few converge slowest) and keep the first n_eigs.
-        Q = psi / sqrt_a[:, None]
-        vals, phi, Kphi = rayleigh_ritz(Q, areas, k_s, apply_K(Q))
-        vals, phi, Kphi = preconditioned_corrections(vals, phi, Kphi, areas, op, apply_K, RITZ_CORRECTIONS)
-        vals, phi, Kphi = vals[:n_eigs], phi[:, :n_eigs], Kphi[:, :n_eigs]
+        vals, phi, Kphi = _ritz(W, areas, companion, n_eigs, shift, factor, prog)
     else:
         vals, vecs, _ = eigsh_smallest(symmetric_form(W, areas), n_eigs, shift, solver, prog)
         order = np.argsort(vals)
