@@ -23,11 +23,15 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import heapq
+
 import numpy as np
+import scipy.sparse as sp
+from scipy.sparse.csgraph import connected_components
 
-from .neighbors import knn, project_to_frames
+from .neighbors import knn, project_to_frames, tangent_frames
 
-__all__ = ["Fans", "mesh_edges", "mesh_fans", "tangent_fans", "link_index"]
+__all__ = ["Fans", "mesh_edges", "mesh_fans", "tangent_fans", "fan_geometry", "link_index"]
 
 #: Points per block in :func:`tangent_fans` (its arrays are (block, k, k)).
 _BLOCK = 32768
@@ -35,6 +39,14 @@ _BLOCK = 32768
 _PASSES = 8
 #: Points whose k candidates were not enough are redone from 2 k, then 4 k candidates.
 _WIDEN = (2, 4)
+#: Neighbours of the planes :func:`fan_geometry` fits (benchmarks/results_fans.md).
+FRAME_K = 40
+#: A triangle is kept only if its plane is within this many degrees of each corner's tangent plane.
+MAX_TILT = 60.0
+#: Pieces of the surface with fewer than this share of the largest piece's points are let go.
+PIECE = 0.05
+#: Holes of at most this many sides are closed even where the corners' own fans are open.
+SMALL_HOLE = 10
 #: Slack of the empty-circle test (the circle centre's offset along the bisector, in units of
 #: the edge length) below which a tie is taken as Delaunay.
 _TIE = 1e-9
@@ -322,7 +334,7 @@ def tangent_fans(points: np.ndarray, frames: np.ndarray, neighbor_idx: np.ndarra
     True
     """
     n, k = neighbor_idx.shape
-    k_nearest = k
+    k_nearest, nearest = k, neighbor_idx
     ring, angle, sure = _rings(points, frames, np.arange(n), neighbor_idx)
     for widen in _WIDEN:
         redo = np.flatnonzero(~sure)
@@ -354,55 +366,302 @@ def tangent_fans(points: np.ndarray, frames: np.ndarray, neighbor_idx: np.ndarra
     wedge = np.mod(angle[rows, following] - angle[rows, order], 2 * np.pi)
     closed = (m >= 3) & np.all(~used | ((wedge > 0) & (wedge < np.pi - _TIE)), axis=1)
     fans = Fans(centre[used], neighbor_idx[rows, order][used], neighbor_idx[rows, following][used], closed)
-    return _mend(fans, n, 3 * k_nearest) if mend else fans
+    return _mend(fans, points, frames[:, :, 2], nearest) if mend else fans
 
 
-def _mend(fans: Fans, n: int, largest_hole: int) -> Fans:
-    """Fans as one triangulation: the triangles all three corners agree on, holes patched.
+def fan_geometry(points: np.ndarray, tree, k: int = FRAME_K):
+    """Positions and tangent frames to build a cloud's fans on, robust to noise in the positions.
 
-    Where the corners disagree (a few small regions of clumpy clouds) the agreed triangles leave
-    holes; a hole whose corners all have closed fans and that has at most ``largest_hole`` sides
-    is triangulated from one corner, which closes the surface there (the index only needs the
-    combinatorics).
+    Each point's frame is the least-squares plane of its ``k`` nearest neighbours (centred on
+    their mean), and the point is moved onto that plane along its normal: noise across the
+    surface, which makes the fans of neighbours disagree, is taken out, while the neighbours
+    (and so the combinatorics the index needs) stay those of the cloud.
+
+    Parameters
+    ----------
+    points : (n, 3) array
+        Positions, any unit.
+    tree : scipy.spatial.cKDTree
+        Of ``points``.
+    k : int
+        Neighbours of each plane (at most ``n - 1``).
+
+    Returns
+    -------
+    positions : (n, 3) array
+        The points projected on their planes.
+    frames : (n, 3, 3) array
+        Columns 0, 1 span the plane, column 2 is its (unoriented) normal.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from scipy.spatial import cKDTree
+    >>> from eigengrad import shapes
+    >>> p = shapes.sample_sphere(2000, "uniform", seed=0)
+    >>> noisy = p * (1 + 0.01 * np.random.default_rng(0).standard_normal((2000, 1)))
+    >>> q, frames = fan_geometry(noisy, cKDTree(noisy))
+    >>> bool(np.abs(np.linalg.norm(q, axis=1) - 1).std() < np.abs(np.linalg.norm(noisy, axis=1) - 1).std())
+    True
     """
-    tri = np.sort(np.column_stack([fans.centre, fans.a, fans.b]), axis=1)
-    if n < 2**20:  # one integer per triangle: a 1-d unique, several times faster
+    idx = knn(points, min(k, points.shape[0] - 1), tree)[1]
+    frames = tangent_frames(points, idx, center="mean")
+    normal = frames[:, :, 2]
+    height = np.einsum("nd,nd->n", points - points[idx].mean(axis=1), normal)
+    return points - height[:, None] * normal, frames
+
+
+def _unique_faces(tri: np.ndarray, n: int):
+    """Distinct sorted rows of ``tri`` and how often each occurs."""
+    tri = np.sort(tri, axis=1)
+    if n < 2**21:  # a 1-d unique, several times faster
         _, rows, counts = np.unique((tri[:, 0] * n + tri[:, 1]) * n + tri[:, 2], return_index=True,
                                     return_counts=True)
-        faces = tri[rows]
-    else:
-        faces, counts = np.unique(tri, axis=0, return_counts=True)
-    if np.all(counts == 3):
-        return fans
-    faces = faces[counts == 3]
-    edges = np.sort(np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]], faces[:, [0, 2]]]), axis=1)
-    keys, uses = np.unique(edges[:, 0] * n + edges[:, 1], return_counts=True)
+        return tri[rows], counts
+    return np.unique(tri, axis=0, return_counts=True)
+
+
+def _agreed_faces(faces: np.ndarray, agreed: np.ndarray, n: int) -> np.ndarray:
+    """The triangles all three corners list, kept while each edge has at most two of them.
+
+    Where more than two agreed triangles share an edge, those are taken one by one (in index
+    order) as long as their edges have room.
+    """
+    tri = faces[agreed]
+    keys = _edge_keys(tri[:, [0, 1, 0]].T.ravel(), tri[:, [1, 2, 2]].T.ravel(), n)
+    uniq, inverse, uses = np.unique(keys, return_inverse=True, return_counts=True)
+    crowded = (uses[inverse.ravel()] > 2).reshape(3, -1).any(axis=0)
+    if not crowded.any():
+        return tri
+    kept, count = np.unique(keys.reshape(3, -1)[:, ~crowded], return_counts=True)
+    room = dict(zip(kept.tolist(), count.tolist()))
+    extra = []
+    for a, b, c in tri[crowded].tolist():
+        sides = (a * n + b, b * n + c, a * n + c)
+        if all(room.get(s, 0) < 2 for s in sides):
+            for s in sides:
+                room[s] = room.get(s, 0) + 1
+            extra.append((a, b, c))
+    return np.vstack([tri[~crowded], np.asarray(extra, dtype=np.int64).reshape(-1, 3)])
+
+
+def _manifold_vertices(faces: np.ndarray, n: int, rounds: int = 10) -> np.ndarray:
+    """Drop triangles until every vertex's link is one path or cycle.
+
+    The link of a vertex is split into its connected parts (the link edges of its triangles,
+    joined where they share a neighbour); where there are several, the triangles of all but the
+    largest go.
+    """
+    for _ in range(rounds):
+        m = faces.shape[0]
+        if m == 0:
+            break
+        corner = faces.T.ravel()
+        x, y = faces[:, [1, 2, 0]].T.ravel(), faces[:, [2, 0, 1]].T.ravel()
+        spokes, inverse = np.unique(np.concatenate([corner * n + x, corner * n + y]), return_inverse=True)
+        inverse = inverse.ravel()
+        graph = sp.coo_matrix((np.ones(3 * m), (inverse[:3 * m], inverse[3 * m:])), shape=(spokes.size,) * 2)
+        part = connected_components(graph, directed=False)[1][inverse[:3 * m]]
+        width = np.int64(part.max() + 1)
+        parts, part_of, size = np.unique(corner * width + part, return_inverse=True, return_counts=True)
+        part_of = part_of.ravel()
+        vertex = parts // width
+        if np.all(vertex[1:] != vertex[:-1]):
+            break
+        # The largest part of each vertex stays.
+        order = np.lexsort((-size, vertex))
+        largest = np.zeros(parts.size, dtype=bool)
+        largest[order[np.r_[True, vertex[order[1:]] != vertex[order[:-1]]]]] = True
+        faces = faces[largest[part_of].reshape(3, m).all(axis=0)]
+    return faces
+
+
+def _boundary_loops(faces: np.ndarray, n: int):
+    """The cycles of edges in one triangle only, and the keys of all edges.
+
+    On a surface whose vertices are manifold every boundary vertex has two boundary edges, so
+    the boundary is a set of simple cycles.
+    """
+    keys, uses = np.unique(_edge_keys(faces[:, [0, 1, 0]].ravel(), faces[:, [1, 2, 2]].ravel(), n),
+                           return_counts=True)
     border = keys[uses == 1]
     around: dict[int, list[int]] = {}
     for u, v in zip((border // n).tolist(), (border % n).tolist()):
         around.setdefault(u, []).append(v)
         around.setdefault(v, []).append(u)
-    walked, patches = set(), []
-    for start, ends in around.items():
-        for end in ends:
-            if (min(start, end), max(start, end)) in walked:
-                continue
-            cycle, here = [start], end
-            walked.add((min(start, end), max(start, end)))
-            while here != start and len(cycle) <= largest_hole:
-                cycle.append(here)
-                step = [w for w in around[here] if (min(here, w), max(here, w)) not in walked]
-                if not step:
-                    break
-                walked.add((min(here, step[0]), max(here, step[0])))
-                here = step[0]
-            if here == start and 3 <= len(cycle) <= largest_hole and fans.closed[cycle].all():
-                patches += [(cycle[0], cycle[i], cycle[i + 1]) for i in range(1, len(cycle) - 1)]
-    if patches:
-        faces = np.vstack([faces, np.asarray(patches, dtype=np.int64)])
-    # Points on holes that could not be patched stay open, never critical: keeping their own
-    # fans there breaks the Euler sums more (benchmarks/RESULTS.md, "Fans"), at the price that
-    # the tip of a thin part can be left open on a coarse cloud.
+    loops, seen = [], set()
+    for start in around:
+        if start in seen:
+            continue
+        loop, previous, here, step = [start], -1, start, -1
+        seen.add(start)
+        while len(around[here]) == 2:
+            step = around[here][0] if around[here][0] != previous else around[here][1]
+            if step == start or step in seen:
+                break
+            loop.append(step)
+            seen.add(step)
+            previous, here = here, step
+        if step == start and len(loop) >= 3:
+            loops.append(loop)
+    return loops, set(keys.tolist())
+
+
+def _fill_hole(loop: list, points: np.ndarray, edges: set, faces: set, n: int):
+    """Triangles across a hole: ears cut by the shortest new edge, never one already there.
+
+    Returns the triangles and what is left of the loop when no ear can be cut (empty when the
+    hole was closed).
+    """
+    size = len(loop)
+    before = [(i - 1) % size for i in range(size)]
+    after = [(i + 1) % size for i in range(size)]
+    alive, version = [True] * size, [0] * size
+    heap: list = []
+
+    def offer(i):
+        gap = points[loop[before[i]]] - points[loop[after[i]]]
+        heapq.heappush(heap, (float(gap @ gap), i, version[i]))
+
+    for i in range(size):
+        offer(i)
+    out, left = [], size
+    while left > 3 and heap:
+        _, i, v = heapq.heappop(heap)
+        if not alive[i] or v != version[i]:
+            continue
+        a, c = loop[before[i]], loop[after[i]]
+        key = min(a, c) * n + max(a, c)
+        if key in edges:
+            continue
+        out.append((a, loop[i], c))
+        edges.add(key)
+        alive[i] = False
+        left -= 1
+        after[before[i]], before[after[i]] = after[i], before[i]
+        for j in (before[i], after[i]):
+            version[j] += 1
+            offer(j)
+    i = alive.index(True)
+    rest = []
+    for _ in range(left):
+        rest.append(loop[i])
+        i = after[i]
+    if left == 3:
+        a, b, c = sorted(rest)
+        if (a * n + b) * n + c not in faces:
+            out.append((a, b, c))
+            rest = []
+    return out, rest
+
+
+def _hub(rest: list, points: np.ndarray, free: np.ndarray, neighbor_idx: np.ndarray):
+    """Close a hole no ear can cut with a fan from a point of no triangle among its neighbours."""
+    candidates = np.unique(neighbor_idx[rest].ravel())
+    candidates = candidates[(candidates >= 0)]
+    candidates = candidates[free[candidates]]
+    if candidates.size == 0:
+        return []
+    centre = points[rest].mean(axis=0)
+    hub = int(candidates[np.argmin(((points[candidates] - centre) ** 2).sum(axis=1))])
+    free[hub] = False
+    return [(hub, rest[i], rest[(i + 1) % len(rest)]) for i in range(len(rest))]
+
+
+def _insert_points(faces: np.ndarray, points: np.ndarray, lonely: np.ndarray, neighbor_idx: np.ndarray):
+    """Put each point of no triangle into the nearest triangle at one of its neighbours, split
+    in three (which keeps the surface and its Euler characteristic); rounds of one point per
+    triangle until none is left or none can be placed."""
+    n, k = neighbor_idx.shape
+    todo = lonely
+    while todo.size:
+        corner = faces.ravel()
+        order = np.argsort(corner, kind="stable")
+        start = np.searchsorted(corner[order], np.arange(n + 1))
+        point = np.repeat(todo, k)
+        near = neighbor_idx[todo].ravel()
+        point, near = point[near >= 0], near[near >= 0]
+        count = start[near + 1] - start[near]
+        point = np.repeat(point, count)
+        first = np.repeat(start[near] - np.cumsum(count) + count, count) + np.arange(count.sum())
+        face = order[first] // 3
+        if face.size == 0:
+            break
+        gap = ((points[faces[face]].mean(axis=1) - points[point]) ** 2).sum(axis=1)
+        best = np.lexsort((gap, point))
+        best = best[np.r_[True, point[best[1:]] != point[best[:-1]]]]
+        face, rows = np.unique(face[best], return_index=True)  # one point per triangle a round
+        point = point[best][rows]
+        a, b, c = faces[face].T
+        keep = np.ones(faces.shape[0], dtype=bool)
+        keep[face] = False
+        faces = np.vstack([faces[keep], np.column_stack([a, b, point]), np.column_stack([b, c, point]),
+                           np.column_stack([c, a, point])])
+        todo = np.setdiff1d(todo, point)
+    return faces
+
+
+def _mend(fans: Fans, points: np.ndarray, normals: np.ndarray, neighbor_idx: np.ndarray) -> Fans:
+    """Fans as one triangulation, closed wherever the surface is.
+
+    1. Keep the triangles all three corners list, and of those only the ones whose plane is
+       within ``MAX_TILT`` of every corner's tangent plane (a triangle across a thin part, or
+       between two sheets that nearly touch, stands across them and would make a handle).
+    2. Make every edge and vertex manifold (:func:`_agreed_faces`, :func:`_manifold_vertices`);
+       pieces of fewer than ``PIECE`` of the largest piece's points are let go.
+    3. Close each hole whose corners mostly have closed fans of their own (a true border, as on
+       a sheet, has open fans there) or that has at most ``SMALL_HOLE`` sides: ears by the
+       shortest new edge, and where none can be cut without repeating an edge, a fan from a
+       point of the hole that no triangle holds.
+    4. Put every point that no triangle holds into the nearest triangle at its neighbours,
+       unless its own fan is open and one of its neighbours is on a border (a sheet's edge).
+
+    Steps 3 and 4 keep each piece's Euler characteristic of a closed surface; a point left in
+    no triangle, or on a hole left open, is open and never critical.
+    """
+    n = fans.closed.shape[0]
+    faces, counts = _unique_faces(np.column_stack([fans.centre, fans.a, fans.b]), n)
+    x = points[faces]
+    plane = np.cross(x[:, 1] - x[:, 0], x[:, 2] - x[:, 0])
+    with np.errstate(invalid="ignore", divide="ignore"):
+        plane /= np.linalg.norm(plane, axis=1, keepdims=True)
+    upright = np.abs(np.einsum("fd,fcd->fc", plane, normals[faces])).min(axis=1) >= np.cos(np.radians(MAX_TILT))
+    if np.all(counts == 3) and upright.all():
+        return fans
+    faces = _manifold_vertices(_agreed_faces(faces, (counts == 3) & upright, n), n)
+    if faces.shape[0]:
+        edges = np.concatenate([faces[:, [0, 1]], faces[:, [1, 2]]])
+        graph = sp.coo_matrix((np.ones(edges.shape[0]), (edges[:, 0], edges[:, 1])), shape=(n, n))
+        piece = connected_components(graph, directed=False)[1]
+        size = np.bincount(piece[np.unique(faces)], minlength=n)
+        faces = faces[size[piece[faces[:, 0]]] >= PIECE * size.max()]
+    loops, edge_keys = _boundary_loops(faces, n)
+    face_keys = {(a * n + b) * n + c for a, b, c in np.sort(faces, axis=1).tolist()}
+    free = fans.closed.copy()  # a point whose own fan is open lies on a border: it stays there
+    free[faces.ravel()] = False
+    patches = []
+    for loop in loops:
+        if len(loop) <= SMALL_HOLE or np.count_nonzero(~fans.closed[loop]) <= len(loop) // 2:
+            out, rest = _fill_hole(loop, points, edge_keys, face_keys, n)
+            patches += out
+            if rest:
+                patches += _hub(rest, points, free, neighbor_idx)
+    faces = np.vstack([faces, np.asarray(patches, dtype=np.int64).reshape(-1, 3)])
+    free[faces.ravel()] = False
+    if free.any() and faces.shape[0]:
+        faces = _insert_points(faces, points, np.flatnonzero(free), neighbor_idx)
+    # Points whose own fans are open (where a thin part leaves gaps) go in too where no
+    # neighbour lies on a border.
+    held = np.zeros(n, dtype=bool)
+    held[faces.ravel()] = True
+    if not held.all() and faces.shape[0]:
+        keys, uses = np.unique(_edge_keys(faces[:, [0, 1, 0]].ravel(), faces[:, [1, 2, 2]].ravel(), n),
+                               return_counts=True)
+        border = np.zeros(n, dtype=bool)
+        border[keys[uses == 1] // n] = border[keys[uses == 1] % n] = True
+        lonely = np.flatnonzero(~held)
+        inside = ~(border[neighbor_idx[lonely]] & (neighbor_idx[lonely] >= 0)).any(axis=1)
+        faces = _insert_points(faces, points, lonely[inside], neighbor_idx)
     return mesh_fans(faces, n)
 
 
