@@ -44,7 +44,7 @@ from scipy.spatial import cKDTree
 
 from . import validation
 from .gradient import adaptive_gradient, eigen_gradient, pose_neighbourhoods
-from .links import link_index, mesh_fans, tangent_fans
+from .links import fan_geometry, link_index, mesh_fans, tangent_fans
 from .neighbors import project_to_frames, quadratic_normal_equations
 from .scale import ScaleEstimate
 
@@ -352,7 +352,7 @@ def critical_points(basis, f, n_function=None, k: int = 10, points=None, rule: s
         return empty
     if rule == "index":
         fans = (mesh_fans(basis.faces, basis.n_points) if basis.faces is not None
-                else tangent_fans(geom.points, geom.frames, idx, geom.tree))
+                else tangent_fans(*fan_geometry(geom.points, geom.tree), idx, geom.tree))
         labels, mult = link_index(recon, fans)
         cand = np.flatnonzero(labels)
         cand, codes, mult = merge_clusters(cand, labels[cand], mult[cand], idx, magnitude)
