@@ -237,3 +237,53 @@ def test_planar_fans_are_scipys_delaunay_triangulation(sampling, seed):
     assert far.sum() > 0.5 * len(uv)
     assert ours == theirs
     assert fans.closed[far].all()
+
+
+# -- noisy closed clouds ------------------------------------------------------------------------
+def _torus_cloud(n, major, minor, noise, seed):
+    """Area-uniform samples of a torus with Gaussian noise of RMS ``noise`` times its diameter."""
+    rng = np.random.default_rng(seed)
+    u, v = rng.uniform(0.0, 2 * np.pi, (2, 4 * n))
+    keep = rng.uniform(0.0, major + minor, 4 * n) < major + minor * np.cos(v)  # area element
+    u, v = u[keep][:n], v[keep][:n]
+    ring = major + minor * np.cos(v)
+    p = np.column_stack([ring * np.cos(u), ring * np.sin(u), minor * np.sin(v)])
+    return p + noise * 2 * (major + minor) * rng.standard_normal(p.shape) / np.sqrt(3)
+
+
+@pytest.mark.parametrize("minor, noise, seed", [(0.35, 0.005, 0), (0.2, 0.01, 1)])
+def test_noisy_torus_fans_are_one_closed_surface_of_euler_characteristic_zero(minor, noise, seed):
+    """3000 noisy samples of a torus (noise 0.5% and 1% of the diameter, a third to a half of
+    the spacing): on fan_geometry's positions and planes every edge is in two triangles, every
+    link is a cycle, V - E + F = 0, and the indices of random functions sum to 0."""
+    from eigengrad.links import fan_geometry, mesh_edges
+
+    p = _torus_cloud(3000, 1.0, minor, noise, seed)
+    geom = point_geometry(p)
+    fans = tangent_fans(*fan_geometry(geom.points, geom.tree), geom.knn_idx, geom.tree)
+    assert fans.closed.all()
+    faces = np.unique(np.sort(np.column_stack([fans.centre, fans.a, fans.b]), axis=1), axis=0)
+    edges, _, count = mesh_edges(faces)
+    assert np.all(count == 2)
+    assert p.shape[0] - edges.shape[0] + faces.shape[0] == 0
+    for s in range(3):
+        labels, mult = link_index(np.random.default_rng(s).normal(size=p.shape[0]), fans)
+        assert np.where(labels == 2, -mult, np.where(labels > 0, 1, 0)).sum() == 0
+
+
+def test_noisy_sheet_stays_open_at_its_border():
+    """The mend closes holes, not borders: a noisy jittered sheet keeps its convex hull open
+    and its inner points closed."""
+    from scipy.spatial import ConvexHull
+
+    from eigengrad.links import fan_geometry
+
+    rng = np.random.default_rng(3)
+    u, w = np.meshgrid(np.arange(30.0), np.arange(30.0))
+    p = np.column_stack([u.ravel(), w.ravel(), 0.3 * rng.standard_normal(u.size)])
+    p[:, :2] += rng.uniform(-0.3, 0.3, (u.size, 2))
+    geom = point_geometry(p)
+    fans = tangent_fans(*fan_geometry(geom.points, geom.tree), geom.knn_idx, geom.tree)
+    inner = (np.minimum(u, w).ravel() >= 4) & (np.maximum(u, w).ravel() <= 25)
+    assert fans.closed[inner].all()
+    assert not fans.closed[ConvexHull(p[:, :2]).vertices].any()
