@@ -6,7 +6,8 @@ coarse eigenpairs kept), for 100 eigenpairs. Columns: time; the largest and medi
 eigenvalue error; the smallest cosine of the principal angles between the first 50
 eigenvectors' span and the exact one; and how much the default eigen-gradient
 (``eigen_gradient(basis, f)``) moves, relative L2, from the exact basis's, for the height f = z
-and for a smooth function of all three coordinates.
+and for a smooth function of all three coordinates. The residual is ``basis.residual``
+(:func:`eigengrad.solvers.subspace.relative_residual`) where the solver has it.
 
 The exact solve is the slow part (minutes at 100,000 points); ``--exact-cache FILE`` keeps its
 eigenpairs in a ``.npz`` file and reuses them when the points and the number of pairs match.
@@ -73,6 +74,7 @@ def main(argv=None) -> int:
                     help="multilevel settings CORRECTIONS:OVERSAMPLE (default: 0, 1 and 2 corrections at the "
                          "default oversampling, and the default)")
     ap.add_argument("--no-ritz", action="store_true", help="skip the single-level 'ritz' solver")
+    ap.add_argument("--no-multilevel", action="store_true", help="skip the two-level solver")
     ap.add_argument("--exact-cache", default=None, help=".npz file keeping the exact eigenpairs between runs")
     ap.add_argument("--markdown", default=None, help="append the table to this file")
     ap.add_argument("--section", default=None, help="also put the table in this marked section of benchmarks/RESULTS.md")
@@ -82,6 +84,7 @@ def main(argv=None) -> int:
     from eigengrad.areas import voronoi_cells
     from eigengrad.laplacian import DEFAULT_TRUNCATION, default_h, point_geometry
     from eigengrad.solvers import multilevel
+    from eigengrad.solvers.subspace import relative_residual
 
     p, _ = bunny_points(args.points)
     functions = test_functions(p)
@@ -89,7 +92,7 @@ def main(argv=None) -> int:
     areas, companion = voronoi_cells(geom.points, geom.tree, geom.frames)
     h = default_h(geom)
     exact_vals, exact_vecs, exact_seconds, cached = exact_eigenpairs(p, args.n_eigs, args.exact_cache)
-    exact = eg.SpectralBasis(p, areas, exact_vals, exact_vecs, None, h, "points", geom.d0, 0.0, geom)
+    exact = eg.SpectralBasis(p, areas, exact_vals, exact_vecs, None, h, "points", geom.d0, float("nan"), geom)
     rows = [("exact (cholespy shift-invert)" + (", cached" if cached else ""), exact_seconds, exact)]
     if not args.no_ritz:
         t0 = time.perf_counter()
@@ -97,17 +100,20 @@ def main(argv=None) -> int:
         rows.append(("ritz", time.perf_counter() - t0, ritz))
     default = (multilevel.CORRECTIONS, multilevel.OVERSAMPLE)
     settings = args.multilevel or sorted({(0, default[1]), (1, default[1]), (2, default[1]), default})
+    if args.no_multilevel:
+        settings = []
     for corrections, oversample in settings:
         saved = multilevel.OVERSAMPLE
         multilevel.OVERSAMPLE = oversample
         try:
             t0 = time.perf_counter()
-            vals, phi, _ = multilevel.multilevel_spectrum(geom, areas, h, DEFAULT_TRUNCATION, args.n_eigs,
+            vals, phi, Kphi = multilevel.multilevel_spectrum(geom, areas, h, DEFAULT_TRUNCATION, args.n_eigs,
                                                           companion=companion, corrections=corrections)
             seconds = time.perf_counter() - t0
         finally:
             multilevel.OVERSAMPLE = saved
-        basis = eg.SpectralBasis(p, areas, vals, phi, None, h, "points", geom.d0, 0.0, geom)
+        residual = relative_residual(Kphi, phi, vals, areas)
+        basis = eg.SpectralBasis(p, areas, vals, phi, None, h, "points", geom.d0, residual, geom)
         label = f"multilevel, {corrections} correction{'s' if corrections != 1 else ''}, oversample {oversample:g}"
         if (corrections, oversample) == default:
             label += " (default)"
@@ -119,9 +125,9 @@ def main(argv=None) -> int:
              f"command: `python benchmarks/solver_accuracy.py {' '.join(sys.argv[1:] if argv is None else argv)}`; "
              f"{args.points} points of the bunny, {args.n_eigs} eigenpairs. The multilevel rows exclude "
              "the neighbours and areas (shared), the others include them.", "",
-             "| solver | seconds | eigenvalue error, max | median | min cosine, first 50 | "
+             "| solver | seconds | residual | eigenvalue error, max | median | min cosine, first 50 | "
              "default gradient moves by, f = z | smooth f |",
-             "|---|---|---|---|---|---|---|"]
+             "|---|---|---|---|---|---|---|---|"]
     for label, seconds, basis in rows:
         rel = np.abs(basis.eigenvalues[1:] / exact.eigenvalues[1:] - 1)
         m = min(50, args.n_eigs)
@@ -131,7 +137,8 @@ def main(argv=None) -> int:
         for name, f in functions.items():
             g = eg.eigen_gradient(basis, f)
             moved.append(100 * np.linalg.norm(g - reference[name]) / np.linalg.norm(reference[name]))
-        lines.append(f"| {label} | {seconds:.1f} | {rel.max():.1e} | {np.median(rel):.1e} | {cos:.6f} | "
+        residual = "-" if np.isnan(basis.residual) else f"{basis.residual:.2g}"
+        lines.append(f"| {label} | {seconds:.1f} | {residual} | {rel.max():.1e} | {np.median(rel):.1e} | {cos:.6f} | "
                      f"{moved[0]:.2f}% | {moved[1]:.2f}% |")
     text = print_table(lines, args.markdown)
     if args.section:
