@@ -16,6 +16,11 @@ or ``fan`` (:func:`eigengrad.links.fan_geometry`, what :func:`eigengrad.critical
 its time is counted with the fans').
 
     python benchmarks/euler_real.py --points 10000 30000 --geometry fan --markdown benchmarks/results_fans.md
+
+The code before this change is measured with the same script on a detached worktree of that
+commit (``git worktree add --detach /tmp/old 03db2fe``, a folder ``/tmp/oldpkg`` with a link
+``eigengrad -> /tmp/old/core``, ``PYTHONPATH=/tmp/oldpkg python benchmarks/euler_real.py
+--geometry raw``).
 """
 
 from __future__ import annotations
@@ -29,7 +34,8 @@ import time
 import numpy as np
 
 from eigengrad.laplacian import point_geometry
-from eigengrad.links import fan_geometry, link_index, mesh_edges, tangent_fans
+from eigengrad import links
+from eigengrad.links import link_index, mesh_edges, tangent_fans
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 import real_shapes  # noqa: E402  (the shapes and the sampler of the real-shape benchmark)
@@ -65,7 +71,7 @@ def measure(n_points: int, which: str, names=None) -> list:
         if which == "raw":
             fans = tangent_fans(geom.points, geom.frames, geom.knn_idx, geom.tree)
         else:
-            fans = tangent_fans(*fan_geometry(geom.points, geom.tree), geom.knn_idx, geom.tree)
+            fans = tangent_fans(*links.fan_geometry(geom.points, geom.tree), geom.knn_idx, geom.tree)
         seconds = time.perf_counter() - t
         c = surface_counts(fans, n_points)
         labels, mult = link_index(np.random.default_rng(1).normal(size=n_points), fans)

@@ -28,6 +28,7 @@ import heapq
 import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
+from scipy.spatial import cKDTree
 
 from .neighbors import knn, project_to_frames, tangent_frames
 
@@ -571,10 +572,19 @@ def _hub(rest: list, points: np.ndarray, free: np.ndarray, neighbor_idx: np.ndar
 def _insert_points(faces: np.ndarray, points: np.ndarray, lonely: np.ndarray, neighbor_idx: np.ndarray):
     """Put each point of no triangle into the nearest triangle at one of its neighbours, split
     in three (which keeps the surface and its Euler characteristic); rounds of one point per
-    triangle until none is left or none can be placed."""
+    triangle until none is left. Points none of whose neighbours is on the surface (a small
+    piece let go) take the nearest point that is."""
     n, k = neighbor_idx.shape
     todo = lonely
     while todo.size:
+        held = np.zeros(n, dtype=bool)
+        held[faces.ravel()] = True
+        stranded = todo[~held[neighbor_idx[todo]].any(axis=1)]
+        if stranded.size == todo.size:
+            on_surface = np.flatnonzero(held)
+            nearest = on_surface[cKDTree(points[on_surface]).query(points[stranded])[1]]
+            neighbor_idx = neighbor_idx.copy()
+            neighbor_idx[stranded, 0] = nearest
         corner = faces.ravel()
         order = np.argsort(corner, kind="stable")
         start = np.searchsorted(corner[order], np.arange(n + 1))
