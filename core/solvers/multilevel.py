@@ -146,23 +146,23 @@ def kernel_row_blocks(tree: cKDTree, rows_points: np.ndarray, h: float, truncati
     parts = 1 if workers == 1 else min(r, worker_count() if workers in (-1, None) else max(1, int(workers)))
     bounds = np.linspace(0, r, parts + 1).astype(int)
 
-    def pairs(lo, hi):
+    def rows(lo, hi):
         # A dual-tree traversal (rows' tree against the points') finds every pair within the
         # radius at once; it releases the GIL, so that row blocks run in parallel threads.
         found = cKDTree(rows_points[lo:hi]).sparse_distance_matrix(tree, radius, output_type="ndarray")
-        return found["i"] + lo, found["j"], found["v"]
+        i, j, d = found["i"], found["j"], found["v"]
+        if exclude_self_offset is not None:
+            keep = j != i + (lo + exclude_self_offset)
+            i, j, d = i[keep], j[keep], d[keep]
+        del found
+        w = np.exp(-(d * d) / (4.0 * h)) / (4.0 * np.pi * h * h)
+        return sp.csr_matrix((w, (i, j)), shape=(hi - lo, tree.n))
 
     if parts == 1:
-        found = [pairs(0, r)]
-    else:
-        with ThreadPoolExecutor(max_workers=parts) as pool:
-            found = list(pool.map(lambda b: pairs(*b), zip(bounds[:-1], bounds[1:])))
-    i, j, d = (np.concatenate(a) for a in zip(*found))
-    if exclude_self_offset is not None:
-        keep = j != i + exclude_self_offset
-        i, j, d = i[keep], j[keep], d[keep]
-    w = np.exp(-(d * d) / (4.0 * h)) / (4.0 * np.pi * h * h)
-    return sp.csr_matrix((w, (i, j)), shape=(r, tree.n))
+        return rows(0, r)
+    with ThreadPoolExecutor(max_workers=parts) as pool:
+        blocks = list(pool.map(lambda b: rows(*b), zip(bounds[:-1], bounds[1:])))
+    return sp.vstack(blocks, format="csr")
 
 
 def in_tree_order(geom: PointGeometry) -> tuple[PointGeometry, np.ndarray]:
