@@ -2,7 +2,8 @@
 
 For blue-noise samplings and independent uniform samples of the unit sphere (the worst case
 measured: clumps and gaps make many points widen their candidates), times
-``eigengrad.links.tangent_fans`` on a cloud's geometry, the peak memory it adds, the share of
+``eigengrad.links.tangent_fans`` on the positions and planes of ``eigengrad.links.fan_geometry``
+(what ``critical_points`` does, that step's time included), the peak memory it adds, the share of
 points redone with wider candidates, and the index sum of xyz (exactly 2 when the fans form one
 triangulation) with the number of critical points after merging (14 for xyz).
 
@@ -23,7 +24,7 @@ import numpy as np
 from eigengrad import shapes
 from eigengrad.critical import merge_clusters
 from eigengrad.laplacian import point_geometry
-from eigengrad.links import _rings, link_index, tangent_fans
+from eigengrad.links import _rings, fan_geometry, link_index, tangent_fans
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 
@@ -37,7 +38,7 @@ def measure(name: str, points: np.ndarray) -> list:
     _, _, sure = _rings(geom.points, geom.frames, np.arange(points.shape[0]), geom.knn_idx)
     before = peak_gb()
     t = time.perf_counter()
-    fans = tangent_fans(geom.points, geom.frames, geom.knn_idx, geom.tree)
+    fans = tangent_fans(*fan_geometry(geom.points, geom.tree), geom.knn_idx, geom.tree)
     seconds = time.perf_counter() - t
     xyz = points[:, 0] * points[:, 1] * points[:, 2]
     labels, mult = link_index(xyz, fans)
