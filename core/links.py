@@ -10,7 +10,10 @@ do not settle their fan get wider candidates, and the few regions where neighbou
 disagree are mended, so that the fans form one triangulation (on points in a plane, the
 Delaunay triangulation away from the border; tests/test_links.py holds them to
 scipy.spatial.Delaunay and checks their invariants; benchmarks/results_links.md compares them
-with potpourri3d's local triangulation).
+with potpourri3d's local triangulation), closed wherever the surface is. On noisy clouds the
+fans are built on :func:`fan_geometry`, the points moved onto planes fitted to wider
+neighbourhoods (benchmarks/results_fans.md: one closed surface of the right Euler
+characteristic on noisy real clouds).
 
 The index (Banchoff 1967): walking around the link of ``p``, ``f - f(p)`` changes sign ``2 m``
 times; ``m = 0`` is a minimum or a maximum, ``m = 1`` a regular point, ``m >= 2`` a saddle of
