@@ -287,3 +287,17 @@ def test_noisy_sheet_stays_open_at_its_border():
     inner = (np.minimum(u, w).ravel() >= 4) & (np.maximum(u, w).ravel() <= 25)
     assert fans.closed[inner].all()
     assert not fans.closed[ConvexHull(p[:, :2]).vertices].any()
+
+
+def test_noisy_torus_fans_do_not_depend_on_units_or_pose():
+    """The same cloud in millimetres, rotated and moved, gets the same closed surface."""
+    from eigengrad.links import fan_geometry
+
+    p = _torus_cloud(3000, 1.0, 0.35, 0.005, 4)
+    moved = 1000.0 * p @ Rotation.random(random_state=4).as_matrix().T + [250.0, -40.0, 7.0]
+    fans = []
+    for q in (p, moved):
+        geom = point_geometry(q)
+        fans.append(tangent_fans(*fan_geometry(geom.points, geom.tree), geom.knn_idx, geom.tree))
+    assert fans[0].closed.all()
+    assert _triangles(fans[0]) == _triangles(fans[1])
