@@ -120,15 +120,19 @@ def child_result(kind: str, p: np.ndarray, normals: np.ndarray, n_eigs: int, sol
     print("RESULT " + json.dumps(out), flush=True)
 
 
-def run_child(script: str, args: list[str], timeout: float) -> dict | None:
+def run_child(script: str, args: list[str], timeout: float, package: str | None = None) -> dict | None:
     """``python script --child ARGS`` in a process of its own: the dict its :func:`child_result`
-    printed, or None when it failed or ran past ``timeout`` seconds (its error output is shown)."""
+    printed, or None when it failed or ran past ``timeout`` seconds (its error output is shown).
+    With ``package``, a folder holding another ``eigengrad`` package, the child imports that one."""
     import json
     import subprocess
 
     cmd = [sys.executable, script, "--child", *args]
+    env = None
+    if package:
+        env = dict(os.environ, PYTHONPATH=os.pathsep.join(filter(None, [package, os.environ.get("PYTHONPATH")])))
     try:
-        proc = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout)
+        proc = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, env=env)
     except subprocess.TimeoutExpired:
         return None
     for line in proc.stdout.splitlines():
@@ -143,8 +147,9 @@ def _child(kind: str, n: int, n_eigs: int, solver: str) -> None:
     child_result(kind, p, normals, n_eigs, solver)
 
 
-def _run_child(kind: str, n: int, n_eigs: int, solver: str, timeout: float) -> dict | None:
-    return run_child(__file__, [kind, "--points", str(n), "--n-eigs", str(n_eigs), "--solvers", solver], timeout)
+def _run_child(kind: str, n: int, n_eigs: int, solver: str, timeout: float, package: str | None = None) -> dict | None:
+    return run_child(__file__, [kind, "--points", str(n), "--n-eigs", str(n_eigs), "--solvers", solver], timeout,
+                     package)
 
 
 def main(argv=None) -> int:
@@ -156,6 +161,9 @@ def main(argv=None) -> int:
     ap.add_argument("--markdown", default=None, help="append the table to this file")
     ap.add_argument("--section", default=None,
                     help="also put the table in this marked section of benchmarks/RESULTS.md")
+    ap.add_argument("--baseline", default=None,
+                    help="a folder holding an older eigengrad package (e.g. a `git archive` of core/ linked as "
+                         "FOLDER/eigengrad), timed in the same run as the row 'baseline'")
     ap.add_argument("--child", choices=("ours", "peer"), default=None, help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if args.child:
@@ -165,6 +173,9 @@ def main(argv=None) -> int:
     for n in args.points:
         peer = _run_child("peer", n, args.n_eigs, "auto", args.timeout)
         for solver in args.solvers:
+            if args.baseline:
+                rows.append((n, f"{solver}, baseline", _run_child("ours", n, args.n_eigs, solver, args.timeout,
+                                                                  args.baseline), peer))
             ours = _run_child("ours", n, args.n_eigs, solver, args.timeout)
             rows.append((n, solver, ours, peer))
             if ours and peer:
@@ -173,7 +184,9 @@ def main(argv=None) -> int:
                       flush=True)
     lines = [
         f"Machine: {platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}; "
-        f"command: `python benchmarks/speed.py --points {' '.join(map(str, args.points))} --solvers {' '.join(args.solvers)}`; "
+        f"command: `python benchmarks/speed.py --points {' '.join(map(str, args.points))} --solvers {' '.join(args.solvers)}"
+        f"{' --baseline ' + args.baseline if args.baseline else ''}`; "
+        f"load average {os.getloadavg()[0]:.1f} at the end; "
         "each side runs in its own process (peak memory is that process's).", "",
         "| points | solver | neighbours | areas | operator | eigensolve | subsample | prolongate | refine | 1 gradient | again | 10 gradients | eigengrad total | peak GB | f = z error % / deg | fit error % / deg | peer operator | peer eigensolve | peer total | peer peak GB | ratio |",
         "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
