@@ -58,6 +58,7 @@ from .scale import (
     stencil_matrix,
 )
 from .spectrum import points_hash
+from .stencil_scale import STENCIL_AVERAGE, STENCIL_SCALES, StencilLadder, select_stencil, stencil_ladder
 
 __all__ = ["eigen_gradient", "eigen_gradient_magnitude", "estimate_noise", "infer_scale", "adaptive_reconstruction",
            "adaptive_gradient", "gradient_and_scale",
@@ -346,9 +347,21 @@ def _adaptive_operators(geom: PointGeometry, idx: np.ndarray) -> dict:
     return ops
 
 
+def _stencil_ladder(basis, geom: PointGeometry, points) -> StencilLadder:
+    """The pose's gradient stencils at the widths of :mod:`eigengrad.stencil_scale`, over the
+    pose's own nearest neighbours and ``geom``'s positions and frames; kept on ``geom``."""
+    ladder = geom.cache.get("stencil ladder")
+    if ladder is None:
+        pose = _pose_geometry(basis, points)
+        width = min(pose.points.shape[0] - 1, max(max(STENCIL_SCALES), STENCIL_AVERAGE[0]))
+        ladder = geom.cache["stencil ladder"] = stencil_ladder(
+            geom.points, geom.frames, knn(pose.points, width, pose.tree)[1])
+    return ladder
+
+
 def _adaptive(basis, f, k, points, n_embed, smooth_geometry):
-    """The adaptive default (:mod:`eigengrad.scale`): tangent gradients (n, 2, m) of the
-    reconstruction and of the residual, weights w (n, m), the frames, and the ScaleEstimate."""
+    """The adaptive default (:mod:`eigengrad.scale`): the checked f, the reconstruction, the
+    gradient (n, m, 3), the weights w (n, m), the ScaleEstimate and the residual kept."""
     a, single = validation.check_function(f, basis.n_points)
     _, k2 = validation.check_counts(None, n_embed, basis.n_eigs)
     geom, idx = _neighbourhoods(basis, k, points, smooth_geometry, k2, "chain")
@@ -358,23 +371,38 @@ def _adaptive(basis, f, k, points, n_embed, smooth_geometry):
     k1 = choose_n_function(basis.eigenvalues[:k2], coefficient_variance(basis)[:k2], alpha, sigma)
     recon = phi @ np.where(np.arange(k2)[:, None] < k1[None, :], alpha, 0.0)
     ops = _adaptive_operators(geom, idx)
-    low = ops["gradient"](recon)
-    levels = smoothed(a - recon, ops["average"])  # J arrays (n, m)
-    h = [ops["gradient"](v) for v in levels]
-    choice, w = select_smoothing(h, ops["noise power"][:, None] * sigma[None, :] ** 2, ops["c"], ops["d"],
-                                 ops["average"])
-    pick = np.maximum(choice, 0)
-    high = np.take_along_axis(np.stack(h), pick[None, :, None, :], axis=0)[0]
-    kept_values = np.take_along_axis(np.stack(levels), pick[None], axis=0)[0]
-    rounds = np.where(choice < 0, -1, np.asarray(SMOOTHING_ROUNDS)[pick])
+    low = _to_ambient(geom.frames, ops["gradient"](recon))  # (n, m, 3)
+    width = normal = None
+    if basis.faces is None and not pose_geometry_noise(basis, points).clean:
+        # Noise in the positions: the residual's gradient over stencils and planes of each
+        # point's width, the whole gradient in the chosen plane.
+        high, normal, width = select_stencil(_stencil_ladder(basis, geom, points), a - recon)
+        g = low + np.swapaxes(high, 1, 2)
+        normal = np.swapaxes(normal, 1, 2)  # (n, m, 3)
+        g -= np.einsum("nmd,nmd->nm", g, normal)[..., None] * normal
+        w = (width > 0).astype(np.float64)
+        kept_values = w * (a - recon)
+        rounds = np.where(width > 0, 0, -1)
+    else:
+        levels = smoothed(a - recon, ops["average"])  # J arrays (n, m)
+        h = [ops["gradient"](v) for v in levels]
+        choice, w = select_smoothing(h, ops["noise power"][:, None] * sigma[None, :] ** 2, ops["c"], ops["d"],
+                                     ops["average"])
+        pick = np.maximum(choice, 0)
+        high = np.take_along_axis(np.stack(h), pick[None, :, None, :], axis=0)[0]
+        g = low + _to_ambient(geom.frames, w[:, None, :] * high)
+        kept_values = np.take_along_axis(np.stack(levels), pick[None], axis=0)[0]
+        rounds = np.where(choice < 0, -1, np.asarray(SMOOTHING_ROUNDS)[pick])
     spread = np.ptp(a, axis=0)
     rel = np.divide(sigma, spread, out=np.zeros_like(sigma), where=spread > 0)
     kept = w.mean(axis=0)
+    stencil = None if width is None else np.array([np.median(c[c > 0]) if np.any(c > 0) else 0.0 for c in width.T])
     if single:
-        est = ScaleEstimate(float(sigma[0]), float(rel[0]), int(k1[0]), float(kept[0]), w[:, 0], rounds[:, 0])
+        est = ScaleEstimate(float(sigma[0]), float(rel[0]), int(k1[0]), float(kept[0]), w[:, 0], rounds[:, 0],
+                            None if stencil is None else float(stencil[0]), None if normal is None else normal[:, 0])
     else:
-        est = ScaleEstimate(sigma, rel, k1.astype(np.int64), kept, w, rounds)
-    return a, single, geom, idx, recon, low, high, w, est, kept_values
+        est = ScaleEstimate(sigma, rel, k1.astype(np.int64), kept, w, rounds, stencil, normal)
+    return a, single, recon, g, w, est, kept_values
 
 
 def adaptive_gradient(basis, f, k: int = 10, points=None, n_embed=None, smooth_geometry=None):
@@ -416,8 +444,7 @@ def adaptive_gradient(basis, f, k: int = 10, points=None, n_embed=None, smooth_g
     >>> grad.shape, F.shape, bool(np.abs(grad - exact).max() < 0.02)
     ((600, 3), (600,), True)
     """
-    _, single, geom, _, recon, low, high, w, est, residual = _adaptive(basis, f, k, points, n_embed, smooth_geometry)
-    g = _to_ambient(geom.frames, low + w[:, None, :] * high)
+    _, single, recon, g, w, est, residual = _adaptive(basis, f, k, points, n_embed, smooth_geometry)
     F = recon + w * residual
     return (g[:, 0, :], F[:, 0], est) if single else (g, F, est)
 

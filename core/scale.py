@@ -74,6 +74,12 @@ class ScaleEstimate:
     rounds : ndarray, shape (n,) or (n, m)
         int, the rounds of neighbour averaging of the residual chosen at every point (-1 where it
         was dropped).
+    stencil : float or ndarray, shape (m,), optional
+        Under noisy positions, the median width (neighbours) of the stencils the residual's
+        gradient was fitted over where it was kept (:mod:`eigengrad.stencil_scale`); None otherwise.
+    normals : ndarray, shape (n, 3) or (n, m, 3), optional
+        Under noisy positions, the unit normal of the plane each gradient lies in (the planes
+        are fitted at the chosen widths); None otherwise (the planes are the pose's frames).
 
     Examples
     --------
@@ -90,13 +96,17 @@ class ScaleEstimate:
     kept: float | np.ndarray
     weights: np.ndarray
     rounds: np.ndarray
+    stencil: float | np.ndarray | None = None
+    normals: np.ndarray | None = None
 
     def summary(self) -> str:
         """One line for front ends, e.g. ``"adaptive: noise 0.031 (2.9% of range), K1 = 41, kept 12%"``."""
         parts = []
-        for s, r, k1, kept in zip(*(np.atleast_1d(x) for x in (self.noise, self.relative_noise,
-                                                               self.n_function, self.kept))):
-            parts.append(f"noise {s:.3g} ({100 * r:.2g}% of range), K1 = {int(k1)}, kept {100 * kept:.0f}%")
+        stencils = np.atleast_1d(np.full(np.shape(self.kept), np.nan) if self.stencil is None else self.stencil)
+        for s, r, k1, kept, width in zip(*(np.atleast_1d(x) for x in (self.noise, self.relative_noise,
+                                                                      self.n_function, self.kept)), stencils):
+            parts.append(f"noise {s:.3g} ({100 * r:.2g}% of range), K1 = {int(k1)}, kept {100 * kept:.0f}%"
+                         + ("" if np.isnan(width) else f", stencils of {width:.0f} neighbours"))
         return f"{ADAPTIVE}: " + "; ".join(parts)
 
 

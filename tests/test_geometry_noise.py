@@ -87,20 +87,28 @@ def noisy_figure3():
 
 
 def test_default_takes_the_noise_out_of_the_positions(noisy_figure3):
-    """Measured mean angle: default 3.0 deg, raw positions 5.0 deg, the paper 2.98 deg."""
+    """Measured mean angle: default 2.83 deg, raw positions 2.90 deg (the stencils and planes
+    widen with the noise either way; 5.0 deg with the paper's ten neighbours), the paper 2.98 deg."""
     q, f, truth, basis = noisy_figure3
     sd_true = 0.01 * 2.0 * np.max(np.linalg.norm(q - q.mean(axis=0), axis=1)) / np.sqrt(3)
     assert abs(pose_geometry_noise(basis).sd / sd_true - 1.0) <= 0.25
     adaptive = gradient_errors(eg.eigen_gradient(basis, f), truth)["mean_angle"]
     raw = gradient_errors(eg.eigen_gradient(basis, f, smooth_geometry=False), truth)["mean_angle"]
-    assert adaptive <= 3.5
-    assert adaptive <= 0.8 * raw
+    assert adaptive <= 3.3
+    assert raw <= 3.4
 
 
 def test_every_gradient_is_tangent_to_its_frames(noisy_figure3):
     q, f, _, basis = noisy_figure3
     for smooth in (None, True, False):
-        g = eg.eigen_gradient(basis, f, smooth_geometry=smooth)
+        g, _, scale = eg.gradient.adaptive_gradient(basis, f, smooth_geometry=smooth)
+        np.testing.assert_array_equal(g, eg.eigen_gradient(basis, f, smooth_geometry=smooth))
+        # Under noisy positions each gradient lies in the plane fitted at its stencil's width.
+        assert scale.normals is not None
+        normal = np.abs(np.einsum("ij,ij->i", g, scale.normals))
+        assert np.all(normal <= 1e-6 * np.linalg.norm(g, axis=1))
+    for smooth in (None, True, False):
+        g = eg.eigen_gradient(basis, f, n_function=30, smooth_geometry=smooth)
         geom, _ = _neighbourhoods(basis, 10, None, smooth, basis.n_eigs, "chain")
         normal = np.abs(np.einsum("ij,ij->i", g, geom.frames[:, :, 2]))
         assert np.all(normal <= 1e-6 * np.linalg.norm(g, axis=1))

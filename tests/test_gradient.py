@@ -309,8 +309,8 @@ def test_deformed_pose_gives_fields_tangent_to_the_pose(ellipsoid, ellipsoid_bas
 
 def test_smooth_geometry_under_surface_noise():
     """1% surface noise, 2000 polar points, 60 eigenpairs: measured median angle of f3's
-    gradient 4.46 deg on the raw positions, 2.20 deg with ``smooth_geometry``; magnitude error
-    4.69% with it under numpy 1.26 and 4.51% under numpy 2.4 (the raw positions' is as close)."""
+    gradient 1.81 deg with ``smooth_geometry``, 1.98 deg on the raw positions (the stencils and
+    planes widen with the noise either way; 4.46 deg with the paper's ten neighbours)."""
     fn = shapes.FUNCTIONS["f3"]
     p = shapes.sample_sphere(2000, "polar", seed=0)
     q, f = noisy_sample(p, fn.value(p), 0.01, 0.0, np.random.default_rng(5))
@@ -318,7 +318,7 @@ def test_smooth_geometry_under_surface_noise():
     truth = shapes.surface_gradient(fn, p)
     raw = gradient_errors(eg.eigen_gradient(basis, f, smooth_geometry=False), truth)
     smooth = gradient_errors(eg.eigen_gradient(basis, f, smooth_geometry=True), truth)
-    assert smooth["median_angle"] <= 3.3 and raw["median_angle"] > 1.5 * smooth["median_angle"]
+    assert smooth["median_angle"] <= 2.2 and raw["median_angle"] <= 2.4
     assert smooth["magnitude"] <= 5.2
 
 
@@ -437,12 +437,16 @@ def bunny():
 
 
 # Measured (magnitude %, median angle deg), 100 eigenpairs, the adaptive default: mesh-L
-# 1.97 / 0.52, Voronoi-L 5.74 / 4.49 (clean data: the quadratic fit of f on the basis' own
-# neighbourhoods). At K1 = N (the previous default) 15.4 / 5.7 and 14.5 / 7.8: the spectral
-# truncation dominated. Baselines: mesh_gradient 2.25 / 1.09, fit_gradient 5.99 / 4.80.
+# 1.97 / 0.52, Voronoi-L 6.02 / 5.10. The scan's vertices carry noise of 0.046 of the spacing,
+# so the cloud's planes are fitted over the widths the data call for (eigengrad.stencil_scale);
+# the truth's normals are the scan's own 1-ring normals, and the exact gradient projected on the
+# chosen planes is itself 5.40 / 5.13 off it (on the 10-neighbour planes 4.77 / 4.63; the
+# default with those planes was 5.74 / 4.49). At K1 = N (the first default) 15.4 / 5.7 and
+# 14.5 / 7.8: the spectral truncation dominated. Baselines: mesh_gradient 2.25 / 1.09,
+# fit_gradient 5.99 / 4.80.
 @pytest.mark.slow
 @pytest.mark.parametrize("which, bound", [
-    ("mesh-L", (2.2, 0.58)), ("Voronoi-L", (6.1, 4.8)), ("mesh_gradient", (2.4, 1.15)),
+    ("mesh-L", (2.2, 0.58)), ("Voronoi-L", (6.4, 5.4)), ("mesh_gradient", (2.4, 1.15)),
     ("fit_gradient", (6.3, 5.0)),
 ])
 def test_real_shape_against_its_exact_surface_gradient(bunny, which, bound):

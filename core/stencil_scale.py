@@ -1,0 +1,236 @@
+"""The residual's gradient over a stencil as wide as each point's data call for.
+
+Noise in the positions is noise in the variables: f is known at displaced points, so the
+residual beyond the low-pass reconstruction carries noise that grows with the slope of f and
+varies over the surface, and the fitted plane's coordinates of every neighbour are off as well.
+Averaging the residual's values does not remove it; fitting over more neighbours does, while
+bending with the function's curvature (and the plane fitted to them, with the surface's). So
+under noisy positions the residual's gradient is fitted at every point over its k nearest
+neighbours, in the plane fitted to them, for each k of ``STENCIL_SCALES``, beside
+the candidate 0 (the residual dropped), and one is chosen by the Goldenshluger-Lepski rule:
+with ``g_k`` the fit at k and ``V_k`` its noise variance,
+
+    B_k = max_{j < k} ( |g_k - g_j|^2 - a V_j )_+ ,        choose  argmin_k  B_k + b V_k ,
+
+(the candidate 0 last, with ``V = 0``), the criterion averaged over each point's neighbours
+first. ``V_k`` is the stencil's power ``|W_k|^2`` times the local noise variance, the squared
+standardised residual of the point's own quadratic fit averaged over its neighbours; both are
+in f's units per length squared, so the choice does not depend on the units.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+
+from .neighbors import project_to_frames, quadratic_gradient_weights, refine_normals
+from .scale import averaging_matrix, fit_residual_weights, stencil_matrix
+
+__all__ = ["STENCIL_SCALES", "STENCIL_PENALTY", "STENCIL_AVERAGE", "StencilLadder", "stencil_ladder",
+           "ladder_gradients", "select_stencil"]
+
+#: Neighbour counts of the residual's fits (the smallest is the paper's k = 10).
+STENCIL_SCALES = (10, 15, 20, 30, 40, 60)
+#: The rule's constants: the variances a difference must exceed to count as bias, and the
+#: variances charged to a width's own estimate (chosen on benchmarks/real_shapes.py).
+STENCIL_PENALTY = (4.0, 2.0)
+#: Neighbours over which the noise and the criterion are averaged, and how many times.
+STENCIL_AVERAGE = (30, 2)
+_CHUNK = 8192
+
+
+@dataclass
+class StencilLadder:
+    """Gradient stencils of one pose at several widths, and what the rule needs of them.
+
+    Parameters
+    ----------
+    idx : ndarray, shape (n, K)
+        Nearest neighbours, nearest first (K the widest scale).
+    scales : tuple of int
+        The widths.
+    frames : ndarray, shape (n, S, 3, 3)
+        Per width, the tangent frame fitted to the point's first k neighbours.
+    weights : list of ndarray, shape (n, 2, k + 1)
+        Per width, the tangent gradient's weights on the point and its first k neighbours, in
+        that width's frame (float32: they are large and only multiply).
+    power : ndarray, shape (n, S)
+        ``|W_k|^2`` per point and width, per length squared.
+    residual : scipy.sparse.csr_matrix, shape (n, n)
+        The standardised residual of each point's quadratic fit at the smallest width.
+    average : scipy.sparse.csr_matrix, shape (n, n)
+        Mean over each point and its ``STENCIL_AVERAGE[0]`` nearest neighbours.
+    """
+
+    idx: np.ndarray
+    scales: tuple
+    frames: np.ndarray
+    weights: list
+    power: np.ndarray
+    residual: sp.csr_matrix
+    average: sp.csr_matrix
+
+
+def stencil_ladder(points: np.ndarray, frames: np.ndarray, neighbor_idx: np.ndarray,
+                   scales=STENCIL_SCALES) -> StencilLadder:
+    """Build the stencils of :class:`StencilLadder` for a pose.
+
+    Parameters
+    ----------
+    points : ndarray, shape (n, 3)
+        Positions of the fits (a pose, or its positions with the noise taken out).
+    frames : ndarray, shape (n, 3, 3)
+        The tangent frames at the smallest width (those of the rest of the estimate), whose
+        normals orient the wider ones.
+    neighbor_idx : ndarray, shape (n, K)
+        Nearest neighbours, nearest first; widths above K are dropped.
+    scales : sequence of int, optional
+        Widths, ascending, each at least 6.
+
+    Returns
+    -------
+    StencilLadder
+
+    Examples
+    --------
+    >>> from eigengrad import neighbors, shapes
+    >>> v, _ = shapes.icosphere(3)
+    >>> idx = neighbors.knn(v, 30)[1]
+    >>> ladder = stencil_ladder(v, neighbors.tangent_frames(v, idx[:, :10]), idx)
+    >>> ladder.scales, ladder.weights[-1].shape, ladder.frames.shape
+    ((10, 15, 20, 30), (642, 2, 31), (642, 4, 3, 3))
+    """
+    n, width = neighbor_idx.shape
+    scales = tuple(int(k) for k in scales if k <= width)
+    weights = [np.empty((n, 2, k + 1), np.float32) for k in scales]
+    frames_at = np.empty((n, len(scales), 3, 3))
+    power = np.empty((n, len(scales)))
+    residual = np.empty((n, scales[0] + 1))
+    for lo in range(0, n, _CHUNK):
+        rows = slice(lo, min(n, lo + _CHUNK))
+        offsets = points[neighbor_idx[rows, :scales[-1]]] - points[rows][:, None, :]
+        uv = project_to_frames(offsets[:, :scales[0]], frames[rows])
+        residual[rows] = fit_residual_weights(uv)
+        for s, k in enumerate(scales):
+            if s:
+                off = offsets[:, :k]
+                _, vecs = np.linalg.eigh(np.matmul(np.swapaxes(off, 1, 2), off))
+                fr = refine_normals(off, vecs[:, :, ::-1])
+                flip = np.einsum("nd,nd->n", fr[:, :, 2], frames[rows, :, 2]) < 0
+                fr[flip] = fr[flip] * np.array([1.0, -1.0, -1.0])  # keep right-handed
+                uv = project_to_frames(off, fr)
+            else:
+                fr = frames[rows]
+            frames_at[rows, s] = fr
+            w = quadratic_gradient_weights(uv)
+            weights[s][rows] = w
+            power[rows, s] = np.einsum("nij,nij->n", w, w)
+    average = averaging_matrix(neighbor_idx[:, :min(STENCIL_AVERAGE[0], width)])
+    return StencilLadder(neighbor_idx[:, :scales[-1]], scales, frames_at, weights, power,
+                         stencil_matrix(residual, neighbor_idx[:, :scales[0]]), average)
+
+
+def ladder_gradients(ladder: StencilLadder, values: np.ndarray) -> np.ndarray:
+    """Gradients of ``values`` at every width of the ladder, each in its own plane.
+
+    Parameters
+    ----------
+    ladder : StencilLadder
+    values : ndarray, shape (n, m)
+
+    Returns
+    -------
+    ndarray, shape (n, S, 3, m)
+        Ambient vectors, f's units per length.
+
+    Examples
+    --------
+    The gradient of a linear function is the same at every width:
+
+    >>> import numpy as np
+    >>> from eigengrad import neighbors
+    >>> u, v = np.meshgrid(np.arange(20.0), np.arange(20.0))
+    >>> p = np.c_[u.ravel(), v.ravel(), np.zeros(400)]
+    >>> idx = neighbors.knn(p, 20)[1]
+    >>> ladder = stencil_ladder(p, np.broadcast_to(np.eye(3), (400, 3, 3)), idx)
+    >>> g = ladder_gradients(ladder, (3 * p[:, 0] - p[:, 1])[:, None])
+    >>> bool(np.allclose(g[..., 0], [3.0, -1.0, 0.0], atol=1e-4))
+    True
+    """
+    n, m = values.shape
+    out = np.empty((n, len(ladder.scales), 3, m))
+    for lo in range(0, n, _CHUNK):
+        rows = slice(lo, min(n, lo + _CHUNK))
+        stacked = np.concatenate([values[rows][:, None, :], values[ladder.idx[rows]]], axis=1)
+        for s, k in enumerate(ladder.scales):
+            g2 = np.matmul(ladder.weights[s][rows].astype(np.float64), stacked[:, :k + 1])  # (r, 2, m)
+            out[rows, s] = np.matmul(ladder.frames[rows, s, :, :2], g2)
+    return out
+
+
+def select_stencil(ladder: StencilLadder, values: np.ndarray, penalty: tuple = STENCIL_PENALTY):
+    """The residual's gradient at each point's width by the Goldenshluger-Lepski rule (module docstring).
+
+    Parameters
+    ----------
+    ladder : StencilLadder
+    values : ndarray, shape (n, m)
+        The residuals.
+    penalty : (float, float), optional
+        The rule's ``a`` and ``b``.
+
+    Returns
+    -------
+    gradient : ndarray, shape (n, 3, m)
+        Ambient gradients (0 where the residual is dropped).
+    normal : ndarray, shape (n, 3, m)
+        The unit normal of the chosen width's plane (where the residual is dropped, of the width
+        whose fit the rule ranks first).
+    width : ndarray, shape (n, m)
+        int, the neighbours of the chosen stencil, 0 where the residual is dropped.
+
+    Examples
+    --------
+    A clean linear residual keeps the paper's ten neighbours; pure noise is dropped:
+
+    >>> import numpy as np
+    >>> from eigengrad import neighbors
+    >>> u, v = np.meshgrid(np.arange(30.0), np.arange(30.0))
+    >>> p = np.c_[u.ravel(), v.ravel(), np.zeros(900)]
+    >>> ladder = stencil_ladder(p, np.broadcast_to(np.eye(3), (900, 3, 3)), neighbors.knn(p, 60)[1])
+    >>> _, _, width = select_stencil(ladder, (p[:, 0] - 2 * p[:, 1])[:, None])
+    >>> int(np.median(width))
+    10
+    >>> g, _, width = select_stencil(ladder, np.random.default_rng(0).standard_normal((900, 1)))
+    >>> bool(np.mean(width == 0) > 0.8)
+    True
+    """
+    n, m = values.shape
+    g = ladder_gradients(ladder, values)  # (n, S, 3, m)
+    noise = (ladder.residual @ values) ** 2
+    for _ in range(STENCIL_AVERAGE[1]):
+        noise = ladder.average @ noise
+    variance = ladder.power[:, :, None] * noise[:, None, :]  # (n, S, m)
+    cb, cv = penalty
+    S = len(ladder.scales)
+    criterion = np.empty((n, S + 1, m))
+    for s in range(S + 1):
+        here = g[:, s] if s < S else np.zeros_like(g[:, 0])
+        bias = np.zeros((n, m))
+        for j in range(s):
+            d = here - g[:, j]
+            bias = np.maximum(bias, np.einsum("nim,nim->nm", d, d) - cb * variance[:, j])
+        criterion[:, s] = bias + (cv * variance[:, s] if s < S else 0.0)
+    flat = criterion.reshape(n, -1)
+    for _ in range(STENCIL_AVERAGE[1]):
+        flat = ladder.average @ flat
+    choice = np.argmin(flat.reshape(n, S + 1, m), axis=1)  # (n, m)
+    padded = np.concatenate([g, np.zeros_like(g[:, :1])], axis=1)
+    gradient = np.take_along_axis(padded, choice[:, None, None, :], axis=1)[:, 0]
+    # Where the residual is dropped, the plane of the best of the fits.
+    plane = np.where(choice < S, choice, np.argmin(flat.reshape(n, S + 1, m)[:, :S], axis=1))
+    normal = np.take_along_axis(ladder.frames[:, :, :, 2, None], plane[:, None, None, :], axis=1)[:, 0]
+    width = np.append(np.asarray(ladder.scales), 0)[choice]
+    return gradient, normal, width

@@ -1,0 +1,81 @@
+"""The residual's gradient at each point's stencil width (eigengrad.stencil_scale)."""
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+import eigengrad as eg
+from eigengrad import neighbors, shapes
+from eigengrad.stencil_scale import ladder_gradients, select_stencil, stencil_ladder
+
+
+def ladder_of(p, width=60):
+    idx = neighbors.knn(p, width)[1]
+    return stencil_ladder(p, neighbors.tangent_frames(p, idx[:, :10]), idx)
+
+
+@pytest.fixture(scope="module")
+def noisy_sphere():
+    rng = np.random.default_rng(3)
+    p = shapes.sample_sphere(2500, "uniform", seed=1)
+    return p, p + 0.01 * rng.standard_normal(p.shape)
+
+
+def test_linear_function_on_a_plane_is_exact_at_every_width():
+    rng = np.random.default_rng(0)
+    p = np.c_[rng.random((1500, 2)), np.zeros(1500)]
+    g = ladder_gradients(ladder_of(p), (3 * p[:, 0] - p[:, 1])[:, None])
+    # The stencils are stored in float32: exact to its rounding (about 1e-7 relative per weight).
+    assert np.abs(g[..., 0] - [3.0, -1.0, 0.0]).max() <= 1e-4
+
+
+def test_batch_equals_loop(noisy_sphere):
+    _, q = noisy_sphere
+    ladder = ladder_of(q)
+    f = np.c_[q[:, 2], np.sin(3 * q[:, 0]), q[:, 0] * q[:, 1]]
+    g, n, w = select_stencil(ladder, f)
+    for j in range(f.shape[1]):
+        gj, nj, wj = select_stencil(ladder, f[:, j:j + 1])
+        np.testing.assert_allclose(g[..., j], gj[..., 0], rtol=1e-12, atol=1e-12)
+        np.testing.assert_array_equal(w[:, j], wj[:, 0])
+        np.testing.assert_array_equal(n[..., j], nj[..., 0])
+
+
+def test_units_and_rotation_do_not_change_the_choice(noisy_sphere):
+    _, q = noisy_sphere
+    f = np.sin(2 * q[:, 0]) + q[:, 2]
+    g, _, width = select_stencil(ladder_of(q), f[:, None])
+    g_mm, _, width_mm = select_stencil(ladder_of(1000.0 * q), f[:, None])
+    np.testing.assert_array_equal(width_mm, width)
+    scale = np.abs(g).max()
+    np.testing.assert_allclose(1000.0 * g_mm, g, rtol=0, atol=1e-5 * scale)  # float32 stencils
+    R = Rotation.from_euler("xyz", [0.3, -1.1, 2.0]).as_matrix()
+    g_rot, _, width_rot = select_stencil(ladder_of(q @ R.T), f[:, None])
+    assert np.mean(width_rot == width) >= 0.99  # ties broken by rounding at a few points
+    same = (width_rot == width)[:, 0]
+    np.testing.assert_allclose(g_rot[same, :, 0], g[same, :, 0] @ R.T, rtol=0, atol=1e-5 * scale)
+
+
+def test_clean_smooth_residual_keeps_narrow_stencils_and_noise_widens_them(noisy_sphere):
+    p, q = noisy_sphere
+    f = p[:, 0] * p[:, 1] + p[:, 2]
+    _, _, clean = select_stencil(ladder_of(p), f[:, None])
+    _, _, noisy = select_stencil(ladder_of(q), f[:, None])
+    assert np.median(clean) == 10
+    assert np.median(noisy[noisy > 0]) >= 20
+
+
+def test_default_under_noisy_positions_against_the_exact_gradient(noisy_sphere):
+    """2500 uniform points of the unit sphere, positions with noise of sd 0.01 per coordinate,
+    f = sin(2x) + z at the clean points, 60 eigenpairs. Measured mean angle 1.06 deg (the residual
+    dropped at 99% of the points; fit_gradient at k = 15: 2.73 deg, at its best k = 40: 1.65 deg)."""
+    p, q = noisy_sphere
+    fn = np.sin(2 * p[:, 0]) + p[:, 2]
+    ambient = np.c_[2 * np.cos(2 * p[:, 0]), np.zeros(len(p)), np.ones(len(p))]
+    truth = ambient - np.einsum("ij,ij->i", ambient, p)[:, None] * p
+    basis = eg.SpectralBasis.from_points(q, n_eigs=60)
+    g, _, scale = eg.gradient.adaptive_gradient(basis, fn)
+    cos = np.einsum("ij,ij->i", g, truth) / (np.linalg.norm(g, axis=1) * np.linalg.norm(truth, axis=1))
+    assert np.degrees(np.arccos(np.clip(cos, -1, 1))).mean() <= 1.3
+    assert scale.stencil is not None and scale.normals.shape == (len(p), 3)
+    assert np.abs(np.einsum("ij,ij->i", g, scale.normals)).max() <= 1e-9 * np.linalg.norm(g, axis=1).max()
