@@ -17,7 +17,7 @@ from scipy.sparse.csgraph import reverse_cuthill_mckee
 from ..progress import Progress
 from .choice import SINGLE_LEVEL, auto_solver, check_n_eigs, check_solver
 from .factorization import default_factor, shift_invert_operator, unit_free_shift
-from .lanczos import eigsh_smallest
+from .lanczos import EIGSH_MARGIN, eigsh_smallest
 from .subspace import canonical_signs, preconditioned_corrections, rayleigh_ritz, stiffness_product
 from .threads import with_limited_blas
 
@@ -127,9 +127,10 @@ def _ritz(W, areas, companion, n_eigs, shift, factor, prog):
     companion = sp.csr_matrix(companion)[order][:, order]
     areas = areas[order]
     k_s = min(n - 1, n_eigs + max(10, int(RITZ_OVERSAMPLE * n_eigs)))
-    # The Rayleigh-Ritz steps below absorb a missed copy; no recovery pass is needed here.
+    # The Rayleigh-Ritz steps below absorb a missed copy; neither a recovery pass nor more than
+    # the smallest margin of extra Lanczos pairs is needed here.
     _, psi, op = eigsh_smallest(graph_symmetric_form(companion, areas), k_s, shift, factor, prog,
-                                recover=False)
+                                recover=False, margin=EIGSH_MARGIN)
 
     def apply_K(Q):
         return stiffness_product(W, areas, Q)

@@ -20,7 +20,7 @@ EIGSH_MARGIN = 10
 
 
 def eigsh_smallest(S: sp.spmatrix, k: int, shift: float, solver: str, prog: Progress,
-                   recover: bool = True):
+                   recover: bool = True, margin: int | None = None):
     """The ``k`` smallest eigenpairs of a symmetric positive semi-definite ``S``.
 
     Parameters
@@ -38,6 +38,8 @@ def eigsh_smallest(S: sp.spmatrix, k: int, shift: float, solver: str, prog: Prog
     recover : bool
         Look for copies of repeated eigenvalues that Lanczos missed
         (:func:`recover_missed_copies`).
+    margin : int, optional
+        Extra pairs asked of Lanczos; by default ``max(EIGSH_MARGIN, k // 2)``.
 
     Returns
     -------
@@ -62,7 +64,7 @@ def eigsh_smallest(S: sp.spmatrix, k: int, shift: float, solver: str, prog: Prog
         return (*sla.eigh(S.toarray(), subset_by_index=[0, k - 1]), None)
     # Lanczos finds the copies of a repeated eigenvalue late (a symmetric sphere has
     # multiplicities 2l + 1): ask for a margin of extra pairs and keep the k smallest.
-    k_ask = min(n - 1, k + max(EIGSH_MARGIN, k // 2))
+    k_ask = min(n - 1, k + (max(EIGSH_MARGIN, k // 2) if margin is None else max(0, int(margin))))
     op = shift_invert_operator(S, shift, solver, prog, expected_solves=4 * k_ask)
     v0 = np.random.default_rng(0).standard_normal(n)
     vals, vecs = spla.eigsh(S, k=k_ask, sigma=-shift, which="LM", OPinv=op, v0=v0, tol=1e-10,
