@@ -19,10 +19,11 @@ topological meaning:
 3. The paper's choice of the point: a cluster is represented by its member with the smallest
    eigen-gradient magnitude (of the kind its net index calls for).
 
-It compares values only, so no unit and no threshold enters. Where k-neighbourhoods are far from
-flat disks (coarse meshes with sharp creases, thin parts whose two sides are neighbours) the fans
-disagree over regions too large to mend; their points are left open (never critical) and the sum
-is not kept; a mesh basis then uses the mesh's own rings. ``benchmarks/results_applications.md``
+It compares values only, so no unit and no threshold enters. A point cloud's fans are built on
+:func:`eigengrad.links.fan_geometry` and mended into one closed surface wherever the cloud is
+closed, also under geometry noise (``benchmarks/results_fans.md``); where two parts of the
+surface lie closer than the spacing the fans can join them, and the sum is then that of the
+surface they make. A mesh basis uses the mesh's own rings. ``benchmarks/results_applications.md``
 has the measurements.
 
 ``rule="magnitude"`` reads the paper's rule literally: candidates are the local minima of the
