@@ -184,7 +184,8 @@ def main(argv=None) -> int:
                       flush=True)
     lines = [
         f"Machine: {platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}; "
-        f"command: `python benchmarks/speed.py --points {' '.join(map(str, args.points))} --solvers {' '.join(args.solvers)}"
+        f"command: `python benchmarks/speed.py --points {' '.join(map(str, args.points))} --n-eigs {args.n_eigs} "
+        f"--solvers {' '.join(args.solvers)}"
         f"{' --baseline ' + args.baseline if args.baseline else ''}`; "
         f"load average {os.getloadavg()[0]:.1f} at the end; "
         "each side runs in its own process (peak memory is that process's).", "",
