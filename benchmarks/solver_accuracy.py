@@ -6,7 +6,8 @@ coarse eigenpairs kept), for 100 eigenpairs. Columns: time; the largest and medi
 eigenvalue error; the smallest cosine of the principal angles between the first 50
 eigenvectors' span and the exact one; and how much the default eigen-gradient
 (``eigen_gradient(basis, f)``) moves, relative L2, from the exact basis's, for the height f = z
-and for a smooth function of all three coordinates. The residual is ``basis.residual``
+and for a smooth function of all three coordinates, and for f = z with every eigenpair in the
+function (``n_function = N``, no scale chosen from the data). The residual is ``basis.residual``
 (:func:`eigengrad.solvers.subspace.relative_residual`) where the solver has it.
 
 The exact solve is the slow part (minutes at 100,000 points); ``--exact-cache FILE`` keeps its
@@ -75,6 +76,8 @@ def main(argv=None) -> int:
                          "default oversampling, and the default)")
     ap.add_argument("--no-ritz", action="store_true", help="skip the single-level 'ritz' solver")
     ap.add_argument("--no-multilevel", action="store_true", help="skip the two-level solver")
+    ap.add_argument("--ritz-corrections", type=int, nargs="+", default=None,
+                    help="correction steps of the 'ritz' rows (default: the solver's own)")
     ap.add_argument("--exact-cache", default=None, help=".npz file keeping the exact eigenpairs between runs")
     ap.add_argument("--markdown", default=None, help="append the table to this file")
     ap.add_argument("--section", default=None, help="also put the table in this marked section of benchmarks/RESULTS.md")
@@ -83,7 +86,7 @@ def main(argv=None) -> int:
     import eigengrad as eg
     from eigengrad.areas import voronoi_cells
     from eigengrad.laplacian import DEFAULT_TRUNCATION, default_h, point_geometry
-    from eigengrad.solvers import multilevel
+    from eigengrad.solvers import direct, multilevel
     from eigengrad.solvers.subspace import relative_residual
 
     p, _ = bunny_points(args.points)
@@ -94,10 +97,17 @@ def main(argv=None) -> int:
     exact_vals, exact_vecs, exact_seconds, cached = exact_eigenpairs(p, args.n_eigs, args.exact_cache)
     exact = eg.SpectralBasis(p, areas, exact_vals, exact_vecs, None, h, "points", geom.d0, float("nan"), geom)
     rows = [("exact (cholespy shift-invert)" + (", cached" if cached else ""), exact_seconds, exact)]
-    if not args.no_ritz:
-        t0 = time.perf_counter()
-        ritz = eg.SpectralBasis.from_points(p, args.n_eigs, solver="ritz")
-        rows.append(("ritz", time.perf_counter() - t0, ritz))
+    for steps in ([] if args.no_ritz else args.ritz_corrections or [direct.RITZ_CORRECTIONS]):
+        saved = direct.RITZ_CORRECTIONS
+        direct.RITZ_CORRECTIONS = steps
+        try:
+            t0 = time.perf_counter()
+            ritz = eg.SpectralBasis.from_points(p, args.n_eigs, solver="ritz")
+            seconds = time.perf_counter() - t0
+        finally:
+            direct.RITZ_CORRECTIONS = saved
+        label = f"ritz, {steps} correction{'s' if steps != 1 else ''}"
+        rows.append((label + (" (default)" if steps == saved else ""), seconds, ritz))
     default = (multilevel.CORRECTIONS, multilevel.OVERSAMPLE)
     settings = args.multilevel or sorted({(0, default[1]), (1, default[1]), (2, default[1]), default})
     if args.no_multilevel:
@@ -120,14 +130,16 @@ def main(argv=None) -> int:
         rows.append((label, seconds, basis))
 
     reference = {name: eg.eigen_gradient(exact, f) for name, f in functions.items()}
+    # The same with every eigenpair in the function (K1 = N): no scale is chosen from the data.
+    reference_n = eg.eigen_gradient(exact, functions["z"], n_function=args.n_eigs)
     lines = [f"Machine: {platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}, "
              f"load average {os.getloadavg()[0]:.1f} at the end; "
              f"command: `python benchmarks/solver_accuracy.py {' '.join(sys.argv[1:] if argv is None else argv)}`; "
              f"{args.points} points of the bunny, {args.n_eigs} eigenpairs. The multilevel rows exclude "
              "the neighbours and areas (shared), the others include them.", "",
              "| solver | seconds | residual | eigenvalue error, max | median | min cosine, first 50 | "
-             "default gradient moves by, f = z | smooth f |",
-             "|---|---|---|---|---|---|---|---|"]
+             "default gradient moves by, f = z | smooth f | K1 = N, f = z |",
+             "|---|---|---|---|---|---|---|---|---|"]
     for label, seconds, basis in rows:
         rel = np.abs(basis.eigenvalues[1:] / exact.eigenvalues[1:] - 1)
         m = min(50, args.n_eigs)
@@ -137,9 +149,11 @@ def main(argv=None) -> int:
         for name, f in functions.items():
             g = eg.eigen_gradient(basis, f)
             moved.append(100 * np.linalg.norm(g - reference[name]) / np.linalg.norm(reference[name]))
+        g = eg.eigen_gradient(basis, functions["z"], n_function=args.n_eigs)
+        moved.append(100 * np.linalg.norm(g - reference_n) / np.linalg.norm(reference_n))
         residual = "-" if np.isnan(basis.residual) else f"{basis.residual:.2g}"
         lines.append(f"| {label} | {seconds:.1f} | {residual} | {rel.max():.1e} | {np.median(rel):.1e} | {cos:.6f} | "
-                     f"{moved[0]:.2f}% | {moved[1]:.2f}% |")
+                     f"{moved[0]:.2f}% | {moved[1]:.2f}% | {moved[2]:.2f}% |")
     text = print_table(lines, args.markdown)
     if args.section:
         update_section(args.section, text)
