@@ -4,8 +4,10 @@ Both on one basis (i.i.d. uniform samples of the unit sphere, 100 eigenpairs), o
 geometry's cached stencils before each call (what a first gradient on a new basis pays), "again"
 keeps them. Best of three, each side alternated in one process.
 
-Run: ``python benchmarks/adaptive_speed.py [n]``; prints a markdown table (copied into
-``benchmarks/results_real_shapes.md``).
+Run: ``python benchmarks/adaptive_speed.py [n] [noise]``, noise the standard deviation of
+Gaussian noise added to each coordinate of the positions (default 0; under noise the default fits
+the residual over stencils of each point's width, :mod:`eigengrad.stencil_scale`); prints a
+markdown table (copied into ``benchmarks/RESULTS.md``).
 """
 
 from __future__ import annotations
@@ -23,8 +25,10 @@ from eigengrad import shapes
 def main(argv=None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     n = int(argv[0]) if argv else 100_000
+    noise = float(argv[1]) if len(argv) > 1 else 0.0
     p = shapes.sample_sphere(n, "uniform", seed=0, spacing="random")
-    cache = f"/tmp/eigengrad_adaptive_speed_{n}.npz"
+    p = p + noise * np.random.default_rng(1).standard_normal(p.shape)
+    cache = f"/tmp/eigengrad_adaptive_speed_{n}_{noise:g}.npz"
     t = time.perf_counter()
     if os.path.exists(cache):
         basis = eg.SpectralBasis.load(cache)
@@ -43,7 +47,8 @@ def main(argv=None) -> int:
                 t = time.perf_counter()
                 call()
                 best[(name, mode)] = min(best[(name, mode)], time.perf_counter() - t)
-    print(f"{n} points, 100 eigenpairs (basis {build:.0f} s)\n")
+    print(f"{n} points, positions' noise sd {noise:g}, 100 eigenpairs (basis {build:.0f} s); "
+          f"{eg.infer_scale(basis, f).summary()}\n")
     print("| call | first (s) | again (s) |\n|---|---|---|")
     for name in calls:
         print(f"| {name} | {best[(name, 'first')]:.3f} | {best[(name, 'again')]:.3f} |")

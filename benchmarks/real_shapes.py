@@ -156,13 +156,16 @@ def timed(fn, repeat=3):
     return out, best
 
 
-def frames_floor(basis, ambient, truth):
+def frames_floor(basis, ambient, truth, scale):
     """Mean angle (deg) of the exact ambient gradients projected on the default's tangent planes
-    (after its handling of the noise in the positions): the part of the error that comes from
-    the planes alone."""
-    geom, _ = default_neighbourhoods(basis, 10, None, None, basis.n_eigs, "chain")
-    nrm = geom.frames[:, :, 2]
-    proj = ambient - np.einsum("nmd,nd->nm", ambient, nrm)[..., None] * nrm[:, None, :]
+    (after its handling of the noise in the positions; under noisy positions the planes of the
+    stencils' widths, ``scale.normals``): the part of the error that comes from the planes alone."""
+    if scale.normals is not None:
+        nrm = scale.normals  # (n, m, 3)
+    else:
+        geom, _ = default_neighbourhoods(basis, 10, None, None, basis.n_eigs, "chain")
+        nrm = np.broadcast_to(geom.frames[:, None, :, 2], ambient.shape)
+    proj = ambient - np.einsum("nmd,nmd->nm", ambient, nrm)[..., None] * nrm
     return angle_errors(proj, truth).mean(axis=0)
 
 
@@ -200,8 +203,8 @@ def run(n_points: int, n_eigs: int, seed: int = 0, shape_names=None):
             eg.eigen_gradient(basis, fv, n_function=basis.n_eigs)
             t_first_old = time.perf_counter() - t0
             default, t_default = timed(lambda: eg.eigen_gradient(basis, fv))
-            floor = frames_floor(basis, ambient, truth)
             scale = eg.infer_scale(basis, fv)
+            floor = frames_floor(basis, ambient, truth, scale)
             est = np.atleast_1d(eg.estimate_noise(basis, fv))
             k1n, t_old = timed(lambda: eg.eigen_gradient(basis, fv, n_function=basis.n_eigs))
             cands = {}

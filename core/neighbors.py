@@ -117,7 +117,7 @@ def tangent_frames(points: np.ndarray, neighbor_idx: np.ndarray, center: str = "
     offsets = points[neighbor_idx] - points[:, None, :]
     if center == "mean":
         offsets = offsets - offsets.mean(axis=1, keepdims=True)
-    cov = np.einsum("nki,nkj->nij", offsets, offsets)
+    cov = np.matmul(np.swapaxes(offsets, 1, 2), offsets)
     _, vecs = np.linalg.eigh(cov)
     frames = vecs[:, :, ::-1]
     if points.shape[1] == 3 and neighbor_idx.shape[1] >= 6:
@@ -156,12 +156,12 @@ def refine_normals(offsets: np.ndarray, frames: np.ndarray) -> np.ndarray:
     >>> bool(np.einsum("nd,nd->n", tilted, v).min() < 0.999), bool(np.einsum("nd,nd->n", refined[:, :, 2], v).min() > 0.999)
     (True, True)
     """
-    local = np.einsum("nki,nij->nkj", offsets, frames)  # (n, k, 3) in the PCA frame
+    local = np.matmul(offsets, frames)  # (n, k, 3) in the PCA frame
     u, v, w = local[..., 0], local[..., 1], local[..., 2]
     X = quadratic_design(u, v, constant=False)
-    XtX = np.einsum("nki,nkj->nij", X, X)
+    XtX = np.matmul(np.swapaxes(X, 1, 2), X)
     XtX += 1e-12 * np.trace(XtX, axis1=1, axis2=2)[:, None, None] * np.eye(X.shape[-1])
-    coef = np.linalg.solve(XtX, np.einsum("nki,nk->ni", X, w)[..., None])[..., 0]
+    coef = np.linalg.solve(XtX, np.matmul(np.swapaxes(X, 1, 2), w[..., None]))[..., 0]
     scale = np.sqrt((u * u + v * v).mean(axis=1))
     slope_u, slope_v = coef[:, 0] / scale, coef[:, 1] / scale
     normal_local = np.stack([-slope_u, -slope_v, np.ones_like(slope_u)], axis=1)
@@ -359,7 +359,7 @@ def project_to_frames(offsets: np.ndarray, frames: np.ndarray, dims: int = 2) ->
     >>> neighbors.project_to_frames(np.ones((2, 4, 3)), frames).shape
     (2, 4, 2)
     """
-    return np.einsum("nkd,ndj->nkj", offsets, frames[:, :, :dims])
+    return np.matmul(offsets, frames[:, :, :dims])
 
 
 def _edge_graph(faces: np.ndarray, n: int) -> sp.csr_matrix:
