@@ -33,8 +33,8 @@ import time
 
 import numpy as np
 
-from eigengrad.laplacian import point_geometry
 from eigengrad import links
+from eigengrad.laplacian import point_geometry
 from eigengrad.links import link_index, mesh_edges, tangent_fans
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
