@@ -24,9 +24,8 @@ perturbation), so it is unit-free, and on a closed triangulated surface
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import heapq
+from dataclasses import dataclass
 
 import numpy as np
 import scipy.sparse as sp
