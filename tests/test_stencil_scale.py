@@ -79,3 +79,17 @@ def test_default_under_noisy_positions_against_the_exact_gradient(noisy_sphere):
     assert np.degrees(np.arccos(np.clip(cos, -1, 1))).mean() <= 1.3
     assert scale.stencil is not None and scale.normals.shape == (len(p), 3)
     assert np.abs(np.einsum("ij,ij->i", g, scale.normals)).max() <= 1e-9 * np.linalg.norm(g, axis=1).max()
+
+
+def test_degenerate_functions_under_noisy_positions(noisy_sphere):
+    _, q = noisy_sphere
+    basis = eg.SpectralBasis.from_points(q, n_eigs=30)
+    assert not eg.gradient.pose_geometry_noise(basis).clean
+    g, _, scale = eg.gradient.adaptive_gradient(basis, np.full(len(q), 3.0))
+    assert np.abs(g).max() <= 1e-8 and scale.noise <= 1e-12
+    np.testing.assert_array_equal(eg.eigen_gradient(basis, np.zeros(len(q))), 0.0)
+    spike = np.zeros(len(q))
+    spike[7] = 100.0
+    for f in (spike, np.random.default_rng(2).standard_normal(len(q))):
+        g = eg.eigen_gradient(basis, f)
+        assert np.isfinite(g).all()
