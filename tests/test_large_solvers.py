@@ -117,3 +117,30 @@ def test_auto_solver_by_size():
     assert auto_solver(10000, 100, companion=False) == exact
     assert auto_solver(100000, 100) == "multilevel"
     assert auto_solver(100000, 100, multilevel=False) == "ritz"  # a per-point kernel width
+
+
+def test_multilevel_does_not_depend_on_the_order_of_the_points(cloud):
+    """The solver reorders the points internally (k-d tree leaf order) and puts the eigenvectors
+    back: shuffling the input shuffles the eigenvectors' rows and nothing else."""
+    perm = np.random.default_rng(7).permutation(cloud.shape[0])
+    out = []
+    for points in (cloud, cloud[perm]):
+        geom = point_geometry(points)
+        areas, companion = voronoi_cells(geom.points, geom.tree, geom.frames)
+        out.append(multilevel_spectrum(geom, areas, default_h(geom), DEFAULT_TRUNCATION, N_EIGS,
+                                       coarse_points=1000, companion=companion) + (areas,))
+    (vals, phi, Kphi, areas), (vals_p, phi_p, Kphi_p, areas_p) = out
+    np.testing.assert_allclose(areas_p, areas[perm], rtol=1e-12)
+    np.testing.assert_allclose(vals_p, vals, rtol=1e-8, atol=1e-10 * vals[-1])
+    # Eigenspaces, not single vectors: the icosphere's eigenvalues repeat (25 ends a cluster).
+    assert _min_subspace_cosine(phi[perm], phi_p, areas_p) > 1 - 1e-8
+    np.testing.assert_allclose(phi_p.T @ (areas_p[:, None] * phi_p), np.eye(N_EIGS), atol=1e-10)
+
+
+def test_ritz_does_not_depend_on_the_order_of_the_points(cloud):
+    """"ritz" solves in its companion's reverse Cuthill-McKee order and puts the rows back."""
+    perm = np.random.default_rng(8).permutation(cloud.shape[0])
+    b = eg.SpectralBasis.from_points(cloud, N_EIGS, solver="ritz")
+    b_p = eg.SpectralBasis.from_points(cloud[perm], N_EIGS, solver="ritz")
+    np.testing.assert_allclose(b_p.eigenvalues, b.eigenvalues, rtol=1e-8, atol=1e-10 * b.eigenvalues[-1])
+    assert _min_subspace_cosine(b.eigenvectors[perm], b_p.eigenvectors, b_p.areas) > 1 - 1e-8
