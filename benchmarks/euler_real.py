@@ -39,6 +39,7 @@ from eigengrad.links import link_index, mesh_edges, tangent_fans
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 import real_shapes  # noqa: E402  (the shapes and the sampler of the real-shape benchmark)
+from report import print_table  # noqa: E402
 
 GEOMETRY_NOISE = (0.0, 0.0025, 0.005, 0.01)
 
@@ -147,11 +148,7 @@ def main(argv=None) -> int:
         "| shape | geometry noise | points | surface's Euler | fans' V - E + F | index sum of a random function "
         "| open edges | non-manifold edges | points not closed | fans (s)" + (f", best of {args.repeat}" if args.repeat > 1 else "") + " |", "|" + "---|" * 10]
     lines += ["| " + " | ".join(str(x) for x in r) + " |" for r in rows]
-    text = "\n".join(lines) + "\n"
-    print(text)
-    if args.markdown:
-        with open(args.markdown, "a") as fh:
-            fh.write(text + "\n")
+    print_table(lines, args.markdown)
     return 0
 
 

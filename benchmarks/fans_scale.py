@@ -26,6 +26,9 @@ from eigengrad.critical import merge_clusters
 from eigengrad.laplacian import point_geometry
 from eigengrad.links import _rings, fan_geometry, link_index, tangent_fans
 
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from report import print_table  # noqa: E402
+
 HERE = os.path.dirname(os.path.abspath(__file__))
 
 
@@ -70,11 +73,7 @@ def main(argv=None) -> int:
              "index sum of xyz | critical points after merging |",
              "|---|---|---|---|---|---|---|---|"]
     lines += ["| " + " | ".join(str(x) for x in r) + " |" for r in rows]
-    text = "\n".join(lines) + "\n"
-    print(text)
-    if args.markdown:
-        with open(args.markdown, "a") as fh:
-            fh.write(text + "\n")
+    print_table(lines, args.markdown)
     return 0
 
 
