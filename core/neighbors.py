@@ -13,7 +13,7 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.spatial import cKDTree
 
-__all__ = ["knn", "mean_spacing", "tangent_frames", "project_to_frames", "quadratic_design", "quadratic_gradient",
+__all__ = ["knn", "mean_spacing", "tangent_frames", "offset_frames", "project_to_frames", "quadratic_design", "quadratic_gradient",
            "quadratic_gradient_weights", "quadratic_normal_equations", "mesh_ring_neighbours", "normal_frames", "refine_normals",
            "mesh_gradient_weights", "mesh_stencil_weights", "linear_precision_error"]
 
@@ -117,10 +117,35 @@ def tangent_frames(points: np.ndarray, neighbor_idx: np.ndarray, center: str = "
     offsets = points[neighbor_idx] - points[:, None, :]
     if center == "mean":
         offsets = offsets - offsets.mean(axis=1, keepdims=True)
-    cov = np.matmul(np.swapaxes(offsets, 1, 2), offsets)
-    _, vecs = np.linalg.eigh(cov)
+    return offset_frames(offsets)
+
+
+def offset_frames(offsets: np.ndarray) -> np.ndarray:
+    """The frames of :func:`tangent_frames` from each point's neighbour offsets.
+
+    Parameters
+    ----------
+    offsets : ndarray, shape (n, k, D)
+        Neighbour offsets ``p_j - p_i`` (or from the neighbourhood's centroid).
+
+    Returns
+    -------
+    frames : ndarray, shape (n, D, D)
+        As :func:`tangent_frames`; for D = 3 and k >= 6 the normal is refined
+        (:func:`refine_normals`).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from eigengrad import neighbors, shapes
+    >>> v, _ = shapes.icosphere(2)
+    >>> idx = neighbors.knn(v, 8)[1]
+    >>> bool(np.array_equal(neighbors.offset_frames(v[idx] - v[:, None, :]), neighbors.tangent_frames(v, idx)))
+    True
+    """
+    _, vecs = np.linalg.eigh(np.matmul(np.swapaxes(offsets, 1, 2), offsets))
     frames = vecs[:, :, ::-1]
-    if points.shape[1] == 3 and neighbor_idx.shape[1] >= 6:
+    if offsets.shape[2] == 3 and offsets.shape[1] >= 6:
         frames = refine_normals(offsets, frames)
     return frames
 

@@ -26,7 +26,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 
-from .neighbors import project_to_frames, quadratic_gradient_weights, refine_normals
+from .neighbors import offset_frames, project_to_frames, quadratic_gradient_weights
 from .scale import averaging_matrix, fit_residual_weights, stencil_matrix
 from .solvers.threads import limited_blas, worker_count
 
@@ -118,6 +118,7 @@ def stencil_ladder(points: np.ndarray, frames: np.ndarray, neighbor_idx: np.ndar
     frames_at = np.empty((n, len(scales), 3, 3))
     power = np.empty((n, len(scales)))
     residual = np.empty((n, scales[0] + 1))
+
     def block(lo):
         rows = slice(lo, min(n, lo + _CHUNK))
         offsets = points[neighbor_idx[rows, :scales[-1]]] - points[rows][:, None, :]
@@ -126,8 +127,7 @@ def stencil_ladder(points: np.ndarray, frames: np.ndarray, neighbor_idx: np.ndar
         for s, k in enumerate(scales):
             if s:
                 off = offsets[:, :k]
-                _, vecs = np.linalg.eigh(np.matmul(np.swapaxes(off, 1, 2), off))
-                fr = refine_normals(off, vecs[:, :, ::-1])
+                fr = offset_frames(off)
                 flip = np.einsum("nd,nd->n", fr[:, :, 2], frames[rows, :, 2]) < 0
                 fr[flip] = fr[flip] * np.array([1.0, -1.0, -1.0])  # keep right-handed
                 uv = project_to_frames(off, fr)
