@@ -20,7 +20,6 @@ in f's units per length squared, so the choice does not depend on the units.
 
 from __future__ import annotations
 
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
@@ -28,7 +27,7 @@ import scipy.sparse as sp
 
 from .neighbors import offset_frames, project_to_frames, quadratic_gradient_weights
 from .scale import averaging_matrix, fit_residual_weights, stencil_matrix
-from .solvers.threads import limited_blas, worker_count
+from .solvers.threads import over_row_blocks
 
 __all__ = ["STENCIL_SCALES", "STENCIL_PENALTY", "STENCIL_AVERAGE", "StencilLadder", "stencil_ladder",
            "ladder_gradients", "select_stencil"]
@@ -75,14 +74,6 @@ class StencilLadder:
     average: sp.csr_matrix
 
 
-def _over_blocks(n: int, work) -> None:
-    """Run ``work(lo)`` for the row blocks ``lo, lo + _CHUNK, ...`` of n rows, one block per core
-    at a time (their batched products and solves release the GIL), BLAS on one thread."""
-    with limited_blas(), ThreadPoolExecutor(max_workers=worker_count()) as pool:
-        for _ in pool.map(work, range(0, n, _CHUNK)):
-            pass
-
-
 def stencil_ladder(points: np.ndarray, frames: np.ndarray, neighbor_idx: np.ndarray,
                    scales=STENCIL_SCALES) -> StencilLadder:
     """Build the stencils of :class:`StencilLadder` for a pose.
@@ -119,8 +110,8 @@ def stencil_ladder(points: np.ndarray, frames: np.ndarray, neighbor_idx: np.ndar
     power = np.empty((n, len(scales)))
     residual = np.empty((n, scales[0] + 1))
 
-    def block(lo):
-        rows = slice(lo, min(n, lo + _CHUNK))
+    def block(lo, hi):
+        rows = slice(lo, hi)
         offsets = points[neighbor_idx[rows, :scales[-1]]] - points[rows][:, None, :]
         uv = project_to_frames(offsets[:, :scales[0]], frames[rows])
         residual[rows] = fit_residual_weights(uv)
@@ -138,7 +129,7 @@ def stencil_ladder(points: np.ndarray, frames: np.ndarray, neighbor_idx: np.ndar
             weights[s][rows] = w
             power[rows, s] = np.einsum("nij,nij->n", w, w)
 
-    _over_blocks(n, block)
+    over_row_blocks(n, block, _CHUNK)
     average = averaging_matrix(neighbor_idx[:, :min(STENCIL_AVERAGE[0], width)])
     return StencilLadder(neighbor_idx[:, :scales[-1]], scales, frames_at, weights, power,
                          stencil_matrix(residual, neighbor_idx[:, :scales[0]]), average)
@@ -174,14 +165,14 @@ def ladder_gradients(ladder: StencilLadder, values: np.ndarray) -> np.ndarray:
     n, m = values.shape
     out = np.empty((n, len(ladder.scales), 3, m))
 
-    def block(lo):
-        rows = slice(lo, min(n, lo + _CHUNK))
+    def block(lo, hi):
+        rows = slice(lo, hi)
         stacked = np.concatenate([values[rows][:, None, :], values[ladder.idx[rows]]], axis=1)
         for s, k in enumerate(ladder.scales):
             g2 = np.matmul(ladder.weights[s][rows].astype(np.float64), stacked[:, :k + 1])  # (r, 2, m)
             out[rows, s] = np.matmul(ladder.frames[rows, s, :, :2], g2)
 
-    _over_blocks(n, block)
+    over_row_blocks(n, block, _CHUNK)
     return out
 
 

@@ -35,8 +35,8 @@ def _min_subspace_cosine(a, b, areas, m=25):
 
 
 def test_ritz_matches_the_exact_solve(cloud, exact):
-    """Measured: eigenvalues within 4.8e-9 (icosphere) and 2.0e-6 (ellipsoid) relative, the
-    first 25 eigenspaces at principal-angle cosines above 0.9999997."""
+    """Measured: eigenvalues within 2.7e-9 (icosphere) and 4.6e-7 (ellipsoid) relative, the
+    first 25 eigenspaces at principal-angle cosines above 0.9999998."""
     b = eg.SpectralBasis.from_points(cloud, N_EIGS, solver="ritz")
     np.testing.assert_allclose(b.eigenvalues[1:], exact.eigenvalues[1:], rtol=1e-5)
     assert abs(b.eigenvalues[0]) < 1e-8 * b.eigenvalues[-1]
@@ -44,6 +44,37 @@ def test_ritz_matches_the_exact_solve(cloud, exact):
     np.testing.assert_allclose(gram, np.eye(N_EIGS), atol=1e-10)
     assert _min_subspace_cosine(exact.eigenvectors, b.eigenvectors, b.areas) > 0.99999
     assert 0 < b.residual < 0.02
+
+
+def test_ritz_from_a_block_start_matches_the_exact_solve(cloud, exact, monkeypatch):
+    """Many pairs start from block inverse iteration instead of Lanczos (forced here from 10
+    pairs on). Measured: eigenvalues within 1.3e-5 (icosphere) and 4.8e-6 (ellipsoid), cosines
+    above 0.9999998."""
+    from eigengrad.solvers import direct
+
+    monkeypatch.setattr(direct, "RITZ_BLOCK_PAIRS", 10)
+    b = eg.SpectralBasis.from_points(cloud, N_EIGS, solver="ritz")
+    np.testing.assert_allclose(b.eigenvalues[1:], exact.eigenvalues[1:], rtol=1e-4)
+    gram = b.eigenvectors.T @ (b.areas[:, None] * b.eigenvectors)
+    np.testing.assert_allclose(gram, np.eye(N_EIGS), atol=1e-10)
+    assert _min_subspace_cosine(exact.eigenvectors, b.eigenvectors, b.areas) > 0.99999
+    assert 0 < b.residual < 0.02
+
+
+def test_ritz_vectors_are_smooth_on_a_noisy_cloud():
+    """On noisy positions the companion's solves leave point-to-point roughness in the
+    vectors that a gradient amplifies; the smoothing step takes it out. Measured: the gradient
+    of a 30-term reconstruction moves 0.14% from the exact basis's (0.56% without the step),
+    residual 5.3e-3 (0.10 without)."""
+    P = shapes.sample_sphere(3000, "uniform", seed=4) * [1.0, 0.8, 0.6]
+    P = P + 0.01 * np.random.default_rng(5).standard_normal(P.shape)
+    f = P[:, 2].copy()
+    exact = eg.SpectralBasis.from_points(P, N_EIGS, solver="dense")
+    b = eg.SpectralBasis.from_points(P, N_EIGS, solver="ritz")
+    g_exact = eg.eigen_gradient(exact, f, n_function=30, smooth_geometry=False)
+    g = eg.eigen_gradient(b, f, n_function=30, smooth_geometry=False)
+    assert np.linalg.norm(g - g_exact) / np.linalg.norm(g_exact) < 0.003
+    assert b.residual < 0.02
 
 
 def test_ritz_on_a_mesh_matches_the_exact_solve(icosphere):

@@ -588,15 +588,16 @@ def test_a_users_thread_setting_is_respected(monkeypatch, small_icosphere, threa
 
 
 def test_own_workers_times_blas_threads_within_the_cores(monkeypatch):
-    """The two-level solver's row-block pool uses the available cores (or the user's
-    OMP_NUM_THREADS), with BLAS on one thread and single-threaded k-d tree queries inside it."""
+    """The row-block pool (of the two-level solver among others) uses the available cores (or
+    the user's OMP_NUM_THREADS), with BLAS on one thread and single-threaded k-d tree queries
+    inside it."""
     from eigengrad.solvers import multilevel, threads
 
     for name in threads.USER_VARIABLES:
         monkeypatch.delenv(name, raising=False)
     pools, inner = [], []
 
-    class Pool(multilevel.ThreadPoolExecutor):
+    class Pool(threads.ThreadPoolExecutor):
         def __init__(self, max_workers):
             pools.append(max_workers)
             super().__init__(max_workers=max_workers)
@@ -607,7 +608,7 @@ def test_own_workers_times_blas_threads_within_the_cores(monkeypatch):
         inner.append((kwargs.get("workers", -1), _blas_threads()))
         return rows(*args, **kwargs)
 
-    monkeypatch.setattr(multilevel, "ThreadPoolExecutor", Pool)
+    monkeypatch.setattr(threads, "ThreadPoolExecutor", Pool)
     monkeypatch.setattr(multilevel, "kernel_row_blocks", spy)
     cloud = shapes.sample_sphere(3000, "polar", seed=3, spacing="blue")
     eg.SpectralBasis.from_points(cloud, 10, solver="multilevel")
@@ -638,3 +639,23 @@ def test_bases_built_in_the_callers_threads_leave_blas_as_the_caller_set_it(monk
     np.testing.assert_allclose(bases[1].eigenvalues * 4, bases[0].eigenvalues, rtol=1e-8, atol=1e-8)
     np.testing.assert_allclose(bases[0].eigenvalues, eg.SpectralBasis.from_points(v, 10, solver="superlu").eigenvalues,
                                rtol=1e-10, atol=1e-10)
+
+
+def test_dense_steps_on_tall_blocks_get_the_cores(monkeypatch):
+    """Blocks of BLOCK_BLAS_ELEMENTS entries and more get one BLAS thread per worker, smaller
+    ones one thread; a user's own setting is left alone."""
+    from eigengrad.solvers import threads
+
+    for name in threads.USER_VARIABLES:
+        monkeypatch.delenv(name, raising=False)
+    with _two_blas_threads():
+        with threads.blas_for_blocks(1000, 10):
+            assert set(_blas_threads()) == {1}
+        with threads.blas_for_blocks(threads.BLOCK_BLAS_ELEMENTS, 1):
+            seen, cores = _blas_threads(), threads.worker_count()
+            # (a library built for fewer threads than the cores caps the request)
+            assert max(seen) <= cores and min(seen) >= min(2, cores)
+        assert set(_blas_threads()) == {2}
+        monkeypatch.setenv("OPENBLAS_NUM_THREADS", "2")
+        with threads.blas_for_blocks(1000, 10):
+            assert set(_blas_threads()) == {2}

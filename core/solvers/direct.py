@@ -18,17 +18,40 @@ from ..progress import Progress
 from .choice import SINGLE_LEVEL, auto_solver, check_n_eigs, check_solver
 from .factorization import default_factor, shift_invert_operator, unit_free_shift
 from .lanczos import EIGSH_MARGIN, eigsh_smallest
-from .subspace import canonical_signs, preconditioned_corrections, rayleigh_ritz, stiffness_product
-from .threads import with_limited_blas
+from .subspace import (
+    canonical_signs,
+    inverse_iteration_block,
+    kernel_means,
+    preconditioned_corrections,
+    rayleigh_ritz,
+    smoothing_step,
+    stiffness_product,
+)
+from .threads import blas_for_blocks, with_limited_blas
 
 __all__ = ["solve_spectrum", "solve_spectrum_products", "companion_operator", "symmetric_form",
-           "graph_symmetric_form", "RITZ_OVERSAMPLE", "RITZ_CORRECTIONS"]
+           "graph_symmetric_form", "RITZ_OVERSAMPLE", "RITZ_CORRECTIONS", "RITZ_SMOOTHING",
+           "RITZ_LANCZOS_RATIO", "RITZ_BLOCK_PAIRS", "RITZ_BLOCK_POWER", "RITZ_BLOCK_OVERSAMPLE",
+           "RITZ_BLOCK_CORRECTIONS"]
 
 #: Extra eigenpairs of the sparse companion kept for the Rayleigh-Ritz step, as a fraction.
 RITZ_OVERSAMPLE = 0.1
 #: Preconditioned corrections after the first Rayleigh-Ritz step (each costs one product with
 #: the Gaussian operator and one solve with the companion's factor).
-RITZ_CORRECTIONS = 4
+RITZ_CORRECTIONS = 2
+#: From this many companion pairs on, the subspace starts from block inverse iteration with the
+#: companion's factor (RITZ_BLOCK_POWER steps on (1 + RITZ_BLOCK_OVERSAMPLE) x the pairs
+#: columns) instead of Lanczos, and takes RITZ_BLOCK_CORRECTIONS corrections.
+RITZ_BLOCK_PAIRS = 200
+RITZ_BLOCK_POWER = 2
+RITZ_BLOCK_OVERSAMPLE = 0.3
+RITZ_BLOCK_CORRECTIONS = 4
+#: Smoothing steps (:func:`~eigengrad.solvers.subspace.smoothing_step`) after the corrections:
+#: they take out the point-to-point roughness the companion leaves in the vectors.
+RITZ_SMOOTHING = 1
+#: Lanczos vectors per companion pair asked (ARPACK's ``ncv`` / ``k``): the pairs only start
+#: the Rayleigh-Ritz steps, and a smaller basis costs less orthogonalisation.
+RITZ_LANCZOS_RATIO = 1.5
 
 
 def symmetric_form(W: sp.spmatrix, areas: np.ndarray) -> sp.csc_matrix:
@@ -127,18 +150,40 @@ def _ritz(W, areas, companion, n_eigs, shift, factor, prog):
     companion = sp.csr_matrix(companion)[order][:, order]
     areas = areas[order]
     k_s = min(n - 1, n_eigs + max(10, int(RITZ_OVERSAMPLE * n_eigs)))
-    # The Rayleigh-Ritz steps below absorb a missed copy; neither a recovery pass nor more than
-    # the smallest margin of extra Lanczos pairs is needed here.
-    _, psi, op = eigsh_smallest(graph_symmetric_form(companion, areas), k_s, shift, factor, prog,
-                                recover=False, margin=EIGSH_MARGIN)
 
     def apply_K(Q):
         return stiffness_product(W, areas, Q)
 
-    # Iterate on all k_s pairs (the last few converge slowest) and keep the first n_eigs.
-    Q = psi / np.sqrt(areas)[:, None]
-    vals, phi, Kphi = rayleigh_ritz(Q, areas, k_s, apply_K(Q))
-    vals, phi, Kphi = preconditioned_corrections(vals, phi, Kphi, areas, op, apply_K, RITZ_CORRECTIONS)
+    S = graph_symmetric_form(companion, areas)
+    # Nothing below runs threads of eigengrad's own: the dense steps on (n, k_s) blocks may
+    # use every core.
+    with blas_for_blocks(n, k_s):
+        if k_s >= RITZ_BLOCK_PAIRS:
+            # Many pairs: Lanczos' one-vector-at-a-time orthogonalisation costs more than the
+            # companion's whole use; a block of inverse iteration starts the steps instead.
+            op = shift_invert_operator(S, shift, factor)
+            columns = min(n, int((1 + RITZ_BLOCK_OVERSAMPLE) * k_s))
+            psi = inverse_iteration_block(op, n, columns, RITZ_BLOCK_POWER)
+            prog.update(max(0, 50 - prog.done))
+            corrections = RITZ_BLOCK_CORRECTIONS
+        else:
+            # The Rayleigh-Ritz steps below absorb a missed copy; neither a recovery pass nor
+            # more than the smallest margin of extra Lanczos pairs is needed here.
+            _, psi, op = eigsh_smallest(S, k_s, shift, factor, prog, recover=False, margin=EIGSH_MARGIN,
+                                        basis_ratio=RITZ_LANCZOS_RATIO)
+            corrections = RITZ_CORRECTIONS
+        # Iterate on all k_s pairs (the last few converge slowest) and keep the first n_eigs.
+        Q = psi / np.sqrt(areas)[:, None]
+        del psi
+        vals, phi, Kphi = rayleigh_ritz(Q, areas, k_s, apply_K(Q))
+        del Q
+        vals, phi, Kphi = preconditioned_corrections(vals, phi, Kphi, areas, op, apply_K, corrections)
+        rowsum = W @ areas
+        for _ in range(RITZ_SMOOTHING):
+            step = smoothing_step(vals, phi, areas, lambda Q: (kernel_means(W, areas, Q), rowsum), apply_K)
+            if step[2] is None:
+                break
+            vals, phi, Kphi = step
     inverse = np.empty_like(order)
     inverse[order] = np.arange(n)
     return vals[:n_eigs], phi[inverse, :n_eigs], Kphi[inverse, :n_eigs]

@@ -20,7 +20,7 @@ EIGSH_MARGIN = 10
 
 
 def eigsh_smallest(S: sp.spmatrix, k: int, shift: float, solver: str, prog: Progress,
-                   recover: bool = True, margin: int | None = None):
+                   recover: bool = True, margin: int | None = None, basis_ratio: float = 2.0):
     """The ``k`` smallest eigenpairs of a symmetric positive semi-definite ``S``.
 
     Parameters
@@ -40,6 +40,9 @@ def eigsh_smallest(S: sp.spmatrix, k: int, shift: float, solver: str, prog: Prog
         (:func:`recover_missed_copies`).
     margin : int, optional
         Extra pairs asked of Lanczos; by default ``max(EIGSH_MARGIN, k // 2)``.
+    basis_ratio : float
+        Lanczos vectors kept (ARPACK's ``ncv``) per pair asked, at least 1.2; fewer cost less
+        orthogonalisation per step and more restarts.
 
     Returns
     -------
@@ -68,7 +71,7 @@ def eigsh_smallest(S: sp.spmatrix, k: int, shift: float, solver: str, prog: Prog
     op = shift_invert_operator(S, shift, solver, prog, expected_solves=4 * k_ask)
     v0 = np.random.default_rng(0).standard_normal(n)
     vals, vecs = spla.eigsh(S, k=k_ask, sigma=-shift, which="LM", OPinv=op, v0=v0, tol=1e-10,
-                            ncv=min(n, max(2 * k_ask + 1, 20)))
+                            ncv=min(n, max(int(max(1.2, basis_ratio) * k_ask) + 1, 20)))
     if recover:
         vals, vecs = recover_missed_copies(S, op, vals, vecs)
     order = np.argsort(vals)[:k]

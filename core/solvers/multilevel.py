@@ -27,8 +27,8 @@ from ..laplacian import PointGeometry, default_h, gaussian_weights, point_geomet
 from ..progress import Progress
 from .choice import check_n_eigs, check_single_width, check_truncation
 from .direct import companion_operator, solve_spectrum
-from .subspace import canonical_signs, preconditioned_corrections, rayleigh_ritz
-from .threads import with_limited_blas, worker_count
+from .subspace import canonical_signs, preconditioned_corrections, rayleigh_ritz, smoothing_step
+from .threads import blas_for_blocks, over_row_blocks, with_limited_blas, worker_count
 
 __all__ = ["multilevel_spectrum", "spread_subsample", "in_tree_order", "kernel_row_blocks", "BlockedStiffness",
            "COARSE_POINTS"]
@@ -42,10 +42,11 @@ COARSE_MIN, COARSE_MAX = 6000, 20000
 OVERSAMPLE = 0.6
 #: Preconditioned correction steps on the full cloud after the Rayleigh-Ritz step.
 CORRECTIONS = 1
+#: Smoothing steps after the corrections (they take out the roughness the companion's solves leave).
+SMOOTHING = 1
 #: The full cloud's Gaussian weights are kept between products up to this size (bytes).
 CACHE_BYTES = 1.0e9
 COARSE_POINTS = (COARSE_MIN, COARSE_MAX)
-_ROWS = 32768
 
 
 def spread_subsample(points: np.ndarray, m: int) -> np.ndarray:
@@ -206,21 +207,6 @@ def in_tree_order(geom: PointGeometry) -> tuple[PointGeometry, np.ndarray]:
     return ordered, order
 
 
-def _over_row_blocks(n: int, work) -> None:
-    """Run ``work(lo, hi)`` over row blocks of ``n`` rows, a block per core at a time (the
-    kernel's exponentials and sparse products release the GIL). ``work`` must not start
-    threads of its own (:mod:`eigengrad.solvers.threads`)."""
-    workers = worker_count()
-    # Blocks of at most _ROWS rows, as many as a multiple of the cores, of equal size: a short
-    # last block would leave a core idle for a whole round.
-    count = workers * int(np.ceil(n / (workers * _ROWS)))
-    size = int(np.ceil(n / count))
-    blocks = [(lo, min(n, lo + size)) for lo in range(0, n, size)]
-    with ThreadPoolExecutor(max_workers=max(1, min(len(blocks), workers))) as pool:
-        for _ in pool.map(lambda b: work(*b), blocks):
-            pass
-
-
 class BlockedStiffness:
     """``Q -> K Q`` with ``K = D (-G) D``, the Gaussian weights built in row blocks.
 
@@ -279,14 +265,28 @@ class BlockedStiffness:
             W, rowsum = self._block(lo, hi)
             out[lo:hi] = areas[lo:hi, None] * (rowsum[:, None] * Q[lo:hi] - W @ AQ)
 
-        _over_row_blocks(self.geom.points.shape[0], block)
+        over_row_blocks(self.geom.points.shape[0], block)
         return out
+
+    def means(self, Q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``W D Q`` (:func:`~eigengrad.solvers.subspace.kernel_means`) and the row sums ``W A``."""
+        AQ = self.areas[:, None] * Q
+        out = np.empty_like(Q)
+        sums = np.empty(Q.shape[0])
+
+        def block(lo, hi):
+            W, rowsum = self._block(lo, hi)
+            out[lo:hi] = W @ AQ
+            sums[lo:hi] = rowsum
+
+        over_row_blocks(self.geom.points.shape[0], block)
+        return out, sums
 
 
 @with_limited_blas
 def multilevel_spectrum(geom: PointGeometry, areas: np.ndarray, h: float, truncation: float,
                         n_eigs: int, coarse_points: int | None = None, progress=None,
-                        companion=None, corrections: int = CORRECTIONS):
+                        companion=None, corrections: int = CORRECTIONS, smoothing: int = SMOOTHING):
     """Eigenpairs of the Voronoi-Laplace operator of ``geom`` by the two-level scheme.
 
     Every argument is checked before the subsample and its eigensolve.
@@ -314,6 +314,8 @@ def multilevel_spectrum(geom: PointGeometry, areas: np.ndarray, h: float, trunca
         (:func:`eigengrad.solvers.subspace.preconditioned_corrections`).
     corrections : int
         Non-negative.
+    smoothing : int
+        Non-negative; smoothing steps (:func:`eigengrad.solvers.subspace.smoothing_step`) last.
 
     Returns
     -------
@@ -346,8 +348,9 @@ def multilevel_spectrum(geom: PointGeometry, areas: np.ndarray, h: float, trunca
     if coarse_points is not None and (isinstance(coarse_points, bool) or not isinstance(coarse_points, (int, np.integer))
                                       or coarse_points <= n_eigs + 1):
         raise ValueError(f"coarse_points must be an integer above n_eigs + 1 = {n_eigs + 1}, got {coarse_points!r}")
-    if isinstance(corrections, bool) or not isinstance(corrections, (int, np.integer)) or corrections < 0:
-        raise ValueError(f"corrections must be a non-negative integer, got {corrections!r}")
+    for name, value in (("corrections", corrections), ("smoothing", smoothing)):
+        if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 0:
+            raise ValueError(f"{name} must be a non-negative integer, got {value!r}")
     m = coarse_points or int(np.clip(COARSE_PER_EIG * n_eigs, COARSE_MIN, COARSE_MAX))
     # Everything below runs on the points in their tree's leaf order (in_tree_order); the
     # eigenvectors are put back in the caller's order at the end.
@@ -378,7 +381,7 @@ def multilevel_spectrum(geom: PointGeometry, areas: np.ndarray, h: float, trunca
         Q[lo:hi] = E @ weighted
         Q[lo:hi] /= gap
 
-    _over_row_blocks(n, block)
+    over_row_blocks(n, block)
     if np.any(smallest_gap <= 0):
         raise ValueError("the subsample is too coarse for the eigenpairs asked for; "
                          "use fewer eigenpairs or solver='cholespy'")
@@ -387,13 +390,20 @@ def multilevel_spectrum(geom: PointGeometry, areas: np.ndarray, h: float, trunca
     prog.start("refine", total=1 + (corrections if companion is not None else 0))
     apply_K = BlockedStiffness(geom, areas, h, truncation)
     KQ = apply_K(Q)
-    vals, phi, Kphi = rayleigh_ritz(Q, areas, k_c, KQ)
-    Q = KQ = None  # the largest arrays, freed before the corrections
-    prog.update(1)
-    if companion is not None and corrections > 0:
-        op = companion_operator(companion, areas)
-        vals, phi, Kphi = preconditioned_corrections(vals, phi, Kphi, areas, op, apply_K, corrections,
-                                                     step_done=lambda: prog.update(1))
+    # The workers of apply_K make sparse products only: the dense steps may use every core.
+    with blas_for_blocks(n, k_c):
+        vals, phi, Kphi = rayleigh_ritz(Q, areas, k_c, KQ)
+        Q = KQ = None  # the largest arrays, freed before the corrections
+        prog.update(1)
+        if companion is not None and corrections > 0:
+            op = companion_operator(companion, areas)
+            vals, phi, Kphi = preconditioned_corrections(vals, phi, Kphi, areas, op, apply_K, corrections,
+                                                         step_done=lambda: prog.update(1))
+        for _ in range(smoothing):
+            step = smoothing_step(vals, phi, areas, apply_K.means, apply_K)
+            if step[2] is None:
+                break
+            vals, phi, Kphi = step
     vals, phi, Kphi = vals[:n_eigs], phi[:, :n_eigs], Kphi[:, :n_eigs]
     prog.close()
     signs = canonical_signs(phi, areas)

@@ -9,8 +9,11 @@ import numpy as np
 import scipy.linalg as sla
 import scipy.sparse as sp
 
-__all__ = ["stiffness_product", "rayleigh_ritz", "preconditioned_corrections", "d_gram",
-           "d_orthonormal_complement", "relative_residual", "canonical_signs"]
+from .threads import over_row_blocks, worker_count
+
+__all__ = ["stiffness_product", "kernel_means", "inverse_iteration_block", "rayleigh_ritz",
+           "preconditioned_corrections", "smoothing_step",
+           "d_gram", "d_orthonormal_complement", "relative_residual", "canonical_signs"]
 
 
 def stiffness_product(W: sp.spmatrix, areas: np.ndarray, Q: np.ndarray) -> np.ndarray:
@@ -37,7 +40,48 @@ def stiffness_product(W: sp.spmatrix, areas: np.ndarray, Q: np.ndarray) -> np.nd
     >>> stiffness_product(W, np.ones(2), np.ones((2, 1))).ravel().tolist()   # constants: kernel
     [0.0, 0.0]
     """
-    return areas[:, None] * ((W @ areas)[:, None] * Q - W @ (areas[:, None] * Q))
+    W = sp.csr_matrix(W)
+    rowsum = W @ areas
+    out = kernel_means(W, areas, Q)
+    np.subtract(rowsum[:, None] * Q, out, out=out)
+    out *= areas[:, None]
+    return out
+
+
+def kernel_means(W: sp.spmatrix, areas: np.ndarray, Q: np.ndarray) -> np.ndarray:
+    """``W D Q``, the kernel's area-weighted sums of the columns of ``Q``, in row blocks on
+    every core (sparse products release the GIL).
+
+    Parameters
+    ----------
+    W : (n, n) sparse matrix
+        Symmetric Gaussian weights, zero diagonal.
+    areas : (n,) array
+        Area weights ``A``.
+    Q : (n, m) array
+        Block of vectors.
+
+    Returns
+    -------
+    (n, m) array
+        ``W @ (A[:, None] * Q)``.
+
+    Examples
+    --------
+    >>> import numpy as np, scipy.sparse as sp
+    >>> W = sp.csr_matrix(np.array([[0.0, 1.0], [1.0, 0.0]]))
+    >>> kernel_means(W, np.array([1.0, 2.0]), np.array([[1.0], [3.0]])).ravel().tolist()
+    [6.0, 1.0]
+    """
+    W = sp.csr_matrix(W)
+    AQ = areas[:, None] * Q
+    out = np.empty_like(AQ)
+
+    def block(lo, hi):
+        out[lo:hi] = W[lo:hi] @ AQ
+
+    over_row_blocks(Q.shape[0], block, rows=max(1024, Q.shape[0] // (2 * worker_count()) + 1))
+    return out
 
 
 def d_gram(A: np.ndarray, B: np.ndarray, areas: np.ndarray, rows: int = 65536) -> np.ndarray:
@@ -110,6 +154,49 @@ def d_orthonormal_complement(X: np.ndarray, basis: np.ndarray, areas: np.ndarray
             return X[:, :0]
         keep = s > drop * s[-1]
         X = X @ (V[:, keep] / np.sqrt(s[keep]))
+    return X
+
+
+def inverse_iteration_block(op, n: int, columns: int, power: int, seed: int = 0) -> np.ndarray:
+    """An orthonormal (n, columns) block near the span of ``op``'s dominant eigenvectors:
+    ``power`` steps of block inverse iteration from a seeded Gaussian block.
+
+    With ``op`` a shift-inverted factorisation, each step is one block solve and a QR: dense
+    products on the whole block, where Lanczos orthogonalises one vector at a time. The block
+    only starts the Rayleigh-Ritz steps, which make its columns eigenvectors.
+
+    Parameters
+    ----------
+    op : LinearOperator
+        With ``solve_many`` (:func:`~eigengrad.solvers.factorization.shift_invert_operator`).
+    n : int
+        Rows.
+    columns : int
+        Columns, ``<= n``.
+    power : int
+        Steps, at least 1.
+    seed : int, optional
+        Of the starting block, so that repeated runs agree.
+
+    Returns
+    -------
+    (n, columns) array
+        Orthonormal columns.
+
+    Examples
+    --------
+    >>> import numpy as np, scipy.sparse as sp
+    >>> from eigengrad.solvers.factorization import shift_invert_operator
+    >>> op = shift_invert_operator(sp.diags(np.arange(50.0)).tocsc(), 0.5, "superlu")
+    >>> Q = inverse_iteration_block(op, 50, 6, 3)
+    >>> bool(np.allclose(Q.T @ Q, np.eye(6)))
+    True
+    >>> bool(np.linalg.norm(Q[:3], axis=1).min() > 0.99)    # the three smallest are in its span
+    True
+    """
+    X = np.random.default_rng(seed).standard_normal((n, columns))
+    for _ in range(max(1, int(power))):
+        X = np.linalg.qr(op.solve_many(X))[0]
     return X
 
 
@@ -233,6 +320,62 @@ def preconditioned_corrections(vals, phi, Kphi, areas, op, apply_K, steps: int, 
         if step_done is not None:
             step_done()
     return vals, phi, Kphi
+
+
+def smoothing_step(vals, phi, areas, means, apply_K):
+    """One step of the eigen-equation's own fixed point, then Rayleigh-Ritz.
+
+    ``K phi = lambda D phi`` reads, point by point, ``phi_i = (W D phi)_i / (s_i - lambda)``
+    with ``s = W A`` the kernel's row sums. Its right side is a Gaussian average, so one step
+    removes the point-to-point roughness that a subspace from a sparse companion (and the
+    corrections through its factor) leaves in the vectors, which a gradient would amplify; the
+    Rayleigh-Ritz step that follows sorts out the smooth mixing the step leaves.
+
+    Parameters
+    ----------
+    vals : (m,) array
+        Ritz values, ascending.
+    phi : (n, m) array
+        D-orthonormal Ritz vectors.
+    areas : (n,) array
+        Area weights, the diagonal of ``D``.
+    means : callable
+        ``Q -> (W D Q, W A)`` for (n, p) blocks: the kernel's weighted sums and its row sums.
+    apply_K : callable
+        ``Q -> K @ Q`` for (n, p) blocks.
+
+    Returns
+    -------
+    vals : (m,) array
+    phi : (n, m) array
+    Kphi : (n, m) array
+        As :func:`rayleigh_ritz`; the input unchanged (and ``Kphi`` None) where some
+        ``s_i <= lambda_max``, for which the step is not a contraction.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from eigengrad import shapes
+    >>> from eigengrad.laplacian import point_geometry, gaussian_weights, default_h
+    >>> geom = point_geometry(shapes.icosphere(3)[0])
+    >>> W, areas = gaussian_weights(geom, default_h(geom)), np.full(642, 4 * np.pi / 642)
+    >>> rough = np.random.default_rng(0).normal(size=(642, 4)) * 0.05 + geom.points[:, [0, 0, 1, 2]]
+    >>> rough[:, 0] = 1.0
+    >>> apply_K = lambda Q: stiffness_product(W, areas, Q)
+    >>> vals, phi, _ = rayleigh_ritz(rough, areas, 4, apply_K(rough))
+    >>> vals[1:].round(1).tolist()                # the roughness raises the Ritz values
+    [2.2, 2.2, 2.2]
+    >>> means = lambda Q: (kernel_means(W, areas, Q), W @ areas)
+    >>> vals, phi, _ = smoothing_step(vals, phi, areas, means, apply_K)
+    >>> vals[1:].round(1).tolist()                # the unit sphere's 2, 2, 2
+    [2.0, 2.0, 2.0]
+    """
+    Q, rowsum = means(phi)
+    gap = rowsum[:, None] - vals[None, :]
+    if np.any(gap <= 0):
+        return vals, phi, None
+    Q /= gap
+    return rayleigh_ritz(Q, areas, phi.shape[1], apply_K(Q))
 
 
 def relative_residual(Kvecs, vecs, vals, areas, rows: int = 65536) -> float:

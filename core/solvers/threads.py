@@ -4,10 +4,12 @@ eigengrad runs two kinds of threads: its own workers (row blocks of the Gaussian
 :mod:`eigengrad.solvers.multilevel`, and the k-d tree queries), and the threads of the BLAS
 and OpenMP libraries under numpy and scipy. Its own workers use every core; while it builds a
 basis (called from the main thread), BLAS runs on one thread, so that workers x BLAS threads
-<= cores. BLAS parallelism pays
-only on large dense products, and most of a basis' work is Lanczos' matrix-vector steps, small
-projected eigenproblems and sparse products, where a multi-threaded BLAS mostly waits on its
-own threads (measured in benchmarks/RESULTS.md, "Threads").
+<= cores. BLAS parallelism pays only on large dense products: most of a basis' work on small
+and mid clouds is Lanczos' matrix-vector steps, small projected eigenproblems and sparse
+products, where a multi-threaded BLAS mostly waits on its own threads. The dense steps on tall
+blocks (Lanczos' orthogonalisation for many eigenpairs, the Rayleigh-Ritz products), run while
+no worker of eigengrad's own is running, get one BLAS thread per core instead
+(:func:`blas_for_blocks`; measured in benchmarks/RESULTS.md, "Threads").
 
 A user's own ``OMP_NUM_THREADS``, ``OPENBLAS_NUM_THREADS`` or ``MKL_NUM_THREADS`` is respected:
 where any of them is set, eigengrad leaves the BLAS and OpenMP threads as the user set them, and
@@ -18,18 +20,22 @@ from __future__ import annotations
 
 import contextlib
 import functools
+import math
 import os
 import threading
+from concurrent.futures import ThreadPoolExecutor
 
 from threadpoolctl import threadpool_limits
 
-__all__ = ["USER_VARIABLES", "THREAD_CONTROL", "available_cores", "user_thread_settings", "worker_count",
-           "limited_blas", "with_limited_blas"]
+__all__ = ["USER_VARIABLES", "THREAD_CONTROL", "BLOCK_BLAS_ELEMENTS", "available_cores", "user_thread_settings",
+           "worker_count", "limited_blas", "with_limited_blas", "blas_for_blocks", "over_row_blocks"]
 
 #: The environment variables through which a user sets the threads of BLAS and OpenMP.
 USER_VARIABLES = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
 #: False leaves every library's threads at its own default (for benchmarks that compare).
 THREAD_CONTROL = True
+#: Dense blocks of at least this many entries (rows x columns) get one BLAS thread per core.
+BLOCK_BLAS_ELEMENTS = 1_000_000
 
 
 def available_cores() -> int:
@@ -90,6 +96,12 @@ def worker_count() -> int:
     return max(1, min(cores, asked))
 
 
+def _controlled() -> bool:
+    """Whether eigengrad sets the threads here (see :func:`limited_blas`)."""
+    return (THREAD_CONTROL and not user_thread_settings()
+            and threading.current_thread() is threading.main_thread())
+
+
 def limited_blas():
     """A context in which BLAS and OpenMP run on one thread, unless the user set their threads.
 
@@ -113,9 +125,41 @@ def limited_blas():
     >>> float(x[0, 0])
     50.0
     """
-    if (not THREAD_CONTROL or user_thread_settings()
-            or threading.current_thread() is not threading.main_thread()):
+    if not _controlled():
         return contextlib.nullcontext()
+    return threadpool_limits(limits=1)
+
+
+def blas_for_blocks(rows: int, columns: int):
+    """A context for dense work on (rows, columns) blocks: BLAS on one thread per core
+    (:func:`worker_count`) when the blocks have at least :data:`BLOCK_BLAS_ELEMENTS` entries,
+    else as :func:`limited_blas`.
+
+    Only for work during which eigengrad's own worker threads are idle or make no BLAS calls
+    (sparse products), so that threads never outnumber the cores.
+
+    Parameters
+    ----------
+    rows, columns : int
+        The shape of the largest dense block of the work.
+
+    Returns
+    -------
+    context manager
+        Changes nothing where :func:`limited_blas` would change nothing.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> with blas_for_blocks(2000, 600):
+    ...     x = np.ones((2000, 600)).T @ np.ones((2000, 600))
+    >>> float(x[0, 0])
+    2000.0
+    """
+    if not _controlled():
+        return contextlib.nullcontext()
+    if rows * columns >= BLOCK_BLAS_ELEMENTS:
+        return threadpool_limits(limits=worker_count(), user_api="blas")
     return threadpool_limits(limits=1)
 
 
@@ -146,3 +190,41 @@ def with_limited_blas(function):
             return function(*args, **kwargs)
 
     return wrapper
+
+
+def over_row_blocks(n: int, work, rows: int = 32768) -> None:
+    """Run ``work(lo, hi)`` over row blocks of ``n`` rows, one block per worker at a time.
+
+    The blocks have equal sizes of at most ``rows`` rows, as many as a multiple of
+    :func:`worker_count` (a short last block would leave a core idle for a whole round). ``work``
+    must release the GIL to run in parallel (numpy's and scipy's batched products and sparse
+    products do) and must not start threads of its own; BLAS runs on one thread meanwhile.
+
+    Parameters
+    ----------
+    n : int
+        Rows.
+    work : callable
+        ``work(lo, hi)`` for the rows ``lo:hi``; its return value is ignored.
+    rows : int, optional
+        Largest block.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> out = np.zeros(10)
+    >>> def fill(lo, hi):
+    ...     out[lo:hi] = np.arange(lo, hi)
+    >>> over_row_blocks(10, fill, rows=3)
+    >>> out.tolist() == list(range(10))
+    True
+    """
+    if n <= 0:
+        return
+    workers = worker_count()
+    count = workers * math.ceil(n / (workers * rows))
+    size = math.ceil(n / count)
+    blocks = [(lo, min(n, lo + size)) for lo in range(0, n, size)]
+    with limited_blas(), ThreadPoolExecutor(max_workers=max(1, min(len(blocks), workers))) as pool:
+        for _ in pool.map(lambda block: work(*block), blocks):
+            pass
