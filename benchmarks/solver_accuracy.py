@@ -7,8 +7,11 @@ eigenvalue error; the smallest cosine of the principal angles between the first 
 eigenvectors' span and the exact one; and how much the default eigen-gradient
 (``eigen_gradient(basis, f)``) moves, relative L2, from the exact basis's, for the height f = z
 and for a smooth function of all three coordinates, and for f = z with every eigenpair in the
-function (``n_function = N``, no scale chosen from the data). The residual is ``basis.residual``
-(:func:`eigengrad.solvers.subspace.relative_residual`) where the solver has it.
+function (``n_function = N``, no scale chosen from the data), and for f = z from the first 50
+eigenpairs on the positions as they are (``n_function=50, smooth_geometry=False``: what
+point-to-point roughness in the vectors does to a gradient). The residual is ``basis.residual``
+(:func:`eigengrad.solvers.subspace.relative_residual`) where the solver has it. ``--noise S``
+adds Gaussian noise of standard deviation S x the diameter to every coordinate (seed 1).
 
 The exact solve is the slow part (minutes at 100,000 points); ``--exact-cache FILE`` keeps its
 eigenpairs in a ``.npz`` file and reuses them when the points and the number of pairs match.
@@ -16,6 +19,7 @@ eigenpairs in a ``.npz`` file and reuses them when the points and the number of 
     python benchmarks/solver_accuracy.py --points 30000 --markdown benchmarks/results_solver_accuracy.md
     python benchmarks/solver_accuracy.py --points 100000 --no-ritz --multilevel 1:0.6 2:0.6 2:0.3 \\
         --exact-cache /tmp/exact_100000.npz --markdown benchmarks/results_solver_accuracy.md
+    python benchmarks/solver_accuracy.py --points 10000 --noise 0.0025 --ritz-smoothing 0 1 --no-multilevel
 """
 
 from __future__ import annotations
@@ -78,6 +82,11 @@ def main(argv=None) -> int:
     ap.add_argument("--no-multilevel", action="store_true", help="skip the two-level solver")
     ap.add_argument("--ritz-corrections", type=int, nargs="+", default=None,
                     help="correction steps of the 'ritz' rows (default: the solver's own)")
+    ap.add_argument("--ritz-smoothing", type=int, nargs="+", default=None,
+                    help="smoothing steps of the 'ritz' rows, each with every correction count (default: the solver's own)")
+    ap.add_argument("--multilevel-smoothing", type=int, nargs="+", default=None,
+                    help="smoothing steps of the multilevel rows, each with every setting (default: the solver's own)")
+    ap.add_argument("--noise", type=float, default=0.0, help="geometry noise, standard deviation / diameter")
     ap.add_argument("--exact-cache", default=None, help=".npz file keeping the exact eigenpairs between runs")
     ap.add_argument("--markdown", default=None, help="append the table to this file")
     ap.add_argument("--section", default=None, help="also put the table in this marked section of benchmarks/RESULTS.md")
@@ -90,6 +99,9 @@ def main(argv=None) -> int:
     from eigengrad.solvers.subspace import relative_residual
 
     p, _ = bunny_points(args.points)
+    if args.noise > 0:
+        diameter = np.linalg.norm(np.ptp(p, axis=0))
+        p = p + args.noise * diameter * np.random.default_rng(1).standard_normal(p.shape)
     functions = test_functions(p)
     geom = point_geometry(p)
     areas, companion = voronoi_cells(geom.points, geom.tree, geom.frames)
@@ -97,49 +109,61 @@ def main(argv=None) -> int:
     exact_vals, exact_vecs, exact_seconds, cached = exact_eigenpairs(p, args.n_eigs, args.exact_cache)
     exact = eg.SpectralBasis(p, areas, exact_vals, exact_vecs, None, h, "points", geom.d0, float("nan"), geom)
     rows = [("exact (cholespy shift-invert)" + (", cached" if cached else ""), exact_seconds, exact)]
-    for steps in ([] if args.no_ritz else args.ritz_corrections or [direct.RITZ_CORRECTIONS]):
-        saved = direct.RITZ_CORRECTIONS
-        direct.RITZ_CORRECTIONS = steps
+    ritz_default = (direct.RITZ_BLOCK_CORRECTIONS if args.n_eigs + max(10, int(direct.RITZ_OVERSAMPLE * args.n_eigs))
+                    >= direct.RITZ_BLOCK_PAIRS else direct.RITZ_CORRECTIONS, direct.RITZ_SMOOTHING)
+    ritz_settings = [] if args.no_ritz else [(c, sm) for sm in args.ritz_smoothing or [ritz_default[1]]
+                                             for c in args.ritz_corrections or [ritz_default[0]]]
+    for steps, smoothing in ritz_settings:
+        saved = direct.RITZ_CORRECTIONS, direct.RITZ_BLOCK_CORRECTIONS, direct.RITZ_SMOOTHING
+        direct.RITZ_CORRECTIONS = direct.RITZ_BLOCK_CORRECTIONS = steps
+        direct.RITZ_SMOOTHING = smoothing
         try:
             t0 = time.perf_counter()
             ritz = eg.SpectralBasis.from_points(p, args.n_eigs, solver="ritz")
             seconds = time.perf_counter() - t0
         finally:
-            direct.RITZ_CORRECTIONS = saved
-        label = f"ritz, {steps} correction{'s' if steps != 1 else ''}"
-        rows.append((label + (" (default)" if steps == saved else ""), seconds, ritz))
+            direct.RITZ_CORRECTIONS, direct.RITZ_BLOCK_CORRECTIONS, direct.RITZ_SMOOTHING = saved
+        label = f"ritz, {steps} correction{'s' if steps != 1 else ''}, {smoothing} smoothing"
+        rows.append((label + (" (default)" if (steps, smoothing) == ritz_default else ""), seconds, ritz))
     default = (multilevel.CORRECTIONS, multilevel.OVERSAMPLE)
     settings = args.multilevel or sorted({(0, default[1]), (1, default[1]), (2, default[1]), default})
     if args.no_multilevel:
         settings = []
-    for corrections, oversample in settings:
-        saved = multilevel.OVERSAMPLE
-        multilevel.OVERSAMPLE = oversample
-        try:
-            t0 = time.perf_counter()
-            vals, phi, Kphi = multilevel.multilevel_spectrum(geom, areas, h, DEFAULT_TRUNCATION, args.n_eigs,
-                                                          companion=companion, corrections=corrections)
-            seconds = time.perf_counter() - t0
-        finally:
-            multilevel.OVERSAMPLE = saved
-        residual = relative_residual(Kphi, phi, vals, areas)
-        basis = eg.SpectralBasis(p, areas, vals, phi, None, h, "points", geom.d0, residual, geom)
-        label = f"multilevel, {corrections} correction{'s' if corrections != 1 else ''}, oversample {oversample:g}"
-        if (corrections, oversample) == default:
-            label += " (default)"
-        rows.append((label, seconds, basis))
+    for smoothing in args.multilevel_smoothing or [multilevel.SMOOTHING]:
+        for corrections, oversample in settings:
+            saved = multilevel.OVERSAMPLE
+            multilevel.OVERSAMPLE = oversample
+            try:
+                t0 = time.perf_counter()
+                vals, phi, Kphi = multilevel.multilevel_spectrum(geom, areas, h, DEFAULT_TRUNCATION, args.n_eigs,
+                                                              companion=companion, corrections=corrections,
+                                                              smoothing=smoothing)
+                seconds = time.perf_counter() - t0
+            finally:
+                multilevel.OVERSAMPLE = saved
+            residual = relative_residual(Kphi, phi, vals, areas)
+            basis = eg.SpectralBasis(p, areas, vals, phi, None, h, "points", geom.d0, residual, geom)
+            label = (f"multilevel, {corrections} correction{'s' if corrections != 1 else ''}, oversample "
+                     f"{oversample:g}, {smoothing} smoothing")
+            if (corrections, oversample) == default and smoothing == multilevel.SMOOTHING:
+                label += " (default)"
+            rows.append((label, seconds, basis))
 
     reference = {name: eg.eigen_gradient(exact, f) for name, f in functions.items()}
     # The same with every eigenpair in the function (K1 = N): no scale is chosen from the data.
     reference_n = eg.eigen_gradient(exact, functions["z"], n_function=args.n_eigs)
+    k_raw = min(50, args.n_eigs)
+    reference_raw = eg.eigen_gradient(exact, functions["z"], n_function=k_raw, smooth_geometry=False)
     lines = [f"Machine: {platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}, "
              f"load average {os.getloadavg()[0]:.1f} at the end; "
              f"command: `python benchmarks/solver_accuracy.py {' '.join(sys.argv[1:] if argv is None else argv)}`; "
-             f"{args.points} points of the bunny, {args.n_eigs} eigenpairs. The multilevel rows exclude "
+             f"{args.points} points of the bunny"
+             + (f" with geometry noise {args.noise:g} x the diameter" if args.noise > 0 else "")
+             + f", {args.n_eigs} eigenpairs. The multilevel rows exclude "
              "the neighbours and areas (shared), the others include them.", "",
              "| solver | seconds | residual | eigenvalue error, max | median | min cosine, first 50 | "
-             "default gradient moves by, f = z | smooth f | K1 = N, f = z |",
-             "|---|---|---|---|---|---|---|---|---|"]
+             f"default gradient moves by, f = z | smooth f | K1 = N, f = z | K1 = {k_raw}, raw positions |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
     for label, seconds, basis in rows:
         rel = np.abs(basis.eigenvalues[1:] / exact.eigenvalues[1:] - 1)
         m = min(50, args.n_eigs)
@@ -151,9 +175,11 @@ def main(argv=None) -> int:
             moved.append(100 * np.linalg.norm(g - reference[name]) / np.linalg.norm(reference[name]))
         g = eg.eigen_gradient(basis, functions["z"], n_function=args.n_eigs)
         moved.append(100 * np.linalg.norm(g - reference_n) / np.linalg.norm(reference_n))
+        g = eg.eigen_gradient(basis, functions["z"], n_function=k_raw, smooth_geometry=False)
+        moved.append(100 * np.linalg.norm(g - reference_raw) / np.linalg.norm(reference_raw))
         residual = "-" if np.isnan(basis.residual) else f"{basis.residual:.2g}"
         lines.append(f"| {label} | {seconds:.1f} | {residual} | {rel.max():.1e} | {np.median(rel):.1e} | {cos:.6f} | "
-                     f"{moved[0]:.2f}% | {moved[1]:.2f}% | {moved[2]:.2f}% |")
+                     f"{moved[0]:.2f}% | {moved[1]:.2f}% | {moved[2]:.2f}% | {moved[3]:.2f}% |")
     text = print_table(lines, args.markdown)
     if args.section:
         update_section(args.section, text)
