@@ -307,10 +307,11 @@ def preconditioned_corrections(vals, phi, Kphi, areas, op, apply_K, steps: int, 
         if correction.shape[1] == 0:  # converged: nothing new to add
             break
         Kc = apply_K(correction)
-        # [phi, correction] is D-orthonormal: the projected problem is a standard one. K is
-        # symmetric, so each block needs one product (made symmetric where it is square).
-        top, off, corner = phi.T @ Kphi, phi.T @ Kc, correction.T @ Kc
-        Kr = np.block([[0.5 * (top + top.T), off],
+        # [phi, correction] is D-orthonormal: the projected problem is a standard one. phi are
+        # Ritz vectors, so phi^T K phi = diag(vals); K is symmetric, so the other blocks need
+        # one product each (made symmetric where square).
+        off, corner = phi.T @ Kc, correction.T @ Kc
+        Kr = np.block([[np.diag(vals), off],
                        [off.T, 0.5 * (corner + corner.T)]])
         vals, Y = sla.eigh(Kr, subset_by_index=[0, m - 1])
         phi = _combine(phi, correction, Y[:m], Y[m:])
