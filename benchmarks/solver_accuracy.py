@@ -9,7 +9,9 @@ eigenvectors' span and the exact one; and how much the default eigen-gradient
 and for a smooth function of all three coordinates, and for f = z with every eigenpair in the
 function (``n_function = N``, no scale chosen from the data), and for f = z from the first 50
 eigenpairs on the positions as they are (``n_function=50, smooth_geometry=False``: what
-point-to-point roughness in the vectors does to a gradient). The residual is ``basis.residual``
+point-to-point roughness in the vectors does to a gradient). Under noisy positions, the last
+column is the share of the default gradient's change (f = z, squared) at the points where the
+plane of the chosen stencil width differs by more than 0.5 deg from the exact basis's. The residual is ``basis.residual``
 (:func:`eigengrad.solvers.subspace.relative_residual`) where the solver has it. ``--noise S``
 adds Gaussian noise of standard deviation S x the diameter to every coordinate (seed 1).
 
@@ -149,7 +151,10 @@ def main(argv=None) -> int:
                 label += " (default)"
             rows.append((label, seconds, basis))
 
+    from eigengrad.gradient import gradient_and_scale
+
     reference = {name: eg.eigen_gradient(exact, f) for name, f in functions.items()}
+    _, reference_scale = gradient_and_scale(exact, functions["z"])
     # The same with every eigenpair in the function (K1 = N): no scale is chosen from the data.
     reference_n = eg.eigen_gradient(exact, functions["z"], n_function=args.n_eigs)
     k_raw = min(50, args.n_eigs)
@@ -162,8 +167,9 @@ def main(argv=None) -> int:
              + f", {args.n_eigs} eigenpairs. The multilevel rows exclude "
              "the neighbours and areas (shared), the others include them.", "",
              "| solver | seconds | residual | eigenvalue error, max | median | min cosine, first 50 | "
-             f"default gradient moves by, f = z | smooth f | K1 = N, f = z | K1 = {k_raw}, raw positions |",
-             "|---|---|---|---|---|---|---|---|---|---|"]
+             f"default gradient moves by, f = z | smooth f | K1 = N, f = z | K1 = {k_raw}, raw positions | "
+             "share of the change where the plane flips |",
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
     for label, seconds, basis in rows:
         rel = np.abs(basis.eigenvalues[1:] / exact.eigenvalues[1:] - 1)
         m = min(50, args.n_eigs)
@@ -177,9 +183,17 @@ def main(argv=None) -> int:
         moved.append(100 * np.linalg.norm(g - reference_n) / np.linalg.norm(reference_n))
         g = eg.eigen_gradient(basis, functions["z"], n_function=k_raw, smooth_geometry=False)
         moved.append(100 * np.linalg.norm(g - reference_raw) / np.linalg.norm(reference_raw))
+        g, scale = gradient_and_scale(basis, functions["z"])
+        flips = "-"
+        if scale.normals is not None and reference_scale.normals is not None:
+            cosine = np.abs(np.einsum("nd,nd->n", scale.normals, reference_scale.normals))
+            flipped = cosine < np.cos(np.radians(0.5))
+            change = np.sum((g - reference["z"]) ** 2, axis=1)
+            if change.sum() > 0:
+                flips = f"{100 * change[flipped].sum() / change.sum():.0f}% at {100 * flipped.mean():.1f}% of the points"
         residual = "-" if np.isnan(basis.residual) else f"{basis.residual:.2g}"
         lines.append(f"| {label} | {seconds:.1f} | {residual} | {rel.max():.1e} | {np.median(rel):.1e} | {cos:.6f} | "
-                     f"{moved[0]:.2f}% | {moved[1]:.2f}% | {moved[2]:.2f}% | {moved[3]:.2f}% |")
+                     f"{moved[0]:.2f}% | {moved[1]:.2f}% | {moved[2]:.2f}% | {moved[3]:.2f}% | {flips} |")
     text = print_table(lines, args.markdown)
     if args.section:
         update_section(args.section, text)
