@@ -179,11 +179,8 @@ def _ritz(W, areas, companion, n_eigs, shift, factor, prog):
         del Q
         vals, phi, Kphi = preconditioned_corrections(vals, phi, Kphi, areas, op, apply_K, corrections)
         rowsum = W @ areas
-        for _ in range(RITZ_SMOOTHING):
-            step = smoothing_step(vals, phi, areas, lambda Q: (kernel_means(W, areas, Q), rowsum), apply_K)
-            if step[2] is None:
-                break
-            vals, phi, Kphi = step
+        vals, phi, Kphi = smoothing_step(vals, phi, Kphi, areas, lambda Q: (kernel_means(W, areas, Q), rowsum),
+                                         apply_K, RITZ_SMOOTHING)
     inverse = np.empty_like(order)
     inverse[order] = np.arange(n)
     return vals[:n_eigs], phi[inverse, :n_eigs], Kphi[inverse, :n_eigs]

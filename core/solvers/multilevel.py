@@ -399,11 +399,7 @@ def multilevel_spectrum(geom: PointGeometry, areas: np.ndarray, h: float, trunca
             op = companion_operator(companion, areas)
             vals, phi, Kphi = preconditioned_corrections(vals, phi, Kphi, areas, op, apply_K, corrections,
                                                          step_done=lambda: prog.update(1))
-        for _ in range(smoothing):
-            step = smoothing_step(vals, phi, areas, apply_K.means, apply_K)
-            if step[2] is None:
-                break
-            vals, phi, Kphi = step
+        vals, phi, Kphi = smoothing_step(vals, phi, Kphi, areas, apply_K.means, apply_K, smoothing)
     vals, phi, Kphi = vals[:n_eigs], phi[:, :n_eigs], Kphi[:, :n_eigs]
     prog.close()
     signs = canonical_signs(phi, areas)

@@ -323,8 +323,8 @@ def preconditioned_corrections(vals, phi, Kphi, areas, op, apply_K, steps: int, 
     return vals, phi, Kphi
 
 
-def smoothing_step(vals, phi, areas, means, apply_K):
-    """One step of the eigen-equation's own fixed point, then Rayleigh-Ritz.
+def smoothing_step(vals, phi, Kphi, areas, means, apply_K, steps: int = 1):
+    """Steps of the eigen-equation's own fixed point, each followed by Rayleigh-Ritz.
 
     ``K phi = lambda D phi`` reads, point by point, ``phi_i = (W D phi)_i / (s_i - lambda)``
     with ``s = W A`` the kernel's row sums. Its right side is a Gaussian average, so one step
@@ -338,20 +338,24 @@ def smoothing_step(vals, phi, areas, means, apply_K):
         Ritz values, ascending.
     phi : (n, m) array
         D-orthonormal Ritz vectors.
+    Kphi : (n, m) array
+        ``K @ phi``.
     areas : (n,) array
         Area weights, the diagonal of ``D``.
     means : callable
         ``Q -> (W D Q, W A)`` for (n, p) blocks: the kernel's weighted sums and its row sums.
     apply_K : callable
         ``Q -> K @ Q`` for (n, p) blocks.
+    steps : int, optional
+        At most this many; they stop where some ``s_i <= lambda_max``, for which the step is
+        not a contraction.
 
     Returns
     -------
     vals : (m,) array
     phi : (n, m) array
     Kphi : (n, m) array
-        As :func:`rayleigh_ritz`; the input unchanged (and ``Kphi`` None) where some
-        ``s_i <= lambda_max``, for which the step is not a contraction.
+        As :func:`rayleigh_ritz` after the last step taken (the input where none was).
 
     Examples
     --------
@@ -363,20 +367,22 @@ def smoothing_step(vals, phi, areas, means, apply_K):
     >>> rough = np.random.default_rng(0).normal(size=(642, 4)) * 0.05 + geom.points[:, [0, 0, 1, 2]]
     >>> rough[:, 0] = 1.0
     >>> apply_K = lambda Q: stiffness_product(W, areas, Q)
-    >>> vals, phi, _ = rayleigh_ritz(rough, areas, 4, apply_K(rough))
+    >>> vals, phi, Kphi = rayleigh_ritz(rough, areas, 4, apply_K(rough))
     >>> vals[1:].round(1).tolist()                # the roughness raises the Ritz values
     [2.2, 2.2, 2.2]
     >>> means = lambda Q: (kernel_means(W, areas, Q), W @ areas)
-    >>> vals, phi, _ = smoothing_step(vals, phi, areas, means, apply_K)
+    >>> vals, phi, _ = smoothing_step(vals, phi, Kphi, areas, means, apply_K)
     >>> vals[1:].round(1).tolist()                # the unit sphere's 2, 2, 2
     [2.0, 2.0, 2.0]
     """
-    Q, rowsum = means(phi)
-    gap = rowsum[:, None] - vals[None, :]
-    if np.any(gap <= 0):
-        return vals, phi, None
-    Q /= gap
-    return rayleigh_ritz(Q, areas, phi.shape[1], apply_K(Q))
+    for _ in range(steps):
+        Q, rowsum = means(phi)
+        gap = rowsum[:, None] - vals[None, :]
+        if np.any(gap <= 0):
+            break
+        Q /= gap
+        vals, phi, Kphi = rayleigh_ritz(Q, areas, phi.shape[1], apply_K(Q))
+    return vals, phi, Kphi
 
 
 def relative_residual(Kvecs, vecs, vals, areas, rows: int = 65536) -> float:
