@@ -376,11 +376,10 @@ def _adaptive(basis, f, k, points, n_embed, smooth_geometry):
     if basis.faces is None and not pose_geometry_noise(basis, points).clean:
         # Noise in the positions: the residual's gradient over stencils and planes of each
         # point's width, the whole gradient in the chosen plane.
-        high, normal, width = select_stencil(_stencil_ladder(basis, geom, points), a - recon)
+        high, normal, width, w = select_stencil(_stencil_ladder(basis, geom, points), a - recon)
         g = low + np.swapaxes(high, 1, 2)
         normal = np.swapaxes(normal, 1, 2)  # (n, m, 3)
         g -= np.einsum("nmd,nmd->nm", g, normal)[..., None] * normal
-        w = (width > 0).astype(np.float64)
         kept_values = w * (a - recon)
         rounds = np.where(width > 0, 0, -1)
     else:

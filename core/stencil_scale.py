@@ -16,6 +16,13 @@ with ``g_k`` the fit at k and ``V_k`` its noise variance,
 first. ``V_k`` is the stencil's power ``|W_k|^2`` times the local noise variance, the squared
 standardised residual of the point's own quadratic fit averaged over its neighbours; both are
 in f's units per length squared, so the choice does not depend on the units.
+
+The rule's minimum jumps from one width to the next where two criteria cross, and a change of
+the data far below the noise would move the gradient there by as much as the widths' fits
+differ. So the fits are weighted, ``exp(-(C_k - C_min) / T)``, and the residual kept in the share
+``1 / (1 + exp((C_min - C_0) / T_0))`` against the candidate 0, with ``T`` and ``T_0`` shares
+(``STENCIL_SOFTNESS``) of the fits' charged variance ``b V`` near the best fit: the estimate is
+continuous in the data, and as sharp as the rule where the criteria stand apart.
 """
 
 from __future__ import annotations
@@ -37,9 +44,14 @@ STENCIL_SCALES = (10, 15, 20, 30, 40, 60)
 #: The rule's constants: the variances a difference must exceed to count as bias, and the
 #: variances charged to a width's own estimate (chosen on benchmarks/real_shapes.py).
 STENCIL_PENALTY = (4.0, 2.0)
+#: The weights' temperatures: of the reference variance (a share of the least criterion), then
+#: over the widths and of the residual's share kept (shares of that variance); 0: all on the
+#: least criterion. Chosen on benchmarks/real_shapes.py.
+STENCIL_SOFTNESS = (0.1, 1.0, 0.25)
 #: Neighbours over which the noise and the criterion are averaged, and how many times.
 STENCIL_AVERAGE = (30, 2)
 _CHUNK = 8192
+_TINY = np.finfo(np.float64).tiny
 
 
 @dataclass
@@ -176,7 +188,8 @@ def ladder_gradients(ladder: StencilLadder, values: np.ndarray) -> np.ndarray:
     return out
 
 
-def select_stencil(ladder: StencilLadder, values: np.ndarray, penalty: tuple = STENCIL_PENALTY):
+def select_stencil(ladder: StencilLadder, values: np.ndarray, penalty: tuple = STENCIL_PENALTY,
+                   softness: tuple | None = None):
     """The residual's gradient at each point's width by the Goldenshluger-Lepski rule (module docstring).
 
     Parameters
@@ -186,16 +199,20 @@ def select_stencil(ladder: StencilLadder, values: np.ndarray, penalty: tuple = S
         The residuals.
     penalty : (float, float), optional
         The rule's ``a`` and ``b``.
+    softness : (float, float, float), optional
+        The temperatures (default ``STENCIL_SOFTNESS``); ``(0, 0, 0)``: the rule's minimum alone.
 
     Returns
     -------
     gradient : ndarray, shape (n, 3, m)
-        Ambient gradients (0 where the residual is dropped).
+        Ambient gradients: the fits' weighted mean times the share kept.
     normal : ndarray, shape (n, 3, m)
-        The unit normal of the chosen width's plane (where the residual is dropped, of the width
-        whose fit the rule ranks first).
+        The unit normal of the plane the gradient lies in: the fits' normals, weighted as the fits.
     width : ndarray, shape (n, m)
-        int, the neighbours of the chosen stencil, 0 where the residual is dropped.
+        int, the neighbours of the stencil the rule ranks first, 0 where it ranks the candidate
+        0 (the residual dropped) first.
+    kept : ndarray, shape (n, m)
+        The share of the residual kept, in [0, 1].
 
     Examples
     --------
@@ -206,12 +223,12 @@ def select_stencil(ladder: StencilLadder, values: np.ndarray, penalty: tuple = S
     >>> u, v = np.meshgrid(np.arange(30.0), np.arange(30.0))
     >>> p = np.c_[u.ravel(), v.ravel(), np.zeros(900)]
     >>> ladder = stencil_ladder(p, np.broadcast_to(np.eye(3), (900, 3, 3)), neighbors.knn(p, 60)[1])
-    >>> _, _, width = select_stencil(ladder, (p[:, 0] - 2 * p[:, 1])[:, None])
+    >>> _, _, width, _ = select_stencil(ladder, (p[:, 0] - 2 * p[:, 1])[:, None])
     >>> int(np.median(width))
     10
-    >>> g, _, width = select_stencil(ladder, np.random.default_rng(0).standard_normal((900, 1)))
-    >>> bool(np.mean(width == 0) > 0.8)
-    True
+    >>> g, _, width, kept = select_stencil(ladder, np.random.default_rng(0).standard_normal((900, 1)))
+    >>> bool(np.mean(width == 0) > 0.8), bool(np.median(kept) < 0.1)
+    (True, True)
     """
     n, m = values.shape
     g = ladder_gradients(ladder, values)  # (n, S, 3, m)
@@ -232,11 +249,31 @@ def select_stencil(ladder: StencilLadder, values: np.ndarray, penalty: tuple = S
     flat = criterion.reshape(n, -1)
     for _ in range(STENCIL_AVERAGE[1]):
         flat = ladder.average @ flat
-    choice = np.argmin(flat.reshape(n, S + 1, m), axis=1)  # (n, m)
-    padded = np.concatenate([g, np.zeros_like(g[:, :1])], axis=1)
-    gradient = np.take_along_axis(padded, choice[:, None, None, :], axis=1)[:, 0]
-    # Where the residual is dropped, the plane of the best of the fits.
-    plane = np.where(choice < S, choice, np.argmin(flat.reshape(n, S + 1, m)[:, :S], axis=1))
-    normal = np.take_along_axis(ladder.frames[:, :, :, 2, None], plane[:, None, None, :], axis=1)[:, 0]
+    flat = flat.reshape(n, S + 1, m)
+    choice = np.argmin(flat, axis=1)  # (n, m)
+    reference, fits, drop = STENCIL_SOFTNESS if softness is None else softness
+    # The temperatures are shares of the fits' charged variance b V_k, weighted as the fits are
+    # at a share of the least criterion: near the best fit's, and continuous in the data.
+    least = flat[:, :S].min(axis=1)
+    charged = cv * np.einsum("nsm,nsm->nm", _weights(flat[:, :S], reference * least), variance)
+    fit_weight = _weights(flat[:, :S], fits * charged)  # (n, S, m)
+    if drop > 0:
+        margin = np.clip((least - flat[:, S]) / np.maximum(drop * charged, _TINY), -700.0, 700.0)
+        kept = 1.0 / (1.0 + np.exp(margin))
+    else:
+        kept = (least <= flat[:, S]).astype(np.float64)
+    gradient = kept[:, None, :] * np.einsum("nsm,nsdm->ndm", fit_weight, g)
+    normal = np.einsum("nsm,nsd->ndm", fit_weight, ladder.frames[:, :, :, 2])
+    normal /= np.linalg.norm(normal, axis=1, keepdims=True)
     width = np.append(np.asarray(ladder.scales), 0)[choice]
-    return gradient, normal, width
+    return gradient, normal, width, kept
+
+
+def _weights(criterion: np.ndarray, temperature: np.ndarray) -> np.ndarray:
+    """Weights over the candidates (axis 1) ``exp(-(C_s - C_min) / T)``, normalised; all on the
+    least criterion where ``T`` is 0."""
+    low = criterion.min(axis=1, keepdims=True)
+    if not np.any(temperature > 0):
+        return (criterion == low) / np.sum(criterion == low, axis=1, keepdims=True)
+    w = np.exp(-(criterion - low) / np.maximum(temperature, _TINY)[:, None, :])
+    return w / w.sum(axis=1, keepdims=True)

@@ -33,24 +33,25 @@ def test_batch_equals_loop(noisy_sphere):
     _, q = noisy_sphere
     ladder = ladder_of(q)
     f = np.c_[q[:, 2], np.sin(3 * q[:, 0]), q[:, 0] * q[:, 1]]
-    g, n, w = select_stencil(ladder, f)
+    g, n, w, kept = select_stencil(ladder, f)
     for j in range(f.shape[1]):
-        gj, nj, wj = select_stencil(ladder, f[:, j:j + 1])
+        gj, nj, wj, kj = select_stencil(ladder, f[:, j:j + 1])
         np.testing.assert_allclose(g[..., j], gj[..., 0], rtol=1e-12, atol=1e-12)
         np.testing.assert_array_equal(w[:, j], wj[:, 0])
-        np.testing.assert_array_equal(n[..., j], nj[..., 0])
+        np.testing.assert_allclose(n[..., j], nj[..., 0], rtol=0, atol=1e-12)
+        np.testing.assert_allclose(kept[:, j], kj[:, 0], rtol=0, atol=1e-12)
 
 
 def test_units_and_rotation_do_not_change_the_choice(noisy_sphere):
     _, q = noisy_sphere
     f = np.sin(2 * q[:, 0]) + q[:, 2]
-    g, _, width = select_stencil(ladder_of(q), f[:, None])
-    g_mm, _, width_mm = select_stencil(ladder_of(1000.0 * q), f[:, None])
+    g, _, width = select_stencil(ladder_of(q), f[:, None])[:3]
+    g_mm, _, width_mm = select_stencil(ladder_of(1000.0 * q), f[:, None])[:3]
     np.testing.assert_array_equal(width_mm, width)
     scale = np.abs(g).max()
     np.testing.assert_allclose(1000.0 * g_mm, g, rtol=0, atol=1e-5 * scale)  # float32 stencils
     R = Rotation.from_euler("xyz", [0.3, -1.1, 2.0]).as_matrix()
-    g_rot, _, width_rot = select_stencil(ladder_of(q @ R.T), f[:, None])
+    g_rot, _, width_rot = select_stencil(ladder_of(q @ R.T), f[:, None])[:3]
     assert np.mean(width_rot == width) >= 0.99  # ties broken by rounding at a few points
     same = (width_rot == width)[:, 0]
     np.testing.assert_allclose(g_rot[same, :, 0], g[same, :, 0] @ R.T, rtol=0, atol=1e-5 * scale)
@@ -59,10 +60,27 @@ def test_units_and_rotation_do_not_change_the_choice(noisy_sphere):
 def test_clean_smooth_residual_keeps_narrow_stencils_and_noise_widens_them(noisy_sphere):
     p, q = noisy_sphere
     f = p[:, 0] * p[:, 1] + p[:, 2]
-    _, _, clean = select_stencil(ladder_of(p), f[:, None])
-    _, _, noisy = select_stencil(ladder_of(q), f[:, None])
+    _, _, clean = select_stencil(ladder_of(p), f[:, None])[:3]
+    _, _, noisy = select_stencil(ladder_of(q), f[:, None])[:3]
     assert np.median(clean) == 10
     assert np.median(noisy[noisy > 0]) >= 20
+
+
+def test_the_estimate_is_continuous_in_the_data(noisy_sphere):
+    """A change of the residual far below its noise moves the gradient in proportion: the weights
+    over the widths are smooth where the rule's minimum jumps. Measured on this cloud: at most
+    5.4 x eps (relative to the median gradient) for eps from 1e-3 to 1e-5; the rule's minimum
+    alone jumps by 728 x eps at eps = 1e-4."""
+    _, q = noisy_sphere
+    rng = np.random.default_rng(5)
+    f = np.sin(2 * q[:, 0]) + q[:, 2] + 0.03 * rng.standard_normal(len(q))
+    direction = np.std(f) * rng.standard_normal(len(q))
+    ladder = ladder_of(q)
+    g0 = select_stencil(ladder, f[:, None])[0][..., 0]
+    scale = np.median(np.linalg.norm(g0, axis=1))
+    for eps in (1e-3, 1e-4, 1e-5):
+        g1 = select_stencil(ladder, (f + eps * direction)[:, None])[0][..., 0]
+        assert np.linalg.norm(g1 - g0, axis=1).max() <= 20.0 * eps * scale
 
 
 def test_default_under_noisy_positions_against_the_exact_gradient(noisy_sphere):
