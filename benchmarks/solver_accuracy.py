@@ -111,20 +111,23 @@ def main(argv=None) -> int:
     exact_vals, exact_vecs, exact_seconds, cached = exact_eigenpairs(p, args.n_eigs, args.exact_cache)
     exact = eg.SpectralBasis(p, areas, exact_vals, exact_vecs, None, h, "points", geom.d0, float("nan"), geom)
     rows = [("exact (cholespy shift-invert)" + (", cached" if cached else ""), exact_seconds, exact)]
-    ritz_default = (direct.RITZ_BLOCK_CORRECTIONS if args.n_eigs + max(10, int(direct.RITZ_OVERSAMPLE * args.n_eigs))
-                    >= direct.RITZ_BLOCK_PAIRS else direct.RITZ_CORRECTIONS, direct.RITZ_SMOOTHING)
+    block_start = args.n_eigs + max(10, int(direct.RITZ_OVERSAMPLE * args.n_eigs)) >= direct.RITZ_BLOCK_PAIRS
+    ritz_default = ((direct.RITZ_BLOCK_CORRECTIONS, direct.RITZ_BLOCK_SMOOTHING) if block_start
+                    else (direct.RITZ_CORRECTIONS, direct.RITZ_SMOOTHING))
     ritz_settings = [] if args.no_ritz else [(c, sm) for sm in args.ritz_smoothing or [ritz_default[1]]
                                              for c in args.ritz_corrections or [ritz_default[0]]]
     for steps, smoothing in ritz_settings:
-        saved = direct.RITZ_CORRECTIONS, direct.RITZ_BLOCK_CORRECTIONS, direct.RITZ_SMOOTHING
+        saved = (direct.RITZ_CORRECTIONS, direct.RITZ_BLOCK_CORRECTIONS, direct.RITZ_SMOOTHING,
+                 direct.RITZ_BLOCK_SMOOTHING)
         direct.RITZ_CORRECTIONS = direct.RITZ_BLOCK_CORRECTIONS = steps
-        direct.RITZ_SMOOTHING = smoothing
+        direct.RITZ_SMOOTHING = direct.RITZ_BLOCK_SMOOTHING = smoothing
         try:
             t0 = time.perf_counter()
             ritz = eg.SpectralBasis.from_points(p, args.n_eigs, solver="ritz")
             seconds = time.perf_counter() - t0
         finally:
-            direct.RITZ_CORRECTIONS, direct.RITZ_BLOCK_CORRECTIONS, direct.RITZ_SMOOTHING = saved
+            (direct.RITZ_CORRECTIONS, direct.RITZ_BLOCK_CORRECTIONS, direct.RITZ_SMOOTHING,
+             direct.RITZ_BLOCK_SMOOTHING) = saved
         label = f"ritz, {steps} correction{'s' if steps != 1 else ''}, {smoothing} smoothing"
         rows.append((label + (" (default)" if (steps, smoothing) == ritz_default else ""), seconds, ritz))
     default = (multilevel.CORRECTIONS, multilevel.OVERSAMPLE)

@@ -77,6 +77,37 @@ def test_ritz_vectors_are_smooth_on_a_noisy_cloud():
     assert b.residual < 0.02
 
 
+def test_smoothing_steps_take_one_kernel_product_each():
+    """Each step's ``K Q`` is built from the product that also gives the next step's ``W D phi``
+    (the first's from the ``K phi`` given): the same steps as applying K afresh (to rounding),
+    with ``K phi`` returned exact."""
+    from eigengrad.solvers.subspace import kernel_means, rayleigh_ritz, smoothing_step
+
+    P = shapes.sample_sphere(1500, "polar", seed=3, spacing="blue") * [1.0, 0.8, 0.6]
+    geom = point_geometry(P)
+    areas, _ = voronoi_cells(geom.points, geom.tree, geom.frames)
+    W = gaussian_weights(geom, default_h(geom))
+    rowsum = W @ areas
+    start = np.c_[np.ones(len(P)), P, P[:, :2] ** 2] + 0.05 * np.random.default_rng(0).standard_normal((len(P), 6))
+    vals, phi, Kphi = rayleigh_ritz(start, areas, 6, stiffness_product(W, areas, start))
+    products = []
+
+    def means(Q):
+        products.append(Q.shape)
+        return kernel_means(W, areas, Q)
+
+    got = smoothing_step(vals, phi, Kphi, areas, rowsum, means, steps=3)
+    assert len(products) == 3  # one a step
+    for _ in range(3):
+        Q = kernel_means(W, areas, phi) / (rowsum[:, None] - vals[None, :])
+        vals, phi, Kphi = rayleigh_ritz(Q, areas, 6, stiffness_product(W, areas, Q))
+    np.testing.assert_allclose(got[0], vals, rtol=1e-10, atol=1e-12)
+    signs = np.sign(np.sum(got[1] * phi * areas[:, None], axis=0))
+    np.testing.assert_allclose(got[1] * signs, phi, rtol=0, atol=1e-9 * np.abs(phi).max())
+    K_phi = stiffness_product(W, areas, got[1])
+    np.testing.assert_allclose(got[2], K_phi, rtol=0, atol=1e-10 * np.abs(K_phi).max())
+
+
 def test_ritz_on_a_mesh_matches_the_exact_solve(icosphere):
     v, f = icosphere
     ref = eg.SpectralBasis.from_mesh(v, f, N_EIGS, solver="dense")

@@ -9,7 +9,8 @@ import numpy as np
 from .. import validation
 from .factorization import FACTORIZATIONS, default_factor
 
-__all__ = ["SOLVERS", "DENSE_LIMIT", "DENSE_MANY_LIMIT", "RITZ_LIMIT", "MULTILEVEL_LIMIT", "auto_solver",
+__all__ = ["SOLVERS", "DENSE_LIMIT", "DENSE_MANY_LIMIT", "RITZ_LIMIT", "MULTILEVEL_LIMIT", "MULTILEVEL_SMALL_LIMIT",
+           "MULTILEVEL_SHARE", "COARSE_PER_EIG", "COARSE_MIN", "COARSE_MAX", "coarse_size", "auto_solver",
            "check_solver", "check_n_eigs", "check_truncation", "check_single_width"]
 
 #: Every solver name a basis accepts; the single-level ones solve one given operator.
@@ -24,8 +25,26 @@ DENSE_MANY_LIMIT = 4000
 #: in ``SpectralBasis.residual``); below it, the exact shift-invert solver.
 RITZ_LIMIT = 5000
 #: From this many points on, ``solver="auto"`` uses the two-level solver
-#: (:mod:`eigengrad.solvers.multilevel`), trading some accuracy for speed (benchmarks/RESULTS.md).
+#: (:mod:`eigengrad.solvers.multilevel`), trading some accuracy for speed (benchmarks/RESULTS.md);
+#: from MULTILEVEL_SMALL_LIMIT on too where its subsample is at most MULTILEVEL_SHARE of the points.
 MULTILEVEL_LIMIT = 50000
+MULTILEVEL_SMALL_LIMIT = 25000
+MULTILEVEL_SHARE = 0.25
+#: The two-level solver's subsample: this many points per eigenpair asked for, within the
+#: bounds (chosen with one correction step; benchmarks/RESULTS.md, "The solvers").
+COARSE_PER_EIG = 60
+COARSE_MIN, COARSE_MAX = 6000, 20000
+
+
+def coarse_size(n_eigs: int) -> int:
+    """Points of the two-level solver's subsample for ``n_eigs`` eigenpairs.
+
+    Examples
+    --------
+    >>> coarse_size(100), coarse_size(300), coarse_size(1000)
+    (6000, 18000, 20000)
+    """
+    return int(np.clip(COARSE_PER_EIG * n_eigs, COARSE_MIN, COARSE_MAX))
 
 
 def auto_solver(n: int, n_eigs: int, companion: bool = True, multilevel: bool = True) -> str:
@@ -55,8 +74,11 @@ def auto_solver(n: int, n_eigs: int, companion: bool = True, multilevel: bool = 
     'ritz'
     >>> auto_solver(100000, 100)
     'multilevel'
+    >>> auto_solver(30000, 100), auto_solver(30000, 300)
+    ('multilevel', 'ritz')
     """
-    if multilevel and n >= MULTILEVEL_LIMIT:
+    if multilevel and (n >= MULTILEVEL_LIMIT
+                       or (n >= MULTILEVEL_SMALL_LIMIT and coarse_size(n_eigs) <= MULTILEVEL_SHARE * n)):
         return "multilevel"
     if n <= DENSE_LIMIT or (n <= DENSE_MANY_LIMIT and n_eigs > 0.1 * n):
         return "dense"

@@ -32,7 +32,7 @@ from .threads import blas_for_blocks, with_limited_blas
 __all__ = ["solve_spectrum", "solve_spectrum_products", "companion_operator", "symmetric_form",
            "graph_symmetric_form", "RITZ_OVERSAMPLE", "RITZ_CORRECTIONS", "RITZ_SMOOTHING",
            "RITZ_LANCZOS_RATIO", "RITZ_BLOCK_PAIRS", "RITZ_BLOCK_POWER", "RITZ_BLOCK_OVERSAMPLE",
-           "RITZ_BLOCK_CORRECTIONS"]
+           "RITZ_BLOCK_CORRECTIONS", "RITZ_BLOCK_SMOOTHING"]
 
 #: Extra eigenpairs of the sparse companion kept for the Rayleigh-Ritz step, as a fraction.
 RITZ_OVERSAMPLE = 0.1
@@ -47,8 +47,10 @@ RITZ_BLOCK_POWER = 2
 RITZ_BLOCK_OVERSAMPLE = 0.3
 RITZ_BLOCK_CORRECTIONS = 4
 #: Smoothing steps (:func:`~eigengrad.solvers.subspace.smoothing_step`) after the corrections:
-#: they take out the point-to-point roughness the companion leaves in the vectors.
-RITZ_SMOOTHING = 1
+#: they take out the point-to-point roughness the companion leaves in the vectors (one
+#: product with the Gaussian operator each); after a block start, RITZ_BLOCK_SMOOTHING.
+RITZ_SMOOTHING = 4
+RITZ_BLOCK_SMOOTHING = 1
 #: Lanczos vectors per companion pair asked (ARPACK's ``ncv`` / ``k``): the pairs only start
 #: the Rayleigh-Ritz steps, and a smaller basis costs less orthogonalisation.
 RITZ_LANCZOS_RATIO = 1.5
@@ -165,13 +167,13 @@ def _ritz(W, areas, companion, n_eigs, shift, factor, prog):
             columns = min(n, int((1 + RITZ_BLOCK_OVERSAMPLE) * k_s))
             psi = inverse_iteration_block(op, n, columns, RITZ_BLOCK_POWER)
             prog.update(max(0, 50 - prog.done))
-            corrections = RITZ_BLOCK_CORRECTIONS
+            corrections, smoothing = RITZ_BLOCK_CORRECTIONS, RITZ_BLOCK_SMOOTHING
         else:
             # The Rayleigh-Ritz steps below absorb a missed copy; neither a recovery pass nor
             # more than the smallest margin of extra Lanczos pairs is needed here.
             _, psi, op = eigsh_smallest(S, k_s, shift, factor, prog, recover=False, margin=EIGSH_MARGIN,
                                         basis_ratio=RITZ_LANCZOS_RATIO)
-            corrections = RITZ_CORRECTIONS
+            corrections, smoothing = RITZ_CORRECTIONS, RITZ_SMOOTHING
         # Iterate on all k_s pairs (the last few converge slowest) and keep the first n_eigs.
         Q = psi / np.sqrt(areas)[:, None]
         del psi
@@ -179,8 +181,8 @@ def _ritz(W, areas, companion, n_eigs, shift, factor, prog):
         del Q
         vals, phi, Kphi = preconditioned_corrections(vals, phi, Kphi, areas, op, apply_K, corrections)
         rowsum = W @ areas
-        vals, phi, Kphi = smoothing_step(vals, phi, Kphi, areas, lambda Q: (kernel_means(W, areas, Q), rowsum),
-                                         apply_K, RITZ_SMOOTHING)
+        vals, phi, Kphi = smoothing_step(vals, phi, Kphi, areas, rowsum, lambda Q: kernel_means(W, areas, Q),
+                                         smoothing)
     inverse = np.empty_like(order)
     inverse[order] = np.arange(n)
     return vals[:n_eigs], phi[inverse, :n_eigs], Kphi[inverse, :n_eigs]

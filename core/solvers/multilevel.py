@@ -25,7 +25,7 @@ from .. import validation
 from ..areas import voronoi_cells
 from ..laplacian import PointGeometry, default_h, gaussian_weights, point_geometry
 from ..progress import Progress
-from .choice import check_n_eigs, check_single_width, check_truncation
+from .choice import COARSE_MAX, COARSE_MIN, check_n_eigs, check_single_width, check_truncation, coarse_size
 from .direct import companion_operator, solve_spectrum
 from .subspace import canonical_signs, preconditioned_corrections, rayleigh_ritz, smoothing_step
 from .threads import blas_for_blocks, over_row_blocks, with_limited_blas, worker_count
@@ -33,10 +33,6 @@ from .threads import blas_for_blocks, over_row_blocks, with_limited_blas, worker
 __all__ = ["multilevel_spectrum", "spread_subsample", "in_tree_order", "kernel_row_blocks", "BlockedStiffness",
            "COARSE_POINTS"]
 
-#: Subsample size: this many points per eigenpair asked for, within the bounds below (chosen
-#: with one correction step; benchmarks/RESULTS.md, "The solvers").
-COARSE_PER_EIG = 60
-COARSE_MIN, COARSE_MAX = 6000, 20000
 #: Extra coarse eigenpairs kept in the subspace, as a fraction of those asked for; the last
 #: ones converge slowest, so they are kept until the end and dropped there.
 OVERSAMPLE = 0.6
@@ -232,8 +228,9 @@ class BlockedStiffness:
     >>> geom = point_geometry(shapes.icosphere(2)[0])
     >>> areas, Q = np.full(162, 4 * np.pi / 162), np.random.default_rng(0).normal(size=(162, 3))
     >>> K = BlockedStiffness(geom, areas, 0.05, 1e-4)
-    >>> bool(np.allclose(K(Q), stiffness_product(gaussian_weights(geom, 0.05, 1e-4), areas, Q)))
-    True
+    >>> W = gaussian_weights(geom, 0.05, 1e-4)
+    >>> bool(np.allclose(K(Q), stiffness_product(W, areas, Q))), bool(np.allclose(K.row_sums(), W @ areas))
+    (True, True)
     """
 
     def __init__(self, geom: PointGeometry, areas: np.ndarray, h: float, truncation: float,
@@ -242,6 +239,7 @@ class BlockedStiffness:
         self.cache_bytes = cache_bytes
         self._blocks: dict[int, tuple] = {}
         self._cached_bytes = 0
+        self._rowsum = np.full(geom.points.shape[0], np.nan)
 
     def _block(self, lo: int, hi: int):
         if lo in self._blocks:
@@ -249,6 +247,7 @@ class BlockedStiffness:
         W = kernel_row_blocks(self.geom.tree, self.geom.points[lo:hi], self.h, self.truncation,
                               exclude_self_offset=lo, workers=1)
         entry = (W, W @ self.areas)
+        self._rowsum[lo:hi] = entry[1]
         size = W.data.nbytes + W.indices.nbytes + W.indptr.nbytes
         # Blocks are built a few at a time in threads: the budget is approximate.
         if self._cached_bytes + size <= self.cache_bytes:
@@ -268,19 +267,22 @@ class BlockedStiffness:
         over_row_blocks(self.geom.points.shape[0], block)
         return out
 
-    def means(self, Q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """``W D Q`` (:func:`~eigengrad.solvers.subspace.kernel_means`) and the row sums ``W A``."""
+    def means(self, Q: np.ndarray) -> np.ndarray:
+        """``W D Q`` (:func:`~eigengrad.solvers.subspace.kernel_means`)."""
         AQ = self.areas[:, None] * Q
         out = np.empty_like(Q)
-        sums = np.empty(Q.shape[0])
 
         def block(lo, hi):
-            W, rowsum = self._block(lo, hi)
-            out[lo:hi] = W @ AQ
-            sums[lo:hi] = rowsum
+            out[lo:hi] = self._block(lo, hi)[0] @ AQ
 
         over_row_blocks(self.geom.points.shape[0], block)
-        return out, sums
+        return out
+
+    def row_sums(self) -> np.ndarray:
+        """The kernel's row sums ``W A`` (kept from the products made; built where none was)."""
+        if np.isnan(self._rowsum).any():
+            over_row_blocks(self.geom.points.shape[0], self._block)
+        return self._rowsum
 
 
 @with_limited_blas
@@ -304,7 +306,7 @@ def multilevel_spectrum(geom: PointGeometry, areas: np.ndarray, h: float, trunca
     n_eigs : int
         ``2 <= n_eigs < n``.
     coarse_points : int, optional
-        Subsample size; by default ``COARSE_PER_EIG`` per eigenpair within ``COARSE_POINTS``.
+        Subsample size; by default :func:`~eigengrad.solvers.choice.coarse_size`.
     progress : callable or Progress, optional
         ``progress(stage, done, total)`` or a :class:`~eigengrad.Progress`.
     companion : (n, n) sparse matrix, optional
@@ -351,7 +353,7 @@ def multilevel_spectrum(geom: PointGeometry, areas: np.ndarray, h: float, trunca
     for name, value in (("corrections", corrections), ("smoothing", smoothing)):
         if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 0:
             raise ValueError(f"{name} must be a non-negative integer, got {value!r}")
-    m = coarse_points or int(np.clip(COARSE_PER_EIG * n_eigs, COARSE_MIN, COARSE_MAX))
+    m = coarse_points or coarse_size(n_eigs)
     # Everything below runs on the points in their tree's leaf order (in_tree_order); the
     # eigenvectors are put back in the caller's order at the end.
     geom, order = in_tree_order(geom)
@@ -399,7 +401,7 @@ def multilevel_spectrum(geom: PointGeometry, areas: np.ndarray, h: float, trunca
             op = companion_operator(companion, areas)
             vals, phi, Kphi = preconditioned_corrections(vals, phi, Kphi, areas, op, apply_K, corrections,
                                                          step_done=lambda: prog.update(1))
-        vals, phi, Kphi = smoothing_step(vals, phi, Kphi, areas, apply_K.means, apply_K, smoothing)
+        vals, phi, Kphi = smoothing_step(vals, phi, Kphi, areas, apply_K.row_sums(), apply_K.means, smoothing)
     vals, phi, Kphi = vals[:n_eigs], phi[:, :n_eigs], Kphi[:, :n_eigs]
     prog.close()
     signs = canonical_signs(phi, areas)

@@ -196,8 +196,20 @@ def inverse_iteration_block(op, n: int, columns: int, power: int, seed: int = 0)
     """
     X = np.random.default_rng(seed).standard_normal((n, columns))
     for _ in range(max(1, int(power))):
-        X = np.linalg.qr(op.solve_many(X))[0]
+        X = _orthonormal_columns(op.solve_many(X))
     return X
+
+
+def _orthonormal_columns(X: np.ndarray) -> np.ndarray:
+    """An orthonormal basis of span(X) by Cholesky QR on the unit-scaled columns: products on
+    the whole block, several times faster than Householder QR; Householder where the Gram
+    matrix is numerically singular."""
+    X = X / np.linalg.norm(X, axis=0)
+    try:
+        R = sla.cholesky(X.T @ X, lower=False)
+    except np.linalg.LinAlgError:
+        return np.linalg.qr(X)[0]
+    return X @ sla.solve_triangular(R, np.eye(R.shape[0]), lower=False)
 
 
 def rayleigh_ritz(Q: np.ndarray, areas: np.ndarray, n_eigs: int, KQ: np.ndarray):
@@ -231,10 +243,15 @@ def rayleigh_ritz(Q: np.ndarray, areas: np.ndarray, n_eigs: int, KQ: np.ndarray)
     >>> vals.round(8).tolist()
     [0.0, 1.0]
     """
+    vals, Y = _ritz_coefficients(Q, KQ, areas, n_eigs)
+    return vals, Q @ Y, KQ @ Y
+
+
+def _ritz_coefficients(Q: np.ndarray, KQ: np.ndarray, areas: np.ndarray, n_eigs: int):
+    """The projected pencil's ``n_eigs`` smallest eigenpairs: Ritz values and ``Y`` with ``phi = Q Y``."""
     Kr = Q.T @ KQ
     Mr = d_gram(Q, Q, areas)
-    vals, Y = sla.eigh(0.5 * (Kr + Kr.T), 0.5 * (Mr + Mr.T), subset_by_index=[0, n_eigs - 1])
-    return vals, Q @ Y, KQ @ Y
+    return sla.eigh(0.5 * (Kr + Kr.T), 0.5 * (Mr + Mr.T), subset_by_index=[0, n_eigs - 1])
 
 
 def _combine(A: np.ndarray, B: np.ndarray, YA: np.ndarray, YB: np.ndarray) -> np.ndarray:
@@ -323,14 +340,17 @@ def preconditioned_corrections(vals, phi, Kphi, areas, op, apply_K, steps: int, 
     return vals, phi, Kphi
 
 
-def smoothing_step(vals, phi, Kphi, areas, means, apply_K, steps: int = 1):
+def smoothing_step(vals, phi, Kphi, areas, rowsum, means, steps: int = 1):
     """Steps of the eigen-equation's own fixed point, each followed by Rayleigh-Ritz.
 
     ``K phi = lambda D phi`` reads, point by point, ``phi_i = (W D phi)_i / (s_i - lambda)``
     with ``s = W A`` the kernel's row sums. Its right side is a Gaussian average, so one step
     removes the point-to-point roughness that a subspace from a sparse companion (and the
     corrections through its factor) leaves in the vectors, which a gradient would amplify; the
-    Rayleigh-Ritz step that follows sorts out the smooth mixing the step leaves.
+    Rayleigh-Ritz step that follows sorts out the smooth mixing the step leaves. Each step costs
+    one product with the kernel, ``W D Q``: ``K Q = D (s Q - W D Q)`` follows from it, and so
+    does ``W D`` of the next step's vectors (rotated by the Ritz coefficients); the first step's
+    ``W D phi = s phi - D^-1 K phi`` comes from the ``K phi`` given.
 
     Parameters
     ----------
@@ -342,10 +362,10 @@ def smoothing_step(vals, phi, Kphi, areas, means, apply_K, steps: int = 1):
         ``K @ phi``.
     areas : (n,) array
         Area weights, the diagonal of ``D``.
+    rowsum : (n,) array
+        The kernel's row sums ``s = W A``.
     means : callable
-        ``Q -> (W D Q, W A)`` for (n, p) blocks: the kernel's weighted sums and its row sums.
-    apply_K : callable
-        ``Q -> K @ Q`` for (n, p) blocks.
+        ``Q -> W D Q`` for (n, p) blocks: the kernel's weighted sums.
     steps : int, optional
         At most this many; they stop where some ``s_i <= lambda_max``, for which the step is
         not a contraction.
@@ -370,18 +390,33 @@ def smoothing_step(vals, phi, Kphi, areas, means, apply_K, steps: int = 1):
     >>> vals, phi, Kphi = rayleigh_ritz(rough, areas, 4, apply_K(rough))
     >>> vals[1:].round(1).tolist()                # the roughness raises the Ritz values
     [2.2, 2.2, 2.2]
-    >>> means = lambda Q: (kernel_means(W, areas, Q), W @ areas)
-    >>> vals, phi, _ = smoothing_step(vals, phi, Kphi, areas, means, apply_K)
+    >>> means = lambda Q: kernel_means(W, areas, Q)
+    >>> vals, phi, _ = smoothing_step(vals, phi, Kphi, areas, W @ areas, means)
     >>> vals[1:].round(1).tolist()                # the unit sphere's 2, 2, 2
     [2.0, 2.0, 2.0]
     """
+    if steps <= 0:
+        return vals, phi, Kphi
+    m = phi.shape[1]
+    means_phi = rowsum[:, None] * phi
+    means_phi -= Kphi / areas[:, None]  # W D phi, from K phi = D (s phi - W D phi)
     for _ in range(steps):
-        Q, rowsum = means(phi)
         gap = rowsum[:, None] - vals[None, :]
         if np.any(gap <= 0):
             break
+        Q = means_phi
         Q /= gap
-        vals, phi, Kphi = rayleigh_ritz(Q, areas, phi.shape[1], apply_K(Q))
+        means_Q = means(Q)
+        KQ = rowsum[:, None] * Q
+        KQ -= means_Q
+        KQ *= areas[:, None]
+        vals, Y = _ritz_coefficients(Q, KQ, areas, m)
+        phi = Q @ Y
+        del Q
+        Kphi = KQ @ Y
+        del KQ
+        means_phi = means_Q @ Y
+        del means_Q
     return vals, phi, Kphi
 
 
