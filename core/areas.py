@@ -196,30 +196,33 @@ def _convex_hull_around_origin(a: np.ndarray, valid: np.ndarray):
     order = np.argsort(theta, axis=1, kind="stable")
     pts = np.take_along_axis(a, order[..., None], axis=1)
     alive = np.take_along_axis(valid, order, axis=1)
-    src = order
+    pts, alive, src = _compact(pts, alive, order)
+    # A row whose sweep drops nothing is done: later sweeps run on the rows still changing.
+    rows = np.arange(n)
     for _ in range(m):
-        pts, alive, src = _compact(pts, alive, src)
-        count = alive.sum(axis=1)
-        pos = np.arange(m)[None, :]
-        # Cyclic neighbours among the alive prefix of each row.
-        nxt = np.where(pos + 1 < count[:, None], pos + 1, 0)
-        prv = np.where(pos > 0, pos - 1, count[:, None] - 1)
-        p_prev = np.take_along_axis(pts, prv[..., None], axis=1)
-        p_next = np.take_along_axis(pts, nxt[..., None], axis=1)
-        cross = ((pts[..., 0] - p_prev[..., 0]) * (p_next[..., 1] - p_prev[..., 1])
-                 - (pts[..., 1] - p_prev[..., 1]) * (p_next[..., 0] - p_prev[..., 0]))
+        p_row, a_row = pts[rows], alive[rows]
+        count = a_row.sum(axis=1)
+        # Cyclic neighbours among the alive prefix of each row (what lies past it is not alive).
+        r = np.arange(len(rows))
+        p_prev = np.roll(p_row, 1, axis=1)
+        p_prev[:, 0] = p_row[r, count - 1]
+        p_next = np.roll(p_row, -1, axis=1)
+        p_next[r, count - 1] = p_row[:, 0]
+        cross = ((p_row[..., 0] - p_prev[..., 0]) * (p_next[..., 1] - p_prev[..., 1])
+                 - (p_row[..., 1] - p_prev[..., 1]) * (p_next[..., 0] - p_prev[..., 0]))
         # A hull vertex turns left (prev, vertex, next counter-clockwise); any other lies in the
         # triangle (origin, prev, next), so it is nearer the origin than prev or next. Testing the
         # distance too keeps the far point of a collinear triple (equal angles), so no hull vertex
         # ever tests reflex and all reflex vertices of a sweep can go together.
         scale = np.einsum("nmj,nmj->nm", p_next - p_prev, p_next - p_prev)
-        r2 = np.einsum("nmj,nmj->nm", pts, pts)
+        r2 = np.einsum("nmj,nmj->nm", p_row, p_row)
         inner = r2 < np.maximum(np.einsum("nmj,nmj->nm", p_prev, p_prev), np.einsum("nmj,nmj->nm", p_next, p_next))
-        drop = alive & (cross <= 1e-12 * scale) & inner & (count[:, None] > 3)
-        if not drop.any():
+        drop = a_row & (cross <= 1e-12 * scale) & inner & (count[:, None] > 3)
+        changed = drop.any(axis=1)
+        if not changed.any():
             break
-        alive = alive & ~drop
-    pts, alive, src = _compact(pts, alive, src)
+        rows = rows[changed]
+        pts[rows], alive[rows], src[rows] = _compact(p_row[changed], a_row[changed] & ~drop[changed], src[rows])
     # Pad with the first vertex: the closing edge (last, first) then sits right after the last
     # vertex, and every padded edge has zero length.
     return np.where(alive[..., None], pts, pts[:, :1, :]), np.where(alive, src, m)

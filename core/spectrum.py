@@ -107,7 +107,8 @@ class SpectralBasis:
             :mod:`eigengrad.solvers.multilevel`); ``"auto"`` picks by size
             (:func:`eigengrad.solvers.choice.auto_solver`): dense for small clouds, exact
             shift-invert below ``RITZ_LIMIT`` points, "ritz" below ``MULTILEVEL_LIMIT``, and
-            the two-level solver beyond.
+            the two-level solver beyond (and from ``MULTILEVEL_SMALL_LIMIT`` where its
+            subsample is at most ``MULTILEVEL_SHARE`` of the points).
         progress : callable, Progress or None
             ``progress(stage, done, total)`` or a :class:`Progress`.
 

@@ -16,6 +16,10 @@ __all__ = ["stiffness_product", "kernel_means", "inverse_iteration_block", "rayl
            "d_gram", "d_orthonormal_complement", "relative_residual", "canonical_signs"]
 
 
+#: Rows per block of the in-place and blockwise dense steps.
+_ROWS = 16384
+
+
 def stiffness_product(W: sp.spmatrix, areas: np.ndarray, Q: np.ndarray) -> np.ndarray:
     """``K Q`` with ``K = D (-G) D = diag(A * (W A)) - D W D``.
 
@@ -254,11 +258,21 @@ def _ritz_coefficients(Q: np.ndarray, KQ: np.ndarray, areas: np.ndarray, n_eigs:
     return sla.eigh(0.5 * (Kr + Kr.T), 0.5 * (Mr + Mr.T), subset_by_index=[0, n_eigs - 1])
 
 
+def _rotate_rows(A: np.ndarray, Y: np.ndarray) -> np.ndarray:
+    """``A <- A Y`` for a square ``Y``, in place, a block of rows at a time."""
+    for lo in range(0, A.shape[0], _ROWS):
+        A[lo:lo + _ROWS] = A[lo:lo + _ROWS] @ Y
+    return A
+
+
 def _combine(A: np.ndarray, B: np.ndarray, YA: np.ndarray, YB: np.ndarray) -> np.ndarray:
-    """``A YA + B YB`` with one temporary."""
-    out = A @ YA
-    out += B @ YB
-    return out
+    """``A <- A YA + B YB`` for a square ``YA``, in place, a block of rows at a time."""
+    for lo in range(0, A.shape[0], _ROWS):
+        rows = slice(lo, lo + _ROWS)
+        out = A[rows] @ YA
+        out += B[rows] @ YB
+        A[rows] = out
+    return A
 
 
 def preconditioned_corrections(vals, phi, Kphi, areas, op, apply_K, steps: int, step_done=None):
@@ -274,9 +288,9 @@ def preconditioned_corrections(vals, phi, Kphi, areas, op, apply_K, steps: int, 
     vals : (m,) array
         Ritz values, ascending.
     phi : (n, m) array
-        D-orthonormal Ritz vectors.
+        D-orthonormal Ritz vectors; overwritten.
     Kphi : (n, m) array
-        ``K @ phi``.
+        ``K @ phi``; overwritten.
     areas : (n,) array
         Area weights, the diagonal of ``D``.
     op : LinearOperator
@@ -399,8 +413,9 @@ def smoothing_step(vals, phi, Kphi, areas, rowsum, means, steps: int = 1):
         return vals, phi, Kphi
     m = phi.shape[1]
     means_phi = rowsum[:, None] * phi
-    means_phi -= Kphi / areas[:, None]  # W D phi, from K phi = D (s phi - W D phi)
-    for _ in range(steps):
+    for lo in range(0, phi.shape[0], _ROWS):  # W D phi, from K phi = D (s phi - W D phi)
+        means_phi[lo:lo + _ROWS] -= Kphi[lo:lo + _ROWS] / areas[lo:lo + _ROWS, None]
+    for step in range(steps):
         gap = rowsum[:, None] - vals[None, :]
         if np.any(gap <= 0):
             break
@@ -411,12 +426,10 @@ def smoothing_step(vals, phi, Kphi, areas, rowsum, means, steps: int = 1):
         KQ -= means_Q
         KQ *= areas[:, None]
         vals, Y = _ritz_coefficients(Q, KQ, areas, m)
-        phi = Q @ Y
-        del Q
-        Kphi = KQ @ Y
-        del KQ
-        means_phi = means_Q @ Y
-        del means_Q
+        # The blocks are this function's own: rotated in place, so no (n, m) block is added.
+        phi, Kphi = _rotate_rows(Q, Y), _rotate_rows(KQ, Y)
+        means_phi = _rotate_rows(means_Q, Y) if step + 1 < steps else None
+        del Q, KQ, means_Q
     return vals, phi, Kphi
 
 
