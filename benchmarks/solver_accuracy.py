@@ -111,7 +111,7 @@ def main(argv=None) -> int:
     exact_vals, exact_vecs, exact_seconds, cached = exact_eigenpairs(p, args.n_eigs, args.exact_cache)
     exact = eg.SpectralBasis(p, areas, exact_vals, exact_vecs, None, h, "points", geom.d0, float("nan"), geom)
     rows = [("exact (cholespy shift-invert)" + (", cached" if cached else ""), exact_seconds, exact)]
-    block_start = args.n_eigs + max(10, int(direct.RITZ_OVERSAMPLE * args.n_eigs)) >= direct.RITZ_BLOCK_PAIRS
+    block_start = direct.ritz_pairs(args.points, args.n_eigs) >= direct.RITZ_BLOCK_PAIRS
     ritz_default = ((direct.RITZ_BLOCK_CORRECTIONS, direct.RITZ_BLOCK_SMOOTHING) if block_start
                     else (direct.RITZ_CORRECTIONS, direct.RITZ_SMOOTHING))
     ritz_settings = [] if args.no_ritz else [(c, sm) for sm in args.ritz_smoothing or [ritz_default[1]]

@@ -29,7 +29,7 @@ from .subspace import (
 )
 from .threads import blas_for_blocks, with_limited_blas
 
-__all__ = ["solve_spectrum", "solve_spectrum_products", "companion_operator", "symmetric_form",
+__all__ = ["solve_spectrum", "solve_spectrum_products", "companion_operator", "ritz_pairs", "symmetric_form",
            "graph_symmetric_form", "RITZ_OVERSAMPLE", "RITZ_CORRECTIONS", "RITZ_SMOOTHING",
            "RITZ_LANCZOS_RATIO", "RITZ_BLOCK_PAIRS", "RITZ_BLOCK_POWER", "RITZ_BLOCK_OVERSAMPLE",
            "RITZ_BLOCK_CORRECTIONS", "RITZ_BLOCK_SMOOTHING"]
@@ -55,6 +55,17 @@ RITZ_BLOCK_SMOOTHING = 1
 #: the Rayleigh-Ritz steps, and a smaller basis costs less orthogonalisation.
 RITZ_LANCZOS_RATIO = 1.5
 
+
+def ritz_pairs(n: int, n_eigs: int) -> int:
+    """Companion pairs the "ritz" solver iterates on for ``n_eigs`` of ``n`` points (a block
+    start from ``RITZ_BLOCK_PAIRS`` on).
+
+    Examples
+    --------
+    >>> ritz_pairs(30000, 100), ritz_pairs(30000, 300)
+    (110, 330)
+    """
+    return min(n - 1, n_eigs + max(10, int(RITZ_OVERSAMPLE * n_eigs)))
 
 def symmetric_form(W: sp.spmatrix, areas: np.ndarray) -> sp.csc_matrix:
     """``S = D^1/2 (-G) D^1/2`` of the Gaussian operator with weights ``W``.
@@ -151,7 +162,7 @@ def _ritz(W, areas, companion, n_eigs, shift, factor, prog):
     W = sp.csr_matrix(W)[order][:, order]
     companion = sp.csr_matrix(companion)[order][:, order]
     areas = areas[order]
-    k_s = min(n - 1, n_eigs + max(10, int(RITZ_OVERSAMPLE * n_eigs)))
+    k_s = ritz_pairs(n, n_eigs)
 
     def apply_K(Q):
         return stiffness_product(W, areas, Q)

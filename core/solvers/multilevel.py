@@ -27,7 +27,7 @@ from ..laplacian import PointGeometry, default_h, gaussian_weights, point_geomet
 from ..progress import Progress
 from .choice import COARSE_MAX, COARSE_MIN, check_n_eigs, check_single_width, check_truncation, coarse_size
 from .direct import companion_operator, solve_spectrum
-from .subspace import canonical_signs, preconditioned_corrections, rayleigh_ritz, smoothing_step
+from .subspace import canonical_signs, preconditioned_corrections, rayleigh_ritz, smoothing_step, stiffness_from_means
 from .threads import blas_for_blocks, over_row_blocks, with_limited_blas, worker_count
 
 __all__ = ["multilevel_spectrum", "spread_subsample", "in_tree_order", "kernel_row_blocks", "BlockedStiffness",
@@ -256,16 +256,7 @@ class BlockedStiffness:
         return entry
 
     def __call__(self, Q: np.ndarray) -> np.ndarray:
-        areas = self.areas
-        AQ = areas[:, None] * Q
-        out = np.empty_like(Q)
-
-        def block(lo, hi):
-            W, rowsum = self._block(lo, hi)
-            out[lo:hi] = areas[lo:hi, None] * (rowsum[:, None] * Q[lo:hi] - W @ AQ)
-
-        over_row_blocks(self.geom.points.shape[0], block)
-        return out
+        return stiffness_from_means(Q, self.means(Q), self.row_sums(), self.areas)
 
     def means(self, Q: np.ndarray) -> np.ndarray:
         """``W D Q`` (:func:`~eigengrad.solvers.subspace.kernel_means`)."""

@@ -11,7 +11,7 @@ import scipy.sparse as sp
 
 from .threads import over_row_blocks, worker_count
 
-__all__ = ["stiffness_product", "kernel_means", "inverse_iteration_block", "rayleigh_ritz",
+__all__ = ["stiffness_product", "stiffness_from_means", "kernel_means", "inverse_iteration_block", "rayleigh_ritz",
            "preconditioned_corrections", "smoothing_step",
            "d_gram", "d_orthonormal_complement", "relative_residual", "canonical_signs"]
 
@@ -45,11 +45,40 @@ def stiffness_product(W: sp.spmatrix, areas: np.ndarray, Q: np.ndarray) -> np.nd
     [0.0, 0.0]
     """
     W = sp.csr_matrix(W)
-    rowsum = W @ areas
-    out = kernel_means(W, areas, Q)
-    np.subtract(rowsum[:, None] * Q, out, out=out)
-    out *= areas[:, None]
-    return out
+    return stiffness_from_means(Q, kernel_means(W, areas, Q), W @ areas, areas)
+
+
+def stiffness_from_means(Q: np.ndarray, means: np.ndarray, rowsum: np.ndarray, areas: np.ndarray) -> np.ndarray:
+    """``K Q = D (s Q - W D Q)`` from the kernel's sums ``W D Q``, in place of them.
+
+    Parameters
+    ----------
+    Q : (n, m) array
+        Block of vectors.
+    means : (n, m) array
+        ``W D Q`` (:func:`kernel_means`); overwritten with the result.
+    rowsum : (n,) array
+        The kernel's row sums ``s = W A``.
+    areas : (n,) array
+        Area weights, the diagonal of ``D``.
+
+    Returns
+    -------
+    (n, m) array
+        ``K @ Q`` (the array ``means``).
+
+    Examples
+    --------
+    >>> import numpy as np, scipy.sparse as sp
+    >>> W, areas = sp.csr_matrix(np.array([[0.0, 1.0], [1.0, 0.0]])), np.ones(2)
+    >>> Q = np.array([[1.0], [-1.0]])
+    >>> stiffness_from_means(Q, kernel_means(W, areas, Q), W @ areas, areas).ravel().tolist()
+    [2.0, -2.0]
+    """
+    for lo in range(0, Q.shape[0], _ROWS):  # a block of rows at a time: no (n, m) temporary
+        rows = slice(lo, lo + _ROWS)
+        means[rows] = areas[rows, None] * (rowsum[rows, None] * Q[rows] - means[rows])
+    return means
 
 
 def kernel_means(W: sp.spmatrix, areas: np.ndarray, Q: np.ndarray) -> np.ndarray:
@@ -422,9 +451,7 @@ def smoothing_step(vals, phi, Kphi, areas, rowsum, means, steps: int = 1):
         Q = means_phi
         Q /= gap
         means_Q = means(Q)
-        KQ = rowsum[:, None] * Q
-        KQ -= means_Q
-        KQ *= areas[:, None]
+        KQ = stiffness_from_means(Q, means_Q.copy(), rowsum, areas)
         vals, Y = _ritz_coefficients(Q, KQ, areas, m)
         # The blocks are this function's own: rotated in place, so no (n, m) block is added.
         phi, Kphi = _rotate_rows(Q, Y), _rotate_rows(KQ, Y)
