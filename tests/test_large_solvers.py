@@ -92,11 +92,11 @@ def test_smoothing_steps_take_one_kernel_product_each():
     vals, phi, Kphi = rayleigh_ritz(start, areas, 6, stiffness_product(W, areas, start))
     products = []
 
-    def means(Q):
+    def means(Q, out):
         products.append(Q.shape)
-        return kernel_means(W, areas, Q)
+        return kernel_means(W, areas, Q, out)
 
-    got = smoothing_step(vals, phi, Kphi, areas, rowsum, means, steps=3)
+    got = smoothing_step(vals, phi.copy(), Kphi.copy(), areas, rowsum, means, steps=3)
     assert len(products) == 3  # one a step
     for _ in range(3):
         Q = kernel_means(W, areas, phi) / (rowsum[:, None] - vals[None, :])
@@ -206,3 +206,64 @@ def test_ritz_does_not_depend_on_the_order_of_the_points(cloud):
     b_p = eg.SpectralBasis.from_points(cloud[perm], N_EIGS, solver="ritz")
     np.testing.assert_allclose(b_p.eigenvalues, b.eigenvalues, rtol=1e-8, atol=1e-10 * b.eigenvalues[-1])
     assert _min_subspace_cosine(b.eigenvectors[perm], b_p.eigenvectors, b_p.areas) > 1 - 1e-8
+
+
+def test_block_solves_in_chunks_of_columns_equal_one_solve(monkeypatch):
+    """``solve_many`` solves a block a chunk of columns at a time (and in place where asked):
+    the same solutions as one solve of the whole block."""
+    import scipy.sparse as sp
+    import scipy.sparse.linalg as spla
+
+    from eigengrad.solvers import factorization
+
+    P = shapes.sample_sphere(800, "polar", seed=5, spacing="blue")
+    geom = point_geometry(P)
+    areas, companion = voronoi_cells(geom.points, geom.tree, geom.frames)
+    S = sp.csc_matrix(sp.diags(np.asarray(companion.sum(axis=1)).ravel()) - companion)
+    B = np.random.default_rng(1).standard_normal((800, 40))
+    expected = spla.splu(sp.csc_matrix(S + 0.1 * sp.identity(800))).solve(B)
+    monkeypatch.setattr(factorization, "SOLVE_CHUNK_BYTES", 1.0)  # chunks of SOLVE_MIN_COLUMNS
+    for solver in factorization.FACTORIZATIONS if factorization.has_cholespy() else ("superlu",):
+        op = factorization.shift_invert_operator(S, 0.1, solver)
+        np.testing.assert_allclose(op.solve_many(B), expected, rtol=0, atol=1e-10 * np.abs(expected).max())
+        inplace = B.copy()
+        assert op.solve_many(inplace, overwrite=True) is inplace
+        np.testing.assert_allclose(inplace, expected, rtol=0, atol=1e-10 * np.abs(expected).max())
+        op.release()
+        with pytest.raises(ValueError, match="released"):
+            op.solve_many(B)
+
+
+def test_rayleigh_ritz_in_place_equals_the_copying_step():
+    from eigengrad.solvers.subspace import rayleigh_ritz
+
+    P = shapes.sample_sphere(1000, "polar", seed=2, spacing="blue")
+    geom = point_geometry(P)
+    areas, _ = voronoi_cells(geom.points, geom.tree, geom.frames)
+    W = gaussian_weights(geom, default_h(geom))
+    Q = np.c_[np.ones(len(P)), P, P**2] + 0.01 * np.random.default_rng(0).standard_normal((len(P), 7))
+    KQ = stiffness_product(W, areas, Q)
+    for n_eigs in (7, 4):  # square and tall coefficients
+        expected = rayleigh_ritz(Q, areas, n_eigs, KQ)
+        Q2, KQ2 = Q.copy(), KQ.copy()
+        got = rayleigh_ritz(Q2, areas, n_eigs, KQ2, overwrite=True)
+        if n_eigs == 7:
+            assert np.shares_memory(got[1], Q2) and np.shares_memory(got[2], KQ2)
+        for a, b in zip(got, expected):
+            np.testing.assert_allclose(a, b, rtol=0, atol=1e-12 * np.abs(b).max())
+
+
+def test_rows_rotated_in_place_to_fewer_columns():
+    """``_rotate_rows`` writes ``A Y`` over ``A`` even where ``Y`` drops columns (the result a
+    contiguous view of the buffer's start), over several row blocks."""
+    from eigengrad.solvers import subspace
+
+    rng = np.random.default_rng(4)
+    A = rng.standard_normal((2 * subspace._ROWS + 123, 9))
+    for r in (9, 7, 1):
+        Y = rng.standard_normal((9, r))
+        expected = A @ Y
+        B = A.copy()
+        got = subspace._rotate_rows(B, Y)
+        assert got.flags.c_contiguous and np.shares_memory(got, B) and got.shape == (A.shape[0], r)
+        np.testing.assert_allclose(got, expected, rtol=1e-12, atol=1e-12)

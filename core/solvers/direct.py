@@ -188,12 +188,13 @@ def _ritz(W, areas, companion, n_eigs, shift, factor, prog):
         # Iterate on all k_s pairs (the last few converge slowest) and keep the first n_eigs.
         Q = psi / np.sqrt(areas)[:, None]
         del psi
-        vals, phi, Kphi = rayleigh_ritz(Q, areas, k_s, apply_K(Q))
+        vals, phi, Kphi = rayleigh_ritz(Q, areas, k_s, apply_K(Q), overwrite=True)
         del Q
         vals, phi, Kphi = preconditioned_corrections(vals, phi, Kphi, areas, op, apply_K, corrections)
+        del op
         rowsum = W @ areas
-        vals, phi, Kphi = smoothing_step(vals, phi, Kphi, areas, rowsum, lambda Q: kernel_means(W, areas, Q),
-                                         smoothing)
+        vals, phi, Kphi = smoothing_step(vals, phi, Kphi, areas, rowsum,
+                                         lambda Q, out: kernel_means(W, areas, Q, out), smoothing)
     inverse = np.empty_like(order)
     inverse[order] = np.arange(n)
     return vals[:n_eigs], phi[inverse, :n_eigs], Kphi[inverse, :n_eigs]

@@ -19,6 +19,12 @@ __all__ = ["FACTORIZATIONS", "has_cholespy", "default_factor", "unit_free_shift"
 FACTORIZATIONS = ("cholespy", "superlu")
 
 
+#: A block's right-hand sides are solved for in chunks of about this many bytes, at least
+#: ``SOLVE_MIN_COLUMNS`` columns each.
+SOLVE_CHUNK_BYTES = 1.28e8
+SOLVE_MIN_COLUMNS = 16
+
+
 def has_cholespy() -> bool:
     """Whether the optional sparse Cholesky back end (``pip install eigengrad[fast]``) is installed.
 
@@ -117,7 +123,10 @@ def shift_invert_operator(S: sp.spmatrix, shift: float, solver: str, prog: Progr
     Returns
     -------
     scipy.sparse.linalg.LinearOperator
-        (n, n); its ``solve_many(B)`` solves for a block ``B`` of shape (n, m) at once.
+        (n, n); its ``solve_many(B, overwrite=False)`` solves for a block ``B`` of shape (n, m),
+        a chunk of columns at a time (so that the factorisation's own copies stay small),
+        writing the solutions in ``B`` itself where ``overwrite``; ``release()`` frees the
+        factorisation (a later solve raises ``ValueError``).
 
     Examples
     --------
@@ -131,8 +140,14 @@ def shift_invert_operator(S: sp.spmatrix, shift: float, solver: str, prog: Progr
         raise ValueError(f"unknown factorisation {solver!r}; expected one of {list(FACTORIZATIONS)}")
     n = S.shape[0]
     M = (S + shift * sp.identity(n, format="csc")).tocsc()
-    factor_solve = _cholespy_solve(M) if solver == "cholespy" else spla.splu(M).solve
+    held = [_cholespy_solve(M) if solver == "cholespy" else spla.splu(M).solve]
+    del M
     count = [0]
+
+    def factor_solve(b):
+        if held[0] is None:
+            raise ValueError("this factorisation was released; make a new operator to solve again")
+        return held[0](b)
 
     def solve(b):
         count[0] += 1
@@ -141,6 +156,19 @@ def shift_invert_operator(S: sp.spmatrix, shift: float, solver: str, prog: Progr
             prog.update(max(0, min(99, 100 * count[0] // expected_solves) - prog.done))
         return factor_solve(b)
 
+    columns = max(SOLVE_MIN_COLUMNS, int(SOLVE_CHUNK_BYTES // (8 * n)))
+
+    def solve_many(B, overwrite=False):
+        out = B if overwrite else np.empty((n, B.shape[1]))
+        for lo in range(0, B.shape[1], columns):
+            chunk = B[:, lo:lo + columns]
+            chunk = np.asfortranarray(chunk) if solver == "superlu" else np.ascontiguousarray(chunk)
+            out[:, lo:lo + columns] = factor_solve(chunk).reshape(n, -1)
+        return out
+
+    def release():
+        held[0] = None
+
     op = spla.LinearOperator((n, n), matvec=solve, dtype=np.float64)
-    op.solve_many = lambda B: factor_solve(np.asfortranarray(B) if solver == "superlu" else B)
+    op.solve_many, op.release = solve_many, release
     return op

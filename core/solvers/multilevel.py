@@ -42,6 +42,9 @@ CORRECTIONS = 1
 SMOOTHING = 1
 #: The full cloud's Gaussian weights are kept between products up to this size (bytes).
 CACHE_BYTES = 1.0e9
+#: Rows of the Gaussian weights built at a time by each worker: the pair search's records and
+#: the sparse block's construction take about 80 bytes a pair while a block is built.
+KERNEL_BLOCK_ROWS = 8192
 COARSE_POINTS = (COARSE_MIN, COARSE_MAX)
 
 
@@ -162,12 +165,13 @@ def kernel_row_blocks(tree: cKDTree, rows_points: np.ndarray, h: float, truncati
     return sp.vstack(blocks, format="csr")
 
 
-def in_tree_order(geom: PointGeometry) -> tuple[PointGeometry, np.ndarray]:
-    """The same geometry with its points in the leaf order of its k-d tree.
+def in_tree_order(geom: PointGeometry) -> tuple[cKDTree, np.ndarray]:
+    """A k-d tree over the points put in the leaf order of their own tree.
 
     Points close in space become close in memory, so that a row block of the Gaussian
     operator and its products read a few contiguous stretches of a block of vectors instead
-    of rows scattered over all of it (the products are bound by memory, not arithmetic).
+    of rows scattered over all of it (the products are bound by memory, not arithmetic). Only
+    the positions are reordered (the neighbour lists and frames are not needed there).
 
     Parameters
     ----------
@@ -176,9 +180,8 @@ def in_tree_order(geom: PointGeometry) -> tuple[PointGeometry, np.ndarray]:
 
     Returns
     -------
-    ordered : PointGeometry
-        Point ``i`` of ``ordered`` is point ``order[i]`` of ``geom``; its neighbour indices
-        are renumbered to match and its tree is rebuilt on the ordered points.
+    tree : scipy.spatial.cKDTree
+        Over the reordered points ``tree.data``: point ``i`` is point ``order[i]`` of ``geom``.
     order : (n,) int array
         A permutation of ``range(n)``.
 
@@ -188,19 +191,12 @@ def in_tree_order(geom: PointGeometry) -> tuple[PointGeometry, np.ndarray]:
     >>> from eigengrad import shapes
     >>> from eigengrad.laplacian import point_geometry
     >>> geom = point_geometry(shapes.icosphere(2)[0])
-    >>> ordered, order = in_tree_order(geom)
-    >>> bool(np.array_equal(ordered.points, geom.points[order]))
-    True
-    >>> bool(np.array_equal(order[ordered.knn_idx], geom.knn_idx[order]))
-    True
+    >>> tree, order = in_tree_order(geom)
+    >>> bool(np.array_equal(tree.data, geom.points[order])), sorted(order.tolist()) == list(range(162))
+    (True, True)
     """
     order = np.asarray(geom.tree.indices, dtype=np.intp)
-    inverse = np.empty_like(order)
-    inverse[order] = np.arange(order.size)
-    points = geom.points[order]
-    ordered = PointGeometry(points, cKDTree(points), geom.knn_dist[order], inverse[geom.knn_idx[order]],
-                            geom.frames[order], geom.d0)
-    return ordered, order
+    return cKDTree(geom.points[order]), order
 
 
 class BlockedStiffness:
@@ -211,8 +207,8 @@ class BlockedStiffness:
 
     Parameters
     ----------
-    geom : PointGeometry
-        Of the n points.
+    tree : scipy.spatial.cKDTree
+        Over the n points (``tree.data``).
     areas : (n,) array
     h : float
     truncation : float
@@ -227,28 +223,31 @@ class BlockedStiffness:
     >>> from eigengrad.solvers.subspace import stiffness_product
     >>> geom = point_geometry(shapes.icosphere(2)[0])
     >>> areas, Q = np.full(162, 4 * np.pi / 162), np.random.default_rng(0).normal(size=(162, 3))
-    >>> K = BlockedStiffness(geom, areas, 0.05, 1e-4)
+    >>> K = BlockedStiffness(geom.tree, areas, 0.05, 1e-4)
     >>> W = gaussian_weights(geom, 0.05, 1e-4)
     >>> bool(np.allclose(K(Q), stiffness_product(W, areas, Q))), bool(np.allclose(K.row_sums(), W @ areas))
     (True, True)
     """
 
-    def __init__(self, geom: PointGeometry, areas: np.ndarray, h: float, truncation: float,
+    def __init__(self, tree: cKDTree, areas: np.ndarray, h: float, truncation: float,
                  cache_bytes: float = CACHE_BYTES):
-        self.geom, self.areas, self.h, self.truncation = geom, areas, float(h), truncation
+        self.tree, self.areas, self.h, self.truncation = tree, areas, float(h), truncation
         self.cache_bytes = cache_bytes
         self._blocks: dict[int, tuple] = {}
         self._cached_bytes = 0
-        self._rowsum = np.full(geom.points.shape[0], np.nan)
+        self._rowsum = np.full(tree.n, np.nan)
 
     def _block(self, lo: int, hi: int):
+        """Rows ``lo:hi`` of ``W D`` (the weights scaled by the columns' areas, so that a
+        product needs no scaled copy of its block) and of the row sums ``W A``."""
         if lo in self._blocks:
             return self._blocks[lo]
-        W = kernel_row_blocks(self.geom.tree, self.geom.points[lo:hi], self.h, self.truncation,
-                              exclude_self_offset=lo, workers=1)
-        entry = (W, W @ self.areas)
+        WD = kernel_row_blocks(self.tree, self.tree.data[lo:hi], self.h, self.truncation,
+                               exclude_self_offset=lo, workers=1)
+        WD.data *= self.areas[WD.indices]
+        entry = (WD, np.asarray(WD.sum(axis=1)).ravel())
         self._rowsum[lo:hi] = entry[1]
-        size = W.data.nbytes + W.indices.nbytes + W.indptr.nbytes
+        size = WD.data.nbytes + WD.indices.nbytes + WD.indptr.nbytes
         # Blocks are built a few at a time in threads: the budget is approximate.
         if self._cached_bytes + size <= self.cache_bytes:
             self._blocks[lo] = entry
@@ -258,21 +257,21 @@ class BlockedStiffness:
     def __call__(self, Q: np.ndarray) -> np.ndarray:
         return stiffness_from_means(Q, self.means(Q), self.row_sums(), self.areas)
 
-    def means(self, Q: np.ndarray) -> np.ndarray:
-        """``W D Q`` (:func:`~eigengrad.solvers.subspace.kernel_means`)."""
-        AQ = self.areas[:, None] * Q
-        out = np.empty_like(Q)
+    def means(self, Q: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
+        """``W D Q`` (:func:`~eigengrad.solvers.subspace.kernel_means`), in ``out`` where given."""
+        if out is None:
+            out = np.empty_like(Q)
 
         def block(lo, hi):
-            out[lo:hi] = self._block(lo, hi)[0] @ AQ
+            out[lo:hi] = self._block(lo, hi)[0] @ Q
 
-        over_row_blocks(self.geom.points.shape[0], block)
+        over_row_blocks(self.tree.n, block, rows=KERNEL_BLOCK_ROWS)
         return out
 
     def row_sums(self) -> np.ndarray:
         """The kernel's row sums ``W A`` (kept from the products made; built where none was)."""
         if np.isnan(self._rowsum).any():
-            over_row_blocks(self.geom.points.shape[0], self._block)
+            over_row_blocks(self.tree.n, self._block, rows=KERNEL_BLOCK_ROWS)
         return self._rowsum
 
 
@@ -345,18 +344,20 @@ def multilevel_spectrum(geom: PointGeometry, areas: np.ndarray, h: float, trunca
         if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 0:
             raise ValueError(f"{name} must be a non-negative integer, got {value!r}")
     m = coarse_points or coarse_size(n_eigs)
+    h_full = default_h(geom)
     # Everything below runs on the points in their tree's leaf order (in_tree_order); the
     # eigenvectors are put back in the caller's order at the end.
-    geom, order = in_tree_order(geom)
+    tree, order = in_tree_order(geom)
+    points = tree.data
     areas = areas[order]
     if companion is not None:
         companion = sp.csr_matrix(companion)[order][:, order]
     prog.start("subsample", total=1)
-    sub = spread_subsample(geom.points, m)
-    coarse = point_geometry(geom.points[sub])
+    sub = spread_subsample(points, m)
+    coarse = point_geometry(points[sub])
     coarse_areas, coarse_companion = voronoi_cells(coarse.points, coarse.tree, coarse.frames)
     # The same kernel width relative to the subsample's own spacing as on the full cloud.
-    h_c = float(h) * default_h(coarse) / default_h(geom)
+    h_c = float(h) * default_h(coarse) / h_full
     W_c = gaussian_weights(coarse, h_c, truncation)
     prog.update(1)
     k_c = min(coarse.points.shape[0] - 1, n_eigs + max(10, int(OVERSAMPLE * n_eigs)))
@@ -368,7 +369,7 @@ def multilevel_spectrum(geom: PointGeometry, areas: np.ndarray, h: float, trunca
     weighted = coarse_areas[:, None] * phi_c
 
     def block(lo, hi):
-        E = kernel_row_blocks(coarse.tree, geom.points[lo:hi], h_c, truncation, workers=1)
+        E = kernel_row_blocks(coarse.tree, points[lo:hi], h_c, truncation, workers=1)
         gap = (E @ coarse_areas)[:, None] - vals_c[None, :]
         smallest_gap[lo:hi] = gap.min(axis=1)
         Q[lo:hi] = E @ weighted
@@ -381,17 +382,20 @@ def multilevel_spectrum(geom: PointGeometry, areas: np.ndarray, h: float, trunca
     prog.update(1)
 
     prog.start("refine", total=1 + (corrections if companion is not None else 0))
-    apply_K = BlockedStiffness(geom, areas, h, truncation)
-    KQ = apply_K(Q)
+    apply_K = BlockedStiffness(tree, areas, h, truncation)
     # The workers of apply_K make sparse products only: the dense steps may use every core.
+    # The (n, k_c) blocks are the largest arrays: every step below writes its result in the
+    # buffers of its input.
     with blas_for_blocks(n, k_c):
-        vals, phi, Kphi = rayleigh_ritz(Q, areas, k_c, KQ)
-        Q = KQ = None  # the largest arrays, freed before the corrections
+        vals, phi, Kphi = rayleigh_ritz(Q, areas, k_c, apply_K(Q), overwrite=True)
+        Q = None  # its buffer is phi now
         prog.update(1)
         if companion is not None and corrections > 0:
             op = companion_operator(companion, areas)
+            del companion  # the factor keeps what the corrections need
             vals, phi, Kphi = preconditioned_corrections(vals, phi, Kphi, areas, op, apply_K, corrections,
-                                                         step_done=lambda: prog.update(1))
+                                                         step_done=lambda: prog.update(1), release=True)
+            del op
         vals, phi, Kphi = smoothing_step(vals, phi, Kphi, areas, apply_K.row_sums(), apply_K.means, smoothing)
     vals, phi, Kphi = vals[:n_eigs], phi[:, :n_eigs], Kphi[:, :n_eigs]
     prog.close()

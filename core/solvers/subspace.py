@@ -81,7 +81,7 @@ def stiffness_from_means(Q: np.ndarray, means: np.ndarray, rowsum: np.ndarray, a
     return means
 
 
-def kernel_means(W: sp.spmatrix, areas: np.ndarray, Q: np.ndarray) -> np.ndarray:
+def kernel_means(W: sp.spmatrix, areas: np.ndarray, Q: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
     """``W D Q``, the kernel's area-weighted sums of the columns of ``Q``, in row blocks on
     every core (sparse products release the GIL).
 
@@ -93,11 +93,13 @@ def kernel_means(W: sp.spmatrix, areas: np.ndarray, Q: np.ndarray) -> np.ndarray
         Area weights ``A``.
     Q : (n, m) array
         Block of vectors.
+    out : (n, m) array, optional
+        Where to write the result (not ``Q``); a new array by default.
 
     Returns
     -------
     (n, m) array
-        ``W @ (A[:, None] * Q)``.
+        ``W @ (A[:, None] * Q)`` (``out`` where given).
 
     Examples
     --------
@@ -108,7 +110,8 @@ def kernel_means(W: sp.spmatrix, areas: np.ndarray, Q: np.ndarray) -> np.ndarray
     """
     W = sp.csr_matrix(W)
     AQ = areas[:, None] * Q
-    out = np.empty_like(AQ)
+    if out is None:
+        out = np.empty_like(AQ)
 
     def block(lo, hi):
         out[lo:hi] = W[lo:hi] @ AQ
@@ -159,7 +162,7 @@ def d_orthonormal_complement(X: np.ndarray, basis: np.ndarray, areas: np.ndarray
     Parameters
     ----------
     X : (n, p) array
-        Overwritten.
+        Overwritten (the result is written in its buffer).
     basis : (n, m) array
         D-orthonormal.
     areas : (n,) array
@@ -180,13 +183,15 @@ def d_orthonormal_complement(X: np.ndarray, basis: np.ndarray, areas: np.ndarray
     [0.0, 0.7071, 0.7071]
     """
     for _ in range(2):
-        X -= basis @ d_gram(basis, X, areas)
+        coefficients = d_gram(basis, X, areas)
+        for lo in range(0, X.shape[0], _ROWS):  # in place: no (n, p) temporary
+            X[lo:lo + _ROWS] -= basis[lo:lo + _ROWS] @ coefficients
         gram = d_gram(X, X, areas)
         s, V = np.linalg.eigh(0.5 * (gram + gram.T))
         if s.size == 0 or s[-1] <= 0:
             return X[:, :0]
         keep = s > drop * s[-1]
-        X = X @ (V[:, keep] / np.sqrt(s[keep]))
+        X = _rotate_rows(X, V[:, keep] / np.sqrt(s[keep]))
     return X
 
 
@@ -229,23 +234,23 @@ def inverse_iteration_block(op, n: int, columns: int, power: int, seed: int = 0)
     """
     X = np.random.default_rng(seed).standard_normal((n, columns))
     for _ in range(max(1, int(power))):
-        X = _orthonormal_columns(op.solve_many(X))
+        X = _orthonormal_columns(op.solve_many(X, overwrite=True))
     return X
 
 
 def _orthonormal_columns(X: np.ndarray) -> np.ndarray:
-    """An orthonormal basis of span(X) by Cholesky QR on the unit-scaled columns: products on
-    the whole block, several times faster than Householder QR; Householder where the Gram
-    matrix is numerically singular."""
-    X = X / np.linalg.norm(X, axis=0)
+    """An orthonormal basis of span(X) by Cholesky QR on the unit-scaled columns, in ``X``'s
+    buffer: products on the whole block, several times faster than Householder QR; Householder
+    where the Gram matrix is numerically singular."""
+    X /= np.linalg.norm(X, axis=0)
     try:
         R = sla.cholesky(X.T @ X, lower=False)
     except np.linalg.LinAlgError:
         return np.linalg.qr(X)[0]
-    return X @ sla.solve_triangular(R, np.eye(R.shape[0]), lower=False)
+    return _rotate_rows(X, sla.solve_triangular(R, np.eye(R.shape[0]), lower=False))
 
 
-def rayleigh_ritz(Q: np.ndarray, areas: np.ndarray, n_eigs: int, KQ: np.ndarray):
+def rayleigh_ritz(Q: np.ndarray, areas: np.ndarray, n_eigs: int, KQ: np.ndarray, overwrite: bool = False):
     """Ritz pairs of ``K phi = lambda D phi`` in the span of the columns of ``Q``.
 
     Parameters
@@ -258,6 +263,8 @@ def rayleigh_ritz(Q: np.ndarray, areas: np.ndarray, n_eigs: int, KQ: np.ndarray)
         Ritz pairs wanted, ``<= m``.
     KQ : (n, m) array
         ``K @ Q``.
+    overwrite : bool, optional
+        Write ``phi`` and ``K phi`` in the buffers of ``Q`` and ``KQ`` (no new (n, m) block).
 
     Returns
     -------
@@ -277,6 +284,8 @@ def rayleigh_ritz(Q: np.ndarray, areas: np.ndarray, n_eigs: int, KQ: np.ndarray)
     [0.0, 1.0]
     """
     vals, Y = _ritz_coefficients(Q, KQ, areas, n_eigs)
+    if overwrite:
+        return vals, _rotate_rows(Q, Y), _rotate_rows(KQ, Y)
     return vals, Q @ Y, KQ @ Y
 
 
@@ -288,10 +297,17 @@ def _ritz_coefficients(Q: np.ndarray, KQ: np.ndarray, areas: np.ndarray, n_eigs:
 
 
 def _rotate_rows(A: np.ndarray, Y: np.ndarray) -> np.ndarray:
-    """``A <- A Y`` for a square ``Y``, in place, a block of rows at a time."""
-    for lo in range(0, A.shape[0], _ROWS):
-        A[lo:lo + _ROWS] = A[lo:lo + _ROWS] @ Y
-    return A
+    """``A Y`` for a (p, r) ``Y``, ``r <= p``, written in the buffer of a C-contiguous ``A`` a
+    block of rows at a time; where ``r < p`` the result is a C-contiguous (n, r) view of the
+    buffer's start (row ``i`` of it ends before row ``i + 1`` of ``A`` starts, so each block is
+    read before it is overwritten)."""
+    n, r = A.shape[0], Y.shape[1]
+    if not A.flags.c_contiguous:
+        return A @ Y
+    out = A if r == A.shape[1] else A.reshape(-1)[:n * r].reshape(n, r)
+    for lo in range(0, n, _ROWS):
+        out[lo:lo + _ROWS] = A[lo:lo + _ROWS] @ Y
+    return out
 
 
 def _combine(A: np.ndarray, B: np.ndarray, YA: np.ndarray, YB: np.ndarray) -> np.ndarray:
@@ -304,7 +320,8 @@ def _combine(A: np.ndarray, B: np.ndarray, YA: np.ndarray, YB: np.ndarray) -> np
     return A
 
 
-def preconditioned_corrections(vals, phi, Kphi, areas, op, apply_K, steps: int, step_done=None):
+def preconditioned_corrections(vals, phi, Kphi, areas, op, apply_K, steps: int, step_done=None,
+                               release: bool = False):
     """Block Davidson steps on Ritz pairs of ``K phi = lambda D phi``.
 
     Each step adds the residuals, through the sparse companion's factorisation ``op``, to the
@@ -330,6 +347,9 @@ def preconditioned_corrections(vals, phi, Kphi, areas, op, apply_K, steps: int, 
         At most this many steps; fewer when the corrections add nothing new.
     step_done : callable, optional
         Called with no argument after each step.
+    release : bool, optional
+        Free ``op``'s factorisation (``op.release()``) after the last step's solve, before its
+        product with ``K``, for a caller that needs it no more.
 
     Returns
     -------
@@ -354,14 +374,16 @@ def preconditioned_corrections(vals, phi, Kphi, areas, op, apply_K, steps: int, 
     """
     sqrt_a = np.sqrt(areas)
     m = phi.shape[1]
-    for _ in range(steps):
+    for step in range(steps):
         # The residual D phi diag(vals) - K phi, scaled for the symmetric form, in one buffer.
         r = phi * vals[None, :]
         r *= areas[:, None]
         np.subtract(r, Kphi, out=r)
         r /= sqrt_a[:, None]
-        correction = op.solve_many(r)
-        del r
+        correction = op.solve_many(r, overwrite=True)
+        del r  # the same buffer: not kept once the complement below replaces it
+        if release and step + 1 == steps:
+            op.release()
         correction /= sqrt_a[:, None]
         correction = d_orthonormal_complement(correction, phi, areas)
         if correction.shape[1] == 0:  # converged: nothing new to add
@@ -400,15 +422,15 @@ def smoothing_step(vals, phi, Kphi, areas, rowsum, means, steps: int = 1):
     vals : (m,) array
         Ritz values, ascending.
     phi : (n, m) array
-        D-orthonormal Ritz vectors.
+        D-orthonormal Ritz vectors; overwritten (unless no step is taken).
     Kphi : (n, m) array
-        ``K @ phi``.
+        ``K @ phi``; overwritten (unless no step is taken).
     areas : (n,) array
         Area weights, the diagonal of ``D``.
     rowsum : (n,) array
         The kernel's row sums ``s = W A``.
     means : callable
-        ``Q -> W D Q`` for (n, p) blocks: the kernel's weighted sums.
+        ``(Q, out) -> W D Q`` for (n, p) blocks, written in ``out``: the kernel's weighted sums.
     steps : int, optional
         At most this many; they stop where some ``s_i <= lambda_max``, for which the step is
         not a contraction.
@@ -433,29 +455,42 @@ def smoothing_step(vals, phi, Kphi, areas, rowsum, means, steps: int = 1):
     >>> vals, phi, Kphi = rayleigh_ritz(rough, areas, 4, apply_K(rough))
     >>> vals[1:].round(1).tolist()                # the roughness raises the Ritz values
     [2.2, 2.2, 2.2]
-    >>> means = lambda Q: kernel_means(W, areas, Q)
+    >>> means = lambda Q, out: kernel_means(W, areas, Q, out)
     >>> vals, phi, _ = smoothing_step(vals, phi, Kphi, areas, W @ areas, means)
     >>> vals[1:].round(1).tolist()                # the unit sphere's 2, 2, 2
     [2.0, 2.0, 2.0]
     """
-    if steps <= 0:
-        return vals, phi, Kphi
     m = phi.shape[1]
-    means_phi = rowsum[:, None] * phi
-    for lo in range(0, phi.shape[0], _ROWS):  # W D phi, from K phi = D (s phi - W D phi)
-        means_phi[lo:lo + _ROWS] -= Kphi[lo:lo + _ROWS] / areas[lo:lo + _ROWS, None]
+    if steps <= 0 or np.any(rowsum <= vals[-1]):
+        return vals, phi, Kphi
+    # Three (n, m) buffers at most: the step's vectors Q, their sums W D Q, and K Q (only when
+    # another step follows; the last step writes K Q over W D Q).
+    means_phi = Kphi
+    for lo in range(0, phi.shape[0], _ROWS):  # W D phi = s phi - D^-1 K phi, over K phi
+        rows = slice(lo, lo + _ROWS)
+        means_phi[rows] = rowsum[rows, None] * phi[rows] - Kphi[rows] / areas[rows, None]
+    free, spare = phi, None
     for step in range(steps):
         gap = rowsum[:, None] - vals[None, :]
-        if np.any(gap <= 0):
+        if step > 0 and np.any(gap <= 0):
             break
         Q = means_phi
         Q /= gap
-        means_Q = means(Q)
-        KQ = stiffness_from_means(Q, means_Q.copy(), rowsum, areas)
+        del gap
+        means_Q = means(Q, free)
+        if step + 1 < steps:
+            spare = np.empty_like(Q) if spare is None else spare
+            np.copyto(spare, means_Q)
+            KQ = stiffness_from_means(Q, spare, rowsum, areas)
+        else:
+            KQ = stiffness_from_means(Q, means_Q, rowsum, areas)
         vals, Y = _ritz_coefficients(Q, KQ, areas, m)
-        # The blocks are this function's own: rotated in place, so no (n, m) block is added.
         phi, Kphi = _rotate_rows(Q, Y), _rotate_rows(KQ, Y)
-        means_phi = _rotate_rows(means_Q, Y) if step + 1 < steps else None
+        if step + 1 < steps:
+            means_phi = _rotate_rows(means_Q, Y)
+            # Next step: its sums go to this step's phi's buffer (not needed after the quotient),
+            # its K Q to this step's.
+            free, spare = phi, Kphi
         del Q, KQ, means_Q
     return vals, phi, Kphi
 
