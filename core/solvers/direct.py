@@ -152,7 +152,7 @@ def companion_operator(companion: sp.spmatrix, areas: np.ndarray, progress=None)
                                  default_factor(), progress)
 
 
-def _ritz(W, areas, companion, n_eigs, shift, factor, prog):
+def _ritz(W, areas, companion, n_eigs, shift, factor, prog, smoothing=None):
     """The "ritz" solver: the companion's eigenvectors, then Rayleigh-Ritz and corrections with
     the Gaussian operator; eigenpairs and ``K`` times them, not yet sign-fixed."""
     n = areas.shape[0]
@@ -178,13 +178,14 @@ def _ritz(W, areas, companion, n_eigs, shift, factor, prog):
             columns = min(n, int((1 + RITZ_BLOCK_OVERSAMPLE) * k_s))
             psi = inverse_iteration_block(op, n, columns, RITZ_BLOCK_POWER)
             prog.update(max(0, 50 - prog.done))
-            corrections, smoothing = RITZ_BLOCK_CORRECTIONS, RITZ_BLOCK_SMOOTHING
+            corrections, default_smoothing = RITZ_BLOCK_CORRECTIONS, RITZ_BLOCK_SMOOTHING
         else:
             # The Rayleigh-Ritz steps below absorb a missed copy; neither a recovery pass nor
             # more than the smallest margin of extra Lanczos pairs is needed here.
             _, psi, op = eigsh_smallest(S, k_s, shift, factor, prog, recover=False, margin=EIGSH_MARGIN,
                                         basis_ratio=RITZ_LANCZOS_RATIO)
-            corrections, smoothing = RITZ_CORRECTIONS, RITZ_SMOOTHING
+            corrections, default_smoothing = RITZ_CORRECTIONS, RITZ_SMOOTHING
+        smoothing = default_smoothing if smoothing is None else smoothing
         # Iterate on all k_s pairs (the last few converge slowest) and keep the first n_eigs.
         Q = psi / np.sqrt(areas)[:, None]
         del psi
@@ -202,7 +203,7 @@ def _ritz(W, areas, companion, n_eigs, shift, factor, prog):
 
 @with_limited_blas
 def solve_spectrum(W: sp.spmatrix, areas: np.ndarray, n_eigs: int, solver: str = "auto",
-                   progress=None, companion: sp.spmatrix | None = None):
+                   progress=None, companion: sp.spmatrix | None = None, smoothing: int | None = None):
     """The ``n_eigs`` smallest eigenpairs of ``-G D``, with ``G`` from the weights ``W``.
 
     Parameters
@@ -225,6 +226,9 @@ def solve_spectrum(W: sp.spmatrix, areas: np.ndarray, n_eigs: int, solver: str =
     companion : (n, n) sparse matrix, optional
         Symmetric weights of a sparse Laplacian on the same points whose graph Laplacian is
         semi-definite (the Voronoi cells' finite-volume weights, or a mesh's cotangent weights).
+    smoothing : int, optional
+        Smoothing steps of the "ritz" solver (:func:`~eigengrad.solvers.subspace.smoothing_step`);
+        by default ``RITZ_SMOOTHING``, or ``RITZ_BLOCK_SMOOTHING`` after a block start.
 
     Returns
     -------
@@ -246,11 +250,11 @@ def solve_spectrum(W: sp.spmatrix, areas: np.ndarray, n_eigs: int, solver: str =
     >>> vals.round(0).tolist()                    # the unit sphere's 0, 2, 2, 2
     [0.0, 2.0, 2.0, 2.0]
     """
-    vals, phi, _ = solve_spectrum_products(W, areas, n_eigs, solver, progress, companion)
+    vals, phi, _ = solve_spectrum_products(W, areas, n_eigs, solver, progress, companion, smoothing)
     return vals, phi
 
 
-def solve_spectrum_products(W, areas, n_eigs, solver="auto", progress=None, companion=None):
+def solve_spectrum_products(W, areas, n_eigs, solver="auto", progress=None, companion=None, smoothing=None):
     """:func:`solve_spectrum`, and ``K`` times the eigenvectors where the solver has them.
 
     Parameters
@@ -267,6 +271,8 @@ def solve_spectrum_products(W, areas, n_eigs, solver="auto", progress=None, comp
         As for :func:`solve_spectrum`.
     companion : (n, n) sparse matrix, optional
         As for :func:`solve_spectrum`; "ritz" needs it.
+    smoothing : int, optional
+        As for :func:`solve_spectrum`.
 
     Returns
     -------
@@ -306,6 +312,9 @@ def solve_spectrum_products(W, areas, n_eigs, solver="auto", progress=None, comp
             raise ValueError(f"{name} must be ({n}, {n}) for {n} areas, got shape {M.shape}")
     if solver == "ritz" and companion is None:
         raise ValueError("solver='ritz' needs the sparse companion weights")
+    if smoothing is not None and (isinstance(smoothing, bool) or not isinstance(smoothing, (int, np.integer))
+                                  or smoothing < 0):
+        raise ValueError(f"smoothing must be a non-negative integer or None, got {smoothing!r}")
     prog = Progress.wrap(progress)
     shift = unit_free_shift(areas)
     factor = default_factor()
@@ -314,7 +323,7 @@ def solve_spectrum_products(W, areas, n_eigs, solver="auto", progress=None, comp
     prog.start("eigensolve", total=100)
     sqrt_a = np.sqrt(areas)
     if solver == "ritz":
-        vals, phi, Kphi = _ritz(W, areas, companion, n_eigs, shift, factor, prog)
+        vals, phi, Kphi = _ritz(W, areas, companion, n_eigs, shift, factor, prog, smoothing)
     else:
         vals, vecs, _ = eigsh_smallest(symmetric_form(W, areas), n_eigs, shift, solver, prog)
         order = np.argsort(vals)

@@ -46,6 +46,12 @@ CACHE_BYTES = 1.0e9
 #: the sparse block's construction take about 80 bytes a pair while a block is built.
 KERNEL_BLOCK_ROWS = 8192
 COARSE_POINTS = (COARSE_MIN, COARSE_MAX)
+#: Smoothing steps of the subsample's own "ritz" solve: its eigenvectors only start the
+#: prolongation, which the refinement's own smoothing step follows.
+COARSE_SMOOTHING = 1
+#: Kernel cut-off of the prolongation (the Nystrom extension of the subsample's eigenvectors):
+#: it only starts the refinement, so a shorter reach than the operator's will do.
+PROLONGATION_TRUNCATION = 1e-2
 
 
 def spread_subsample(points: np.ndarray, m: int) -> np.ndarray:
@@ -361,7 +367,7 @@ def multilevel_spectrum(geom: PointGeometry, areas: np.ndarray, h: float, trunca
     W_c = gaussian_weights(coarse, h_c, truncation)
     prog.update(1)
     k_c = min(coarse.points.shape[0] - 1, n_eigs + max(10, int(OVERSAMPLE * n_eigs)))
-    vals_c, phi_c = solve_spectrum(W_c, coarse_areas, k_c, "auto", prog, coarse_companion)
+    vals_c, phi_c = solve_spectrum(W_c, coarse_areas, k_c, "auto", prog, coarse_companion, COARSE_SMOOTHING)
 
     prog.start("prolongate", total=1)
     Q = np.empty((n, k_c))
@@ -369,7 +375,8 @@ def multilevel_spectrum(geom: PointGeometry, areas: np.ndarray, h: float, trunca
     weighted = coarse_areas[:, None] * phi_c
 
     def block(lo, hi):
-        E = kernel_row_blocks(coarse.tree, points[lo:hi], h_c, truncation, workers=1)
+        E = kernel_row_blocks(coarse.tree, points[lo:hi], h_c, max(truncation, PROLONGATION_TRUNCATION),
+                               workers=1)
         gap = (E @ coarse_areas)[:, None] - vals_c[None, :]
         smallest_gap[lo:hi] = gap.min(axis=1)
         Q[lo:hi] = E @ weighted
