@@ -388,9 +388,14 @@ def _adaptive(basis, f, k, points, n_embed, smooth_geometry):
         choice, w = select_smoothing(h, ops["noise power"][:, None] * sigma[None, :] ** 2, ops["c"], ops["d"],
                                      ops["average"])
         pick = np.maximum(choice, 0)
-        high = np.take_along_axis(np.stack(h), pick[None, :, None, :], axis=0)[0]
+        # The chosen level's gradient and values, picked level by level (no stacked copies).
+        high, kept_values = np.empty_like(h[0]), np.empty_like(levels[0])
+        for j, (hj, level) in enumerate(zip(h, levels)):
+            chosen = pick == j
+            np.copyto(high, hj, where=chosen[:, None, :])
+            np.copyto(kept_values, level, where=chosen)
+        del h, levels
         g = low + _to_ambient(geom.frames, w[:, None, :] * high)
-        kept_values = np.take_along_axis(np.stack(levels), pick[None], axis=0)[0]
         rounds = np.where(choice < 0, -1, np.asarray(SMOOTHING_ROUNDS)[pick])
     spread = np.ptp(a, axis=0)
     rel = np.divide(sigma, spread, out=np.zeros_like(sigma), where=spread > 0)

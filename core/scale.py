@@ -452,10 +452,18 @@ def select_smoothing(h: list, noise_power: np.ndarray, c: np.ndarray, d: np.ndar
     ([-1], 0.0)
     """
     J, m = len(h), noise_power.shape[1]
-    maps = [np.einsum("nim,nim->nm", g, g) for g in h] + [np.einsum("nim,nim->nm", g - h[0], g - h[0])
-                                                          for g in h[1:]]
-    local = averaged(np.concatenate(maps, axis=1), average)
-    local = local.reshape(local.shape[0], 2 * J - 1, m)
+    n = h[0].shape[0]
+    # The squared magnitudes |h_j|^2 and |h_j - h_0|^2 written side by side in one (n, 2J - 1, m)
+    # array, averaged together.
+    maps = np.empty((n, 2 * J - 1, m))
+    for j, g in enumerate(h):
+        np.einsum("nim,nim->nm", g, g, out=maps[:, j])
+    for j, g in enumerate(h[1:]):
+        step = g - h[0]
+        np.einsum("nim,nim->nm", step, step, out=maps[:, J + j])
+    local = averaged(maps.reshape(n, (2 * J - 1) * m), average)
+    del maps
+    local = local.reshape(n, 2 * J - 1, m)
     powers = local[:, :J]
     diffs = np.concatenate([np.zeros_like(local[:, :1]), local[:, J:]], axis=1)  # h_0 - h_0 = 0
     noise = noise_power
