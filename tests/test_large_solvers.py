@@ -267,3 +267,15 @@ def test_rows_rotated_in_place_to_fewer_columns():
         got = subspace._rotate_rows(B, Y)
         assert got.flags.c_contiguous and np.shares_memory(got, B) and got.shape == (A.shape[0], r)
         np.testing.assert_allclose(got, expected, rtol=1e-12, atol=1e-12)
+
+
+@pytest.mark.parametrize("smoothing", [-1, 1.5, True, "2"])
+def test_ritz_smoothing_steps_that_are_not_a_count(smoothing):
+    from eigengrad.solvers.direct import solve_spectrum
+
+    P = shapes.sample_sphere(600, "polar", seed=1, spacing="blue")
+    geom = point_geometry(P)
+    areas, companion = voronoi_cells(geom.points, geom.tree, geom.frames)
+    W = gaussian_weights(geom, default_h(geom))
+    with pytest.raises(ValueError, match=f"smoothing must be a non-negative integer or None, got {smoothing!r}"):
+        solve_spectrum(W, areas, 6, "ritz", companion=companion, smoothing=smoothing)
