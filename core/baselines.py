@@ -156,8 +156,7 @@ def laplace_smoothing(points, values, iterations: int = 15, k: int = 10, step: f
     """
     p = validation.check_points(points)
     k = validation.check_k(k, p.shape[0])
-    if isinstance(iterations, bool) or not isinstance(iterations, (int, np.integer)) or iterations < 0:
-        raise ValueError(f"iterations must be a non-negative integer, got {iterations!r}")
+    iterations = validation.check_count(iterations, "iterations")
     try:
         step_value = float(step)
     except (TypeError, ValueError):

@@ -22,6 +22,8 @@ from typing import Callable
 
 import numpy as np
 
+from . import validation
+
 __all__ = [
     "icosphere",
     "torus",
@@ -62,8 +64,7 @@ def icosphere(subdivisions: int = 4):
     >>> v.shape, f.shape, bool(np.allclose(np.linalg.norm(v, axis=1), 1))
     ((162, 3), (320, 3), True)
     """
-    if isinstance(subdivisions, bool) or not isinstance(subdivisions, (int, np.integer)) or subdivisions < 0:
-        raise ValueError(f"subdivisions must be a non-negative integer, got {subdivisions!r}")
+    subdivisions = validation.check_count(subdivisions, "subdivisions")
     t = (1.0 + 5**0.5) / 2.0
     v = np.array(
         [[-1, t, 0], [1, t, 0], [-1, -t, 0], [1, -t, 0], [0, -1, t], [0, 1, t],

@@ -330,6 +330,42 @@ def check_k(k, n: int, name: str = "k") -> int:
     return k
 
 
+def check_count(value, name: str) -> int:
+    """Check a non-negative integer (a number of steps or iterations), or raise.
+
+    Parameters
+    ----------
+    value : int
+        The count; a bool is refused.
+    name : str
+        The argument's name, used in error messages.
+
+    Returns
+    -------
+    int
+        ``value`` as an int.
+
+    Raises
+    ------
+    ValueError
+        If ``value`` is not an integer or is negative.
+
+    Examples
+    --------
+    >>> from eigengrad import validation
+    >>> validation.check_count(3, "steps")
+    3
+    >>> try:
+    ...     validation.check_count(-1, "steps")
+    ... except ValueError as exc:
+    ...     print(exc)
+    steps must be a non-negative integer, got -1
+    """
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 0:
+        raise ValueError(f"{name} must be a non-negative integer, got {value!r}")
+    return int(value)
+
+
 def check_positive(value, name: str):
     """Check a finite positive number (scalar), or raise.
 

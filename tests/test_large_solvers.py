@@ -277,5 +277,5 @@ def test_ritz_smoothing_steps_that_are_not_a_count(smoothing):
     geom = point_geometry(P)
     areas, companion = voronoi_cells(geom.points, geom.tree, geom.frames)
     W = gaussian_weights(geom, default_h(geom))
-    with pytest.raises(ValueError, match=f"smoothing must be a non-negative integer or None, got {smoothing!r}"):
+    with pytest.raises(ValueError, match=f"smoothing must be a non-negative integer, got {smoothing!r}"):
         solve_spectrum(W, areas, 6, "ritz", companion=companion, smoothing=smoothing)

@@ -14,6 +14,7 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.csgraph import reverse_cuthill_mckee
 
+from .. import validation
 from ..progress import Progress
 from .choice import SINGLE_LEVEL, auto_solver, check_n_eigs, check_solver
 from .factorization import default_factor, shift_invert_operator, unit_free_shift
@@ -312,9 +313,8 @@ def solve_spectrum_products(W, areas, n_eigs, solver="auto", progress=None, comp
             raise ValueError(f"{name} must be ({n}, {n}) for {n} areas, got shape {M.shape}")
     if solver == "ritz" and companion is None:
         raise ValueError("solver='ritz' needs the sparse companion weights")
-    if smoothing is not None and (isinstance(smoothing, bool) or not isinstance(smoothing, (int, np.integer))
-                                  or smoothing < 0):
-        raise ValueError(f"smoothing must be a non-negative integer or None, got {smoothing!r}")
+    if smoothing is not None:
+        smoothing = validation.check_count(smoothing, "smoothing")
     prog = Progress.wrap(progress)
     shift = unit_free_shift(areas)
     factor = default_factor()

@@ -346,9 +346,8 @@ def multilevel_spectrum(geom: PointGeometry, areas: np.ndarray, h: float, trunca
     if coarse_points is not None and (isinstance(coarse_points, bool) or not isinstance(coarse_points, (int, np.integer))
                                       or coarse_points <= n_eigs + 1):
         raise ValueError(f"coarse_points must be an integer above n_eigs + 1 = {n_eigs + 1}, got {coarse_points!r}")
-    for name, value in (("corrections", corrections), ("smoothing", smoothing)):
-        if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 0:
-            raise ValueError(f"{name} must be a non-negative integer, got {value!r}")
+    corrections = validation.check_count(corrections, "corrections")
+    smoothing = validation.check_count(smoothing, "smoothing")
     m = coarse_points or coarse_size(n_eigs)
     h_full = default_h(geom)
     # Everything below runs on the points in their tree's leaf order (in_tree_order); the
