@@ -17,11 +17,15 @@ adds Gaussian noise of standard deviation S x the diameter to every coordinate (
 
 The exact solve is the slow part (minutes at 100,000 points); ``--exact-cache FILE`` keeps its
 eigenpairs in a ``.npz`` file and reuses them when the points and the number of pairs match.
+Past the sizes where it can be made here (1,000,000 points), ``--reference-corrections C``
+compares with the two-level solver run to C corrections instead; the tables at the sizes with
+both say how far that reference is from the exact solve.
 
     python benchmarks/solver_accuracy.py --points 30000 --markdown benchmarks/results_solver_accuracy.md
     python benchmarks/solver_accuracy.py --points 100000 --no-ritz --multilevel 1:0.6 2:0.6 2:0.3 \\
         --exact-cache /tmp/exact_100000.npz --markdown benchmarks/results_solver_accuracy.md
     python benchmarks/solver_accuracy.py --points 10000 --noise 0.0025 --ritz-smoothing 0 1 --no-multilevel
+    python benchmarks/solver_accuracy.py --points 1000000 --no-ritz --multilevel 1:0.6 --reference-corrections 4
 """
 
 from __future__ import annotations
@@ -90,6 +94,9 @@ def main(argv=None) -> int:
                     help="smoothing steps of the multilevel rows, each with every setting (default: the solver's own)")
     ap.add_argument("--noise", type=float, default=0.0, help="geometry noise, standard deviation / diameter")
     ap.add_argument("--exact-cache", default=None, help=".npz file keeping the exact eigenpairs between runs")
+    ap.add_argument("--reference-corrections", type=int, default=None,
+                    help="compare with the two-level solver at this many corrections instead of the exact solve "
+                         "(for clouds too large for it)")
     ap.add_argument("--markdown", default=None, help="append the table to this file")
     ap.add_argument("--section", default=None, help="also put the table in this marked section of benchmarks/RESULTS.md")
     args = ap.parse_args(argv)
@@ -108,9 +115,33 @@ def main(argv=None) -> int:
     geom = point_geometry(p)
     areas, companion = voronoi_cells(geom.points, geom.tree, geom.frames)
     h = default_h(geom)
-    exact_vals, exact_vecs, exact_seconds, cached = exact_eigenpairs(p, args.n_eigs, args.exact_cache)
-    exact = eg.SpectralBasis(p, areas, exact_vals, exact_vecs, None, h, "points", geom.d0, float("nan"), geom)
-    rows = [("exact (cholespy shift-invert)" + (", cached" if cached else ""), exact_seconds, exact)]
+
+    def two_level(corrections, oversample, smoothing):
+        """Seconds and basis of the two-level solver at these settings (neighbours and areas shared)."""
+        saved = multilevel.OVERSAMPLE
+        multilevel.OVERSAMPLE = oversample
+        try:
+            t0 = time.perf_counter()
+            vals, phi, Kphi = multilevel.multilevel_spectrum(geom, areas, h, DEFAULT_TRUNCATION, args.n_eigs,
+                                                          companion=companion, corrections=corrections,
+                                                          smoothing=smoothing)
+            seconds = time.perf_counter() - t0
+        finally:
+            multilevel.OVERSAMPLE = saved
+        residual = relative_residual(Kphi, phi, vals, areas)
+        return seconds, eg.SpectralBasis(p, areas, vals, phi, None, h, "points", geom.d0, residual, geom)
+
+    if args.reference_corrections is None:
+        exact_vals, exact_vecs, exact_seconds, cached = exact_eigenpairs(p, args.n_eigs, args.exact_cache)
+        exact = eg.SpectralBasis(p, areas, exact_vals, exact_vecs, None, h, "points", geom.d0, float("nan"), geom)
+        rows = [("exact (cholespy shift-invert)" + (", cached" if cached else ""), exact_seconds, exact)]
+    else:
+        # Past the sizes where the exact solve can be made: the two-level solver run to many
+        # corrections stands in for it (its residual in its row; at the sizes with both, its
+        # distance from the exact solve is in the tables there).
+        reference_seconds, exact = two_level(args.reference_corrections, multilevel.OVERSAMPLE,
+                                               multilevel.SMOOTHING)
+        rows = [(f"reference: multilevel, {args.reference_corrections} corrections", reference_seconds, exact)]
     block_start = direct.ritz_pairs(args.points, args.n_eigs) >= direct.RITZ_BLOCK_PAIRS
     ritz_default = ((direct.RITZ_BLOCK_CORRECTIONS, direct.RITZ_BLOCK_SMOOTHING) if block_start
                     else (direct.RITZ_CORRECTIONS, direct.RITZ_SMOOTHING))
@@ -136,18 +167,7 @@ def main(argv=None) -> int:
         settings = []
     for smoothing in args.multilevel_smoothing or [multilevel.SMOOTHING]:
         for corrections, oversample in settings:
-            saved = multilevel.OVERSAMPLE
-            multilevel.OVERSAMPLE = oversample
-            try:
-                t0 = time.perf_counter()
-                vals, phi, Kphi = multilevel.multilevel_spectrum(geom, areas, h, DEFAULT_TRUNCATION, args.n_eigs,
-                                                              companion=companion, corrections=corrections,
-                                                              smoothing=smoothing)
-                seconds = time.perf_counter() - t0
-            finally:
-                multilevel.OVERSAMPLE = saved
-            residual = relative_residual(Kphi, phi, vals, areas)
-            basis = eg.SpectralBasis(p, areas, vals, phi, None, h, "points", geom.d0, residual, geom)
+            seconds, basis = two_level(corrections, oversample, smoothing)
             label = (f"multilevel, {corrections} correction{'s' if corrections != 1 else ''}, oversample "
                      f"{oversample:g}, {smoothing} smoothing")
             if (corrections, oversample) == default and smoothing == multilevel.SMOOTHING:
@@ -167,7 +187,11 @@ def main(argv=None) -> int:
              f"command: `python benchmarks/solver_accuracy.py {' '.join(sys.argv[1:] if argv is None else argv)}`; "
              f"{args.points} points of the bunny"
              + (f" with geometry noise {args.noise:g} x the diameter" if args.noise > 0 else "")
-             + f", {args.n_eigs} eigenpairs. The multilevel rows exclude "
+             + f", {args.n_eigs} eigenpairs"
+             + ("" if args.reference_corrections is None else
+                f"; errors against the two-level solver at {args.reference_corrections} corrections, not the exact "
+                "solve")
+             + ". The multilevel rows exclude "
              "the neighbours and areas (shared), the others include them.", "",
              "| solver | seconds | residual | eigenvalue error, max | median | min cosine, first 50 | "
              f"default gradient moves by, f = z | smooth f | K1 = N, f = z | K1 = {k_raw}, raw positions | "
