@@ -13,7 +13,7 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.spatial import cKDTree
 
-__all__ = ["knn", "mean_spacing", "tangent_frames", "offset_frames", "project_to_frames", "quadratic_design", "quadratic_gradient",
+__all__ = ["knn", "mean_spacing", "tangent_frames", "offset_frames", "project_to_frames", "quadratic_design", "transposed_quadratic_design", "quadratic_gradient",
            "quadratic_gradient_weights", "quadratic_normal_equations", "mesh_ring_neighbours", "normal_frames", "refine_normals",
            "mesh_gradient_weights", "mesh_stencil_weights", "linear_precision_error"]
 
@@ -226,13 +226,58 @@ def quadratic_design(u: np.ndarray, v: np.ndarray, constant: bool = True) -> np.
     >>> X.shape, bool(np.allclose((X[0, :, 1:3] ** 2).sum(axis=1).mean(), 1.0))
     ((1, 4, 6), True)
     """
-    scale = np.sqrt((u * u + v * v).mean(axis=1, keepdims=True))
+    return np.swapaxes(transposed_quadratic_design(u, v, constant)[0], 1, 2)
+
+
+def transposed_quadratic_design(u: np.ndarray, v: np.ndarray, constant: bool = True, point_first: bool = False):
+    """The transpose of :func:`quadratic_design`, in its own buffer, and the rows' RMS radius.
+
+    One row of monomials per point is contiguous, so normal matrices and weights are plain
+    batched products.
+
+    Parameters
+    ----------
+    u, v : ndarray, shape (n, k)
+        Tangent coordinates of each point's neighbours.
+    constant : bool, optional
+        Include the constant row first.
+    point_first : bool, optional
+        Put the point itself (its column e_0) before its neighbours; needs ``constant``.
+
+    Returns
+    -------
+    Xt : ndarray, shape (n, 6 or 5, k [+ 1])
+        Rows [1,] u, v, u^2, u v, v^2, with u, v divided by ``scale``.
+    scale : ndarray, shape (n,)
+        The RMS radius of the k neighbours, in the units of u.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from eigengrad import neighbors
+    >>> u, v = np.array([[1.0, -1.0, 0.0, 0.0]]), np.array([[0.0, 0.0, 2.0, -2.0]])
+    >>> Xt, scale = neighbors.transposed_quadratic_design(u, v, point_first=True)
+    >>> Xt.shape, Xt[0, :, 0].tolist(), bool(np.array_equal(Xt[:, :, 1:], np.swapaxes(neighbors.quadratic_design(u, v), 1, 2)))
+    ((1, 6, 5), [1.0, 0.0, 0.0, 0.0, 0.0, 0.0], True)
+    """
+    n, k = u.shape
+    scale = np.sqrt((u * u + v * v).mean(axis=1))
     scale = np.where(scale > 0, scale, 1.0)
-    u, v = u / scale, v / scale
-    cols = [u, v, u * u, u * v, v * v]
+    first, c = int(point_first), int(constant)
+    Xt = np.empty((n, 5 + c, k + first))
+    if point_first:
+        Xt[:, :, 0] = 0.0
+        Xt[:, 0, 0] = 1.0
+    cols = Xt[:, :, first:]
     if constant:
-        cols.insert(0, np.ones_like(u))
-    return np.stack(cols, axis=-1)
+        cols[:, 0] = 1.0
+    su, sv = cols[:, c], cols[:, c + 1]
+    np.divide(u, scale[:, None], out=su)
+    np.divide(v, scale[:, None], out=sv)
+    np.multiply(su, su, out=cols[:, c + 2])
+    np.multiply(su, sv, out=cols[:, c + 3])
+    np.multiply(sv, sv, out=cols[:, c + 4])
+    return Xt, scale
 
 
 def quadratic_normal_equations(uv: np.ndarray):
@@ -262,14 +307,9 @@ def quadratic_normal_equations(uv: np.ndarray):
     >>> X.shape, XtX.shape, bool(np.allclose(XtX, np.swapaxes(XtX, 1, 2)))
     ((4, 11, 6), (4, 6, 6), True)
     """
-    u, v = uv[..., 0], uv[..., 1]
-    scale = np.sqrt((u * u + v * v).mean(axis=1))
-    scale = np.where(scale > 0, scale, 1.0)
-    X = quadratic_design(u, v, constant=True)
-    centre_row = np.zeros((uv.shape[0], 1, X.shape[-1]))
-    centre_row[:, 0, 0] = 1.0
-    X = np.concatenate([centre_row, X], axis=1)  # the point itself samples (0, 0)
-    XtX = np.matmul(np.swapaxes(X, 1, 2), X)
+    Xt, scale = transposed_quadratic_design(uv[..., 0], uv[..., 1], constant=True, point_first=True)
+    X = np.swapaxes(Xt, 1, 2)  # the point itself samples (0, 0)
+    XtX = np.matmul(Xt, X)
     XtX += 1e-12 * np.trace(XtX, axis1=1, axis2=2)[:, None, None] * np.eye(X.shape[-1])
     return X, XtX, scale
 
@@ -309,7 +349,9 @@ def quadratic_gradient_weights(uv: np.ndarray) -> np.ndarray:
         rows = _cholesky_solve(np.linalg.cholesky(XtX), unit)
     except np.linalg.LinAlgError:  # not positive definite to rounding: the general solver
         rows = np.linalg.solve(XtX, unit)
-    return np.matmul(np.swapaxes(rows, 1, 2), Xt) / scale[:, None, None]
+    weights = np.matmul(np.ascontiguousarray(np.swapaxes(rows, 1, 2)), Xt)  # contiguous: 3x faster
+    weights /= scale[:, None, None]
+    return weights
 
 
 def _cholesky_solve(L: np.ndarray, b: np.ndarray) -> np.ndarray:

@@ -32,7 +32,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 
-from .neighbors import offset_frames, project_to_frames, quadratic_gradient_weights
+from .neighbors import transposed_quadratic_design
 from .scale import averaging_matrix, fit_residual_weights, stencil_matrix
 from .solvers.threads import over_row_blocks
 
@@ -50,7 +50,7 @@ STENCIL_PENALTY = (4.0, 2.0)
 STENCIL_SOFTNESS = (0.1, 1.0, 0.25)
 #: Neighbours over which the noise and the criterion are averaged, and how many times.
 STENCIL_AVERAGE = (30, 2)
-_CHUNK = 8192
+_CHUNK = 2048
 _TINY = np.finfo(np.float64).tiny
 
 
@@ -65,7 +65,8 @@ class StencilLadder:
     scales : tuple of int
         The widths.
     frames : ndarray, shape (n, S, 3, 3)
-        Per width, the tangent frame fitted to the point's first k neighbours.
+        Per width, the tangent frame of the quadratic height fit to the point's first k
+        neighbours (made in the smallest width's frame, which the smallest width keeps).
     weights : list of ndarray, shape (n, 2, k + 1)
         Per width, the tangent gradient's weights on the point and its first k neighbours, in
         that width's frame (float32: they are large and only multiply).
@@ -95,8 +96,9 @@ def stencil_ladder(points: np.ndarray, frames: np.ndarray, neighbor_idx: np.ndar
     points : ndarray, shape (n, 3)
         Positions of the fits (a pose, or its positions with the noise taken out).
     frames : ndarray, shape (n, 3, 3)
-        The tangent frames at the smallest width (those of the rest of the estimate), whose
-        normals orient the wider ones.
+        The tangent frames at the smallest width (those of the rest of the estimate), in which
+        every width's quadratics are fitted: one design serves all widths, and a wider width's
+        gradient is mapped from that chart to its own fitted plane.
     neighbor_idx : ndarray, shape (n, K)
         Nearest neighbours, nearest first; widths above K are dropped.
     scales : sequence of int, optional
@@ -121,23 +123,56 @@ def stencil_ladder(points: np.ndarray, frames: np.ndarray, neighbor_idx: np.ndar
     frames_at = np.empty((n, len(scales), 3, 3))
     power = np.empty((n, len(scales)))
     residual = np.empty((n, scales[0] + 1))
+    eye = np.eye(2)
 
     def block(lo, hi):
         rows = slice(lo, hi)
-        offsets = points[neighbor_idx[rows, :scales[-1]]] - points[rows][:, None, :]
-        uv = project_to_frames(offsets[:, :scales[0]], frames[rows])
-        residual[rows] = fit_residual_weights(uv)
+        base = frames[rows]
+        # Every fit in the smallest width's frame: one design for all widths, whose normal
+        # matrices are sums over nested runs of neighbours.
+        local = np.matmul(points[neighbor_idx[rows, :scales[-1]]] - points[rows][:, None, :], base)
+        u, v = local[..., 0], local[..., 1]
+        residual[rows] = fit_residual_weights(local[:, :scales[0], :2])
+        Xt, unit = transposed_quadratic_design(u, v, point_first=True)  # (r, 6, K + 1)
+        height = np.zeros(Xt.shape[::2])
+        height[:, 1:] = local[..., 2]
+        radius = np.sqrt(np.cumsum(u * u + v * v, axis=1) / np.arange(1, u.shape[1] + 1))
+        gram = np.zeros(Xt.shape[:2] + Xt.shape[1:2])
+        moment = np.zeros(Xt.shape[:2])
+        done = 0
         for s, k in enumerate(scales):
+            run = Xt[:, :, done:k + 1]
+            gram += np.matmul(run, np.swapaxes(run, 1, 2))
+            moment += np.einsum("rck,rk->rc", run, height[:, done:k + 1])
+            done = k + 1
+            # To the width's own unit radius (the fits of the paper's scaling, conditioned alike).
+            scale = np.where(radius[:, k - 1] > 0, radius[:, k - 1], 1.0)
+            c = unit / scale
+            d = np.stack([np.ones_like(c), c, c, c * c, c * c, c * c], axis=1)
+            normal_matrix = gram * d[:, :, None] * d[:, None, :]
+            linear = np.zeros((normal_matrix.shape[0], 6, 2))
+            linear[:, 1, 0] = linear[:, 2, 1] = 1.0
+            w = np.matmul(np.ascontiguousarray(np.swapaxes(d[:, :, None] * _ridge_solve(normal_matrix, linear), 1, 2)),
+                          Xt[:, :, :k + 1]) / scale[:, None, None]  # (r, 2, k + 1): d f / d(u, v)
             if s:
-                off = offsets[:, :k]
-                fr = offset_frames(off)
-                flip = np.einsum("nd,nd->n", fr[:, :, 2], frames[rows, :, 2]) < 0
-                fr[flip] = fr[flip] * np.array([1.0, -1.0, -1.0])  # keep right-handed
-                uv = project_to_frames(off, fr)
+                # The plane of the quadratic height fit through the point (no constant): slopes
+                # (a, b), tangents (1, 0, a) and (0, 1, b); the gradient of the surface f is
+                # [X_u X_v] G^-1 (f_u, f_v) with G = I + (a, b)(a, b)^T, in the plane's frame.
+                coef = _ridge_solve(normal_matrix[:, 1:, 1:], (d[:, 1:] * moment[:, 1:])[..., None])[..., 0]
+                slope = coef[:, :2] / scale[:, None]
+                normal = np.concatenate([-slope, np.ones((slope.shape[0], 1))], axis=1)
+                normal /= np.linalg.norm(normal, axis=1, keepdims=True)
+                t1 = -normal[:, 0, None] * normal
+                t1[:, 0] += 1.0
+                t1 /= np.linalg.norm(t1, axis=1, keepdims=True)
+                frame = np.stack([t1, np.cross(normal, t1), normal], axis=2)  # in the base frame
+                tangents = np.concatenate([np.broadcast_to(eye, slope.shape + (2,)), slope[:, None, :]], axis=1)
+                metric_inverse = eye - slope[:, :, None] * slope[:, None, :] / (1.0 + np.sum(slope ** 2, axis=1))[
+                    :, None, None]
+                w = np.matmul(np.matmul(np.swapaxes(frame[:, :, :2], 1, 2), np.matmul(tangents, metric_inverse)), w)
+                frames_at[rows, s] = np.matmul(base, frame)
             else:
-                fr = frames[rows]
-            frames_at[rows, s] = fr
-            w = quadratic_gradient_weights(uv)
+                frames_at[rows, s] = base
             weights[s][rows] = w
             power[rows, s] = np.einsum("nij,nij->n", w, w)
 
@@ -145,6 +180,13 @@ def stencil_ladder(points: np.ndarray, frames: np.ndarray, neighbor_idx: np.ndar
     average = averaging_matrix(neighbor_idx[:, :min(STENCIL_AVERAGE[0], width)])
     return StencilLadder(neighbor_idx[:, :scales[-1]], scales, frames_at, weights, power,
                          stencil_matrix(residual, neighbor_idx[:, :scales[0]]), average)
+
+
+def _ridge_solve(matrix: np.ndarray, rhs: np.ndarray) -> np.ndarray:
+    """Batched ``matrix x = rhs`` with a ridge of 1e-12 of each matrix's trace (as the fits of
+    :mod:`eigengrad.neighbors`)."""
+    ridge = 1e-12 * np.trace(matrix, axis1=1, axis2=2)[:, None, None] * np.eye(matrix.shape[-1])
+    return np.linalg.solve(matrix + ridge, rhs)
 
 
 def ladder_gradients(ladder: StencilLadder, values: np.ndarray) -> np.ndarray:

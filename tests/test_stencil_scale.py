@@ -29,6 +29,27 @@ def test_linear_function_on_a_plane_is_exact_at_every_width():
     assert np.abs(g[..., 0] - [3.0, -1.0, 0.0]).max() <= 1e-4
 
 
+def test_wider_widths_find_the_plane_from_a_tilted_frame():
+    # The wider widths fit their planes in the smallest width's frame; with that frame tilted
+    # 10 degrees off a rotated plane, each wider plane is the plane itself and the gradient of a
+    # linear function its projection (the metric of the tilted chart undone).
+    rng = np.random.default_rng(1)
+    rotation = Rotation.random(random_state=2).as_matrix()
+    p = np.c_[rng.uniform(0, 30, (900, 2)), np.zeros(900)] @ rotation.T
+    t = np.radians(10.0)
+    tilt = np.array([[1.0, 0.0, 0.0], [0.0, np.cos(t), -np.sin(t)], [0.0, np.sin(t), np.cos(t)]])
+    ladder = stencil_ladder(p, np.broadcast_to(rotation @ tilt, (900, 3, 3)), neighbors.knn(p, 60)[1])
+    c = np.array([3.0, -1.0, 2.0])
+    truth = c - (c @ rotation[:, 2]) * rotation[:, 2]
+    g = ladder_gradients(ladder, (p @ c)[:, None])[..., 0]
+    assert np.abs(g[:, 1:] - truth).max() <= 1e-4 * np.linalg.norm(c)
+    assert np.abs(np.abs(ladder.frames[:, 1:, :, 2] @ rotation[:, 2]) - 1.0).max() <= 1e-12
+    frames = ladder.frames[:, 1:]
+    np.testing.assert_allclose(np.einsum("nsdi,nsdj->nsij", frames, frames), np.broadcast_to(np.eye(3), frames.shape),
+                               atol=1e-12)
+    np.testing.assert_allclose(np.linalg.det(frames), 1.0, atol=1e-12)
+
+
 def test_batch_equals_loop(noisy_sphere):
     _, q = noisy_sphere
     ladder = ladder_of(q)
