@@ -441,7 +441,7 @@ class EIGENGRAD_OT_gradient(_EigengradOperator, bpy.types.Operator):
     def compute(options, geometry, functions, basis, pose):
         n_function, n_embed = _count(options["n_function"]), _count(options["n_embed"])
         grad, inferred = gradient_and_scale(basis, functions[0], n_function=n_function, n_embed=n_embed,
-                                            k=options["k"], points=pose)
+                                            k=_count(options["k"]), points=pose)
         length = options["length_scale"] if options["length_scale"] > 0 else None
         starts, ends, magnitude = pipeline.gradient_segments(geometry.shown, grad, length)
         return (grad, magnitude, starts, ends, basis.d0), pipeline.scale_summary(basis, inferred, n_function, pose)
@@ -478,7 +478,7 @@ class EIGENGRAD_OT_critical_points(_EigengradOperator, bpy.types.Operator):
     @staticmethod
     def compute(options, geometry, functions, basis, pose):
         n_function = _count(options["n_function"])
-        found = eigengrad.critical_points(basis, functions[0], n_function=n_function, k=options["k"], points=pose,
+        found = eigengrad.critical_points(basis, functions[0], n_function=n_function, k=_count(options["k"]), points=pose,
                                           rule=options["rule"].lower())
         return (found, basis.d0), pipeline.scale_summary(basis, found.scale, n_function, pose)
 
@@ -509,7 +509,7 @@ class EIGENGRAD_OT_jacobi_set(_EigengradOperator, bpy.types.Operator):
     def compute(options, geometry, functions, basis, pose):
         f, g = functions
         n_function = _count(options["n_function"])
-        found = eigengrad.jacobi_set(basis, f, g, n_function=n_function, k=options["k"], points=pose,
+        found = eigengrad.jacobi_set(basis, f, g, n_function=n_function, k=_count(options["k"]), points=pose,
                                      normals=geometry.normals)
         return (found, basis.d0), pipeline.scale_summary(basis, found.scale, n_function, pose)
 

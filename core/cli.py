@@ -142,8 +142,9 @@ OPTIONS = {
         type=_positive, default=None, metavar="T",
         help="diffusion time for --method paper (None: 30 d0^2)")),
     "k": (("-k", "--neighbours", "--k"), dict(
-        dest="k", type=_count, default=10, metavar="K",
-        help="nearest neighbours of the local fits")),
+        dest="k", type=_count, default=None, metavar="K",
+        help="nearest neighbours of the local fits (default: 15 for the adaptive default, the "
+             "paper's 10 with --n-function or --method paper)")),
     "basis": (("--basis",), dict(
         metavar="CACHE", default=None,
         help="spectral basis cache (.npz): reused when it exists and belongs to INPUT, otherwise "
@@ -426,7 +427,7 @@ def check_sizes(args, n_points: int, n_eigs: int | None) -> None:
         except ValueError as exc:
             text = str(exc).replace("n_embed", "n_embed (--n-embed)").replace("n_function", "n_function (--n-function)")
             raise ValueError(f"{text}; the basis has {n_eigs} eigenpairs (--n-eigs)") from None
-    if hasattr(args, "k") and args.k >= n_points:
+    if getattr(args, "k", None) is not None and args.k >= n_points:
         raise ValueError(f"k={args.k} (--k) neighbours need more than {args.k} points, got {n_points}")
 
 

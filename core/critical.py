@@ -44,7 +44,7 @@ from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
 from . import validation
-from .gradient import adaptive_gradient, eigen_gradient, pose_neighbourhoods
+from .gradient import adaptive_gradient, eigen_gradient, neighbour_count, pose_neighbourhoods
 from .links import fan_geometry, link_index, mesh_fans, tangent_fans
 from .neighbors import project_to_frames, quadratic_normal_equations
 from .scale import ScaleEstimate
@@ -276,7 +276,7 @@ def classify_points(points, frames, neighbor_idx, values, candidates, classify: 
     return codes, mult
 
 
-def critical_points(basis, f, n_function=None, k: int = 10, points=None, rule: str = "index") -> CriticalPoints:
+def critical_points(basis, f, n_function=None, k: int | None = None, points=None, rule: str = "index") -> CriticalPoints:
     """Critical points of ``f`` (minima, saddles, maxima) from its eigen-gradient.
 
     Parameters
@@ -289,8 +289,10 @@ def critical_points(basis, f, n_function=None, k: int = 10, points=None, rule: s
         K1, eigenvectors of the function: F is the K1-term reconstruction (fewer simplify the
         set). Default ``None``: the adaptive reconstruction
         (:func:`eigengrad.adaptive_reconstruction`), whose scale follows the noise in f.
-    k : int, optional
-        Neighbours for the fans, the clusters and the local fits (paper: 10; at least 5).
+    k : int or None, optional
+        Neighbours for the fans, the clusters and the local fits (at least 5). None: the
+        paper's 10 for the fans and the clusters, and the gradient's own default for the fits
+        (:func:`eigengrad.eigen_gradient`).
     points : array_like, shape (n, 3), optional
         Positions of a deformed (isometric) pose; the basis is reused.
     rule : {"index", "magnitude"}, optional
@@ -335,7 +337,7 @@ def critical_points(basis, f, n_function=None, k: int = 10, points=None, rule: s
     values = a[:, 0]
     if n_function is not None:
         validation.check_counts(n_function, None, basis.n_eigs)
-    geom, idx = pose_neighbourhoods(basis, k, points)
+    geom, idx = pose_neighbourhoods(basis, neighbour_count(k, False), points)
     if idx.shape[1] < 5:
         raise ValueError(f"k must be at least 5 (a local quadratic needs six samples), got {k}")
     scale = None

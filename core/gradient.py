@@ -27,6 +27,8 @@ reconstruction.
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 
 from . import validation
@@ -62,17 +64,51 @@ from .stencil_scale import STENCIL_AVERAGE, STENCIL_SCALES, StencilLadder, selec
 
 __all__ = ["eigen_gradient", "eigen_gradient_magnitude", "estimate_noise", "infer_scale", "adaptive_reconstruction",
            "adaptive_gradient", "gradient_and_scale",
-           "pose_neighbourhoods", "DEFAULT_METHOD", "METHODS", "DEFAULT_T_FACTOR"]
+           "pose_neighbourhoods", "neighbour_count", "DEFAULT_METHOD", "METHODS", "DEFAULT_T_FACTOR", "PAPER_K",
+           "ADAPTIVE_K", "WIDE_FIT_NOISE", "wide_fit_share"]
 
 METHODS = ("chain", "paper")
 DEFAULT_METHOD = "chain"
 #: The paper's diffusion time ``t = 30 d0^2``.
 DEFAULT_T_FACTOR = 30.0
+#: Neighbours of the fits with an explicit K1 or ``method="paper"``: the paper's k.
+PAPER_K = 10
+#: Neighbours of the adaptive default's tangent planes, stencils and noise estimate: the wider
+#: fit averages the noise of f and of the planes at little cost in bias (chosen on
+#: benchmarks/real_shapes.py; benchmarks/RESULTS.md section 6).
+ADAPTIVE_K = 15
+#: Relative noise of f (its sd over its range) across which the adaptive default's fits widen
+#: from PAPER_K to ADAPTIVE_K neighbours: above the residual of a quadratic fit to clean data
+#: on the benchmarks' shapes (at most 3e-4), below 1% noise.
+WIDE_FIT_NOISE = (1e-3, 5e-3)
 _CHUNK = 16384
 #: Fewest neighbours for the tangent-plane fits of each method.
 MIN_K = {"chain": 5, "paper": 3}
 _MIN_K_WHY = {"chain": "a quadratic through the point has 5 more unknowns",
               "paper": "the 2 x 2 map D Phi needs more than 2 offsets"}
+
+
+def neighbour_count(k, adaptive: bool):
+    """``k`` as given, or the estimate's own: :data:`ADAPTIVE_K` for the adaptive default
+    (``n_function=None``, ``method="chain"``), :data:`PAPER_K` otherwise.
+
+    Parameters
+    ----------
+    k : int or None
+        The neighbour count a caller gave (checked where it is used), or None.
+    adaptive : bool
+        Whether the estimate is the adaptive default's.
+
+    Returns
+    -------
+    int or the given k
+
+    Examples
+    --------
+    >>> neighbour_count(None, True), neighbour_count(None, False), neighbour_count(12, True)
+    (15, 10, 12)
+    """
+    return (ADAPTIVE_K if adaptive else PAPER_K) if k is None else k
 
 
 def pose_neighbourhoods(basis, k: int, points=None) -> tuple[PointGeometry, np.ndarray]:
@@ -245,7 +281,7 @@ def _prepare(basis, f, n_function, n_embed, k, points, method, smooth_geometry=N
         raise ValueError(f"method must be one of {METHODS}, got {method!r}")
     a, single = validation.check_function(f, basis.n_points)
     k1, k2 = validation.check_counts(n_function, n_embed, basis.n_eigs)
-    geom, idx = _neighbourhoods(basis, k, points, smooth_geometry, k2, method)
+    geom, idx = _neighbourhoods(basis, neighbour_count(k, False), points, smooth_geometry, k2, method)
     alpha = basis.eigenvectors[:, :k1].T @ (basis.areas[:, None] * a)  # (K1, m)
     return a, single, k1, k2, geom, idx, alpha
 
@@ -360,10 +396,112 @@ def _stencil_ladder(basis, geom: PointGeometry, points) -> StencilLadder:
 
 
 def _adaptive(basis, f, k, points, n_embed, smooth_geometry):
-    """The adaptive default (:mod:`eigengrad.scale`): the checked f, the reconstruction, the
-    gradient (n, m, 3), the weights w (n, m), the ScaleEstimate and the residual kept."""
+    """The adaptive default (:mod:`eigengrad.scale`): the checked f, whether it was one function,
+    the function differentiated F (n, m), the gradient (n, m, 3) and the ScaleEstimate.
+
+    With ``k=None`` the fits span :data:`PAPER_K` neighbours where f and the positions are clean
+    and :data:`ADAPTIVE_K` where either is noisy (a wider fit averages noise and costs bias),
+    blended per function between the two by its relative noise (:func:`wide_fit_share`).
+    """
     a, single = validation.check_function(f, basis.n_points)
     _, k2 = validation.check_counts(None, n_embed, basis.n_eigs)
+    if k is not None:
+        F, g, est = _adaptive_at(basis, a, k, points, k2, smooth_geometry)
+        return a, single, F, g, _one_function(est) if single else est
+    share = wide_fit_share(basis, a, points, k2)
+    parts = {}
+    for count, columns in ((PAPER_K, share < 1.0), (ADAPTIVE_K, share > 0.0)):
+        if columns.any():
+            parts[count] = (columns, _adaptive_at(basis, a[:, columns], count, points, k2, smooth_geometry))
+    if len(parts) == 1:
+        F, g, est = next(iter(parts.values()))[1]
+    else:
+        F, g = np.zeros(a.shape), np.zeros(a.shape + (3,))
+        for count, (columns, (Fc, gc, _)) in parts.items():
+            weight = share[columns] if count == ADAPTIVE_K else 1.0 - share[columns]
+            F[:, columns] += weight * Fc
+            g[:, columns] += weight[:, None] * gc
+        # The estimate reported for a blended function is that of the fit with the larger share.
+        est = _merged_estimates(parts[PAPER_K], parts[ADAPTIVE_K], share >= 0.5)
+    est = dataclasses.replace(est, neighbours=PAPER_K + share * (ADAPTIVE_K - PAPER_K))
+    return a, single, F, g, _one_function(est) if single else est
+
+
+def wide_fit_share(basis, a: np.ndarray, points=None, n_embed=None) -> np.ndarray:
+    """Per function, the share of the adaptive default's fits over :data:`ADAPTIVE_K` neighbours
+    (against :data:`PAPER_K`).
+
+    1 under noisy positions of a point cloud, 0 on a mesh basis (its vertices are kept as they
+    are); otherwise it rises from 0 to 1, in ``log`` of f's relative noise (at the paper's k),
+    across :data:`WIDE_FIT_NOISE`: clean functions keep the narrower, less biased fit.
+
+    Parameters
+    ----------
+    basis : SpectralBasis
+    a : ndarray, shape (n, m)
+        The functions.
+    points : array_like, shape (n, 3), optional
+        A deformed pose.
+    n_embed : int, optional
+        The eigenvectors of the low-pass residual the noise is read from (default all N).
+
+    Returns
+    -------
+    ndarray, shape (m,)
+        In [0, 1].
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> import eigengrad as eg
+    >>> from eigengrad import shapes
+    >>> p = shapes.sample_sphere(800, "uniform", seed=0)
+    >>> basis = eg.SpectralBasis.from_points(p, n_eigs=30)
+    >>> noisy = p[:, 0] + 0.05 * np.random.default_rng(0).standard_normal(800)
+    >>> wide_fit_share(basis, np.c_[p[:, 0], noisy]).tolist()
+    [0.0, 1.0]
+    """
+    m = a.shape[1]
+    if basis.faces is not None:
+        return np.zeros(m)
+    if not pose_geometry_noise(basis, points).clean:
+        return np.ones(m)
+    _, k2 = validation.check_counts(None, n_embed, basis.n_eigs)
+    geom, idx = _neighbourhoods(basis, PAPER_K, points, None, k2, "chain")
+    phi = basis.eigenvectors[:, :k2]
+    sigma = noise_sd(_fit_residuals(geom, idx) @ (a - phi @ (phi.T @ (basis.areas[:, None] * a))))
+    spread = np.ptp(a, axis=0)
+    rel = np.divide(sigma, spread, out=np.zeros_like(sigma), where=spread > 0)
+    low, high = WIDE_FIT_NOISE
+    return np.clip(np.log(np.maximum(rel, low / 10) / low) / np.log(high / low), 0.0, 1.0)
+
+
+def _merged_estimates(narrow, wide, pick_wide: np.ndarray) -> ScaleEstimate:
+    """One ScaleEstimate over all functions from those of two column sets ``(columns, (F, g,
+    est))``: each function's from the wide fit where ``pick_wide``, else from the narrow one."""
+    fields = {}
+    for name in ("noise", "relative_noise", "n_function", "kept", "weights", "rounds"):
+        parts = [(columns, choose, np.asarray(getattr(est, name)))
+                 for (columns, (_, _, est)), choose in ((narrow, ~pick_wide), (wide, pick_wide))]
+        out = np.zeros(parts[0][2].shape[:-1] + pick_wide.shape, dtype=parts[0][2].dtype)
+        for columns, choose, values in parts:
+            out[..., columns & choose] = values[..., choose[columns]]
+        fields[name] = out
+    return ScaleEstimate(**fields)
+
+
+def _one_function(est: ScaleEstimate) -> ScaleEstimate:
+    """The estimate of one function, as scalars and (n,) maps."""
+    return ScaleEstimate(float(est.noise[0]), float(est.relative_noise[0]), int(est.n_function[0]),
+                         float(est.kept[0]), est.weights[:, 0], est.rounds[:, 0],
+                         None if est.stencil is None else float(est.stencil[0]),
+                         None if est.normals is None else est.normals[:, 0],
+                         None if est.neighbours is None else float(np.atleast_1d(est.neighbours)[0]))
+
+
+def _adaptive_at(basis, a, k, points, k2, smooth_geometry):
+    """The adaptive default with the fits over k neighbours: F (n, m), the gradient (n, m, 3) and
+    the ScaleEstimate (arrays over the m functions)."""
     geom, idx = _neighbourhoods(basis, k, points, smooth_geometry, k2, "chain")
     phi = basis.eigenvectors[:, :k2]
     alpha = phi.T @ (basis.areas[:, None] * a)  # (K2, m)
@@ -399,17 +537,13 @@ def _adaptive(basis, f, k, points, n_embed, smooth_geometry):
         rounds = np.where(choice < 0, -1, np.asarray(SMOOTHING_ROUNDS)[pick])
     spread = np.ptp(a, axis=0)
     rel = np.divide(sigma, spread, out=np.zeros_like(sigma), where=spread > 0)
-    kept = w.mean(axis=0)
     stencil = None if width is None else np.array([np.median(c[c > 0]) if np.any(c > 0) else 0.0 for c in width.T])
-    if single:
-        est = ScaleEstimate(float(sigma[0]), float(rel[0]), int(k1[0]), float(kept[0]), w[:, 0], rounds[:, 0],
-                            None if stencil is None else float(stencil[0]), None if normal is None else normal[:, 0])
-    else:
-        est = ScaleEstimate(sigma, rel, k1.astype(np.int64), kept, w, rounds, stencil, normal)
-    return a, single, recon, g, w, est, kept_values
+    est = ScaleEstimate(sigma, rel, k1.astype(np.int64), w.mean(axis=0), w, rounds, stencil, normal,
+                        np.full(a.shape[1], float(k)))
+    return recon + w * kept_values, g, est
 
 
-def adaptive_gradient(basis, f, k: int = 10, points=None, n_embed=None, smooth_geometry=None):
+def adaptive_gradient(basis, f, k: int | None = None, points=None, n_embed=None, smooth_geometry=None):
     """The adaptive default's gradient, the function it differentiates and the scale, in one pass.
 
     Parameters
@@ -418,8 +552,8 @@ def adaptive_gradient(basis, f, k: int = 10, points=None, n_embed=None, smooth_g
         The basis of the shape.
     f : array_like, shape (n,) or (n, m)
         Function values at the basis' points.
-    k : int, optional
-        Neighbours of the tangent-plane fits.
+    k : int or None, optional
+        Neighbours of the tangent-plane fits (None: :data:`ADAPTIVE_K`).
     points : array_like, shape (n, 3), optional
         Positions of a deformed pose; the basis' own by default.
     n_embed : int, optional
@@ -448,12 +582,11 @@ def adaptive_gradient(basis, f, k: int = 10, points=None, n_embed=None, smooth_g
     >>> grad.shape, F.shape, bool(np.abs(grad - exact).max() < 0.02)
     ((600, 3), (600,), True)
     """
-    _, single, recon, g, w, est, residual = _adaptive(basis, f, k, points, n_embed, smooth_geometry)
-    F = recon + w * residual
+    _, single, F, g, est = _adaptive(basis, f, k, points, n_embed, smooth_geometry)
     return (g[:, 0, :], F[:, 0], est) if single else (g, F, est)
 
 
-def adaptive_reconstruction(basis, f, k: int = 10, points=None, n_embed=None, smooth_geometry=None):
+def adaptive_reconstruction(basis, f, k: int | None = None, points=None, n_embed=None, smooth_geometry=None):
     """The function the adaptive default differentiates, and the scale it inferred.
 
     ``F = sum_{i<K1} alpha_i phi_i + w (f - sum_{i<K1} alpha_i phi_i)`` with K1 and the local
@@ -465,7 +598,7 @@ def adaptive_reconstruction(basis, f, k: int = 10, points=None, n_embed=None, sm
         As for :func:`eigen_gradient`.
     f : array_like, shape (n,) or (n, m)
         As for :func:`eigen_gradient`.
-    k : int, optional
+    k : int or None, optional
         As for :func:`eigen_gradient`.
     points : array_like, shape (n, 3), optional
         As for :func:`eigen_gradient`.
@@ -499,7 +632,7 @@ def adaptive_reconstruction(basis, f, k: int = 10, points=None, n_embed=None, sm
     return F, est
 
 
-def estimate_noise(basis, f, k: int = 10, points=None):
+def estimate_noise(basis, f, k: int | None = None, points=None):
     """Standard deviation of the noise in ``f``, estimated from the data.
 
     The scaled median absolute deviation of the residuals of local quadratic fits to the part of
@@ -511,8 +644,9 @@ def estimate_noise(basis, f, k: int = 10, points=None):
         The basis of the shape.
     f : array_like, shape (n,) or (n, m)
         Function values at the basis' points.
-    k : int, optional
-        Neighbours of the local quadratic fits (at least 5).
+    k : int or None, optional
+        Neighbours of the local quadratic fits (at least 5; None: :data:`ADAPTIVE_K`, the
+        adaptive default's).
     points : array_like, shape (n, 3), optional
         Positions of a deformed pose; the basis' own by default.
 
@@ -533,14 +667,14 @@ def estimate_noise(basis, f, k: int = 10, points=None):
     True
     """
     a, single = validation.check_function(f, basis.n_points)
-    geom, idx = _neighbourhoods(basis, k, points, None, basis.n_eigs, "chain")
+    geom, idx = _neighbourhoods(basis, neighbour_count(k, True), points, None, basis.n_eigs, "chain")
     phi = basis.eigenvectors
     r = a - phi @ (phi.T @ (basis.areas[:, None] * a))
     sigma = noise_sd(_fit_residuals(geom, idx) @ r)
     return float(sigma[0]) if single else sigma
 
 
-def infer_scale(basis, f, k: int = 10, points=None, n_embed=None, smooth_geometry=None) -> ScaleEstimate:
+def infer_scale(basis, f, k: int | None = None, points=None, n_embed=None, smooth_geometry=None) -> ScaleEstimate:
     """The scale the default eigen-gradient (``n_function=None``) infers for ``f``.
 
     Parameters
@@ -549,7 +683,7 @@ def infer_scale(basis, f, k: int = 10, points=None, n_embed=None, smooth_geometr
         As for :func:`eigen_gradient`.
     f : array_like, shape (n,) or (n, m)
         As for :func:`eigen_gradient`.
-    k : int, optional
+    k : int or None, optional
         As for :func:`eigen_gradient`.
     points : array_like, shape (n, 3), optional
         As for :func:`eigen_gradient`.
@@ -577,7 +711,7 @@ def infer_scale(basis, f, k: int = 10, points=None, n_embed=None, smooth_geometr
     >>> bool(eg.infer_scale(basis, noisy).kept < 0.5)
     True
     """
-    return _adaptive(basis, f, k, points, n_embed, smooth_geometry)[-2]
+    return _adaptive(basis, f, k, points, n_embed, smooth_geometry)[-1]
 
 
 def _paper(basis, geom, idx, alpha, k1, k2, t, magnitude_only):
@@ -615,7 +749,7 @@ def _paper(basis, geom, idx, alpha, k1, k2, t, magnitude_only):
     return out
 
 
-def eigen_gradient(basis, f, n_function=None, n_embed=None, t=None, k: int = 10, points=None,
+def eigen_gradient(basis, f, n_function=None, n_embed=None, t=None, k: int | None = None, points=None,
                    method: str = DEFAULT_METHOD, smooth_geometry=None):
     """Eigen-gradient of ``f`` at every point.
 
@@ -636,8 +770,9 @@ def eigen_gradient(basis, f, n_function=None, n_embed=None, t=None, k: int = 10,
     t : float, optional
         Diffusion time, in the points' units squared (default ``30 d0^2``, d0 the mean distance
         to the k nearest neighbours).
-    k : int, optional
-        Neighbours of the tangent-plane fits (paper: 10).
+    k : int or None, optional
+        Neighbours of the tangent-plane fits. None: :data:`ADAPTIVE_K` (15) under the adaptive
+        default, the paper's :data:`PAPER_K` (10) with K1 given or ``method="paper"``.
     points : array_like, shape (n, 3), optional
         Positions of a deformed (isometric) pose of the same shape; the spectral part is reused
         and the tangent planes come from the pose.
@@ -685,7 +820,7 @@ def eigen_gradient(basis, f, n_function=None, n_embed=None, t=None, k: int = 10,
     return g[:, 0, :] if single else g
 
 
-def gradient_and_scale(basis, f, n_function=None, n_embed=None, t=None, k: int = 10, points=None,
+def gradient_and_scale(basis, f, n_function=None, n_embed=None, t=None, k: int | None = None, points=None,
                        method: str = DEFAULT_METHOD, smooth_geometry=None):
     """:func:`eigen_gradient` with the scale its default inferred, for a front end to report.
 
@@ -717,7 +852,7 @@ def gradient_and_scale(basis, f, n_function=None, n_embed=None, t=None, k: int =
     return eigen_gradient(basis, f, n_function, n_embed, t, k, points, method, smooth_geometry), None
 
 
-def eigen_gradient_magnitude(basis, f, n_function=None, n_embed=None, t=None, k: int = 10,
+def eigen_gradient_magnitude(basis, f, n_function=None, n_embed=None, t=None, k: int | None = None,
                              points=None, method: str = DEFAULT_METHOD, smooth_geometry=None):
     """``|grad f|`` at every point. With ``method="paper"`` the pull-back is skipped.
 
@@ -733,7 +868,7 @@ def eigen_gradient_magnitude(basis, f, n_function=None, n_embed=None, t=None, k:
         As for :func:`eigen_gradient`.
     t : float, optional
         As for :func:`eigen_gradient`.
-    k : int, optional
+    k : int or None, optional
         As for :func:`eigen_gradient`.
     points : array_like, shape (n, 3), optional
         As for :func:`eigen_gradient`.

@@ -28,7 +28,7 @@ import scipy.sparse as sp
 from scipy.sparse import csgraph
 
 from . import validation
-from .gradient import gradient_and_scale, pose_neighbourhoods
+from .gradient import gradient_and_scale, neighbour_count, pose_neighbourhoods
 from .normals import mesh_vertex_normals, orient_normals
 from .scale import ScaleEstimate
 
@@ -234,7 +234,7 @@ def _resolve_normals(basis, geom_points, normals):
     return None
 
 
-def jacobi_set(basis, f, g, n_function=None, k: int = 10, points=None, normals=None) -> JacobiSet:
+def jacobi_set(basis, f, g, n_function=None, k: int | None = None, points=None, normals=None) -> JacobiSet:
     """The Jacobi set of ``f`` and ``g`` from their eigen-gradients.
 
     Parameters
@@ -248,8 +248,9 @@ def jacobi_set(basis, f, g, n_function=None, k: int = 10, points=None, normals=N
     n_function : int or None, optional
         K1 for both functions; fewer simplify the set. Default ``None``: the adaptive scale of
         :func:`eigengrad.eigen_gradient`, inferred for each function from its noise.
-    k : int, optional
-        Neighbours of the gradient fits and of the sign-change test (paper: 10).
+    k : int or None, optional
+        Neighbours of the gradient fits and of the sign-change test. None: the paper's 10 for
+        the test, the gradient's own default for the fits (:func:`eigengrad.eigen_gradient`).
     points : array_like, shape (n, 3), optional
         Positions of a deformed (isometric) pose; the basis is reused.
     normals : array_like, shape (n, 3), optional
@@ -289,7 +290,7 @@ def jacobi_set(basis, f, g, n_function=None, k: int = 10, points=None, normals=N
     if n_function is not None:
         validation.check_counts(n_function, None, basis.n_eigs)
 
-    geom, idx = pose_neighbourhoods(basis, k, points)
+    geom, idx = pose_neighbourhoods(basis, neighbour_count(k, False), points)
     both = np.concatenate([fa, ga], axis=1)
     # Default: each function's adaptive scale (eigengrad.scale), as eigen_gradient's.
     grads, inferred = gradient_and_scale(basis, both, n_function=n_function, k=k, points=points)
@@ -308,6 +309,6 @@ def jacobi_set(basis, f, g, n_function=None, k: int = 10, points=None, normals=N
     on_zero = (sign == 0) & np.any(nbr_sign > 0, axis=1) & np.any(nbr_sign < 0, axis=1)
     mask = np.any(change & nearer, axis=1) | on_zero
     members = np.flatnonzero(mask)
-    spacing = float(geom.knn_dist[:, : min(k, geom.knn_dist.shape[1])].mean())
+    spacing = float(geom.knn_dist[:, : min(idx.shape[1], geom.knn_dist.shape[1])].mean())
     lines = order_polylines(geom.points, members, 2.5 * spacing)
     return JacobiSet(members, geom.points[members], kappa, mask, lines, None, inferred)

@@ -80,6 +80,9 @@ class ScaleEstimate:
     normals : ndarray, shape (n, 3) or (n, m, 3), optional
         Under noisy positions, the unit normal of the plane each gradient lies in (the planes
         are fitted at the chosen widths); None otherwise (the planes are the pose's frames).
+    neighbours : float or ndarray, shape (m,), optional
+        The neighbours of the tangent-plane fits (:data:`eigengrad.gradient.ADAPTIVE_K` or the
+        paper's 10; between the two where both are blended by the noise in f).
 
     Examples
     --------
@@ -98,14 +101,19 @@ class ScaleEstimate:
     rounds: np.ndarray
     stencil: float | np.ndarray | None = None
     normals: np.ndarray | None = None
+    neighbours: float | np.ndarray | None = None
 
     def summary(self) -> str:
         """One line for front ends, e.g. ``"adaptive: noise 0.031 (2.9% of range), K1 = 41, kept 12%"``."""
         parts = []
-        stencils = np.atleast_1d(np.full(np.shape(self.kept), np.nan) if self.stencil is None else self.stencil)
-        for s, r, k1, kept, width in zip(*(np.atleast_1d(x) for x in (self.noise, self.relative_noise,
-                                                                      self.n_function, self.kept)), stencils):
+        unknown = np.full(np.shape(self.kept), np.nan)
+        stencils = np.atleast_1d(unknown if self.stencil is None else self.stencil)
+        neighbours = np.atleast_1d(unknown if self.neighbours is None else self.neighbours)
+        for s, r, k1, kept, width, k in zip(*(np.atleast_1d(x) for x in (self.noise, self.relative_noise,
+                                                                         self.n_function, self.kept)),
+                                            stencils, neighbours):
             parts.append(f"noise {s:.3g} ({100 * r:.2g}% of range), K1 = {int(k1)}, kept {100 * kept:.0f}%"
+                         + ("" if np.isnan(k) else f", fits over {k:.3g} neighbours")
                          + ("" if np.isnan(width) else f", stencils of {width:.0f} neighbours"))
         return f"{ADAPTIVE}: " + "; ".join(parts)
 

@@ -304,7 +304,7 @@ def _mesh_label(ms) -> str:
 
 
 def eigen_gradient(ms, source="quality", n_eigs: int = 100, n_function=None, n_embed=None,
-                   k: int = 10, t=None, method: str = "chain", laplacian: str = "auto", h=None,
+                   k: int | None = None, t=None, method: str = "chain", laplacian: str = "auto", h=None,
                    set_quality: bool = True, colorize: bool = False, basis=None, cache=None,
                    progress=None) -> dict:
     """Eigen-gradient of a per-vertex function of the current mesh.
@@ -363,7 +363,7 @@ def eigen_gradient(ms, source="quality", n_eigs: int = 100, n_function=None, n_e
     }
 
 
-def critical_points(ms, source="quality", n_eigs: int = 100, n_function=None, k: int = 10,
+def critical_points(ms, source="quality", n_eigs: int = 100, n_function=None, k: int | None = None,
                     laplacian: str = "auto", h=None, select: bool = True, new_mesh: bool = False,
                     basis=None, cache=None, progress=None, rule: str = "index") -> dict:
     """Critical points (minima, saddles, maxima) of a per-vertex function of the current mesh.
@@ -418,7 +418,7 @@ def critical_points(ms, source="quality", n_eigs: int = 100, n_function=None, k:
 
 
 def jacobi_set(ms, source="quality", second_source="x", n_eigs: int = 100, n_function=None,
-               k: int = 10, laplacian: str = "auto", h=None, select: bool = True,
+               k: int | None = None, laplacian: str = "auto", h=None, select: bool = True,
                new_mesh: bool = False, basis=None, cache=None, progress=None) -> dict:
     """Jacobi set of two per-vertex functions of the current mesh: where their gradients are
     parallel, ``kappa = <grad f x grad g, n>`` changing sign.

@@ -95,7 +95,7 @@ def _resolve_basis(host: Host, basis, n_eigs, laplacian, h, progress):
 
 # -- gradients -------------------------------------------------------------------------------
 
-def eigen_gradient(geometry, values, n_eigs: int = 100, n_function=None, n_embed=None, k: int = 10,
+def eigen_gradient(geometry, values, n_eigs: int = 100, n_function=None, n_embed=None, k: int | None = None,
                    t=None, method: str = "chain", basis=None, laplacian: str = "auto", h=None,
                    progress=None, store: bool = True, return_scale: bool = False):
     """Eigen-gradient of a function on an Open3D geometry.
@@ -266,7 +266,7 @@ def _attach(result, **geometry):
 
 # -- critical points and Jacobi sets ---------------------------------------------------------
 
-def critical_points(geometry, values, n_eigs: int = 100, n_function=None, k: int = 10, basis=None,
+def critical_points(geometry, values, n_eigs: int = 100, n_function=None, k: int | None = None, basis=None,
                     laplacian: str = "auto", h=None, progress=None, rule: str = "index"):
     """Critical points of a function on an Open3D geometry.
 
@@ -321,7 +321,7 @@ def _consistent(host: Host, normals):
     return oriented if agree.sum() * 2 >= agree.size else -oriented
 
 
-def jacobi_set(geometry, f, g, n_eigs: int = 100, n_function=None, k: int = 10, basis=None,
+def jacobi_set(geometry, f, g, n_eigs: int = 100, n_function=None, k: int | None = None, basis=None,
                normals="geometry", laplacian: str = "auto", h=None, progress=None):
     """Jacobi set of two functions on an Open3D geometry.
 

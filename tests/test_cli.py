@@ -341,7 +341,9 @@ def test_help_shows_defaults(command, capsys):
     if command:
         assert "(default: 100)" in text and "(default: auto)" in text
     if command in (["gradient"], ["critical"], ["jacobi"]):
-        assert "(default: z)" in text and "(default: 10)" in text
+        words = " ".join(text.split())
+        assert "(default: z)" in text
+        assert "(default: 15 for the adaptive default, the paper's 10 with --n-function or --method paper)" in words
 
 
 # -- errors ------------------------------------------------------------------------------------

@@ -461,3 +461,60 @@ def test_real_shape_against_its_exact_surface_gradient(bunny, which, bound):
         g = eg.fit_gradient(v, values)
     e = gradient_errors(g, truth)
     assert e["magnitude"] <= bound[0] and e["median_angle"] <= bound[1], e
+
+
+# -- the adaptive default's neighbours ---------------------------------------------------------
+
+@pytest.fixture(scope="module")
+def functions_across_the_noise(ellipsoid):
+    """One smooth function with no noise, two inside the blend of the fits' widths, one past it."""
+    clean = np.sin(2 * ellipsoid[:, 0]) + ellipsoid[:, 1] * ellipsoid[:, 2]
+    rng = np.random.default_rng(4)
+    return np.stack([clean + s * np.ptp(clean) * rng.standard_normal(clean.shape) for s in (0.0, 0.002, 0.003, 0.02)],
+                    axis=1)
+
+
+def test_clean_functions_keep_the_paper_k_and_noisy_ones_widen(ellipsoid_basis, functions_across_the_noise):
+    from eigengrad.gradient import ADAPTIVE_K, PAPER_K, wide_fit_share
+
+    share = wide_fit_share(ellipsoid_basis, functions_across_the_noise)
+    assert share[0] == 0.0 and share[-1] == 1.0 and 0.0 < share[1] < share[2] < 1.0
+    clean, noisy = functions_across_the_noise[:, 0], functions_across_the_noise[:, -1]
+    np.testing.assert_array_equal(eg.eigen_gradient(ellipsoid_basis, clean),
+                                  eg.eigen_gradient(ellipsoid_basis, clean, k=PAPER_K))
+    np.testing.assert_array_equal(eg.eigen_gradient(ellipsoid_basis, noisy),
+                                  eg.eigen_gradient(ellipsoid_basis, noisy, k=ADAPTIVE_K))
+    scale = eg.infer_scale(ellipsoid_basis, functions_across_the_noise)
+    np.testing.assert_allclose(scale.neighbours, PAPER_K + share * (ADAPTIVE_K - PAPER_K))
+    assert "fits over 10 neighbours" in scale.summary() and "fits over 15 neighbours" in scale.summary()
+
+
+def test_blended_widths_are_the_share_weighted_fits(ellipsoid_basis, functions_across_the_noise):
+    from eigengrad.gradient import ADAPTIVE_K, PAPER_K, wide_fit_share
+
+    f = functions_across_the_noise[:, 1]
+    s = wide_fit_share(ellipsoid_basis, f[:, None])[0]
+    expected = ((1 - s) * eg.eigen_gradient(ellipsoid_basis, f, k=PAPER_K)
+                + s * eg.eigen_gradient(ellipsoid_basis, f, k=ADAPTIVE_K))
+    np.testing.assert_allclose(eg.eigen_gradient(ellipsoid_basis, f), expected, rtol=1e-12, atol=1e-12)
+
+
+def test_blended_widths_batch_equals_loop(ellipsoid_basis, functions_across_the_noise):
+    a = functions_across_the_noise
+    g, F, scale = eg.adaptive_gradient(ellipsoid_basis, a)
+    for j in range(a.shape[1]):
+        gj, Fj, sj = eg.adaptive_gradient(ellipsoid_basis, a[:, j])
+        np.testing.assert_allclose(g[:, j], gj, rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(F[:, j], Fj, rtol=1e-12, atol=1e-12)
+        assert scale.n_function[j] == sj.n_function
+        # The noise is read from residuals four digits below f (f minus its low-pass part).
+        np.testing.assert_allclose([scale.noise[j], scale.neighbours[j]], [sj.noise, sj.neighbours], rtol=1e-9)
+        np.testing.assert_allclose(scale.weights[:, j], sj.weights, rtol=1e-12, atol=1e-12)
+
+
+def test_mesh_bases_keep_the_paper_k(sphere_mesh_basis, icosphere):
+    from eigengrad.gradient import PAPER_K
+
+    noisy = icosphere[0][:, 0] + 0.05 * np.random.default_rng(5).standard_normal(icosphere[0].shape[0])
+    np.testing.assert_array_equal(eg.eigen_gradient(sphere_mesh_basis, noisy),
+                                  eg.eigen_gradient(sphere_mesh_basis, noisy, k=PAPER_K))
