@@ -163,8 +163,11 @@ def frames_floor(basis, ambient, truth, scale):
     if scale.normals is not None:
         nrm = scale.normals  # (n, m, 3)
     else:
-        geom, _ = default_neighbourhoods(basis, 10, None, None, basis.n_eigs, "chain")
-        nrm = np.broadcast_to(geom.frames[:, None, :, 2], ambient.shape)
+        # The planes of the neighbours each function's fits spanned (the nearer width where blended).
+        nrm = np.empty(ambient.shape)
+        for j, k in enumerate(np.rint(np.atleast_1d(scale.neighbours)).astype(int)):
+            geom, _ = default_neighbourhoods(basis, int(k), None, None, basis.n_eigs, "chain")
+            nrm[:, j] = geom.frames[:, :, 2]
     proj = ambient - np.einsum("nmd,nmd->nm", ambient, nrm)[..., None] * nrm
     return angle_errors(proj, truth).mean(axis=0)
 
@@ -241,7 +244,9 @@ def run(n_points: int, n_eigs: int, seed: int = 0, shape_names=None):
 def report(rows, timing, notes, euler, n_points, n_eigs, command):
     lines = ["# Real shapes: the default eigen-gradient against the best in hindsight", "",
              f"Command: `{command}`. {n_points} area-uniform i.i.d. samples per shape, {n_eigs} eigenpairs, "
-             "point-cloud bases (Voronoi-Laplace), k = 10. Machine: x86_64, 2 cores shared with other jobs "
+             "point-cloud bases (Voronoi-Laplace); the default's fits over its own neighbours (10 where f "
+             "and the positions are clean, 15 where either is noisy), the candidates' eigen-gradients and "
+             "the K1=N step over the paper's 10. Machine: x86_64, 2 cores shared with other jobs "
              "(timings are ratios within one run).", "",
              "Mean angle error (deg) against the ambient gradient projected on the interpolated vertex "
              "normals. `best` is the best in hindsight over the eigen-gradient at K1 in "

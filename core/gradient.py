@@ -467,9 +467,7 @@ def wide_fit_share(basis, a: np.ndarray, points=None, n_embed=None) -> np.ndarra
     if not pose_geometry_noise(basis, points).clean:
         return np.ones(m)
     _, k2 = validation.check_counts(None, n_embed, basis.n_eigs)
-    geom, idx = _neighbourhoods(basis, PAPER_K, points, None, k2, "chain")
-    phi = basis.eigenvectors[:, :k2]
-    sigma = noise_sd(_fit_residuals(geom, idx) @ (a - phi @ (phi.T @ (basis.areas[:, None] * a))))
+    sigma = _noise_at(basis, a, PAPER_K, points, k2)
     spread = np.ptp(a, axis=0)
     rel = np.divide(sigma, spread, out=np.zeros_like(sigma), where=spread > 0)
     low, high = WIDE_FIT_NOISE
@@ -645,8 +643,9 @@ def estimate_noise(basis, f, k: int | None = None, points=None):
     f : array_like, shape (n,) or (n, m)
         Function values at the basis' points.
     k : int or None, optional
-        Neighbours of the local quadratic fits (at least 5; None: :data:`ADAPTIVE_K`, the
-        adaptive default's).
+        Neighbours of the local quadratic fits (at least 5). None: :data:`ADAPTIVE_K` under noisy
+        positions of a point cloud, else the paper's :data:`PAPER_K` (the estimate that sets the
+        adaptive default's width, :func:`wide_fit_share`).
     points : array_like, shape (n, 3), optional
         Positions of a deformed pose; the basis' own by default.
 
@@ -667,11 +666,17 @@ def estimate_noise(basis, f, k: int | None = None, points=None):
     True
     """
     a, single = validation.check_function(f, basis.n_points)
-    geom, idx = _neighbourhoods(basis, neighbour_count(k, True), points, None, basis.n_eigs, "chain")
-    phi = basis.eigenvectors
-    r = a - phi @ (phi.T @ (basis.areas[:, None] * a))
-    sigma = noise_sd(_fit_residuals(geom, idx) @ r)
+    noisy_positions = basis.faces is None and not pose_geometry_noise(basis, points).clean
+    sigma = _noise_at(basis, a, neighbour_count(k, noisy_positions), points, basis.n_eigs)
     return float(sigma[0]) if single else sigma
+
+
+def _noise_at(basis, a: np.ndarray, k: int, points, k2: int) -> np.ndarray:
+    """The noise sd (m,) of f's residual beyond its K2-term reconstruction, from the quadratic
+    fits over k neighbours."""
+    geom, idx = _neighbourhoods(basis, k, points, None, k2, "chain")
+    phi = basis.eigenvectors[:, :k2]
+    return noise_sd(_fit_residuals(geom, idx) @ (a - phi @ (phi.T @ (basis.areas[:, None] * a))))
 
 
 def infer_scale(basis, f, k: int | None = None, points=None, n_embed=None, smooth_geometry=None) -> ScaleEstimate:
