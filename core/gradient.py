@@ -149,7 +149,11 @@ def pose_neighbourhoods(basis, k: int, points=None) -> tuple[PointGeometry, np.n
     k = validation.check_k(k, geom.points.shape[0])
     if basis.faces is not None:
         return _mesh_pose(geom, basis.faces, k)
-    idx = geom.knn_idx if k == geom.knn_idx.shape[1] else knn(geom.points, k, geom.tree)[1]
+    if k == geom.knn_idx.shape[1]:
+        return geom, geom.knn_idx
+    idx = geom.cache.get(("knn", k))
+    if idx is None:
+        idx = geom.cache[("knn", k)] = knn(geom.points, k, geom.tree)[1]
     return geom, idx
 
 
