@@ -337,7 +337,7 @@ def critical_points(basis, f, n_function=None, k: int | None = None, points=None
     values = a[:, 0]
     if n_function is not None:
         validation.check_counts(n_function, None, basis.n_eigs)
-    geom, idx = pose_neighbourhoods(basis, neighbour_count(k, False), points)
+    geom, idx = pose_neighbourhoods(basis, neighbour_count(k), points)
     if idx.shape[1] < 5:
         raise ValueError(f"k must be at least 5 (a local quadratic needs six samples), got {k}")
     scale = None

@@ -73,9 +73,9 @@ DEFAULT_METHOD = "chain"
 DEFAULT_T_FACTOR = 30.0
 #: Neighbours of the fits with an explicit K1 or ``method="paper"``: the paper's k.
 PAPER_K = 10
-#: Neighbours of the adaptive default's tangent planes, stencils and noise estimate: the wider
-#: fit averages the noise of f and of the planes at little cost in bias (chosen on
-#: benchmarks/real_shapes.py; benchmarks/RESULTS.md section 6).
+#: Neighbours of the adaptive default's stencils, smoothing and noise estimate where f is noisy:
+#: the wider fit averages the noise at little cost in bias (chosen on benchmarks/real_shapes.py;
+#: benchmarks/RESULTS.md section 6).
 ADAPTIVE_K = 15
 #: Relative noise of f (its sd over its range) across which the adaptive default's fits widen
 #: from PAPER_K to ADAPTIVE_K neighbours: above the residual of a quadratic fit to clean data
@@ -88,16 +88,15 @@ _MIN_K_WHY = {"chain": "a quadratic through the point has 5 more unknowns",
               "paper": "the 2 x 2 map D Phi needs more than 2 offsets"}
 
 
-def neighbour_count(k, adaptive: bool):
-    """``k`` as given, or the estimate's own: :data:`ADAPTIVE_K` for the adaptive default
-    (``n_function=None``, ``method="chain"``), :data:`PAPER_K` otherwise.
+def neighbour_count(k):
+    """``k`` as given, or the paper's :data:`PAPER_K` for None: the fits with K1 given, the
+    critical points' fans and the Jacobi sets' test (the adaptive default decides its own per
+    function, :func:`wide_fit_share`).
 
     Parameters
     ----------
     k : int or None
         The neighbour count a caller gave (checked where it is used), or None.
-    adaptive : bool
-        Whether the estimate is the adaptive default's.
 
     Returns
     -------
@@ -105,10 +104,10 @@ def neighbour_count(k, adaptive: bool):
 
     Examples
     --------
-    >>> neighbour_count(None, True), neighbour_count(None, False), neighbour_count(12, True)
-    (15, 10, 12)
+    >>> neighbour_count(None), neighbour_count(12)
+    (10, 12)
     """
-    return (ADAPTIVE_K if adaptive else PAPER_K) if k is None else k
+    return PAPER_K if k is None else k
 
 
 def pose_neighbourhoods(basis, k: int, points=None) -> tuple[PointGeometry, np.ndarray]:
@@ -285,7 +284,7 @@ def _prepare(basis, f, n_function, n_embed, k, points, method, smooth_geometry=N
         raise ValueError(f"method must be one of {METHODS}, got {method!r}")
     a, single = validation.check_function(f, basis.n_points)
     k1, k2 = validation.check_counts(n_function, n_embed, basis.n_eigs)
-    geom, idx = _neighbourhoods(basis, neighbour_count(k, False), points, smooth_geometry, k2, method)
+    geom, idx = _neighbourhoods(basis, neighbour_count(k), points, smooth_geometry, k2, method)
     alpha = basis.eigenvectors[:, :k1].T @ (basis.areas[:, None] * a)  # (K1, m)
     return a, single, k1, k2, geom, idx, alpha
 
@@ -403,9 +402,9 @@ def _adaptive(basis, f, k, points, n_embed, smooth_geometry):
     """The adaptive default (:mod:`eigengrad.scale`): the checked f, whether it was one function,
     the function differentiated F (n, m), the gradient (n, m, 3) and the ScaleEstimate.
 
-    With ``k=None`` the fits span :data:`PAPER_K` neighbours where f and the positions are clean
-    and :data:`ADAPTIVE_K` where either is noisy (a wider fit averages noise and costs bias),
-    blended per function between the two by its relative noise (:func:`wide_fit_share`).
+    With ``k=None`` the fits span :data:`PAPER_K` neighbours where f is clean and :data:`ADAPTIVE_K`
+    where it is noisy (a wider fit averages noise and costs bias), blended per function between
+    the two by its relative noise (:func:`wide_fit_share`).
     """
     a, single = validation.check_function(f, basis.n_points)
     _, k2 = validation.check_counts(None, n_embed, basis.n_eigs)
@@ -421,12 +420,21 @@ def _adaptive(basis, f, k, points, n_embed, smooth_geometry):
         F, g, est = next(iter(parts.values()))[1]
     else:
         F, g = np.zeros(a.shape), np.zeros(a.shape + (3,))
-        for count, (columns, (Fc, gc, _)) in parts.items():
+        normals = None
+        for count, (columns, (Fc, gc, ec)) in parts.items():
             weight = share[columns] if count == ADAPTIVE_K else 1.0 - share[columns]
             F[:, columns] += weight * Fc
             g[:, columns] += weight[:, None] * gc
+            if ec.normals is not None:
+                normals = np.zeros(g.shape) if normals is None else normals
+                normals[:, columns] += weight[:, None] * ec.normals
         # The estimate reported for a blended function is that of the fit with the larger share.
         est = _merged_estimates(parts[PAPER_K], parts[ADAPTIVE_K], share >= 0.5)
+        if normals is not None:
+            # Under noisy positions each width has its own planes: the blend goes in their mean.
+            normals /= np.linalg.norm(normals, axis=2, keepdims=True)
+            g -= np.einsum("nmd,nmd->nm", g, normals)[..., None] * normals
+            est = dataclasses.replace(est, normals=normals)
     est = dataclasses.replace(est, neighbours=PAPER_K + share * (ADAPTIVE_K - PAPER_K))
     return a, single, F, g, _one_function(est) if single else est
 
@@ -435,9 +443,10 @@ def wide_fit_share(basis, a: np.ndarray, points=None, n_embed=None) -> np.ndarra
     """Per function, the share of the adaptive default's fits over :data:`ADAPTIVE_K` neighbours
     (against :data:`PAPER_K`).
 
-    1 under noisy positions of a point cloud, 0 on a mesh basis (its vertices are kept as they
-    are); otherwise it rises from 0 to 1, in ``log`` of f's relative noise (at the paper's k),
-    across :data:`WIDE_FIT_NOISE`: clean functions keep the narrower, less biased fit.
+    0 on a mesh basis (its vertices are kept as they are); on a point cloud it rises from 0 to 1,
+    in ``log`` of f's relative noise read at the paper's k (:func:`estimate_noise`), across
+    :data:`WIDE_FIT_NOISE`: clean functions keep the narrower, less biased fit. Noise in the
+    positions counts through f: its values at displaced points are noisy to the fits.
 
     Parameters
     ----------
@@ -468,8 +477,6 @@ def wide_fit_share(basis, a: np.ndarray, points=None, n_embed=None) -> np.ndarra
     m = a.shape[1]
     if basis.faces is not None:
         return np.zeros(m)
-    if not pose_geometry_noise(basis, points).clean:
-        return np.ones(m)
     _, k2 = validation.check_counts(None, n_embed, basis.n_eigs)
     sigma = _noise_at(basis, a, PAPER_K, points, k2)
     spread = np.ptp(a, axis=0)
@@ -481,14 +488,18 @@ def wide_fit_share(basis, a: np.ndarray, points=None, n_embed=None) -> np.ndarra
 def _merged_estimates(narrow, wide, pick_wide: np.ndarray) -> ScaleEstimate:
     """One ScaleEstimate over all functions from those of two column sets ``(columns, (F, g,
     est))``: each function's from the wide fit where ``pick_wide``, else from the narrow one."""
+    parts = [(columns, choose, est) for (columns, (_, _, est)), choose in ((narrow, ~pick_wide), (wide, pick_wide))]
     fields = {}
-    for name in ("noise", "relative_noise", "n_function", "kept", "weights", "rounds"):
-        parts = [(columns, choose, np.asarray(getattr(est, name)))
-                 for (columns, (_, _, est)), choose in ((narrow, ~pick_wide), (wide, pick_wide))]
-        out = np.zeros(parts[0][2].shape[:-1] + pick_wide.shape, dtype=parts[0][2].dtype)
-        for columns, choose, values in parts:
-            out[..., columns & choose] = values[..., choose[columns]]
-        fields[name] = out
+    for name in ("noise", "relative_noise", "n_function", "kept", "weights", "rounds", "stencil", "normals"):
+        if getattr(parts[0][2], name) is None:  # both passes see the same positions
+            fields[name] = None
+            continue
+        axis = 1 if name == "normals" else -1  # normals are (n, m, 3)
+        first = np.moveaxis(np.asarray(getattr(parts[0][2], name)), axis, -1)
+        out = np.zeros(first.shape[:-1] + pick_wide.shape, dtype=first.dtype)
+        for columns, choose, est in parts:
+            out[..., columns & choose] = np.moveaxis(np.asarray(getattr(est, name)), axis, -1)[..., choose[columns]]
+        fields[name] = np.moveaxis(out, -1, axis)
     return ScaleEstimate(**fields)
 
 
@@ -555,7 +566,8 @@ def adaptive_gradient(basis, f, k: int | None = None, points=None, n_embed=None,
     f : array_like, shape (n,) or (n, m)
         Function values at the basis' points.
     k : int or None, optional
-        Neighbours of the tangent-plane fits (None: :data:`ADAPTIVE_K`).
+        Neighbours of the tangent-plane fits (None: 10 or 15 by the noise in f,
+        :func:`wide_fit_share`).
     points : array_like, shape (n, 3), optional
         Positions of a deformed pose; the basis' own by default.
     n_embed : int, optional
@@ -647,9 +659,8 @@ def estimate_noise(basis, f, k: int | None = None, points=None):
     f : array_like, shape (n,) or (n, m)
         Function values at the basis' points.
     k : int or None, optional
-        Neighbours of the local quadratic fits (at least 5). None: :data:`ADAPTIVE_K` under noisy
-        positions of a point cloud, else the paper's :data:`PAPER_K` (the estimate that sets the
-        adaptive default's width, :func:`wide_fit_share`).
+        Neighbours of the local quadratic fits (at least 5). None: the paper's :data:`PAPER_K`
+        (the estimate that sets the adaptive default's width, :func:`wide_fit_share`).
     points : array_like, shape (n, 3), optional
         Positions of a deformed pose; the basis' own by default.
 
@@ -670,8 +681,7 @@ def estimate_noise(basis, f, k: int | None = None, points=None):
     True
     """
     a, single = validation.check_function(f, basis.n_points)
-    noisy_positions = basis.faces is None and not pose_geometry_noise(basis, points).clean
-    sigma = _noise_at(basis, a, neighbour_count(k, noisy_positions), points, basis.n_eigs)
+    sigma = _noise_at(basis, a, neighbour_count(k), points, basis.n_eigs)
     return float(sigma[0]) if single else sigma
 
 
@@ -780,8 +790,9 @@ def eigen_gradient(basis, f, n_function=None, n_embed=None, t=None, k: int | Non
         Diffusion time, in the points' units squared (default ``30 d0^2``, d0 the mean distance
         to the k nearest neighbours).
     k : int or None, optional
-        Neighbours of the tangent-plane fits. None: :data:`ADAPTIVE_K` (15) under the adaptive
-        default, the paper's :data:`PAPER_K` (10) with K1 given or ``method="paper"``.
+        Neighbours of the tangent-plane fits. None: under the adaptive default the paper's
+        :data:`PAPER_K` (10) where f is clean and :data:`ADAPTIVE_K` (15) where it is noisy,
+        blended between (:func:`wide_fit_share`); with K1 given or ``method="paper"``, 10.
     points : array_like, shape (n, 3), optional
         Positions of a deformed (isometric) pose of the same shape; the spectral part is reused
         and the tangent planes come from the pose.

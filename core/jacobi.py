@@ -290,7 +290,7 @@ def jacobi_set(basis, f, g, n_function=None, k: int | None = None, points=None, 
     if n_function is not None:
         validation.check_counts(n_function, None, basis.n_eigs)
 
-    geom, idx = pose_neighbourhoods(basis, neighbour_count(k, False), points)
+    geom, idx = pose_neighbourhoods(basis, neighbour_count(k), points)
     both = np.concatenate([fa, ga], axis=1)
     # Default: each function's adaptive scale (eigengrad.scale), as eigen_gradient's.
     grads, inferred = gradient_and_scale(basis, both, n_function=n_function, k=k, points=points)
