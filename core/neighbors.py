@@ -349,7 +349,8 @@ def quadratic_gradient_weights(uv: np.ndarray) -> np.ndarray:
         rows = _cholesky_solve(np.linalg.cholesky(XtX), unit)
     except np.linalg.LinAlgError:  # not positive definite to rounding: the general solver
         rows = np.linalg.solve(XtX, unit)
-    weights = np.matmul(np.ascontiguousarray(np.swapaxes(rows, 1, 2)), Xt)  # contiguous: 3x faster
+    # A contiguous left factor: numpy's batched product is much slower on a transposed view.
+    weights = np.matmul(np.ascontiguousarray(np.swapaxes(rows, 1, 2)), Xt)
     weights /= scale[:, None, None]
     return weights
 
