@@ -78,8 +78,8 @@ PAPER_K = 10
 #: benchmarks/RESULTS.md section 6).
 ADAPTIVE_K = 15
 #: Relative noise of f (its sd over its range) across which the adaptive default's fits widen
-#: from PAPER_K to ADAPTIVE_K neighbours: above the residual of a quadratic fit to clean data
-#: on the benchmarks' shapes (at most 3e-4), below 1% noise.
+#: from PAPER_K to ADAPTIVE_K neighbours: between what a quadratic fit leaves of clean data and
+#: the smallest noise of benchmarks/real_shapes.py (benchmarks/RESULTS.md section 6).
 WIDE_FIT_NOISE = (1e-3, 5e-3)
 _CHUNK = 16384
 #: Fewest neighbours for the tangent-plane fits of each method.
