@@ -13,7 +13,7 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.spatial import cKDTree
 
-__all__ = ["knn", "mean_spacing", "tangent_frames", "offset_frames", "project_to_frames", "quadratic_design", "transposed_quadratic_design", "quadratic_gradient",
+__all__ = ["knn", "mean_spacing", "tangent_frames", "offset_frames", "project_to_frames", "quadratic_design", "transposed_quadratic_design", "fit_ridge", "quadratic_gradient",
            "quadratic_gradient_weights", "quadratic_normal_equations", "mesh_ring_neighbours", "normal_frames", "refine_normals",
            "mesh_gradient_weights", "mesh_stencil_weights", "linear_precision_error"]
 
@@ -185,7 +185,7 @@ def refine_normals(offsets: np.ndarray, frames: np.ndarray) -> np.ndarray:
     u, v, w = local[..., 0], local[..., 1], local[..., 2]
     X = quadratic_design(u, v, constant=False)
     XtX = np.matmul(np.swapaxes(X, 1, 2), X)
-    XtX += 1e-12 * np.trace(XtX, axis1=1, axis2=2)[:, None, None] * np.eye(X.shape[-1])
+    XtX += fit_ridge(XtX)
     coef = np.linalg.solve(XtX, np.matmul(np.swapaxes(X, 1, 2), w[..., None]))[..., 0]
     scale = np.sqrt((u * u + v * v).mean(axis=1))
     slope_u, slope_v = coef[:, 0] / scale, coef[:, 1] / scale
@@ -197,6 +197,29 @@ def refine_normals(offsets: np.ndarray, frames: np.ndarray) -> np.ndarray:
     t1 /= np.linalg.norm(t1, axis=1, keepdims=True)
     t2 = np.cross(normal, t1)
     return np.stack([t1, t2, normal], axis=2)
+
+
+def fit_ridge(normal_matrix: np.ndarray) -> np.ndarray:
+    """The ridge the local fits add to their normal matrices: 1e-12 of each one's trace.
+
+    Parameters
+    ----------
+    normal_matrix : ndarray, shape (n, d, d)
+        A batch of normal matrices.
+
+    Returns
+    -------
+    ndarray, shape (n, d, d)
+        ``1e-12 trace(M) I`` for each matrix ``M``.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from eigengrad import neighbors
+    >>> neighbors.fit_ridge(np.broadcast_to(np.eye(2), (1, 2, 2)))[0].tolist()
+    [[2e-12, 0.0], [0.0, 2e-12]]
+    """
+    return 1e-12 * np.trace(normal_matrix, axis1=1, axis2=2)[:, None, None] * np.eye(normal_matrix.shape[-1])
 
 
 def quadratic_design(u: np.ndarray, v: np.ndarray, constant: bool = True) -> np.ndarray:
@@ -310,7 +333,7 @@ def quadratic_normal_equations(uv: np.ndarray):
     Xt, scale = transposed_quadratic_design(uv[..., 0], uv[..., 1], constant=True, point_first=True)
     X = np.swapaxes(Xt, 1, 2)  # the point itself samples (0, 0)
     XtX = np.matmul(Xt, X)
-    XtX += 1e-12 * np.trace(XtX, axis1=1, axis2=2)[:, None, None] * np.eye(X.shape[-1])
+    XtX += fit_ridge(XtX)
     return X, XtX, scale
 
 

@@ -32,7 +32,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 
-from .neighbors import transposed_quadratic_design
+from .neighbors import fit_ridge, transposed_quadratic_design
 from .scale import averaging_matrix, fit_residual_weights, stencil_matrix
 from .solvers.threads import over_row_blocks
 
@@ -183,10 +183,8 @@ def stencil_ladder(points: np.ndarray, frames: np.ndarray, neighbor_idx: np.ndar
 
 
 def _ridge_solve(matrix: np.ndarray, rhs: np.ndarray) -> np.ndarray:
-    """Batched ``matrix x = rhs`` with a ridge of 1e-12 of each matrix's trace (as the fits of
-    :mod:`eigengrad.neighbors`)."""
-    ridge = 1e-12 * np.trace(matrix, axis1=1, axis2=2)[:, None, None] * np.eye(matrix.shape[-1])
-    return np.linalg.solve(matrix + ridge, rhs)
+    """Batched ``matrix x = rhs`` with the local fits' ridge (:func:`eigengrad.neighbors.fit_ridge`)."""
+    return np.linalg.solve(matrix + fit_ridge(matrix), rhs)
 
 
 def ladder_gradients(ladder: StencilLadder, values: np.ndarray) -> np.ndarray:
