@@ -16,6 +16,11 @@ Rules (h in length^2; s the mean distance to the 10 nearest neighbours):
 - ``adaptive``: :func:`eigengrad.laplacian.adaptive_h`, ``c(q) s_ref^(2 - 2b) sbar^(2b)`` with c
   from the sampling's irregularity q; its variants change its constants (R = SPACING_ROUNDS,
   C_REF, b = SPACING_EXPONENT).
+
+Quadratures: ``areas``, the paper's ``L = G D``; ``moments``, the kernel reweighted so that its
+tangential first moments vanish and normalised by its second moments
+(:mod:`eigengrad.quadrature`), measured for the global and adaptive widths. The pointwise
+operators' default is ``adaptive, moments``.
 """
 
 from __future__ import annotations
@@ -31,9 +36,14 @@ from scipy.spatial import ConvexHull
 from eigengrad import laplacian as lap
 from eigengrad import shapes
 from eigengrad.areas import voronoi_areas
+from eigengrad.quadrature import moment_stiffness
 from eigengrad.reproduce import paper_tables
 
 FUNCS = ("x", "x^2", "e^x")
+#: Rules also measured with the moment-corrected quadrature (the others: the paper's areas only).
+MOMENT_RULES = ("global", "adaptive")
+#: The pointwise operators' default: the adaptive width with the moment-corrected quadrature.
+DEFAULT = ("adaptive", "moments")
 
 
 def table2_errors(L, p) -> list[float]:
@@ -60,7 +70,7 @@ RULES = {
     "global x2": lambda g: 2.0 * lap.global_h(g),
     "local c=3, R=3": local(3.0, 3),
     "local c=3, R=100": local(3.0, 100),
-    "adaptive (default)": lap.adaptive_h,
+    "adaptive": lap.adaptive_h,
     "adaptive, R=100": adaptive_variant(rounds=100),
     "adaptive, R=1000": adaptive_variant(rounds=1000),
     "adaptive, C_REF=2.5": adaptive_variant(c_ref=2.5),
@@ -114,9 +124,11 @@ def bunny_check(n_eigs: int = 30) -> list[str]:
              f"{lap.sampling_irregularity(g):.3f})", "",
              "Against the mesh's cotangent Laplacian: eigenvalues 1 to "
              f"{n_eigs - 1} (median and largest relative difference), and the Laplacian of the "
-             "coordinates (the mean-curvature normal; median relative difference per vertex).", "",
-             "| operator, width | nnz/row | eigenvalues: median / max diff (%) | L p: median diff (%) |",
-             "|---|---|---|---|"]
+             "coordinates (the mean-curvature normal; median relative difference per vertex), with the "
+             "paper's quadrature and with the moments'.", "",
+             "| operator, width | nnz/row | eigenvalues: median / max diff (%) | L p: median diff (%), areas "
+             "| L p, moments |",
+             "|---|---|---|---|---|"]
     for kind in ("Voronoi-L", "mesh-L"):
         for h in ("global", "adaptive"):
             basis = (SpectralBasis.from_points(v, n_eigs, h=h) if kind == "Voronoi-L"
@@ -125,8 +137,10 @@ def bunny_check(n_eigs: int = 30) -> list[str]:
             W = lap.gaussian_weights(g, lap.resolve_h(h, g))
             lp = lap.laplacian_from_weights(W, basis.areas) @ v
             d = np.linalg.norm(lp - cot_lp, axis=1) / np.maximum(np.linalg.norm(cot_lp, axis=1), 1e-300)
+            lp_moments = (lap.voronoi_laplacian(v, h=h)[0] if kind == "Voronoi-L" else lap.mesh_laplacian(v, f, h=h)[0]) @ v
+            d_moments = np.linalg.norm(lp_moments - cot_lp, axis=1) / np.maximum(np.linalg.norm(cot_lp, axis=1), 1e-300)
             lines.append(f"| {kind}, h=\"{h}\" | {W.nnz / v.shape[0] + 1:.0f} | {np.median(rel):.1f} / "
-                         f"{rel.max():.1f} | {100 * np.median(d):.1f} |")
+                         f"{rel.max():.1f} | {100 * np.median(d):.1f} | {100 * np.median(d_moments):.1f} |")
     return lines + [""]
 
 
@@ -153,9 +167,15 @@ def main(argv=None) -> int:
             nnz = W.nnz / n + 1.0
             if nnz_global is None:
                 nnz_global = lap.gaussian_weights(g, lap.global_h(g)).nnz / n + 1.0
-            row = ([nnz, nnz / nnz_global] + table2_errors(lap.laplacian_from_weights(W, vor_areas), p)
-                   + table2_errors(lap.laplacian_from_weights(W, mesh_areas), p))
-            acc.setdefault((label, n, key), {}).setdefault(name, []).append(row)
+            quadratures = {"areas": lap.laplacian_from_weights}
+            if name in MOMENT_RULES:
+                quadratures["moments"] = lambda W, a: lap.laplacian_from_stiffness(
+                    *moment_stiffness(g.points, g.frames, W, a))
+            for quadrature, build in quadratures.items():
+                row = ([nnz, nnz / nnz_global] + table2_errors(build(W, vor_areas), p)
+                       + table2_errors(build(W, mesh_areas), p))
+                label_q = f"{name}, {quadrature}" + (" (default)" if (name, quadrature) == DEFAULT else "")
+                acc.setdefault((label, n, key), {}).setdefault(label_q, []).append(row)
         print(f"{label} n={n} seed {seed} done ({time.perf_counter() - t0:.0f} s)", flush=True)
 
     lines = []

@@ -11,6 +11,11 @@ so that ``L = G D``. The three operators differ only in the area weights ``A``:
 Sign: ``L f`` approximates the Laplace-Beltrami operator, negative semi-definite (``L x = -2 x``
 on the unit sphere).
 
+Quadrature: the paper's area weights (``quadrature="areas"``, ``L = G D``), or, the pointwise
+operators' default, the same kernel reweighted so that its tangential first moments vanish and
+normalised by its second moments (:mod:`eigengrad.quadrature`, ``quadrature="moments"``), which
+removes the error irregular samples put into the paper's form. Spectral bases use the paper's.
+
 Kernel width ``h``: one number (:func:`global_h`, the spectral bases' default), or one per point
 with ``h_ij = (h_i + h_j) / 2`` in the kernel (:func:`adaptive_h`, the pointwise operators'
 default), which follows the local spacing and keeps ``G`` symmetric.
@@ -27,6 +32,7 @@ from scipy.spatial import Delaunay, cKDTree
 from . import validation
 from .areas import mesh_vertex_areas, triangle_areas, voronoi_areas
 from .neighbors import knn, mean_spacing, project_to_frames, tangent_frames
+from .quadrature import moment_stiffness
 
 __all__ = [
     "voronoi_laplacian",
@@ -43,6 +49,8 @@ __all__ = [
     "smoothed_spacing",
     "sampling_irregularity",
     "DEFAULT_TRUNCATION",
+    "QUADRATURES",
+    "laplacian_from_stiffness",
 ]
 
 #: The single-width rule ``h = DEFAULT_H_FACTOR * s90^2`` (:func:`global_h`), with s90 the 90th
@@ -73,6 +81,8 @@ C_RANGE = (0.9, 4.0)
 #: The adaptive width never puts more points under the kernel, on average, than this many times
 #: the single-width rule does on the same points (the eigensolve's cost grows with them).
 NEIGHBOUR_BUDGET = 1.4
+#: The pointwise operators' quadratures: the default first, then the paper's ``L = G D``.
+QUADRATURES = ("moments", "areas")
 
 
 @dataclass
@@ -449,7 +459,24 @@ def laplacian_from_weights(W: sp.csr_matrix, areas: np.ndarray) -> sp.csr_matrix
     return (L - sp.diags(np.asarray(L.sum(axis=1)).ravel())).tocsr()
 
 
-def voronoi_laplacian(points, h=None, truncation: float = DEFAULT_TRUNCATION):
+def laplacian_from_stiffness(S: sp.csr_matrix, mass: np.ndarray) -> sp.csr_matrix:
+    """``L = diag(mass)^-1 (S - diag(S 1))``: rows summing to zero."""
+    L = S - sp.diags(np.asarray(S.sum(axis=1)).ravel())
+    return (sp.diags(1.0 / mass) @ L).tocsr()
+
+
+def pointwise_laplacian(geometry: PointGeometry, areas: np.ndarray, h, truncation: float,
+                        quadrature: str) -> sp.csr_matrix:
+    """The Gaussian operator of :func:`voronoi_laplacian` and :func:`mesh_laplacian` on any areas."""
+    quadrature = validation.check_choice(quadrature, QUADRATURES, "quadrature")
+    W = gaussian_weights(geometry, operator_h(h, geometry), truncation)
+    if quadrature == "areas":
+        return laplacian_from_weights(W, areas)
+    S, mass = moment_stiffness(geometry.points, geometry.frames, W, areas)
+    return laplacian_from_stiffness(S, mass)
+
+
+def voronoi_laplacian(points, h=None, truncation: float = DEFAULT_TRUNCATION, quadrature: str = "moments"):
     """The paper's point-cloud operator ("Voronoi-Laplace").
 
     Parameters
@@ -463,12 +490,19 @@ def voronoi_laplacian(points, h=None, truncation: float = DEFAULT_TRUNCATION):
         irregularly sampled points (benchmarks/RESULTS.md, "Uneven sampling").
     truncation : float, optional
         The kernel is dropped where it falls below this fraction of its peak.
+    quadrature : {"moments", "areas"}, optional
+        ``"moments"``: the kernel reweighted so that every point's tangential first moment
+        vanishes, normalised by its second moment (:func:`eigengrad.quadrature.moment_stiffness`);
+        exact for linear functions on a plane and far less sensitive to irregular sampling.
+        ``"areas"``: the paper's ``L = G D`` with the Voronoi areas.
 
     Returns
     -------
     L : scipy.sparse.csr_matrix, shape (n, n)
         ``L @ f`` approximates the Laplace-Beltrami of f (negative semi-definite sign: on the unit
-        sphere ``L @ x`` is about ``-2 x``), in the units of f per unit length squared.
+        sphere ``L @ x`` is about ``-2 x``), in the units of f per unit length squared. Rows sum
+        to zero; ``diag(A) @ L`` is symmetric for ``"areas"``, ``diag(m) @ L`` with the
+        second-moment mass m for ``"moments"``.
     areas : ndarray, shape (n,)
         Voronoi areas ``A``, in the points' units squared.
 
@@ -485,8 +519,7 @@ def voronoi_laplacian(points, h=None, truncation: float = DEFAULT_TRUNCATION):
     """
     geom = point_geometry(points)
     areas = voronoi_areas(geom.points, geom.tree, geom.frames)
-    W = gaussian_weights(geom, operator_h(h, geom), truncation)
-    return laplacian_from_weights(W, areas), areas
+    return pointwise_laplacian(geom, areas, h, truncation, quadrature), areas
 
 
 def mesh_geometry(vertices, faces):
@@ -514,7 +547,7 @@ def mesh_geometry(vertices, faces):
     return geom, f, areas
 
 
-def mesh_laplacian(vertices, faces, h=None, truncation: float = DEFAULT_TRUNCATION):
+def mesh_laplacian(vertices, faces, h=None, truncation: float = DEFAULT_TRUNCATION, quadrature: str = "moments"):
     """Belkin-Sun-Wang 2008 mesh-Laplace: Gaussian weights with one-third one-ring areas.
 
     Parameters
@@ -527,6 +560,8 @@ def mesh_laplacian(vertices, faces, h=None, truncation: float = DEFAULT_TRUNCATI
         As for :func:`voronoi_laplacian` (None: :func:`adaptive_h` of the vertices).
     truncation : float, optional
         As for :func:`voronoi_laplacian`.
+    quadrature : {"moments", "areas"}, optional
+        As for :func:`voronoi_laplacian`; ``"areas"`` is Belkin-Sun-Wang's ``L = G D``.
 
     Returns
     -------
@@ -545,8 +580,7 @@ def mesh_laplacian(vertices, faces, h=None, truncation: float = DEFAULT_TRUNCATI
     True
     """
     geom, _, areas = mesh_geometry(vertices, faces)
-    W = gaussian_weights(geom, operator_h(h, geom), truncation)
-    return laplacian_from_weights(W, areas), areas
+    return pointwise_laplacian(geom, areas, h, truncation, quadrature), areas
 
 
 def pcd_laplacian(points, h=None, truncation: float = DEFAULT_TRUNCATION):

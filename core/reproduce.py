@@ -121,7 +121,7 @@ def _mean_over(seeds, fn):
 
 
 def table2(seeds=(0, 1, 2), sampler: str = SAMPLER, with_pcd: bool = True, contrast: float = CONTRAST,
-           spacing: str = "cvt", h=None) -> dict:
+           spacing: str = "cvt", h=None, quadrature: str = "moments") -> dict:
     """Table 2: L2 / Linf errors (%) of ``L f`` for x, x^2, e^x on the three spheres.
 
     Parameters
@@ -139,6 +139,8 @@ def table2(seeds=(0, 1, 2), sampler: str = SAMPLER, with_pcd: bool = True, contr
     h : float, str or None, optional
         The kernel width of every operator (None: the default; ``"global"``: the single
         width).
+    quadrature : {"moments", "areas"}, optional
+        Voronoi-L's and mesh-L's quadrature (``"areas"``: the paper's ``L = G D``).
 
     Returns
     -------
@@ -160,8 +162,8 @@ def table2(seeds=(0, 1, 2), sampler: str = SAMPLER, with_pcd: bool = True, contr
     funcs = [shapes.FUNCTIONS[k] for k in ("x", "x^2", "e^x")]
     for sphere in ("uniform_2562", "nonuniform_5000", "nonuniform_10000"):
         use = (0,) if sphere.startswith("uniform") else seeds
-        ops = {"mesh-L": lambda p, f: mesh_laplacian(p, f, h=h)[0],
-               "Voronoi-L": lambda p, f: voronoi_laplacian(p, h=h)[0]}
+        ops = {"mesh-L": lambda p, f: mesh_laplacian(p, f, h=h, quadrature=quadrature)[0],
+               "Voronoi-L": lambda p, f: voronoi_laplacian(p, h=h, quadrature=quadrature)[0]}
         if with_pcd:
             ops["PCD-L"] = lambda p, f: pcd_laplacian(p, h=h)
         out[sphere] = {}
@@ -467,6 +469,8 @@ def main(argv=None) -> int:
     parser.add_argument("--h", default=None, choices=("global", "adaptive"),
                         help="kernel width of every operator (default: the library's; 'global': the single "
                              "width of earlier versions)")
+    parser.add_argument("--quadrature", default="moments", choices=("moments", "areas"),
+                        help="Table 2's Voronoi-L and mesh-L quadrature ('areas': the paper's L = G D)")
     parser.add_argument("--no-real-shape", action="store_true", help="skip the bunny check (needs pymeshlab)")
     parser.add_argument("--method", default=None, choices=("chain", "paper"),
                         help="Step 3 estimator for Table 3 and figure 3(b) (default: eigen_gradient's)")
@@ -480,7 +484,8 @@ def main(argv=None) -> int:
     parts = set(args.only or ("table2", "table3", "figure3b"))
     results = {}
     if "table2" in parts:
-        results["table2"] = table2(seeds, args.sampler, not args.no_pcd, args.contrast, args.spacing, h=args.h)
+        results["table2"] = table2(seeds, args.sampler, not args.no_pcd, args.contrast, args.spacing, h=args.h,
+                                   quadrature=args.quadrature)
     if "table3" in parts:
         results["table3"] = table3(seeds, args.sampler, method=args.method, contrast=args.contrast,
                                    spacing=args.spacing, h=args.h)
@@ -491,7 +496,7 @@ def main(argv=None) -> int:
         results["real_shape"] = real_shape_check()
     text, misses = report(results, paper_tables())
     header = (f"Sampler: {args.sampler}, contrast {args.contrast:g}, spacing {args.spacing}, h={args.h or 'default'}, "
-              f"smooth_geometry={args.smooth_geometry}, method={args.method or 'default'}, seeds {list(seeds)}; "
+              f"quadrature={args.quadrature}, smooth_geometry={args.smooth_geometry}, method={args.method or 'default'}, seeds {list(seeds)}; "
               f"{platform.machine()}, Python "
               f"{platform.python_version()}, numpy {np.__version__}; {time.perf_counter() - t0:.0f} s\n")
     print(header)

@@ -15,6 +15,7 @@ __all__ = [
     "check_vectors",
     "check_k",
     "check_positive",
+    "check_choice",
     "check_distinct",
     "check_counts",
 ]
@@ -364,6 +365,44 @@ def check_count(value, name: str) -> int:
     if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 0:
         raise ValueError(f"{name} must be a non-negative integer, got {value!r}")
     return int(value)
+
+
+def check_choice(value, choices: tuple, name: str):
+    """Check that ``value`` is one of ``choices``, or raise.
+
+    Parameters
+    ----------
+    value : object
+        The argument.
+    choices : tuple of str
+        The accepted names.
+    name : str
+        The argument's name, used in error messages.
+
+    Returns
+    -------
+    object
+        ``value``.
+
+    Raises
+    ------
+    ValueError
+        If ``value`` is not among ``choices``.
+
+    Examples
+    --------
+    >>> from eigengrad import validation
+    >>> validation.check_choice("areas", ("moments", "areas"), "quadrature")
+    'areas'
+    >>> try:
+    ...     validation.check_choice("gauss", ("moments", "areas"), "quadrature")
+    ... except ValueError as exc:
+    ...     print(exc)
+    quadrature must be one of ('moments', 'areas'), got 'gauss'
+    """
+    if not isinstance(value, str) or value not in choices:
+        raise ValueError(f"{name} must be one of {tuple(choices)}, got {value!r}")
+    return value
 
 
 def check_positive(value, name: str):

@@ -31,27 +31,40 @@ def operators(icosphere):
     return {"Voronoi-L": eg.voronoi_laplacian(v), "mesh-L": eg.mesh_laplacian(v, f)}
 
 
+@pytest.fixture(scope="module")
+def paper_operators(icosphere):
+    v, f = icosphere
+    return {"Voronoi-L": eg.voronoi_laplacian(v, quadrature="areas"),
+            "mesh-L": eg.mesh_laplacian(v, f, quadrature="areas")}
+
+
 def relative_errors(L, points, fn):
     truth = shapes.sphere_laplacian(fn, points)
     e = L @ fn.value(points) - truth
     return np.linalg.norm(e) / np.linalg.norm(truth), np.abs(e).max() / np.abs(truth).max()
 
 
-# Measured on the 2562-vertex icosphere with the default h (L2 / Linf relative error):
-#   Voronoi-L: x 1.87% / 3.13%, x^2 2.20% / 2.20%;  mesh-L: x 2.29% / 3.09%, x^2 2.29% / 2.64%.
+# Measured on the 2562-vertex icosphere with the defaults (L2 / Linf relative error):
+#   Voronoi-L and mesh-L alike: x 0.012% / 0.016%, x^2 1.65% / 1.64%, e^x 1.28% / 1.61%.
+# The paper's quadrature (``quadrature="areas"``): Voronoi-L x 1.87% / 3.13%, x^2 2.20% / 2.20%;
+# mesh-L x 2.29% / 3.09%, x^2 2.29% / 2.64%.
 LAPLACIAN_BOUNDS = {
-    ("Voronoi-L", "x"): (0.0195, 0.0325), ("Voronoi-L", "x^2"): (0.023, 0.023),
-    ("mesh-L", "x"): (0.0235, 0.032), ("mesh-L", "x^2"): (0.0235, 0.0275),
+    ("moments", "Voronoi-L", "x"): (0.0002, 0.0002), ("moments", "Voronoi-L", "x^2"): (0.0175, 0.0175),
+    ("moments", "Voronoi-L", "e^x"): (0.014, 0.0175), ("moments", "mesh-L", "x"): (0.0002, 0.0002),
+    ("moments", "mesh-L", "x^2"): (0.0175, 0.0175), ("moments", "mesh-L", "e^x"): (0.014, 0.0175),
+    ("areas", "Voronoi-L", "x"): (0.0195, 0.0325), ("areas", "Voronoi-L", "x^2"): (0.023, 0.023),
+    ("areas", "mesh-L", "x"): (0.0235, 0.032), ("areas", "mesh-L", "x^2"): (0.0235, 0.0275),
 }
 
 
-@pytest.mark.parametrize("op, fname", sorted(LAPLACIAN_BOUNDS))
-def test_laplacian_of_x_and_x_squared_on_the_sphere(icosphere, operators, op, fname):
+@pytest.mark.parametrize("quadrature, op, fname", sorted(LAPLACIAN_BOUNDS))
+def test_laplacian_of_x_x_squared_and_exp_x_on_the_sphere(icosphere, operators, paper_operators, quadrature,
+                                                          op, fname):
     v = icosphere[0]
-    L, _ = operators[op]
+    L, _ = (operators if quadrature == "moments" else paper_operators)[op]
     l2, linf = relative_errors(L, v, shapes.FUNCTIONS[fname])
-    b2, binf = LAPLACIAN_BOUNDS[(op, fname)]
-    assert l2 <= b2 and linf <= binf, f"{op} {fname}: L2 {100 * l2:.2f}%, Linf {100 * linf:.2f}%"
+    b2, binf = LAPLACIAN_BOUNDS[(quadrature, op, fname)]
+    assert l2 <= b2 and linf <= binf, f"{quadrature} {op} {fname}: L2 {100 * l2:.2f}%, Linf {100 * linf:.2f}%"
 
 
 def test_laplacian_of_x_is_minus_two_x(icosphere, operators):
@@ -72,9 +85,9 @@ def test_rows_sum_to_zero(operators, op):
 
 
 @pytest.mark.parametrize("op", ["Voronoi-L", "mesh-L"])
-def test_structure_l_equals_g_d(operators, op):
+def test_structure_l_equals_g_d(paper_operators, op):
     """G = L D^-1 is symmetric, hence D^{1/2} L D^{-1/2} = D^{1/2} G D^{1/2} is too."""
-    L, areas = operators[op]
+    L, areas = paper_operators[op]
     G = (L @ sp.diags(1.0 / areas)).tocsr()
     assert abs(G - G.T).max() <= 1e-12 * abs(G).max()
     S = (sp.diags(np.sqrt(areas)) @ L @ sp.diags(1.0 / np.sqrt(areas))).tocsr()
@@ -86,7 +99,7 @@ def test_entries_are_the_gaussian_kernel_times_the_areas(small_icosphere):
     truncation, zero elsewhere (checked against all pairs)."""
     v = small_icosphere[0]
     h = 0.02
-    L, areas = eg.voronoi_laplacian(v, h=h)
+    L, areas = eg.voronoi_laplacian(v, h=h, quadrature="areas")
     d2 = ((v[:, None, :] - v[None, :, :]) ** 2).sum(-1)
     kernel = np.exp(-d2 / (4 * h)) / (4 * np.pi * h * h)
     inside = (d2 < 4 * np.log(1 / DEFAULT_TRUNCATION) * h) & ~np.eye(len(v), dtype=bool)
@@ -107,7 +120,7 @@ def test_scalar_and_constant_per_point_h_agree(small_icosphere):
 def test_per_point_h_is_symmetric_in_g(small_icosphere):
     v = small_icosphere[0]
     h = 0.01 * (1.5 + v[:, 2])  # smooth, positive
-    L, areas = eg.voronoi_laplacian(v, h=h)
+    L, areas = eg.voronoi_laplacian(v, h=h, quadrature="areas")
     G = L @ sp.diags(1.0 / areas)
     assert abs(G - G.T).max() <= 1e-12 * abs(G).max()
     assert np.abs(L @ np.ones(len(v))).max() <= 1e-12 * np.abs(L.diagonal()).max()
@@ -134,13 +147,12 @@ ROTATION = Rotation.from_euler("xyz", [1.0, 0.2, -0.6]).as_matrix()
 
 
 @pytest.mark.parametrize("op", ["Voronoi-L", "mesh-L"])
-def test_rigid_motions_and_units(small_icosphere, op):
+def test_rigid_motions_and_units(op):
     """A rigid motion leaves L unchanged; coordinates times s scale it by 1/s^2 (default h)."""
-    v, f = small_icosphere
-    if op == "Voronoi-L":
-        # A random cloud: the icosphere's equal neighbour distances would let round-off pick
-        # a different 10th neighbour (and tangent plane) after the motion.
-        v = shapes.sample_sphere(600, "polar", seed=8, spacing="blue")
+    # A random cloud and its hull: the icosphere's equal neighbour distances would let round-off
+    # pick a different 10th neighbour (and tangent plane) after the motion.
+    v = shapes.sample_sphere(600, "polar", seed=8, spacing="blue")
+    f = ConvexHull(v).simplices
     v = v * [1.0, 0.8, 0.7]
 
     def build(p):
@@ -242,7 +254,7 @@ def test_h_global_and_adaptive_by_name(poisson_cloud):
 
 @pytest.mark.parametrize("h", ["adaptive", "global"])
 def test_symmetry_and_rows_with_either_width(poisson_cloud, h):
-    L, areas = eg.voronoi_laplacian(poisson_cloud, h=h)
+    L, areas = eg.voronoi_laplacian(poisson_cloud, h=h, quadrature="areas")
     G = (L @ sp.diags(1.0 / areas)).tocsr()
     assert abs(G - G.T).max() <= 1e-12 * abs(G).max()
     assert np.abs(L @ np.ones(L.shape[0])).max() <= 1e-12 * np.abs(L.diagonal()).max()
@@ -278,23 +290,6 @@ def test_pairs_of_a_per_point_width_against_all_pairs():
 UNEVEN = [("blue", 5.0), pytest.param("blue", 10.0, marks=pytest.mark.slow),
           ("random", 5.0), pytest.param("random", 10.0, marks=pytest.mark.slow)]
 
-#: Cells the default misses on 5000 points of the polar density (seed 0): the measured L2 / Linf
-#: (%), held at the measured value plus 10% (the report lists the misses; the paper's cell is the
-#: bound wherever it is met).
-TABLE2_UNEVEN_MISSED = {
-    ("blue", 5.0, "mesh-L", "x^2"): (2.90, 5.35), ("blue", 5.0, "mesh-L", "e^x"): (2.69, 4.78),
-    ("blue", 10.0, "Voronoi-L", "x"): (2.78, 11.48), ("blue", 10.0, "Voronoi-L", "x^2"): (2.68, 6.32),
-    ("blue", 10.0, "Voronoi-L", "e^x"): (2.91, 5.78), ("blue", 10.0, "mesh-L", "x"): (2.68, 13.44),
-    ("blue", 10.0, "mesh-L", "x^2"): (2.59, 4.70), ("blue", 10.0, "mesh-L", "e^x"): (2.82, 6.18),
-    ("random", 5.0, "Voronoi-L", "x"): (6.93, 16.24), ("random", 5.0, "Voronoi-L", "x^2"): (4.94, 8.27),
-    ("random", 5.0, "Voronoi-L", "e^x"): (6.12, 8.55), ("random", 5.0, "mesh-L", "x"): (6.56, 15.10),
-    ("random", 5.0, "mesh-L", "x^2"): (4.75, 9.71), ("random", 5.0, "mesh-L", "e^x"): (5.70, 7.44),
-    ("random", 10.0, "Voronoi-L", "x"): (7.20, 14.07), ("random", 10.0, "Voronoi-L", "x^2"): (4.92, 12.22),
-    ("random", 10.0, "Voronoi-L", "e^x"): (6.39, 11.20), ("random", 10.0, "mesh-L", "x"): (6.51, 14.03),
-    ("random", 10.0, "mesh-L", "x^2"): (4.61, 12.44), ("random", 10.0, "mesh-L", "e^x"): (5.73, 11.45),
-}
-
-
 @pytest.fixture(scope="module")
 def uneven_operators():
     cache = {}
@@ -316,10 +311,7 @@ def test_table2_on_uneven_samplings(uneven_operators, spacing, contrast):
     p, ops = uneven_operators(spacing, contrast)
     for op, L in ops.items():
         for j, fname in enumerate(table["functions"]):
-            paper_l2, paper_linf = table["nonuniform_5000"][op][j]
-            held = TABLE2_UNEVEN_MISSED.get((spacing, contrast, op, fname))
-            b2, binf = (paper_l2, paper_linf) if held is None else (max(paper_l2, 1.1 * held[0]),
-                                                                    max(paper_linf, 1.1 * held[1]))
+            b2, binf = table["nonuniform_5000"][op][j]
             l2, linf = relative_errors(L, p, shapes.FUNCTIONS[fname])
             assert 100 * l2 <= b2 and 100 * linf <= binf, (
                 f"{spacing} {contrast:g} {op} {fname}: ours {100 * l2:.2f}/{100 * linf:.2f}, bound {b2:.2f}/{binf:.2f}")
@@ -349,3 +341,86 @@ def test_sphere_eigenvalues_with_the_adaptive_width_on_a_poisson_disk_cloud():
     assert rel[:3].max() <= 0.01 and rel[3:8].max() <= 0.05 and rel[8:].max() <= 0.11, rel
     G = basis.eigenvectors.T @ (basis.areas[:, None] * basis.eigenvectors)
     assert np.abs(G - np.eye(16)).max() <= 1e-8
+
+
+# -- the moment-corrected quadrature (eigengrad.quadrature) -----------------------------------
+
+def random_square(n=1500, seed=0):
+    """(n, 2) independent uniform points of the unit square."""
+    return np.random.default_rng(seed).random((n, 2))
+
+
+def test_moments_make_linear_functions_and_the_squared_radius_exact_on_a_plane():
+    """Independent random points of a tilted unit square: away from the edges, the Laplacian of a
+    linear function is 0 and that of |x - c|^2 is 4 (the paper's quadrature: off by O(1))."""
+    uv = random_square()
+    p = np.c_[uv, np.zeros(len(uv))] @ ROTATION.T
+    L, _ = eg.voronoi_laplacian(p, h=0.002)
+    inside = np.minimum(uv, 1 - uv).min(axis=1) > 0.2
+    linear = 3 * uv[:, 0] - uv[:, 1]
+    squared = ((uv - 0.3) ** 2).sum(axis=1)
+    assert np.abs(L @ linear)[inside].max() <= 1e-3
+    assert np.abs(L @ squared - 4)[inside].max() <= 1e-3
+    paper, _ = eg.voronoi_laplacian(p, h=0.002, quadrature="areas")
+    assert np.abs(paper @ linear)[inside].max() > 100 * np.abs(L @ linear)[inside].max()
+
+
+def test_moment_stiffness_is_symmetric_non_negative_and_builds_the_default():
+    from eigengrad.areas import voronoi_areas
+    from eigengrad.laplacian import laplacian_from_stiffness
+    from eigengrad.quadrature import moment_stiffness
+
+    p = shapes.sample_sphere(1500, "polar", seed=3, spacing="random", contrast=10.0)
+    g = point_geometry(p)
+    areas = voronoi_areas(p, g.tree, g.frames)
+    S, mass = moment_stiffness(p, g.frames, gaussian_weights(g, adaptive_h(g)), areas)
+    assert abs(S - S.T).max() == 0 and S.min() >= 0 and S.diagonal().max() == 0
+    # The second-moment mass estimates the same cells as the Voronoi areas.
+    assert mass.sum() == pytest.approx(4 * np.pi, rel=0.02)
+    assert np.median(np.abs(mass / areas - 1)) < 0.05
+    L, _ = eg.voronoi_laplacian(p)
+    assert abs(L - laplacian_from_stiffness(S, mass)).max() <= 1e-12 * abs(L).max()
+    # -L is positive semi-definite in the mass' inner product: the smallest eigenvalue is 0.
+    M = sp.diags(np.sqrt(mass))
+    sym = (M @ L @ sp.diags(1 / np.sqrt(mass))).toarray()
+    assert abs(sym - sym.T).max() <= 1e-10 * abs(sym).max()
+    assert np.linalg.eigvalsh(-0.5 * (sym + sym.T)).min() >= -1e-9 * abs(sym).max()
+
+
+def test_moments_zero_every_inner_first_moment():
+    from eigengrad.areas import voronoi_areas
+    from eigengrad.quadrature import moment_stiffness
+
+    p = shapes.sample_sphere(2000, "polar", seed=4, spacing="random", contrast=5.0)
+    g = point_geometry(p)
+    areas = voronoi_areas(p, g.tree, g.frames)
+    W = gaussian_weights(g, adaptive_h(g))
+    S, _ = moment_stiffness(p, g.frames, W, areas)
+
+    def tangential_first_moment(M):
+        return np.einsum("nd,nde->ne", M @ p - M.sum(axis=1).A * p, g.frames[:, :, :2])
+
+    before = tangential_first_moment(sp.diags(areas) @ W @ sp.diags(areas))
+    after = tangential_first_moment(S)
+    assert np.abs(after).max() <= 0.01 * np.abs(before).max()
+
+
+def test_laplacian_of_x_on_independent_random_samples():
+    """The quadrature error of independent samples is what the moments remove: L x = -2 x."""
+    p = shapes.sample_sphere(3000, "polar", seed=2, spacing="random", contrast=5.0)
+    L, _ = eg.voronoi_laplacian(p)
+    assert np.linalg.norm(L @ p[:, 0] + 2 * p[:, 0]) <= 1e-3 * np.linalg.norm(2 * p[:, 0])
+
+
+def test_a_point_alone_under_the_kernel_is_refused():
+    p = np.r_[np.c_[random_square(400), np.zeros(400)], [[5.0, 5.0, 0.0]]]
+    with pytest.raises(ValueError, match=r"1 points have no neighbour under the kernel \(first: \[400\]\)"):
+        eg.voronoi_laplacian(p, h=0.001)
+    L, _ = eg.voronoi_laplacian(p, h=0.001, quadrature="areas")
+    assert L[400].nnz <= 1
+
+
+def test_quadrature_must_be_named():
+    v = shapes.icosphere(2)[0]
+    with pytest.raises(ValueError, match=r"quadrature must be one of \('moments', 'areas'\), got 'gauss'"):
+        eg.voronoi_laplacian(v, quadrature="gauss")

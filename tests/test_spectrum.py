@@ -84,11 +84,11 @@ def test_eigenvalues_ascending_and_non_negative(sphere_basis, ellipsoid_basis):
 
 
 def test_eigenpairs_of_the_operator(small_icosphere):
-    """``-L phi = lambda phi`` for the operator ``voronoi_laplacian`` returns, and the basis'
-    eigenvalues are the smallest of that operator's whole spectrum."""
+    """``-L phi = lambda phi`` for the operator ``voronoi_laplacian`` returns with the paper's
+    quadrature, and the basis' eigenvalues are the smallest of that operator's whole spectrum."""
     v = small_icosphere[0]
     basis = eg.SpectralBasis.from_points(v, n_eigs=20)
-    L, areas = eg.voronoi_laplacian(v, h=basis.h)
+    L, areas = eg.voronoi_laplacian(v, h=basis.h, quadrature="areas")
     np.testing.assert_array_equal(areas, basis.areas)
     phi, lam = basis.eigenvectors, basis.eigenvalues
     residual = -(L @ phi) - phi * lam
@@ -246,10 +246,10 @@ def test_default_solver_returns_eigenpairs_of_the_operator(icosphere, kind):
     v, f = icosphere
     if kind == "points":
         basis = eg.SpectralBasis.from_points(v, n_eigs=30)
-        L, _ = eg.voronoi_laplacian(v, h=basis.h)
+        L, _ = eg.voronoi_laplacian(v, h=basis.h, quadrature="areas")
     else:
         basis = eg.SpectralBasis.from_mesh(v, f, n_eigs=30)
-        L, _ = eg.mesh_laplacian(v, f, h=basis.h)
+        L, _ = eg.mesh_laplacian(v, f, h=basis.h, quadrature="areas")
     phi, lam = basis.eigenvectors, basis.eigenvalues
     residual = -(L @ phi) - phi * lam
     assert np.abs(residual).max() <= 1e-8 * lam[-1] * np.abs(phi).max()
