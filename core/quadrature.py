@@ -121,13 +121,28 @@ def moment_stiffness(points: np.ndarray, frames: np.ndarray, weights: sp.spmatri
             f"points: {idx.size} points have no neighbour under the kernel (first: {idx[:5].tolist()}); "
             "pass a larger h or quadrature='areas'"
         )
-    off_diagonal = sp.bsr_matrix((coupling, W.indices, W.indptr), shape=(2 * n, 2 * n))
     # A small ridge on each point's own second moment keeps the solution off the system's nearly
     # null directions (fields of l that barely change l_i - l_j), which the moments do not need.
     diagonal = (1.0 + MOMENT_RIDGE) * blocks
     # Points at a boundary (or a hole) cannot have a zero first moment with non-negative weights:
     # they keep theirs (mu = 0), and the others' mu is solved for.
     free = np.hypot(rhs[:, 0], rhs[:, 1]) <= BOUNDARY_MOMENT * spread
+    mu = _solve_moments(sp.bsr_matrix((coupling, W.indices, W.indptr), shape=(2 * n, 2 * n)), diagonal, free,
+                        rhs, trace, rtol)
+    del coupling
+    data = np.empty(W.nnz)
+    mass = np.zeros(n)
+    for rows, lo, hi, s, ti, tj, d2 in _pair_chunks(points, tangent, W, areas):
+        # (t_i.mu_i - t_j.mu_j) is the same number from either end of a pair, so S' stays symmetric.
+        change = np.einsum("ke,ke->k", ti, mu[rows]) - np.einsum("ke,ke->k", tj, mu[W.indices[lo:hi]])
+        data[lo:hi] = s * np.maximum(0.0, 1.0 + change)
+        mass[rows[0] : rows[-1] + 1] += 0.25 * np.bincount(rows - rows[0], data[lo:hi] * d2, rows[-1] - rows[0] + 1)
+    return sp.csr_matrix((data, W.indices.copy(), W.indptr.copy()), shape=(n, n)), mass
+
+
+def _solve_moments(off_diagonal, diagonal, free, rhs, trace, rtol):
+    """Conjugate gradients on the moment system, the unknowns of the points not ``free`` held at 0."""
+    n = diagonal.shape[0]
     keep = np.repeat(free, 2).astype(np.float64)
 
     def apply(x):
@@ -142,16 +157,7 @@ def moment_stiffness(points: np.ndarray, frames: np.ndarray, weights: sp.spmatri
                     rtol=rtol, atol=0.0, maxiter=MOMENT_MAXITER,
                     M=spla.LinearOperator(shape, dtype=np.float64,
                                           matvec=lambda x: np.einsum("nab,nb->na", inverse, x.reshape(n, 2)).ravel()))
-    del off_diagonal, coupling
-    mu = mu.reshape(n, 2) * free[:, None]
-    data = np.empty(W.nnz)
-    mass = np.zeros(n)
-    for rows, lo, hi, s, ti, tj, d2 in _pair_chunks(points, tangent, W, areas):
-        # (t_i.mu_i - t_j.mu_j) is the same number from either end of a pair, so S' stays symmetric.
-        change = np.einsum("ke,ke->k", ti, mu[rows]) - np.einsum("ke,ke->k", tj, mu[W.indices[lo:hi]])
-        data[lo:hi] = s * np.maximum(0.0, 1.0 + change)
-        mass[rows[0] : rows[-1] + 1] += 0.25 * np.bincount(rows - rows[0], data[lo:hi] * d2, rows[-1] - rows[0] + 1)
-    return sp.csr_matrix((data, W.indices.copy(), W.indptr.copy()), shape=(n, n)), mass
+    return mu.reshape(n, 2) * free[:, None]
 
 
 def _pair_chunks(points, tangent, W, areas, entries: int = 1 << 21):
