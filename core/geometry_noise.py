@@ -30,7 +30,7 @@ from scipy.spatial import cKDTree
 from scipy.stats import chi2
 
 from . import validation
-from .neighbors import fit_ridge, knn, quadratic_design, solve_normal_equations
+from .neighbors import fit_ridge, knn, quadratic_design
 
 __all__ = ["GeometryNoise", "estimate_geometry_noise", "denoised_positions", "NOISE_SCALES",
            "CLEAN_FRACTION", "NOISE_SAMPLE", "MAX_NOISE_TO_RADIUS", "DENOISE_ROUNDS"]
@@ -104,7 +104,7 @@ def _height_residual_variance(points: np.ndarray, rows: np.ndarray, idx: np.ndar
     Xt = np.swapaxes(X, 1, 2)
     XtX = np.matmul(Xt, X)
     XtX += fit_ridge(XtX)
-    coef = solve_normal_equations(XtX, np.matmul(Xt, w[..., None]))
+    coef = np.linalg.solve(XtX, np.matmul(Xt, w[..., None]))
     resid = w - np.matmul(X, coef)[..., 0]
     dof = u.shape[1] - X.shape[-1]
     return np.einsum("nk,nk->n", resid, resid) / dof, dof

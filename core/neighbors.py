@@ -14,7 +14,7 @@ import scipy.sparse as sp
 from scipy.spatial import cKDTree
 
 __all__ = ["knn", "mean_spacing", "tangent_frames", "offset_frames", "project_to_frames", "quadratic_design", "transposed_quadratic_design", "fit_ridge", "quadratic_gradient",
-           "quadratic_gradient_weights", "quadratic_normal_equations", "solve_normal_equations", "mesh_ring_neighbours", "normal_frames", "refine_normals",
+           "quadratic_gradient_weights", "quadratic_normal_equations", "mesh_ring_neighbours", "normal_frames", "refine_normals",
            "mesh_gradient_weights", "mesh_stencil_weights", "linear_precision_error"]
 
 
@@ -186,7 +186,7 @@ def refine_normals(offsets: np.ndarray, frames: np.ndarray) -> np.ndarray:
     X = quadratic_design(u, v, constant=False)
     XtX = np.matmul(np.swapaxes(X, 1, 2), X)
     XtX += fit_ridge(XtX)
-    coef = solve_normal_equations(XtX, np.matmul(np.swapaxes(X, 1, 2), w[..., None]))[..., 0]
+    coef = np.linalg.solve(XtX, np.matmul(np.swapaxes(X, 1, 2), w[..., None]))[..., 0]
     scale = np.sqrt((u * u + v * v).mean(axis=1))
     slope_u, slope_v = coef[:, 0] / scale, coef[:, 1] / scale
     normal_local = np.stack([-slope_u, -slope_v, np.ones_like(slope_u)], axis=1)
@@ -368,45 +368,14 @@ def quadratic_gradient_weights(uv: np.ndarray) -> np.ndarray:
     # Rows 1 and 2 of the normal equations' inverse are the linear coefficients' weights.
     unit = np.zeros((n, X.shape[-1], 2))
     unit[:, 1, 0] = unit[:, 2, 1] = 1.0
-    rows = solve_normal_equations(XtX, unit)
+    try:
+        rows = _cholesky_solve(np.linalg.cholesky(XtX), unit)
+    except np.linalg.LinAlgError:  # not positive definite to rounding: the general solver
+        rows = np.linalg.solve(XtX, unit)
     # A contiguous left factor: numpy's batched product is much slower on a transposed view.
     weights = np.matmul(np.ascontiguousarray(np.swapaxes(rows, 1, 2)), Xt)
     weights /= scale[:, None, None]
     return weights
-
-
-def solve_normal_equations(XtX: np.ndarray, rhs: np.ndarray) -> np.ndarray:
-    """Solve a batch of small symmetric positive definite systems ``XtX x = rhs``.
-
-    Cholesky factors and substitution over the whole batch, several times faster than numpy's
-    batched ``solve`` on systems this small; a batch that is not positive definite to rounding
-    goes to the general solver.
-
-    Parameters
-    ----------
-    XtX : ndarray, shape (n, d, d)
-        Symmetric positive definite matrices (normal matrices with their ridge).
-    rhs : ndarray, shape (n, d, r)
-        Right-hand sides.
-
-    Returns
-    -------
-    ndarray, shape (n, d, r)
-        The solutions.
-
-    Examples
-    --------
-    >>> import numpy as np
-    >>> from eigengrad import neighbors
-    >>> A = np.random.default_rng(0).normal(size=(5, 8, 6))
-    >>> XtX, rhs = np.swapaxes(A, 1, 2) @ A, np.ones((5, 6, 2))
-    >>> bool(np.allclose(neighbors.solve_normal_equations(XtX, rhs), np.linalg.solve(XtX, rhs)))
-    True
-    """
-    try:
-        return _cholesky_solve(np.linalg.cholesky(XtX), rhs)
-    except np.linalg.LinAlgError:  # not positive definite to rounding: the general solver
-        return np.linalg.solve(XtX, rhs)
 
 
 def _cholesky_solve(L: np.ndarray, b: np.ndarray) -> np.ndarray:

@@ -32,7 +32,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 
-from .neighbors import fit_ridge, solve_normal_equations, transposed_quadratic_design
+from .neighbors import fit_ridge, transposed_quadratic_design
 from .scale import averaging_matrix, fit_residual_weights, stencil_matrix
 from .solvers.threads import over_row_blocks
 
@@ -184,7 +184,7 @@ def stencil_ladder(points: np.ndarray, frames: np.ndarray, neighbor_idx: np.ndar
 
 def _ridge_solve(matrix: np.ndarray, rhs: np.ndarray) -> np.ndarray:
     """Batched ``matrix x = rhs`` with the local fits' ridge (:func:`eigengrad.neighbors.fit_ridge`)."""
-    return solve_normal_equations(matrix + fit_ridge(matrix), rhs)
+    return np.linalg.solve(matrix + fit_ridge(matrix), rhs)
 
 
 def ladder_gradients(ladder: StencilLadder, values: np.ndarray) -> np.ndarray:
