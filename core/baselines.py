@@ -8,10 +8,12 @@ from scipy.spatial import cKDTree
 
 from . import validation
 from .neighbors import knn, project_to_frames, quadratic_gradient, tangent_frames
+from .solvers.threads import with_limited_blas
 
 __all__ = ["fit_gradient", "mesh_gradient", "laplace_smoothing", "smoothness"]
 
 
+@with_limited_blas
 def fit_gradient(points, f, k: int = 15):
     """Fit-gradient: least-squares quadratic ``f(u, v)`` over each point and its k neighbours, in
     the tangent plane fitted to them; the gradient is its linear part.
@@ -58,6 +60,7 @@ def fit_gradient(points, f, k: int = 15):
     return g[:, 0, :] if single else g
 
 
+@with_limited_blas
 def mesh_gradient(vertices, faces, f):
     """Piecewise-linear gradient per triangle, averaged at each vertex with area weights.
 

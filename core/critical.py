@@ -48,6 +48,7 @@ from .gradient import adaptive_gradient, eigen_gradient, neighbour_count, pose_n
 from .links import fan_geometry, link_index, mesh_fans, tangent_fans
 from .neighbors import project_to_frames, quadratic_normal_equations
 from .scale import ScaleEstimate
+from .solvers.threads import with_limited_blas
 
 __all__ = ["CriticalPoints", "critical_points", "merge_clusters", "classify_points", "KINDS", "CODES", "RULES",
            "NEWTON_RADIUS", "local_quadratic"]
@@ -276,6 +277,7 @@ def classify_points(points, frames, neighbor_idx, values, candidates, classify: 
     return codes, mult
 
 
+@with_limited_blas
 def critical_points(basis, f, n_function=None, k: int | None = None, points=None, rule: str = "index") -> CriticalPoints:
     """Critical points of ``f`` (minima, saddles, maxima) from its eigen-gradient.
 

@@ -31,6 +31,7 @@ from scipy.stats import chi2
 
 from . import validation
 from .neighbors import fit_ridge, knn, quadratic_design
+from .solvers.threads import with_limited_blas
 
 __all__ = ["GeometryNoise", "estimate_geometry_noise", "denoised_positions", "NOISE_SCALES",
            "CLEAN_FRACTION", "NOISE_SAMPLE", "MAX_NOISE_TO_RADIUS", "DENOISE_ROUNDS"]
@@ -110,6 +111,7 @@ def _height_residual_variance(points: np.ndarray, rows: np.ndarray, idx: np.ndar
     return np.einsum("nk,nk->n", resid, resid) / dof, dof
 
 
+@with_limited_blas
 def estimate_geometry_noise(points, scales=NOISE_SCALES, tree: cKDTree | None = None) -> GeometryNoise:
     """Estimate the standard deviation of the noise in a point set's positions.
 

@@ -59,6 +59,7 @@ from .scale import (
     smoothing_noise_ratios,
     stencil_matrix,
 )
+from .solvers.threads import with_limited_blas
 from .spectrum import points_hash
 from .stencil_scale import STENCIL_AVERAGE, STENCIL_SCALES, StencilLadder, select_stencil, stencil_ladder
 
@@ -556,6 +557,7 @@ def _adaptive_at(basis, a, k, points, k2, smooth_geometry):
     return recon + w * kept_values, g, est
 
 
+@with_limited_blas
 def adaptive_gradient(basis, f, k: int | None = None, points=None, n_embed=None, smooth_geometry=None):
     """The adaptive default's gradient, the function it differentiates and the scale, in one pass.
 
@@ -600,6 +602,7 @@ def adaptive_gradient(basis, f, k: int | None = None, points=None, n_embed=None,
     return (g[:, 0, :], F[:, 0], est) if single else (g, F, est)
 
 
+@with_limited_blas
 def adaptive_reconstruction(basis, f, k: int | None = None, points=None, n_embed=None, smooth_geometry=None):
     """The function the adaptive default differentiates, and the scale it inferred.
 
@@ -646,6 +649,7 @@ def adaptive_reconstruction(basis, f, k: int | None = None, points=None, n_embed
     return F, est
 
 
+@with_limited_blas
 def estimate_noise(basis, f, k: int | None = None, points=None):
     """Standard deviation of the noise in ``f``, estimated from the data.
 
@@ -693,6 +697,7 @@ def _noise_at(basis, a: np.ndarray, k: int, points, k2: int) -> np.ndarray:
     return noise_sd(_fit_residuals(geom, idx) @ (a - phi @ (phi.T @ (basis.areas[:, None] * a))))
 
 
+@with_limited_blas
 def infer_scale(basis, f, k: int | None = None, points=None, n_embed=None, smooth_geometry=None) -> ScaleEstimate:
     """The scale the default eigen-gradient (``n_function=None``) infers for ``f``.
 
@@ -768,6 +773,7 @@ def _paper(basis, geom, idx, alpha, k1, k2, t, magnitude_only):
     return out
 
 
+@with_limited_blas
 def eigen_gradient(basis, f, n_function=None, n_embed=None, t=None, k: int | None = None, points=None,
                    method: str = DEFAULT_METHOD, smooth_geometry=None):
     """Eigen-gradient of ``f`` at every point.
@@ -840,6 +846,7 @@ def eigen_gradient(basis, f, n_function=None, n_embed=None, t=None, k: int | Non
     return g[:, 0, :] if single else g
 
 
+@with_limited_blas
 def gradient_and_scale(basis, f, n_function=None, n_embed=None, t=None, k: int | None = None, points=None,
                        method: str = DEFAULT_METHOD, smooth_geometry=None):
     """:func:`eigen_gradient` with the scale its default inferred, for a front end to report.
@@ -872,6 +879,7 @@ def gradient_and_scale(basis, f, n_function=None, n_embed=None, t=None, k: int |
     return eigen_gradient(basis, f, n_function, n_embed, t, k, points, method, smooth_geometry), None
 
 
+@with_limited_blas
 def eigen_gradient_magnitude(basis, f, n_function=None, n_embed=None, t=None, k: int | None = None,
                              points=None, method: str = DEFAULT_METHOD, smooth_geometry=None):
     """``|grad f|`` at every point. With ``method="paper"`` the pull-back is skipped.

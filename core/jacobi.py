@@ -31,6 +31,7 @@ from . import validation
 from .gradient import gradient_and_scale, neighbour_count, pose_neighbourhoods
 from .normals import mesh_vertex_normals, orient_normals
 from .scale import ScaleEstimate
+from .solvers.threads import with_limited_blas
 
 __all__ = ["JacobiSet", "jacobi_set", "chain_edges", "order_polylines", "ZERO_KAPPA"]
 
@@ -234,6 +235,7 @@ def _resolve_normals(basis, geom_points, normals):
     return None
 
 
+@with_limited_blas
 def jacobi_set(basis, f, g, n_function=None, k: int | None = None, points=None, normals=None) -> JacobiSet:
     """The Jacobi set of ``f`` and ``g`` from their eigen-gradients.
 

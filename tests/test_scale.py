@@ -9,6 +9,7 @@ from scipy.spatial.transform import Rotation
 import eigengrad as eg
 from eigengrad import gradient, shapes
 from eigengrad.reproduce import gradient_errors
+from eigengrad.solvers.threads import limited_blas
 
 ROTATION = Rotation.from_euler("xyz", [0.4, -0.9, 1.7]).as_matrix()
 
@@ -176,8 +177,9 @@ def test_explicit_n_function_is_the_paper_smoothing(ellipsoid):
     f = F[:, 0] + 0.05 * np.random.default_rng(7).standard_normal(len(p))
     geom, idx = gradient.pose_neighbourhoods(basis, 10)
     for k1 in (5, 30):
-        alpha = basis.eigenvectors[:, :k1].T @ (basis.areas * f)
-        expected = gradient._chain(basis, geom, idx, alpha[:, None], k1)[:, 0]
+        with limited_blas():  # as eigen_gradient runs: the same products, bit for bit
+            alpha = basis.eigenvectors[:, :k1].T @ (basis.areas * f)
+            expected = gradient._chain(basis, geom, idx, alpha[:, None], k1)[:, 0]
         np.testing.assert_array_equal(eg.eigen_gradient(basis, f, n_function=k1), expected)
     np.testing.assert_array_equal(eg.eigen_gradient(basis, f, method="paper"),
                                   eg.eigen_gradient(basis, f, n_function=30, method="paper"))
