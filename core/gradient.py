@@ -445,7 +445,8 @@ def wide_fit_share(basis, a: np.ndarray, points=None, n_embed=None) -> np.ndarra
     (against :data:`PAPER_K`).
 
     0 on a mesh basis (its vertices are kept as they are); on a point cloud it rises from 0 to 1,
-    in ``log`` of f's relative noise read at the paper's k (:func:`estimate_noise`), across
+    in ``log`` of f's relative noise read at the paper's k on the positions as they are
+    (:func:`estimate_noise` with the raw positions' frames), across
     :data:`WIDE_FIT_NOISE`: clean functions keep the narrower, less biased fit. Noise in the
     positions counts through f: its values at displaced points are noisy to the fits.
 
@@ -479,7 +480,9 @@ def wide_fit_share(basis, a: np.ndarray, points=None, n_embed=None) -> np.ndarra
     if basis.faces is not None:
         return np.zeros(m)
     _, k2 = validation.check_counts(None, n_embed, basis.n_eigs)
-    sigma = _noise_at(basis, a, PAPER_K, points, k2)
+    # Read on the positions as they are: denoised frames would cost a second denoising pass
+    # (the fits' own width denoises again) and move the reading little.
+    sigma = _noise_at(basis, a, PAPER_K, points, k2, smooth_geometry=False)
     spread = np.ptp(a, axis=0)
     rel = np.divide(sigma, spread, out=np.zeros_like(sigma), where=spread > 0)
     low, high = WIDE_FIT_NOISE
@@ -689,10 +692,10 @@ def estimate_noise(basis, f, k: int | None = None, points=None):
     return float(sigma[0]) if single else sigma
 
 
-def _noise_at(basis, a: np.ndarray, k: int, points, k2: int) -> np.ndarray:
+def _noise_at(basis, a: np.ndarray, k: int, points, k2: int, smooth_geometry=None) -> np.ndarray:
     """The noise sd (m,) of f's residual beyond its K2-term reconstruction, from the quadratic
-    fits over k neighbours."""
-    geom, idx = _neighbourhoods(basis, k, points, None, k2, "chain")
+    fits over k neighbours (on positions as :func:`_neighbourhoods` treats ``smooth_geometry``)."""
+    geom, idx = _neighbourhoods(basis, k, points, smooth_geometry, k2, "chain")
     phi = basis.eigenvectors[:, :k2]
     return noise_sd(_fit_residuals(geom, idx) @ (a - phi @ (phi.T @ (basis.areas[:, None] * a))))
 
