@@ -50,8 +50,11 @@ SMOOTHING_ROUNDS = (0, 1, 2, 4, 8, 16)
 RISK_ROUNDS = 3
 #: The noise estimate's median is taken over at most this many points (evenly spread by index).
 NOISE_SAMPLE = 20000
-#: White-noise probes that measure how much each smoothing leaves of the noise (fixed seed).
+#: White-noise probes that measure how much each smoothing leaves of the noise (fixed seed): at
+#: most PROBES columns, and only as many as PROBE_VALUES values need: one column from 40,000
+#: points on, whose sums are as steady as two columns' at 20,000.
 PROBES = 2
+PROBE_VALUES = 40000
 
 
 @dataclass(frozen=True)
@@ -392,7 +395,7 @@ def smoothing_noise_ratios(gradient_of, average: sp.spmatrix, rounds=None):
         The noise power of the smoothed gradients, over the unsmoothed gradient's (``c[0] = 1``).
     d : ndarray, shape (J,)
         That of their differences from the unsmoothed one, over the same (``d[0] = 0``).
-        White-noise probes with a fixed seed: no dependence on f.
+        White-noise probes with a fixed seed (:data:`PROBES`, :data:`PROBE_VALUES`): no dependence on f.
 
     Examples
     --------
@@ -404,7 +407,8 @@ def smoothing_noise_ratios(gradient_of, average: sp.spmatrix, rounds=None):
     >>> c.shape, float(c[0]), float(d[0]), bool(np.all(np.diff(c) < 0))
     ((6,), 1.0, 0.0, True)
     """
-    z = np.random.default_rng(0).standard_normal((average.shape[0], PROBES))
+    n = average.shape[0]
+    z = np.random.default_rng(0).standard_normal((n, min(PROBES, max(1, -(-PROBE_VALUES // n)))))
     h = [gradient_of(s) for s in smoothed(z, average, rounds)]
     base = np.sum(h[0] ** 2)
     c = np.array([np.sum(g ** 2) for g in h]) / base
