@@ -94,25 +94,37 @@ def moment_stiffness(points: np.ndarray, frames: np.ndarray, weights: sp.spmatri
     """
     n = points.shape[0]
     W = sp.csr_matrix(weights)  # every pair in both orders
+    if not W.has_sorted_indices:
+        W = W.copy()
+        W.sort_indices()
+    # Where each stored pair (i, j) finds its mirror (j, i): every pair is computed once, from
+    # its upper entry, and written to both.
+    mirror = sp.csr_matrix((np.arange(W.nnz, dtype=np.int64), W.indices, W.indptr), shape=W.shape).T.tocsr()
+    mirror.sort_indices()
+    mirror = mirror.data
     tangent = frames[:, :, :2]
     # Row i of the moment condition, with l_i = tangent_i mu_i and t_i (t_j) the offset
     # p_j - p_i in i's (j's) tangent plane:
     #   sum_j s_ij t_i (1 + t_i . mu_i - t_j . mu_j) = 0,
     # a symmetric positive semi-definite system K mu = rhs, mu' K mu = sum_pairs s (t_i.mu_i - t_j.mu_j)^2:
-    # diagonal blocks sum_j s t_i t_i', off-diagonal blocks -s t_i t_j'.
+    # diagonal blocks sum_j s t_i t_i', off-diagonal blocks -s t_i t_j' (and at (j, i) its transpose).
     rhs = np.zeros((n, 2))
     blocks = np.zeros((n, 2, 2))
     spread = np.zeros(n)
     coupling = np.empty((W.nnz, 2, 2))
-    for rows, lo, hi, s, ti, tj, _ in _pair_chunks(points, tangent, W, areas):
-        r = rows - rows[0]
-        m = rows[-1] - rows[0] + 1
+    for at, rows, cols, s, ti, tj, _ in _pair_chunks(points, tangent, W, areas):
         for a in range(2):
-            rhs[rows[0] : rows[-1] + 1, a] -= np.bincount(r, s * ti[:, a], m)
-            for b in range(2):
-                blocks[rows[0] : rows[-1] + 1, a, b] += np.bincount(r, s * ti[:, a] * ti[:, b], m)
-        spread[rows[0] : rows[-1] + 1] += np.bincount(r, s * np.hypot(ti[:, 0], ti[:, 1]), m)
-        coupling[lo:hi] = -s[:, None, None] * ti[:, :, None] * tj[:, None, :]
+            rhs[:, a] += np.bincount(cols, s * tj[:, a], n) - np.bincount(rows, s * ti[:, a], n)
+            for b in range(a, 2):
+                both = np.bincount(rows, s * ti[:, a] * ti[:, b], n) + np.bincount(cols, s * tj[:, a] * tj[:, b], n)
+                blocks[:, a, b] += both
+                if b != a:
+                    blocks[:, b, a] += both
+        spread += (np.bincount(rows, s * np.hypot(ti[:, 0], ti[:, 1]), n)
+                   + np.bincount(cols, s * np.hypot(tj[:, 0], tj[:, 1]), n))
+        block = -s[:, None, None] * ti[:, :, None] * tj[:, None, :]
+        coupling[at] = block
+        coupling[mirror[at]] = np.swapaxes(block, 1, 2)
     trace = blocks[:, 0, 0] + blocks[:, 1, 1]
     lonely = trace <= 0
     if lonely.any():
@@ -132,11 +144,12 @@ def moment_stiffness(points: np.ndarray, frames: np.ndarray, weights: sp.spmatri
     del coupling
     data = np.empty(W.nnz)
     mass = np.zeros(n)
-    for rows, lo, hi, s, ti, tj, d2 in _pair_chunks(points, tangent, W, areas):
-        # (t_i.mu_i - t_j.mu_j) is the same number from either end of a pair, so S' stays symmetric.
-        change = np.einsum("ke,ke->k", ti, mu[rows]) - np.einsum("ke,ke->k", tj, mu[W.indices[lo:hi]])
-        data[lo:hi] = s * np.maximum(0.0, 1.0 + change)
-        mass[rows[0] : rows[-1] + 1] += 0.25 * np.bincount(rows - rows[0], data[lo:hi] * d2, rows[-1] - rows[0] + 1)
+    for at, rows, cols, s, ti, tj, d2 in _pair_chunks(points, tangent, W, areas):
+        # One number for both orders of a pair, so S' is symmetric to the bit.
+        weight = s * np.maximum(0.0, 1.0 + np.einsum("ke,ke->k", ti, mu[rows]) - np.einsum("ke,ke->k", tj, mu[cols]))
+        data[at] = weight
+        data[mirror[at]] = weight
+        mass += 0.25 * (np.bincount(rows, weight * d2, n) + np.bincount(cols, weight * d2, n))
     return sp.csr_matrix((data, W.indices.copy(), W.indptr.copy()), shape=(n, n)), mass
 
 
@@ -161,10 +174,10 @@ def _solve_moments(off_diagonal, diagonal, free, rhs, trace, rtol):
 
 
 def _pair_chunks(points, tangent, W, areas, entries: int = 1 << 21):
-    """Runs of whole rows of ``W`` of about ``entries`` stored pairs: (rows, lo, hi, s, t_i, t_j, |d|^2).
+    """The upper entries (i < j) of ``W`` in runs of whole rows of about ``entries`` stored pairs:
+    (positions in ``W.data``, i, j, s, t_i, t_j, |d|^2).
 
-    ``rows`` is each stored pair's row, ``[lo, hi)`` its range in ``W.data``, ``s = G_ij (A_i A_j)``
-    (one product for both orders), ``t_i`` and ``t_j`` the offset ``p_j - p_i`` in i's and j's
+    ``s = G_ij A_i A_j``, and ``t_i``, ``t_j`` are the offset ``d = p_j - p_i`` in i's and j's
     tangent planes.
     """
     n = W.shape[0]
@@ -172,12 +185,14 @@ def _pair_chunks(points, tangent, W, areas, entries: int = 1 << 21):
     bounds = np.unique(np.r_[starts, n])
     for r0, r1 in zip(bounds[:-1], bounds[1:]):
         lo, hi = W.indptr[r0], W.indptr[r1]
-        if hi == lo:
-            continue
         rows = np.repeat(np.arange(r0, r1), np.diff(W.indptr[r0 : r1 + 1]))
-        cols = W.indices[lo:hi]
-        s = W.data[lo:hi] * (areas[rows] * areas[cols])
+        upper = np.flatnonzero(W.indices[lo:hi] > rows)
+        if upper.size == 0:
+            continue
+        at, rows = lo + upper, rows[upper]
+        cols = W.indices[at]
+        s = W.data[at] * areas[rows] * areas[cols]
         d = points[cols] - points[rows]
         ti = np.einsum("kd,kde->ke", d, tangent[rows])
         tj = np.einsum("kd,kde->ke", d, tangent[cols])
-        yield rows, lo, hi, s, ti, tj, np.einsum("kd,kd->k", d, d)
+        yield at, rows, cols, s, ti, tj, np.einsum("kd,kd->k", d, d)
