@@ -518,3 +518,25 @@ def test_mesh_bases_keep_the_paper_k(sphere_mesh_basis, icosphere):
     noisy = icosphere[0][:, 0] + 0.05 * np.random.default_rng(5).standard_normal(icosphere[0].shape[0])
     np.testing.assert_array_equal(eg.eigen_gradient(sphere_mesh_basis, noisy),
                                   eg.eigen_gradient(sphere_mesh_basis, noisy, k=PAPER_K))
+
+
+def test_two_density_regimes_one_to_twenty():
+    """A sphere sampled 20 times more densely on one hemisphere than on the other (independent
+    samples, a jump at the equator): the default gradient of z is right on both sides (measured:
+    0.03% dense, 0.18% sparse), with no noise read into a clean function."""
+    rng = np.random.default_rng(0)
+
+    def hemisphere(n, sign):
+        v = rng.standard_normal((4 * n, 3))
+        v /= np.linalg.norm(v, axis=1, keepdims=True)
+        return v[np.sign(v[:, 2]) == sign][:n]
+
+    p = np.r_[hemisphere(4000, 1), hemisphere(200, -1)]
+    basis = eg.SpectralBasis.from_points(p, n_eigs=60)
+    g = eg.eigen_gradient(basis, p[:, 2])
+    truth = np.array([0.0, 0.0, 1.0]) - p[:, 2:3] * p
+    assert np.all(np.isfinite(g))
+    for side, bound in ((p[:, 2] > 0, 0.002), (p[:, 2] < 0, 0.006)):
+        error = np.linalg.norm(g[side] - truth[side]) / np.linalg.norm(truth[side])
+        assert error <= bound, error
+    assert eg.estimate_noise(basis, p[:, 2]) <= 1e-3 * np.ptp(p[:, 2])
