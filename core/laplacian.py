@@ -501,8 +501,9 @@ def voronoi_laplacian(points, h=None, truncation: float = DEFAULT_TRUNCATION, qu
     L : scipy.sparse.csr_matrix, shape (n, n)
         ``L @ f`` approximates the Laplace-Beltrami of f (negative semi-definite sign: on the unit
         sphere ``L @ x`` is about ``-2 x``), in the units of f per unit length squared. Rows sum
-        to zero; ``diag(A) @ L`` is symmetric for ``"areas"``, ``diag(m) @ L`` with the
-        second-moment mass m for ``"moments"``.
+        to zero; ``diag(A) @ L`` is symmetric for ``"areas"``, ``diag(m) @ L`` for
+        ``"moments"``, m the second-moment mass :func:`eigengrad.quadrature.moment_stiffness`
+        returns with the stiffness.
     areas : ndarray, shape (n,)
         Voronoi areas ``A``, in the points' units squared.
 

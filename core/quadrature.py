@@ -14,10 +14,12 @@ vanishes, and normalises by the second moment instead of the kernel's constant:
     m_i = sum_j S'_ij |p_j - p_i|^2 / 4,   L = diag(m)^-1 (S' - diag(S' 1)).
 
 ``S'`` is symmetric with non-negative entries, so ``-L`` is self-adjoint and positive
-semi-definite in the inner product of ``m``. By construction ``L`` maps a linear function on a
-plane to zero and ``|x - p_i|^2`` to 4 at ``p_i`` (its Laplacian on any surface), at every point,
-boundary points included. The vectors ``l`` solve a symmetric positive semi-definite system of
-two unknowns a point, whose blocks are each point's tangential second moment.
+semi-definite in the inner product of ``m``. By construction ``L`` maps ``|x - p_i|^2`` to 4 at
+every ``p_i`` (its Laplacian on any surface) and a linear function on a plane to zero at every
+point whose moment could be zeroed. A point at a boundary, whose neighbours lie on one side,
+cannot have a zero first moment with non-negative weights; it keeps its own. The vectors ``l``
+solve a symmetric positive semi-definite system of two unknowns a point, whose blocks are each
+point's tangential second moment.
 """
 
 from __future__ import annotations
@@ -29,15 +31,16 @@ import scipy.sparse.linalg as spla
 __all__ = ["moment_stiffness", "MOMENT_RTOL", "MOMENT_MAXITER", "MOMENT_RIDGE", "BOUNDARY_MOMENT"]
 
 #: Relative residual of the conjugate-gradient solve for the reweighting vectors (Table 2's
-#: errors are the same to two decimals at 1e-6; the solve takes about 30 iterations).
+#: errors are the same to two decimals at 1e-6; the solve takes 20 to 40 iterations).
 MOMENT_RTOL = 1e-4
 #: Its iteration cap.
 MOMENT_MAXITER = 500
 #: Ridge on each point's own tangential second moment, relative to it.
 MOMENT_RIDGE = 1e-4
 #: A point whose first moment exceeds this fraction of ``sum_j S_ij |t_ij|`` is at a boundary
-#: and keeps it (inside a surface the fraction stays under 0.05 even on independent random
-#: samples at density contrast 10; on a boundary it is about 0.4 to 0.5).
+#: and keeps it (with the adaptive width, inside a surface the fraction stays under 0.05 even on
+#: independent random samples at density contrast 10; on a boundary it is 0.36 to 0.8, and at a
+#: jump of the density 0.2 to 0.8, where points are held like boundary points: RESULTS.md, 7).
 BOUNDARY_MOMENT = 0.1
 
 
@@ -101,6 +104,9 @@ def moment_stiffness(points: np.ndarray, frames: np.ndarray, weights: sp.spmatri
     # its upper entry, and written to both.
     mirror = sp.csr_matrix((np.arange(W.nnz, dtype=np.int64), W.indices, W.indptr), shape=W.shape).T.tocsr()
     mirror.sort_indices()
+    if not (np.array_equal(mirror.indptr, W.indptr) and np.array_equal(mirror.indices, W.indices)):
+        raise ValueError(f"weights must have a symmetric pattern (every pair in both orders), got {W.nnz} "
+                         "entries whose transpose differs")
     mirror = mirror.data
     tangent = frames[:, :, :2]
     # Row i of the moment condition, with l_i = tangent_i mu_i and t_i (t_j) the offset

@@ -424,3 +424,13 @@ def test_quadrature_must_be_named():
     v = shapes.icosphere(2)[0]
     with pytest.raises(ValueError, match=r"quadrature must be one of \('moments', 'areas'\), got 'gauss'"):
         eg.voronoi_laplacian(v, quadrature="gauss")
+
+
+def test_moment_stiffness_refuses_weights_without_a_symmetric_pattern():
+    from eigengrad.quadrature import moment_stiffness
+
+    p = shapes.sample_sphere(300, "uniform", seed=1, spacing="random")
+    g = point_geometry(p)
+    W = sp.triu(gaussian_weights(g, global_h(g)), 1).tocsr()
+    with pytest.raises(ValueError, match="weights must have a symmetric pattern"):
+        moment_stiffness(p, g.frames, W, np.ones(300))
