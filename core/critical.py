@@ -242,8 +242,7 @@ def classify_points(points, frames, neighbor_idx, values, candidates, classify: 
     [2]
     [3]
     """
-    if classify not in CLASSIFIERS:
-        raise ValueError(f"classify must be one of {CLASSIFIERS}, got {classify!r}")
+    validation.check_choice(classify, CLASSIFIERS, "classify")
     c = np.asarray(candidates, dtype=np.int64)
     codes = np.zeros(c.shape[0], dtype=np.int64)
     mult = np.zeros(c.shape[0], dtype=np.int64)
@@ -331,8 +330,7 @@ def critical_points(basis, f, n_function=None, k: int | None = None, points=None
     >>> cp.count("maximum"), cp.count("minimum"), cp.count("saddle"), cp.euler_characteristic
     (2, 2, 2, 2)
     """
-    if rule not in RULES:
-        raise ValueError(f"rule must be one of {RULES}, got {rule!r}")
+    validation.check_choice(rule, RULES, "rule")
     a, single = validation.check_function(f, basis.n_points)
     if not single:
         raise ValueError(f"f must be one function of shape ({basis.n_points},), got shape {np.shape(f)}")

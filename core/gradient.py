@@ -281,8 +281,7 @@ def _resolve_t(t, geom: PointGeometry, idx: np.ndarray, lam_max: float) -> float
 
 
 def _prepare(basis, f, n_function, n_embed, k, points, method, smooth_geometry=None):
-    if method not in METHODS:
-        raise ValueError(f"method must be one of {METHODS}, got {method!r}")
+    validation.check_choice(method, METHODS, "method")
     a, single = validation.check_function(f, basis.n_points)
     k1, k2 = validation.check_counts(n_function, n_embed, basis.n_eigs)
     geom, idx = _neighbourhoods(basis, neighbour_count(k), points, smooth_geometry, k2, method)

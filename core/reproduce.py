@@ -35,7 +35,7 @@ from scipy.spatial import ConvexHull
 from . import shapes
 from .baselines import fit_gradient, mesh_gradient
 from .gradient import eigen_gradient
-from .laplacian import mesh_laplacian, pcd_laplacian, voronoi_laplacian
+from .laplacian import QUADRATURES, mesh_laplacian, pcd_laplacian, voronoi_laplacian
 from .spectrum import SpectralBasis
 
 __all__ = ["paper_tables", "table2", "table3", "figure3b", "gradient_errors", "main"]
@@ -469,7 +469,7 @@ def main(argv=None) -> int:
     parser.add_argument("--h", default=None, choices=("global", "adaptive"),
                         help="kernel width of every operator (default: the library's; 'global': the single "
                              "width of earlier versions)")
-    parser.add_argument("--quadrature", default="moments", choices=("moments", "areas"),
+    parser.add_argument("--quadrature", default=QUADRATURES[0], choices=QUADRATURES,
                         help="Table 2's Voronoi-L and mesh-L quadrature ('areas': the paper's L = G D)")
     parser.add_argument("--no-real-shape", action="store_true", help="skip the bunny check (needs pymeshlab)")
     parser.add_argument("--method", default=None, choices=("chain", "paper"),
