@@ -47,8 +47,8 @@ def n_embed_property(**options):
 
 def k_property(**options):
     return IntProperty(name="Neighbours k", default=0, min=0, soft_max=30, **options,
-                       description="Neighbours of the tangent-plane fits (0: automatic, 15 for the "
-                                   "adaptive default and the paper's 10 with K1 set)")
+                       description="Neighbours of the tangent-plane fits (0: automatic, 10 where the "
+                                   "function is clean to 15 where it is noisy, the paper's 10 with K1 set)")
 
 
 def laplacian_property(**options):

@@ -143,8 +143,8 @@ OPTIONS = {
         help="diffusion time for --method paper (None: 30 d0^2)")),
     "k": (("-k", "--neighbours", "--k"), dict(
         dest="k", type=_count, default=None, metavar="K",
-        help="nearest neighbours of the local fits (default: 15 for the adaptive default, the "
-             "paper's 10 with --n-function or --method paper)")),
+        help="nearest neighbours of the local fits (default: the adaptive default's, 10 where f is "
+             "clean to 15 where it is noisy; the paper's 10 with --n-function or --method paper)")),
     "basis": (("--basis",), dict(
         metavar="CACHE", default=None,
         help="spectral basis cache (.npz): reused when it exists and belongs to INPUT, otherwise "

@@ -343,7 +343,8 @@ def test_help_shows_defaults(command, capsys):
     if command in (["gradient"], ["critical"], ["jacobi"]):
         words = " ".join(text.split())
         assert "(default: z)" in text
-        assert "(default: 15 for the adaptive default, the paper's 10 with --n-function or --method paper)" in words
+        assert ("(default: the adaptive default's, 10 where f is clean to 15 where it is noisy; the paper's 10 "
+                "with --n-function or --method paper)") in words
 
 
 # -- errors ------------------------------------------------------------------------------------
