@@ -1,8 +1,8 @@
 """A density jump: independent samples of the unit sphere, one hemisphere 20 times denser.
 
 The pointwise Laplacians (L2 % of ``L f`` against the exact Laplace-Beltrami operator, on each
-hemisphere) and the default eigen-gradient of z (relative L2 error against its exact surface
-gradient, each hemisphere).
+hemisphere, and the time to build each) and the default eigen-gradient of z (relative L2 error
+against its exact surface gradient, each hemisphere).
 
     python benchmarks/density_jump.py --section density-jump
 """
@@ -12,6 +12,7 @@ from __future__ import annotations
 import argparse
 import platform
 import sys
+import time
 
 import numpy as np
 from report import print_table, update_section
@@ -44,16 +45,18 @@ def main(argv=None) -> int:
     sides = (p[:, 2] > 0, p[:, 2] < 0)
     lines = [f"Command: `python benchmarks/density_jump.py {' '.join(argv or sys.argv[1:])}`; {args.dense} and "
              f"{args.sparse} points on the two hemispheres; {platform.machine()}, numpy {np.__version__}.", "",
-             "| operator | nnz/row | x: dense / sparse L2 (%) | x^2 | e^x |", "|---|---|---|---|---|"]
+             "| operator | time (s) | nnz/row | x: dense / sparse L2 (%) | x^2 | e^x |", "|---|---|---|---|---|---|"]
     for name, options in OPERATORS.items():
+        start = time.perf_counter()
         L, _ = eg.voronoi_laplacian(p, **options)
+        seconds = time.perf_counter() - start
         cells = []
         for fname in ("x", "x^2", "e^x"):
             fn = shapes.FUNCTIONS[fname]
             truth = shapes.sphere_laplacian(fn, p)
             e = L @ fn.value(p) - truth
             cells.append(" / ".join(f"{100 * np.linalg.norm(e[s]) / np.linalg.norm(truth[s]):.1f}" for s in sides))
-        lines.append(f"| {name} | {L.nnz / len(p):.0f} | " + " | ".join(cells) + " |")
+        lines.append(f"| {name} | {seconds:.1f} | {L.nnz / len(p):.0f} | " + " | ".join(cells) + " |")
     basis = eg.SpectralBasis.from_points(p, n_eigs=100)
     g = eg.eigen_gradient(basis, p[:, 2])
     truth = np.array([0.0, 0.0, 1.0]) - p[:, 2:3] * p

@@ -6,42 +6,66 @@ kernel's integral. On irregular samples its weights ``S_ij = A_i A_j G_ij`` have
 gradient of f, it is the error that dominates on independent random samples and grows with the
 density (benchmarks/RESULTS.md, section 7). This step reweights every pair symmetrically,
 
-    S'_ij = S_ij max(0, 1 + (l_i - l_j) . (p_j - p_i)),
+    S'_ij = S_ij w(e_ij),   e_ij = (l_i - l_j) . (p_j - p_i),
 
 with one tangent vector ``l_i`` per point chosen so that every point's tangential first moment
 vanishes, and normalises by the second moment instead of the kernel's constant:
 
     m_i = sum_j S'_ij |p_j - p_i|^2 / 4,   L = diag(m)^-1 (S' - diag(S' 1)).
 
-``S'`` is symmetric with non-negative entries, so ``-L`` is self-adjoint and positive
-semi-definite in the inner product of ``m``. By construction ``L`` maps ``|x - p_i|^2`` to 4 at
-every ``p_i`` (its Laplacian on any surface) and a linear function on a plane to zero at every
-point whose moment could be zeroed. A point at a boundary, whose neighbours lie on one side,
-cannot have a zero first moment with non-negative weights; it keeps its own. The vectors ``l``
-solve a symmetric positive semi-definite system of two unknowns a point, whose blocks are each
-point's tangential second moment.
+``w(e) = 1 + e`` for ``e >= -1/2`` and ``exp(2 e + 1) / 2`` below (positive, increasing, once
+continuously differentiable). It is the derivative of a convex ``psi``, and the first moments are
+the gradient of ``Phi(l) = sum_pairs S_ij psi(e_ij)`` in the l's: the l's minimise ``Phi``, by
+Newton's method. Where no e falls below -1/2 (ordinary samples) the moments are linear in l and
+the first Newton step is exact; at a jump of the density the steps go on until the moments
+vanish, the weights staying positive.
+
+``S'`` is symmetric with positive entries, so ``-L`` is self-adjoint and positive semi-definite
+in the inner product of ``m``. By construction ``L`` maps ``|x - p_i|^2`` to 4 at every ``p_i``
+(its Laplacian on any surface) and a linear function on a plane to zero at every point whose
+moment is zeroed. A point at a boundary, whose neighbours lie on one side of a line through it,
+cannot have a zero first moment with positive weights (``Phi`` has no minimum in its l); it keeps
+its l at 0. Each Newton step solves a symmetric positive semi-definite system of two unknowns a
+point, whose blocks are each point's tangential second moment under the current weights.
 """
 
 from __future__ import annotations
+
+from typing import NamedTuple
 
 import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
-__all__ = ["moment_stiffness", "MOMENT_RTOL", "MOMENT_MAXITER", "MOMENT_RIDGE", "BOUNDARY_MOMENT"]
+__all__ = ["moment_stiffness", "MOMENT_RTOL", "MOMENT_MAXITER", "MOMENT_RIDGE", "MOMENT_TOL", "NEWTON_RTOL", "NEWTON_STEPS",
+           "SECTORS", "BOUNDARY_GAP"]
 
-#: Relative residual of the conjugate-gradient solve for the reweighting vectors (Table 2's
-#: errors are the same to two decimals at 1e-6; the solve takes 20 to 40 iterations).
+#: Relative residual of the conjugate-gradient solve of the first Newton step, the only one on
+#: ordinary samples (Table 2's errors are the same to two decimals at 1e-6; it takes 20 to 40
+#: iterations).
 MOMENT_RTOL = 1e-4
 #: Its iteration cap.
 MOMENT_MAXITER = 500
 #: Ridge on each point's own tangential second moment, relative to it.
 MOMENT_RIDGE = 1e-4
-#: A point whose first moment exceeds this fraction of ``sum_j S_ij |t_ij|`` is at a boundary
-#: and keeps it (with the adaptive width, inside a surface the fraction stays under 0.05 even on
-#: independent random samples at density contrast 10; on a boundary it is 0.36 to 0.8, and at a
-#: jump of the density 0.2 to 0.8, where points are held like boundary points: RESULTS.md, 7).
-BOUNDARY_MOMENT = 0.1
+#: Newton's method stops when every free point's first moment is under this fraction of
+#: ``sum_j S'_ij |p_j - p_i|``.
+MOMENT_TOL = 1e-4
+#: The relative residual of the solves of the Newton steps after the first (inexact Newton: the
+#: steps stay descent directions, and a jump's 5 to 9 steps take 6 to 50 iterations each, not 90).
+NEWTON_RTOL = 0.1
+#: Newton steps at most (ordinary samples take 1, a 1:20 density jump 6 to 9, a plane's edges 9).
+NEWTON_STEPS = 20
+#: The tangent plane around each point is cut into this many equal angles ...
+SECTORS = 64
+#: ... and a point whose neighbours under the kernel leave this many consecutive ones empty
+#: (169 degrees) is at a boundary and keeps its first moment: past 180 degrees no positive
+#: weights zero it. Inside a surface and at a jump of the density the gaps are far smaller; a
+#: hold at 135 degrees catches sparse interior points of few neighbours, whose rows the
+#: neighbours' corrections then skew (RESULTS.md, 7).
+BOUNDARY_GAP = 30
+#: Below this e the weights' linear branch turns exponential.
+_KNEE = -0.5
 
 
 def moment_stiffness(points: np.ndarray, frames: np.ndarray, weights: sp.spmatrix, areas: np.ndarray,
@@ -60,12 +84,12 @@ def moment_stiffness(points: np.ndarray, frames: np.ndarray, weights: sp.spmatri
         Area weights ``A``, positive. They carry the sampling density; the reweighting removes
         what irregular samples leave of the first moments, not a density's drift.
     rtol : float, optional
-        Relative residual of the solve for the reweighting vectors.
+        Relative residual of the solve of the first Newton step for the reweighting vectors.
 
     Returns
     -------
     stiffness : scipy.sparse.csr_matrix, shape (n, n)
-        ``S'``: symmetric, non-negative, zero diagonal.
+        ``S'``: symmetric, positive where ``weights`` is, zero diagonal.
     mass : ndarray, shape (n,)
         ``m_i = sum_j S'_ij |p_j - p_i|^2 / 4``, in the points' units squared: about the area
         of each point's cell inside the surface (less at a boundary).
@@ -77,8 +101,8 @@ def moment_stiffness(points: np.ndarray, frames: np.ndarray, weights: sp.spmatri
 
     Examples
     --------
-    Independent random points of a unit square: away from its edges (0.2; the kernel reaches
-    0.27) a linear function has Laplacian 0 and ``x^2 + y^2`` has 4, to the solve's tolerance.
+    Independent random points of a unit square: away from its edges (0.1) a linear function has
+    Laplacian 0 and ``x^2 + y^2`` has 4, to the solve's tolerance.
 
     >>> import numpy as np
     >>> from eigengrad import laplacian, quadrature
@@ -89,7 +113,7 @@ def moment_stiffness(points: np.ndarray, frames: np.ndarray, weights: sp.spmatri
     >>> S, mass = quadrature.moment_stiffness(p, geom.frames, W, voronoi_areas(p, geom.tree, geom.frames))
     >>> L = laplacian.laplacian_from_stiffness(S, mass)
     >>> x, y = p[:, 0], p[:, 1]
-    >>> inside = np.minimum(np.minimum(x, 1 - x), np.minimum(y, 1 - y)) > 0.2
+    >>> inside = np.minimum(np.minimum(x, 1 - x), np.minimum(y, 1 - y)) > 0.1
     >>> bool(abs(S - S.T).max() == 0), bool(np.abs(L @ (3 * x - y))[inside].max() < 1e-3)
     (True, True)
     >>> bool(np.abs(L @ (x**2 + y**2) - 4)[inside].max() < 1e-3)
@@ -107,31 +131,10 @@ def moment_stiffness(points: np.ndarray, frames: np.ndarray, weights: sp.spmatri
     if not (np.array_equal(mirror.indptr, W.indptr) and np.array_equal(mirror.indices, W.indices)):
         raise ValueError(f"weights must have a symmetric pattern (every pair in both orders), got {W.nnz} "
                          "entries whose transpose differs")
-    mirror = mirror.data
-    tangent = frames[:, :, :2]
-    # Row i of the moment condition, with l_i = tangent_i mu_i and t_i (t_j) the offset
-    # p_j - p_i in i's (j's) tangent plane:
-    #   sum_j s_ij t_i (1 + t_i . mu_i - t_j . mu_j) = 0,
-    # a symmetric positive semi-definite system K mu = rhs, mu' K mu = sum_pairs s (t_i.mu_i - t_j.mu_j)^2:
-    # diagonal blocks sum_j s t_i t_i', off-diagonal blocks -s t_i t_j' (and at (j, i) its transpose).
-    rhs = np.zeros((n, 2))
-    blocks = np.zeros((n, 2, 2))
-    spread = np.zeros(n)
-    coupling = np.empty((W.nnz, 2, 2))
-    for at, rows, cols, s, ti, tj, _ in _pair_chunks(points, tangent, W, areas):
-        for a in range(2):
-            rhs[:, a] += np.bincount(cols, s * tj[:, a], n) - np.bincount(rows, s * ti[:, a], n)
-            for b in range(a, 2):
-                both = np.bincount(rows, s * ti[:, a] * ti[:, b], n) + np.bincount(cols, s * tj[:, a] * tj[:, b], n)
-                blocks[:, a, b] += both
-                if b != a:
-                    blocks[:, b, a] += both
-        spread += (np.bincount(rows, s * np.hypot(ti[:, 0], ti[:, 1]), n)
-                   + np.bincount(cols, s * np.hypot(tj[:, 0], tj[:, 1]), n))
-        block = -s[:, None, None] * ti[:, :, None] * tj[:, None, :]
-        coupling[at] = block
-        coupling[mirror[at]] = np.swapaxes(block, 1, 2)
-    trace = blocks[:, 0, 0] + blocks[:, 1, 1]
+    pairs = (points, frames[:, :, :2], W, areas, mirror.data)
+    mu = np.zeros((n, 2))  # l_i = tangent_i mu_i
+    state = _moments(*pairs, mu, hessian=True, angles=True)
+    trace = state.blocks[:, 0, 0] + state.blocks[:, 1, 1]
     lonely = trace <= 0
     if lonely.any():
         idx = np.flatnonzero(lonely)
@@ -139,24 +142,111 @@ def moment_stiffness(points: np.ndarray, frames: np.ndarray, weights: sp.spmatri
             f"points: {idx.size} points have no neighbour under the kernel (first: {idx[:5].tolist()}); "
             "pass a larger h or quadrature='areas'"
         )
-    # A small ridge on each point's own second moment keeps the solution off the system's nearly
-    # null directions (fields of l that barely change l_i - l_j), which the moments do not need.
-    diagonal = (1.0 + MOMENT_RIDGE) * blocks
-    # Points at a boundary (or a hole) cannot have a zero first moment with non-negative weights:
-    # they keep theirs (mu = 0), and the others' mu is solved for.
-    free = np.hypot(rhs[:, 0], rhs[:, 1]) <= BOUNDARY_MOMENT * spread
-    mu = _solve_moments(sp.bsr_matrix((coupling, W.indices, W.indptr), shape=(2 * n, 2 * n)), diagonal, free,
-                        rhs, trace, rtol)
-    del coupling
-    data = np.empty(W.nnz)
-    mass = np.zeros(n)
+    free = _longest_empty_run(state.occupied) < BOUNDARY_GAP
+    for step_count in range(NEWTON_STEPS):
+        if not (np.hypot(state.moment[:, 0], state.moment[:, 1]) > MOMENT_TOL * state.spread)[free].any():
+            break
+        if state.coupling is None:
+            state = _moments(*pairs, mu, hessian=True)
+        # A small ridge on each point's own second moment keeps the step off the system's nearly
+        # null directions (fields of l that barely change l_i - l_j), which the moments do not need.
+        step = _solve_moments(sp.bsr_matrix((state.coupling, W.indices, W.indptr), shape=(2 * n, 2 * n)),
+                              (1.0 + MOMENT_RIDGE) * state.blocks, free, -state.moment, trace,
+                              rtol if step_count == 0 else NEWTON_RTOL)
+        # Phi is convex: halve the step until it does not rise. Past the first step (after which
+        # ordinary samples are done) the trial brings the next step's system along, in the
+        # buffer of the one just solved.
+        buffer = state.coupling if step_count > 0 else None
+        for _ in range(30):
+            trial = _moments(*pairs, mu + step, hessian=step_count > 0, coupling=buffer)
+            if trial.potential <= state.potential + 1e-12 * abs(state.potential):
+                break
+            step *= 0.5
+        mu, state = mu + step, trial
+    data = state.weights
+    return sp.csr_matrix((data, W.indices.copy(), W.indptr.copy()), shape=(n, n)), state.mass
+
+
+class _Moments(NamedTuple):
+    """The reweighted pairs at one set of l's: ``S'`` (by stored pair), its mass, each point's
+    tangential first moment and spread ``sum_j S'_ij |p_j - p_i|``, ``Phi``, and with ``hessian`` the
+    Newton system's diagonal blocks and couplings (by stored pair); the occupied angles (n, SECTORS)."""
+
+    weights: np.ndarray
+    mass: np.ndarray
+    moment: np.ndarray
+    spread: np.ndarray
+    potential: float
+    blocks: np.ndarray | None
+    coupling: np.ndarray | None
+    occupied: np.ndarray | None
+
+
+def _moments(points, tangent, W, areas, mirror, mu, hessian: bool, angles: bool = False,
+             coupling: np.ndarray | None = None) -> _Moments:
+    """One pass over the pairs at the l's ``tangent mu`` (``angles``: which angles around each
+    point its neighbours occupy; ``coupling``: a buffer for the couplings)."""
+    n = points.shape[0]
+    weights, mass, moment, spread = np.empty(W.nnz), np.zeros(n), np.zeros((n, 2)), np.zeros(n)
+    potential = 0.0
+    blocks = np.zeros((n, 2, 2)) if hessian else None
+    if hessian and coupling is None:
+        coupling = np.empty((W.nnz, 2, 2))
+    elif not hessian:
+        coupling = None
+    occupied = np.zeros(n * SECTORS, dtype=bool) if angles else None
+    at_rest = not mu.any()
     for at, rows, cols, s, ti, tj, d2 in _pair_chunks(points, tangent, W, areas):
-        # One number for both orders of a pair, so S' is symmetric to the bit.
-        weight = s * np.maximum(0.0, 1.0 + np.einsum("ke,ke->k", ti, mu[rows]) - np.einsum("ke,ke->k", tj, mu[cols]))
-        data[at] = weight
-        data[mirror[at]] = weight
-        mass += 0.25 * (np.bincount(rows, weight * d2, n) + np.bincount(cols, weight * d2, n))
-    return sp.csr_matrix((data, W.indices.copy(), W.indptr.copy()), shape=(n, n)), mass
+        # t_i and -t_j are the offset to the other point in i's and in j's tangent plane.
+        if at_rest:  # e = 0: w = s, psi'' = 1
+            w = h = s
+            potential -= (_KNEE + 0.5 * _KNEE ** 2) * float(s.sum())
+        else:
+            e = np.einsum("ke,ke->k", ti, mu[rows]) - np.einsum("ke,ke->k", tj, mu[cols])
+            scaled, curvature = 1.0 + e, np.ones_like(e)  # w / s and psi''(e) = h / s
+            psi = e * (1.0 + 0.5 * e) - _KNEE - 0.5 * _KNEE ** 2
+            below = np.flatnonzero(e < _KNEE)
+            if below.size:
+                tail = np.exp((e[below] - _KNEE) / (1.0 + _KNEE))
+                scaled[below] = (1.0 + _KNEE) * tail
+                curvature[below] = tail
+                psi[below] = (1.0 + _KNEE) ** 2 * (tail - 1.0)
+            w = s * scaled  # one number for both orders of a pair
+            h = s * curvature
+            potential += float(s @ psi)
+        weights[at] = w
+        weights[mirror[at]] = w
+        mass += 0.25 * (np.bincount(rows, w * d2, n) + np.bincount(cols, w * d2, n))
+        for a in range(2):
+            moment[:, a] += np.bincount(rows, w * ti[:, a], n) - np.bincount(cols, w * tj[:, a], n)
+        reach = w * np.sqrt(d2)
+        spread += np.bincount(rows, reach, n) + np.bincount(cols, reach, n)
+        if not hessian:
+            continue
+        for a in range(2):
+            for b in range(a, 2):
+                both = np.bincount(rows, h * ti[:, a] * ti[:, b], n) + np.bincount(cols, h * tj[:, a] * tj[:, b], n)
+                blocks[:, a, b] += both
+                if b != a:
+                    blocks[:, b, a] += both
+        block = -h[:, None, None] * ti[:, :, None] * tj[:, None, :]
+        coupling[at] = block
+        coupling[mirror[at]] = np.swapaxes(block, 1, 2)
+        for r, t in ((rows, ti), (cols, -tj)) if angles else ():
+            angle = np.floor((np.arctan2(t[:, 1], t[:, 0]) + np.pi) * (SECTORS / (2 * np.pi))).astype(np.int64)
+            occupied[r * SECTORS + np.minimum(angle, SECTORS - 1)] = True
+    return _Moments(weights, mass, moment, spread, potential, blocks, coupling,
+                    None if occupied is None else occupied.reshape(n, SECTORS))
+
+
+def _longest_empty_run(occupied: np.ndarray) -> np.ndarray:
+    """(n,) the most consecutive empty angles around each point (circularly) of (n, SECTORS)."""
+    empty = ~np.concatenate([occupied, occupied], axis=1)
+    run = longest = np.zeros(occupied.shape[0], dtype=np.int64)
+    for column in empty.T:
+        run = np.where(column, run + 1, 0)
+        longest = np.maximum(longest, run)
+    return np.minimum(longest, occupied.shape[1])
 
 
 def _solve_moments(off_diagonal, diagonal, free, rhs, trace, rtol):

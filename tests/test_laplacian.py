@@ -351,12 +351,13 @@ def random_square(n=1500, seed=0):
 
 
 def test_moments_make_linear_functions_and_the_squared_radius_exact_on_a_plane():
-    """Independent random points of a tilted unit square: away from the edges, the Laplacian of a
-    linear function is 0 and that of |x - c|^2 is 4 (the paper's quadrature: off by O(1))."""
+    """Independent random points of a tilted unit square: away from the edges (0.1, under half
+    the kernel's reach), the Laplacian of a linear function is 0 and that of |x - c|^2 is 4 (the
+    paper's quadrature: off by O(1)); the points on the edges keep their moments."""
     uv = random_square()
     p = np.c_[uv, np.zeros(len(uv))] @ ROTATION.T
     L, _ = eg.voronoi_laplacian(p, h=0.002)
-    inside = np.minimum(uv, 1 - uv).min(axis=1) > 0.2
+    inside = np.minimum(uv, 1 - uv).min(axis=1) > 0.1
     linear = 3 * uv[:, 0] - uv[:, 1]
     squared = ((uv - 0.3) ** 2).sum(axis=1)
     assert np.abs(L @ linear)[inside].max() <= 1e-3
@@ -365,7 +366,7 @@ def test_moments_make_linear_functions_and_the_squared_radius_exact_on_a_plane()
     assert np.abs(paper @ linear)[inside].max() > 100 * np.abs(L @ linear)[inside].max()
 
 
-def test_moment_stiffness_is_symmetric_non_negative_and_builds_the_default():
+def test_moment_stiffness_is_symmetric_positive_and_builds_the_default():
     from eigengrad.areas import voronoi_areas
     from eigengrad.laplacian import laplacian_from_stiffness
     from eigengrad.quadrature import moment_stiffness
@@ -373,8 +374,10 @@ def test_moment_stiffness_is_symmetric_non_negative_and_builds_the_default():
     p = shapes.sample_sphere(1500, "polar", seed=3, spacing="random", contrast=10.0)
     g = point_geometry(p)
     areas = voronoi_areas(p, g.tree, g.frames)
-    S, mass = moment_stiffness(p, g.frames, gaussian_weights(g, adaptive_h(g)), areas)
-    assert abs(S - S.T).max() == 0 and S.min() >= 0 and S.diagonal().max() == 0
+    W = gaussian_weights(g, adaptive_h(g))
+    S, mass = moment_stiffness(p, g.frames, W, areas)
+    assert abs(S - S.T).max() == 0 and S.diagonal().max() == 0
+    assert S.nnz == W.nnz and S.data.min() > 0  # positive on the kernel's pattern
     # The second-moment mass estimates the same cells as the Voronoi areas.
     assert mass.sum() == pytest.approx(4 * np.pi, rel=0.02)
     assert np.median(np.abs(mass / areas - 1)) < 0.05
@@ -410,6 +413,30 @@ def test_laplacian_of_x_on_independent_random_samples():
     p = shapes.sample_sphere(3000, "polar", seed=2, spacing="random", contrast=5.0)
     L, _ = eg.voronoi_laplacian(p)
     assert np.linalg.norm(L @ p[:, 0] + 2 * p[:, 0]) <= 1e-3 * np.linalg.norm(2 * p[:, 0])
+
+
+@pytest.mark.slow
+def test_a_density_jump_one_to_twenty():
+    """Independent samples of the sphere, one hemisphere 20 times denser (the jump at the
+    equator): L x = -2 x on both sides (the points at the jump need several Newton steps; held
+    like boundary points they were off by 38% / 253% at 20,000 / 1000 points), x^2 and e^x
+    bounded (measured: 9.9% / 22.1% and 5.5% / 14.6%; the paper's quadrature 16% / 153% and
+    25% / 214%)."""
+    rng = np.random.default_rng(0)
+
+    def hemisphere(n, sign):
+        v = rng.standard_normal((4 * n, 3))
+        v /= np.linalg.norm(v, axis=1, keepdims=True)
+        return v[np.sign(v[:, 2]) == sign][:n]
+
+    p = np.r_[hemisphere(4000, 1), hemisphere(200, -1)]
+    L, _ = eg.voronoi_laplacian(p)
+    for fname, bounds in (("x", (1e-3, 5e-3)), ("x^2", (0.12, 0.25)), ("e^x", (0.07, 0.17))):
+        fn = shapes.FUNCTIONS[fname]
+        truth = shapes.sphere_laplacian(fn, p)
+        error = L @ fn.value(p) - truth
+        for side, bound in zip((p[:, 2] > 0, p[:, 2] < 0), bounds):
+            assert np.linalg.norm(error[side]) <= bound * np.linalg.norm(truth[side]), (fname, bound)
 
 
 def test_a_point_alone_under_the_kernel_is_refused():
