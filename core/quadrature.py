@@ -133,7 +133,8 @@ def moment_stiffness(points: np.ndarray, frames: np.ndarray, weights: sp.spmatri
                          "entries whose transpose differs")
     pairs = (points, frames[:, :, :2], W, areas, mirror.data)
     mu = np.zeros((n, 2))  # l_i = tangent_i mu_i
-    state = _moments(*pairs, mu, hessian=True, angles=True)
+    # The first pass keeps no weights (S itself at l = 0): they would sit beside the system.
+    state = _moments(*pairs, mu, hessian=True, angles=True, keep_weights=False)
     trace = state.blocks[:, 0, 0] + state.blocks[:, 1, 1]
     lonely = trace <= 0
     if lonely.any():
@@ -147,7 +148,7 @@ def moment_stiffness(points: np.ndarray, frames: np.ndarray, weights: sp.spmatri
         if not (np.hypot(state.moment[:, 0], state.moment[:, 1]) > MOMENT_TOL * state.spread)[free].any():
             break
         if state.coupling is None:
-            state = _moments(*pairs, mu, hessian=True)
+            state = _moments(*pairs, mu, hessian=True, weights=state.weights)
         # A small ridge on each point's own second moment keeps the step off the system's nearly
         # null directions (fields of l that barely change l_i - l_j), which the moments do not need.
         step = _solve_moments(sp.bsr_matrix((state.coupling, W.indices, W.indptr), shape=(2 * n, 2 * n)),
@@ -156,15 +157,17 @@ def moment_stiffness(points: np.ndarray, frames: np.ndarray, weights: sp.spmatri
         # Phi is convex: halve the step until it does not rise. Past the first step (after which
         # ordinary samples are done) the trial brings the next step's system along, in the
         # buffer of the one just solved.
-        buffer = state.coupling if step_count > 0 else None
+        buffers = {"weights": state.weights, "coupling": state.coupling if step_count > 0 else None}
+        state = state._replace(weights=None, coupling=None)  # what is not reused is freed
         for _ in range(30):
-            trial = _moments(*pairs, mu + step, hessian=step_count > 0, coupling=buffer)
+            trial = _moments(*pairs, mu + step, hessian=step_count > 0, **buffers)
             if trial.potential <= state.potential + 1e-12 * abs(state.potential):
                 break
             step *= 0.5
         mu, state = mu + step, trial
-    data = state.weights
-    return sp.csr_matrix((data, W.indices.copy(), W.indptr.copy()), shape=(n, n)), state.mass
+    if state.weights is None:  # no step was needed
+        state = _moments(*pairs, mu, hessian=False)
+    return sp.csr_matrix((state.weights, W.indices.copy(), W.indptr.copy()), shape=(n, n)), state.mass
 
 
 class _Moments(NamedTuple):
@@ -183,11 +186,14 @@ class _Moments(NamedTuple):
 
 
 def _moments(points, tangent, W, areas, mirror, mu, hessian: bool, angles: bool = False,
-             coupling: np.ndarray | None = None) -> _Moments:
+             weights: np.ndarray | None = None, coupling: np.ndarray | None = None,
+             keep_weights: bool = True) -> _Moments:
     """One pass over the pairs at the l's ``tangent mu`` (``angles``: which angles around each
-    point its neighbours occupy; ``coupling``: a buffer for the couplings)."""
+    point its neighbours occupy; ``weights``, ``coupling``: buffers to write them to)."""
     n = points.shape[0]
-    weights, mass, moment, spread = np.empty(W.nnz), np.zeros(n), np.zeros((n, 2)), np.zeros(n)
+    if keep_weights and weights is None:
+        weights = np.empty(W.nnz)
+    mass, moment, spread = np.zeros(n), np.zeros((n, 2)), np.zeros(n)
     potential = 0.0
     blocks = np.zeros((n, 2, 2)) if hessian else None
     if hessian and coupling is None:
@@ -214,8 +220,9 @@ def _moments(points, tangent, W, areas, mirror, mu, hessian: bool, angles: bool 
             w = s * scaled  # one number for both orders of a pair
             h = s * curvature
             potential += float(s @ psi)
-        weights[at] = w
-        weights[mirror[at]] = w
+        if keep_weights:
+            weights[at] = w
+            weights[mirror[at]] = w
         mass += 0.25 * (np.bincount(rows, w * d2, n) + np.bincount(cols, w * d2, n))
         for a in range(2):
             moment[:, a] += np.bincount(rows, w * ti[:, a], n) - np.bincount(cols, w * tj[:, a], n)

@@ -408,6 +408,22 @@ def test_moments_zero_every_inner_first_moment():
     assert np.abs(after).max() <= 0.01 * np.abs(before).max()
 
 
+def test_moments_leave_a_symmetric_sample_as_it_is():
+    """A grid with its four axis neighbours: every inner point's first moment is zero already
+    (the edge points, neighbours on one side, are held), so S' = S and the inner mass is 1."""
+    from eigengrad.quadrature import moment_stiffness
+
+    u, v = np.meshgrid(np.arange(10.0), np.arange(10.0))
+    p = np.c_[u.ravel(), v.ravel(), np.zeros(100)]
+    near = np.linalg.norm(p[:, None] - p[None], axis=2)
+    W = sp.csr_matrix(np.isclose(near, 1.0).astype(float))
+    frames = np.broadcast_to(np.eye(3), (100, 3, 3)).copy()
+    S, mass = moment_stiffness(p, frames, W, np.ones(100))
+    assert abs(S - W).max() == 0
+    inner = (np.minimum(p[:, 0], 9 - p[:, 0]) > 0) & (np.minimum(p[:, 1], 9 - p[:, 1]) > 0)
+    np.testing.assert_allclose(mass[inner], 1.0, rtol=1e-15)
+
+
 def test_laplacian_of_x_on_independent_random_samples():
     """The quadrature error of independent samples is what the moments remove: L x = -2 x."""
     p = shapes.sample_sphere(3000, "polar", seed=2, spacing="random", contrast=5.0)
