@@ -20,13 +20,6 @@ from report import print_table, update_section
 import eigengrad as eg
 from eigengrad import shapes
 
-
-def hemisphere(rng, n: int, sign: int) -> np.ndarray:
-    v = rng.standard_normal((4 * n, 3))
-    v /= np.linalg.norm(v, axis=1, keepdims=True)
-    return v[np.sign(v[:, 2]) == sign][:n]
-
-
 OPERATORS = {
     "default (adaptive width, moments)": {},
     "adaptive width, quadrature='areas'": {"quadrature": "areas"},
@@ -40,8 +33,7 @@ def main(argv=None) -> int:
     ap.add_argument("--sparse", type=int, default=1000)
     ap.add_argument("--section", default=None)
     args = ap.parse_args(argv)
-    rng = np.random.default_rng(0)
-    p = np.r_[hemisphere(rng, args.dense, 1), hemisphere(rng, args.sparse, -1)]
+    p = shapes.density_jump_sphere(args.dense, args.sparse)
     sides = (p[:, 2] > 0, p[:, 2] < 0)
     lines = [f"Command: `python benchmarks/density_jump.py {' '.join(argv or sys.argv[1:])}`; {args.dense} and "
              f"{args.sparse} points on the two hemispheres; {platform.machine()}, numpy {np.__version__}.", "",

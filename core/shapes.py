@@ -28,6 +28,7 @@ __all__ = [
     "icosphere",
     "torus",
     "sample_sphere",
+    "density_jump_sphere",
     "TestFunction",
     "FUNCTIONS",
     "surface_gradient",
@@ -250,6 +251,48 @@ def sample_sphere(n: int, sampler: str = "polar", seed: int = 0, spacing: str = 
     if spacing == "cvt":
         p = _lloyd_on_sphere(p, density, lloyd_iterations)
     return p
+
+
+def density_jump_sphere(n_north: int, n_south: int, seed: int = 0) -> np.ndarray:
+    """Independent uniform samples of the two hemispheres of the unit sphere, ``n_north`` with
+    z > 0 then ``n_south`` with z < 0: a jump of the density at the equator (two scans of one
+    surface at different distances).
+
+    Parameters
+    ----------
+    n_north, n_south : int
+        Points on each hemisphere, positive.
+    seed : int, optional
+        Seed for ``numpy.random.default_rng``.
+
+    Returns
+    -------
+    ndarray, shape (n_north + n_south, 3)
+        float64 points on the unit sphere, the northern ones first.
+
+    Raises
+    ------
+    ValueError
+        If a count is not a positive integer.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from eigengrad import shapes
+    >>> p = shapes.density_jump_sphere(400, 20)
+    >>> p.shape, bool((p[:400, 2] > 0).all() and (p[400:, 2] < 0).all())
+    ((420, 3), True)
+    """
+    for name, count in (("n_north", n_north), ("n_south", n_south)):
+        if isinstance(count, bool) or not isinstance(count, (int, np.integer)) or count < 1:
+            raise ValueError(f"{name} must be a positive integer number of points, got {count!r}")
+    rng = np.random.default_rng(seed)
+    sides = []
+    for count, sign in ((n_north, 1), (n_south, -1)):
+        v = rng.standard_normal((4 * count, 3))
+        v /= np.linalg.norm(v, axis=1, keepdims=True)
+        sides.append(v[np.sign(v[:, 2]) == sign][:count])
+    return np.concatenate(sides)
 
 
 def _lloyd_on_sphere(p: np.ndarray, density: Callable, iterations: int) -> np.ndarray:

@@ -524,14 +524,7 @@ def test_two_density_regimes_one_to_twenty():
     """A sphere sampled 20 times more densely on one hemisphere than on the other (independent
     samples, a jump at the equator): the default gradient of z is right on both sides (measured:
     0.03% dense, 0.18% sparse), with no noise read into a clean function."""
-    rng = np.random.default_rng(0)
-
-    def hemisphere(n, sign):
-        v = rng.standard_normal((4 * n, 3))
-        v /= np.linalg.norm(v, axis=1, keepdims=True)
-        return v[np.sign(v[:, 2]) == sign][:n]
-
-    p = np.r_[hemisphere(4000, 1), hemisphere(200, -1)]
+    p = shapes.density_jump_sphere(4000, 200)
     basis = eg.SpectralBasis.from_points(p, n_eigs=60)
     g = eg.eigen_gradient(basis, p[:, 2])
     truth = np.array([0.0, 0.0, 1.0]) - p[:, 2:3] * p

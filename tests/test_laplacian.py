@@ -438,14 +438,7 @@ def test_a_density_jump_one_to_twenty():
     like boundary points they were off by 38% / 253% at 20,000 / 1000 points), x^2 and e^x
     bounded (measured: 9.9% / 22.1% and 5.5% / 14.6%; the paper's quadrature 16% / 153% and
     25% / 214%)."""
-    rng = np.random.default_rng(0)
-
-    def hemisphere(n, sign):
-        v = rng.standard_normal((4 * n, 3))
-        v /= np.linalg.norm(v, axis=1, keepdims=True)
-        return v[np.sign(v[:, 2]) == sign][:n]
-
-    p = np.r_[hemisphere(4000, 1), hemisphere(200, -1)]
+    p = shapes.density_jump_sphere(4000, 200)
     L, _ = eg.voronoi_laplacian(p)
     for fname, bounds in (("x", (1e-3, 5e-3)), ("x^2", (0.12, 0.25)), ("e^x", (0.07, 0.17))):
         fn = shapes.FUNCTIONS[fname]
