@@ -52,9 +52,10 @@ MOMENT_RIDGE = 1e-4
 #: ``sum_j S'_ij |p_j - p_i|``.
 MOMENT_TOL = 1e-4
 #: The relative residual of the solves of the Newton steps after the first (inexact Newton: the
-#: steps stay descent directions, and a jump's 5 to 9 steps take 6 to 50 iterations each, not 90).
+#: steps stay descent directions; at a 1:20 density jump they take 4 to 70 iterations each, where
+#: solves to 1e-4 take about 90).
 NEWTON_RTOL = 0.1
-#: Newton steps at most (ordinary samples take 1, a 1:20 density jump 6 to 9, a plane's edges 9).
+#: Newton steps at most (ordinary samples take 1, a 1:20 density jump 7 to 9, a plane's edges 9).
 NEWTON_STEPS = 20
 #: The tangent plane around each point is cut into this many equal angles ...
 SECTORS = 64
