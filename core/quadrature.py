@@ -55,7 +55,7 @@ MOMENT_TOL = 1e-4
 #: steps stay descent directions; at a 1:20 density jump they take 4 to 70 iterations each, where
 #: solves to 1e-4 take about 90).
 NEWTON_RTOL = 0.1
-#: Newton steps at most (ordinary samples take 1, a 1:20 density jump 7 to 9, a plane's edges 9).
+#: Newton steps at most (ordinary samples take 1, a 1:20 density jump 7 to 9, a plane's edges 9 to 11).
 NEWTON_STEPS = 20
 #: The tangent plane around each point is cut into this many equal angles ...
 SECTORS = 64
