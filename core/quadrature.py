@@ -37,8 +37,8 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
-__all__ = ["moment_stiffness", "MOMENT_RTOL", "MOMENT_MAXITER", "MOMENT_RIDGE", "MOMENT_TOL", "NEWTON_RTOL", "NEWTON_STEPS",
-           "SECTORS", "BOUNDARY_GAP"]
+__all__ = ["moment_stiffness", "MOMENT_RTOL", "MOMENT_MAXITER", "MOMENT_RIDGE", "MOMENT_TOL", "NEWTON_RTOL",
+           "NEWTON_STEPS", "SECTORS", "BOUNDARY_GAP"]
 
 #: Relative residual of the conjugate-gradient solve of the first Newton step, the only one on
 #: ordinary samples (Table 2's errors are the same to two decimals at 1e-6; it takes 20 to 40
@@ -55,7 +55,8 @@ MOMENT_TOL = 1e-4
 #: steps stay descent directions; at a 1:20 density jump they take 4 to 70 iterations each, where
 #: solves to 1e-4 take about 90).
 NEWTON_RTOL = 0.1
-#: Newton steps at most (ordinary samples take 1, a 1:20 density jump 7 to 9, a plane's edges 9 to 11).
+#: Newton steps at most (ordinary samples take 1, a 1:20 density jump 7 to 9, a plane's edges 9
+#: to 11).
 NEWTON_STEPS = 20
 #: The tangent plane around each point is cut into this many equal angles ...
 SECTORS = 64
