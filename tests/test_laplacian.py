@@ -11,18 +11,21 @@ from scipy.spatial.transform import Rotation
 
 import eigengrad as eg
 from eigengrad import shapes
+from eigengrad.areas import voronoi_areas
 from eigengrad.laplacian import (
     DEFAULT_TRUNCATION,
     adaptive_h,
     default_h,
     gaussian_weights,
     global_h,
+    laplacian_from_stiffness,
     operator_h,
     point_geometry,
     resolve_h,
     sampling_irregularity,
     smoothed_spacing,
 )
+from eigengrad.quadrature import moment_stiffness
 
 
 @pytest.fixture(scope="module")
@@ -345,6 +348,12 @@ def test_sphere_eigenvalues_with_the_adaptive_width_on_a_poisson_disk_cloud():
 
 # -- the moment-corrected quadrature (eigengrad.quadrature) -----------------------------------
 
+def default_stiffness_inputs(p):
+    """The geometry, Voronoi areas and adaptive-width kernel the default operator reweights."""
+    g = point_geometry(p)
+    return g, voronoi_areas(p, g.tree, g.frames), gaussian_weights(g, adaptive_h(g))
+
+
 def random_square(n=1500, seed=0):
     """(n, 2) independent uniform points of the unit square."""
     return np.random.default_rng(seed).random((n, 2))
@@ -367,14 +376,9 @@ def test_moments_make_linear_functions_and_the_squared_radius_exact_on_a_plane()
 
 
 def test_moment_stiffness_is_symmetric_positive_and_builds_the_default():
-    from eigengrad.areas import voronoi_areas
-    from eigengrad.laplacian import laplacian_from_stiffness
-    from eigengrad.quadrature import moment_stiffness
 
     p = shapes.sample_sphere(1500, "polar", seed=3, spacing="random", contrast=10.0)
-    g = point_geometry(p)
-    areas = voronoi_areas(p, g.tree, g.frames)
-    W = gaussian_weights(g, adaptive_h(g))
+    g, areas, W = default_stiffness_inputs(p)
     S, mass = moment_stiffness(p, g.frames, W, areas)
     assert abs(S - S.T).max() == 0 and S.diagonal().max() == 0
     assert S.nnz == W.nnz and S.data.min() > 0  # positive on the kernel's pattern
@@ -391,13 +395,9 @@ def test_moment_stiffness_is_symmetric_positive_and_builds_the_default():
 
 
 def test_moments_zero_every_inner_first_moment():
-    from eigengrad.areas import voronoi_areas
-    from eigengrad.quadrature import moment_stiffness
 
     p = shapes.sample_sphere(2000, "polar", seed=4, spacing="random", contrast=5.0)
-    g = point_geometry(p)
-    areas = voronoi_areas(p, g.tree, g.frames)
-    W = gaussian_weights(g, adaptive_h(g))
+    g, areas, W = default_stiffness_inputs(p)
     S, _ = moment_stiffness(p, g.frames, W, areas)
 
     def tangential_first_moment(M):
@@ -411,7 +411,6 @@ def test_moments_zero_every_inner_first_moment():
 def test_moments_leave_a_symmetric_sample_as_it_is():
     """A grid with its four axis neighbours: every inner point's first moment is zero already
     (the edge points, neighbours on one side, are held), so S' = S and the inner mass is 1."""
-    from eigengrad.quadrature import moment_stiffness
 
     u, v = np.meshgrid(np.arange(10.0), np.arange(10.0))
     p = np.c_[u.ravel(), v.ravel(), np.zeros(100)]
@@ -463,7 +462,6 @@ def test_quadrature_must_be_named():
 
 
 def test_moment_stiffness_refuses_weights_without_a_symmetric_pattern():
-    from eigengrad.quadrature import moment_stiffness
 
     p = shapes.sample_sphere(300, "uniform", seed=1, spacing="random")
     g = point_geometry(p)
