@@ -230,8 +230,13 @@ def _moments(points, tangent, W, areas, mirror, mu, hessian: bool, angles: bool 
             moment[:, a] += np.bincount(rows, w * ti[:, a], n) - np.bincount(cols, w * tj[:, a], n)
         reach = w * np.sqrt(d2)
         spread += np.bincount(rows, reach, n) + np.bincount(cols, reach, n)
+        for r, t in ((rows, ti), (cols, -tj)) if angles else ():
+            angle = np.floor((np.arctan2(t[:, 1], t[:, 0]) + np.pi) * (SECTORS / (2 * np.pi))).astype(np.int64)
+            occupied[r * SECTORS + np.minimum(angle, SECTORS - 1)] = True
         if not hessian:
             continue
+        # Phi's Hessian in the mu's: diagonal blocks sum_j h t_i t_i' (t_j t_j' from j's side),
+        # off-diagonal blocks -h t_i t_j' at (i, j) and their transposes at (j, i).
         for a in range(2):
             for b in range(a, 2):
                 both = np.bincount(rows, h * ti[:, a] * ti[:, b], n) + np.bincount(cols, h * tj[:, a] * tj[:, b], n)
@@ -241,9 +246,6 @@ def _moments(points, tangent, W, areas, mirror, mu, hessian: bool, angles: bool 
         block = -h[:, None, None] * ti[:, :, None] * tj[:, None, :]
         coupling[at] = block
         coupling[mirror[at]] = np.swapaxes(block, 1, 2)
-        for r, t in ((rows, ti), (cols, -tj)) if angles else ():
-            angle = np.floor((np.arctan2(t[:, 1], t[:, 0]) + np.pi) * (SECTORS / (2 * np.pi))).astype(np.int64)
-            occupied[r * SECTORS + np.minimum(angle, SECTORS - 1)] = True
     return _Moments(weights, mass, moment, spread, potential, blocks, coupling,
                     None if occupied is None else occupied.reshape(n, SECTORS))
 
