@@ -153,7 +153,7 @@ def moment_stiffness(points: np.ndarray, frames: np.ndarray, weights: sp.spmatri
             state = _moments(*pairs, mu, hessian=True, weights=state.weights)
         # A small ridge on each point's own second moment keeps the step off the system's nearly
         # null directions (fields of l that barely change l_i - l_j), which the moments do not need.
-        step = _solve_moments(sp.bsr_matrix((state.coupling, W.indices, W.indptr), shape=(2 * n, 2 * n)),
+        step = _solve_moments(_coupling_product(state.coupling, W),
                               (1.0 + MOMENT_RIDGE) * state.blocks, free, -state.moment, trace,
                               rtol if step_count == 0 else NEWTON_RTOL)
         # Phi is convex: halve the step until it does not rise. Past the first step (after which
@@ -175,7 +175,8 @@ def moment_stiffness(points: np.ndarray, frames: np.ndarray, weights: sp.spmatri
 class _Moments(NamedTuple):
     """The reweighted pairs at one set of l's: ``S'`` (by stored pair), its mass, each point's
     tangential first moment and spread ``sum_j S'_ij |p_j - p_i|``, ``Phi``, and with ``hessian`` the
-    Newton system's diagonal blocks and couplings (by stored pair); the occupied angles (n, SECTORS)."""
+    Newton system's diagonal blocks and couplings ((2, 2, nnz): the 2 x 2 block of each stored pair); the
+    occupied angles (n, SECTORS)."""
 
     weights: np.ndarray
     mass: np.ndarray
@@ -199,7 +200,7 @@ def _moments(points, tangent, W, areas, mirror, mu, hessian: bool, angles: bool 
     potential = 0.0
     blocks = np.zeros((n, 2, 2)) if hessian else None
     if hessian and coupling is None:
-        coupling = np.empty((W.nnz, 2, 2))
+        coupling = np.empty((2, 2, W.nnz))
     elif not hessian:
         coupling = None
     occupied = np.zeros(n * SECTORS, dtype=bool) if angles else None
@@ -243,9 +244,11 @@ def _moments(points, tangent, W, areas, mirror, mu, hessian: bool, angles: bool 
                 blocks[:, a, b] += both
                 if b != a:
                     blocks[:, b, a] += both
-        block = -h[:, None, None] * ti[:, :, None] * tj[:, None, :]
-        coupling[at] = block
-        coupling[mirror[at]] = np.swapaxes(block, 1, 2)
+        for a in range(2):
+            for b in range(2):
+                block = -h * ti[:, a] * tj[:, b]
+                coupling[a, b, at] = block
+                coupling[b, a, mirror[at]] = block  # the (j, i) block is the transpose
     return _Moments(weights, mass, moment, spread, potential, blocks, coupling,
                     None if occupied is None else occupied.reshape(n, SECTORS))
 
@@ -260,13 +263,30 @@ def _longest_empty_run(occupied: np.ndarray) -> np.ndarray:
     return np.minimum(longest, occupied.shape[1])
 
 
-def _solve_moments(off_diagonal, diagonal, free, rhs, trace, rtol):
+def _coupling_product(coupling: np.ndarray, W: sp.csr_matrix):
+    """``x -> C x`` for the (2n,) vectors of the Newton system, C's blocks ``coupling`` (2, 2, nnz) on
+    W's pattern: four scalar sparse products on W's own indices (about twice as fast as the
+    block-sparse product)."""
+    n = W.shape[0]
+    parts = [[sp.csr_matrix((W.data, W.indices, W.indptr), shape=(n, n)) for _ in range(2)] for _ in range(2)]
+    for a in range(2):
+        for b in range(2):
+            parts[a][b].data = coupling[a, b]  # W's indices and a view of the blocks: no copies
+
+    def product(x):
+        x = x.reshape(n, 2)
+        return np.stack([parts[a][0] @ x[:, 0] + parts[a][1] @ x[:, 1] for a in range(2)], axis=1).ravel()
+
+    return product
+
+
+def _solve_moments(off_diagonal_product, diagonal, free, rhs, trace, rtol):
     """Conjugate gradients on the moment system, the unknowns of the points not ``free`` held at 0."""
     n = diagonal.shape[0]
     keep = np.repeat(free, 2).astype(np.float64)
 
     def apply(x):
-        y = off_diagonal @ (keep * x) + np.einsum("nab,nb->na", diagonal, x.reshape(n, 2)).ravel()
+        y = off_diagonal_product(keep * x) + np.einsum("nab,nb->na", diagonal, x.reshape(n, 2)).ravel()
         return keep * y + (1.0 - keep) * x
 
     # Block-Jacobi preconditioner; the tiny isotropic term inverts a point whose neighbours are in line.
