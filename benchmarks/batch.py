@@ -15,7 +15,7 @@ import tempfile
 import time
 
 import numpy as np
-from report import print_table, update_section
+from report import print_table
 
 from eigengrad import batch, meshio, shapes
 
@@ -85,9 +85,7 @@ def main(argv=None) -> int:
     for name, seconds, _ in rows:
         lines.append(f"| {name} | {seconds:.1f} | {seconds / args.files:.2f} | {base / seconds:.2f}x |")
     lines += ["", f"Same critical points in every file in all three runs: {same}; failed files: {failed}.", ""]
-    text = print_table(lines, args.output, append=False)
-    if args.section:
-        update_section(args.section, text)
+    print_table(lines, args.output, append=False, section=args.section)
     return 0
 
 

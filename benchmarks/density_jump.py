@@ -15,7 +15,7 @@ import sys
 import time
 
 import numpy as np
-from report import print_table, update_section
+from report import print_table
 
 import eigengrad as eg
 from eigengrad import shapes
@@ -55,9 +55,7 @@ def main(argv=None) -> int:
     errors = [100 * np.linalg.norm(g[s] - truth[s]) / np.linalg.norm(truth[s]) for s in sides]
     lines += ["", f"Default eigen-gradient of z (100 eigenpairs): {errors[0]:.2f}% dense, {errors[1]:.2f}% sparse "
               "(relative L2)."]
-    text = print_table(lines)
-    if args.section:
-        update_section(args.section, text)
+    print_table(lines, section=args.section)
     return 0
 
 

@@ -20,7 +20,7 @@ import time
 import numpy as np
 import robust_laplacian
 import scipy.sparse as sp
-from report import print_table, update_section
+from report import print_table
 
 import eigengrad as eg
 from eigengrad import shapes
@@ -73,9 +73,7 @@ def main(argv=None) -> int:
             ratio = best / times["eigengrad default (moments)"]
             lines.append(f"| {n:,} | {name} | {best:.2f} | {ratio:.2f}x | {L.nnz / n:.0f} | {errors(L, p)} |")
             print(lines[-1], flush=True)
-    text = print_table(lines)
-    if args.section:
-        update_section(args.section, text)
+    print_table(lines, section=args.section)
     return 0
 
 

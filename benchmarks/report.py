@@ -16,9 +16,11 @@ from eigengrad.fileio import atomic_output
 RESULTS = os.path.join(os.path.dirname(os.path.abspath(__file__)), "RESULTS.md")
 
 
-def print_table(lines: list[str], markdown: str | None = None, append: bool = True) -> str:
+def print_table(lines: list[str], markdown: str | None = None, append: bool = True,
+                section: str | None = None) -> str:
     """Print a markdown table; append it to (or, with ``append=False``, write it as) the file
-    ``markdown`` when one is given. Returns the text."""
+    ``markdown`` when one is given, and put it in the section ``section`` of RESULTS.md
+    (:func:`update_section`) when one is given. Returns the text."""
     text = "\n".join(lines) + "\n"
     print(text)
     if markdown:
@@ -28,6 +30,8 @@ def print_table(lines: list[str], markdown: str | None = None, append: bool = Tr
         else:
             with atomic_output(markdown) as tmp, open(tmp, "w") as stream:
                 stream.write(text)
+    if section:
+        update_section(section, text)
     return text
 
 

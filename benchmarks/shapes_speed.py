@@ -23,7 +23,7 @@ import sys
 import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from report import print_table, update_section  # noqa: E402
+from report import print_table  # noqa: E402
 from speed import child_result, run_child, sample_mesh, sample_meshes_folder  # noqa: E402
 
 #: What each shape stands for in the report.
@@ -115,9 +115,7 @@ def main(argv=None) -> int:
             f"{max(q['peak_gb'] for q in peer):.2f} | {np.median(t_o) / np.median(t_q):.2f} | {stages} | "
             f"{np.median([o['gradient'] for o in ours]):.2f} | "
             f"{np.median([o['error'] for o in ours]):.2f} / {np.median([o['angle'] for o in ours]):.2f} | {load:.1f} |")
-    text = print_table(lines, args.markdown)
-    if args.section:
-        update_section(args.section, text)
+    print_table(lines, args.markdown, section=args.section)
     return 0
 
 

@@ -39,7 +39,7 @@ import time
 import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from report import print_table, update_section  # noqa: E402
+from report import print_table  # noqa: E402
 from speed import bunny_points  # noqa: E402
 
 
@@ -221,9 +221,7 @@ def main(argv=None) -> int:
         residual = "-" if np.isnan(basis.residual) else f"{basis.residual:.2g}"
         lines.append(f"| {label} | {seconds:.1f} | {residual} | {rel.max():.1e} | {np.median(rel):.1e} | {cos:.6f} | "
                      f"{moved[0]:.2f}% | {moved[1]:.2f}% | {moved[2]:.2f}% | {moved[3]:.2f}% | {flips} |")
-    text = print_table(lines, args.markdown)
-    if args.section:
-        update_section(args.section, text)
+    print_table(lines, args.markdown, section=args.section)
     return 0
 
 

@@ -22,7 +22,7 @@ import sys
 import time
 
 import numpy as np
-from report import print_table, update_section
+from report import print_table
 
 
 def sample_mesh(ms, n: int, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
@@ -201,9 +201,7 @@ def main(argv=None) -> int:
             f"{o['gradient']:.2f} | {o['gradient_again']:.2f} | {o['gradient_x10']:.2f} | {o['total']:.1f} | {o['peak_gb']:.2f} | "
             f"{o['error']:.2f} / {o['angle']:.2f} | {o['fit_error']:.2f} / {o['fit_angle']:.2f} | "
             f"{q['operator']:.2f} | {q['eigensolve']:.1f} | {q['total']:.1f} | {q['peak_gb']:.2f} | {o['total'] / q['total']:.2f} |")
-    text = print_table(lines, args.markdown)
-    if args.section:
-        update_section(args.section, text)
+    print_table(lines, args.markdown, section=args.section)
     return 0
 
 

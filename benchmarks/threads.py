@@ -22,7 +22,7 @@ import sys
 import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from report import print_table, update_section  # noqa: E402
+from report import print_table  # noqa: E402
 from speed import bunny_points  # noqa: E402  (the benchmark folder is no package)
 
 CHILD = r"""
@@ -98,9 +98,7 @@ def main(argv=None) -> None:
             lines.append(f"| {name} | {s} | {np.median(t):.2f} | {t.min():.2f} | {t.max():.2f} | "
                          f"{t.max() / t.min():.2f} | {residual[s]:.1e} |")
             print(lines[-1], flush=True)
-    text = print_table(lines, args.markdown)
-    if args.section:
-        update_section(args.section, text)
+    print_table(lines, args.markdown, section=args.section)
 
 
 if __name__ == "__main__":
