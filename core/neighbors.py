@@ -14,7 +14,7 @@ import scipy.sparse as sp
 from scipy.spatial import cKDTree
 
 __all__ = ["knn", "mean_spacing", "tangent_frames", "offset_frames", "project_to_frames", "quadratic_design", "transposed_quadratic_design", "fit_ridge", "quadratic_gradient",
-           "quadratic_gradient_weights", "quadratic_normal_equations", "mesh_ring_neighbours", "normal_frames", "refine_normals",
+           "quadratic_gradient_weights", "quadratic_fit_weights", "batched_spd_solve", "quadratic_normal_equations", "mesh_ring_neighbours", "normal_frames", "refine_normals",
            "mesh_gradient_weights", "mesh_stencil_weights", "linear_precision_error"]
 
 
@@ -362,35 +362,136 @@ def quadratic_gradient_weights(uv: np.ndarray) -> np.ndarray:
     >>> W.shape, bool(np.allclose(np.einsum("ntk,nk->nt", W, f), [2.0, -1.0]))
     ((3, 2, 11), True)
     """
-    X, XtX, scale = quadratic_normal_equations(uv)
-    n = uv.shape[0]
-    Xt = np.swapaxes(X, 1, 2)
-    # Rows 1 and 2 of the normal equations' inverse are the linear coefficients' weights.
-    unit = np.zeros((n, X.shape[-1], 2))
-    unit[:, 1, 0] = unit[:, 2, 1] = 1.0
-    try:
-        rows = _cholesky_solve(np.linalg.cholesky(XtX), unit)
-    except np.linalg.LinAlgError:  # not positive definite to rounding: the general solver
-        rows = np.linalg.solve(XtX, unit)
-    # A contiguous left factor: numpy's batched product is much slower on a transposed view.
-    weights = np.matmul(np.ascontiguousarray(np.swapaxes(rows, 1, 2)), Xt)
+    weights, scale = quadratic_fit_weights(uv, (1, 2))
     weights /= scale[:, None, None]
     return weights
 
 
-def _cholesky_solve(L: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Solve ``L L^T x = b`` for a batch of small factors: L (n, d, d) lower, b (n, d, r).
+#: Exponents (a, b) of the monomials u^a v^b of the quadratic design, in its column order.
+_QUADRATIC_EXPONENTS = ((0, 0), (1, 0), (0, 1), (2, 0), (1, 1), (0, 2))
 
-    Substitution row by row over the whole batch, cheaper than numpy's batched ``solve`` on
-    systems this small.
+
+def quadratic_fit_weights(uv: np.ndarray, coefficients=(0, 1, 2, 3, 4, 5)):
+    """Rows of the least-squares quadratic's coefficient map, as weights on a point and its neighbours.
+
+    The quadratic ``c0 + c1 u + c2 v + c3 u^2 + c4 u v + c5 v^2`` through the point (at the
+    origin) and its neighbours, in offsets divided by their RMS radius ``scale``, with the ridge
+    of :func:`fit_ridge`: ``c = (X^T X)^-1 X^T [f(p), f(q_1), ..., f(q_k)]``. The normal matrix
+    is summed from the neighbours' monomials up to degree 4 and solved by a Cholesky
+    factorisation over the whole batch at once, entry by entry (numpy's batched solvers spend
+    most of their time per 6 x 6 matrix); a matrix that is not positive definite to rounding
+    is solved by ``numpy.linalg.solve``.
+
+    Parameters
+    ----------
+    uv : ndarray, shape (n, k, 2)
+        Neighbour offsets in tangent coordinates (``k >= 5``).
+    coefficients : sequence of int, optional
+        The coefficients wanted, indices into ``(c0, ..., c5)``.
+
+    Returns
+    -------
+    weights : ndarray, shape (n, len(coefficients), k + 1)
+        ``weights[i, j] @ [f(p), f(q_1), ...]`` is coefficient ``coefficients[j]`` at point i, in
+        f's units per ``scale`` to its degree.
+    scale : ndarray, shape (n,)
+        The RMS neighbour distance, in the units of ``uv`` (1 where it is 0).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from eigengrad import neighbors
+    >>> uv = np.random.default_rng(0).normal(size=(4, 12, 2))
+    >>> W, scale = neighbors.quadratic_fit_weights(uv, (0, 4))
+    >>> u, v = uv[..., 0] / scale[:, None], uv[..., 1] / scale[:, None]
+    >>> f = np.concatenate([np.full((4, 1), 2.0), 2 + 3 * u * v - v], axis=1)  # c0 = 2, c4 = 3
+    >>> W.shape, bool(np.allclose(np.einsum("nck,nk->nc", W, f), [2.0, 3.0]))
+    ((4, 2, 13), True)
     """
-    d = L.shape[-1]
-    y = np.empty_like(b)
+    n, k, _ = uv.shape
+    # The batch in the last axis: every step below is one vector operation over all points.
+    u = np.ascontiguousarray(uv[..., 0].T)
+    v = np.ascontiguousarray(uv[..., 1].T)
+    scale = np.sqrt((u * u + v * v).mean(axis=0))
+    scale[scale <= 0] = 1.0
+    u /= scale
+    v /= scale
+    columns = [None, u, v, u * u, u * v, v * v]  # the design's columns over the neighbours (1 first)
+    power = {}  # sums over the neighbours of u^a v^b, a + b <= 4
+    for (a, b), column in zip(_QUADRATIC_EXPONENTS[1:], columns[1:]):
+        power[a, b] = column.sum(axis=0)
+    # Degrees 3 and 4 as products of two columns: (a, b) -> the columns' indices.
+    for (a, b), (left, right) in {(3, 0): (3, 1), (2, 1): (3, 2), (1, 2): (5, 1), (0, 3): (5, 2), (4, 0): (3, 3),
+                                  (3, 1): (3, 4), (2, 2): (3, 5), (1, 3): (4, 5), (0, 4): (5, 5)}.items():
+        power[a, b] = np.einsum("kn,kn->n", columns[left], columns[right])
+    power[0, 0] = np.full(n, k + 1.0)  # the point itself samples (0, 0): it adds to c0 alone
+    normal = np.empty((6, 6, n))
+    for i, (ai, bi) in enumerate(_QUADRATIC_EXPONENTS):
+        for j, (aj, bj) in enumerate(_QUADRATIC_EXPONENTS[i:], start=i):
+            normal[i, j] = normal[j, i] = power[ai + aj, bi + bj]
+    ridge = 1e-12 * np.trace(normal)
+    for i in range(6):
+        normal[i, i] += ridge
+    unit = np.zeros((6, len(coefficients), n))
+    for j, c in enumerate(coefficients):
+        unit[c, j] = 1.0
+    rows = batched_spd_solve(normal, unit)  # (6, c, n): (X^T X)^-1 is symmetric, its rows its columns
+    weights = np.empty((n, len(coefficients), k + 1))
+    weights[:, :, 0] = rows[0].T
+    for j in range(len(coefficients)):
+        combined = rows[0, j] + rows[1, j] * u
+        for i in range(2, 6):
+            combined += rows[i, j] * columns[i]
+        weights[:, j, 1:] = combined.T
+    return weights, scale
+
+
+def batched_spd_solve(matrix: np.ndarray, rhs: np.ndarray) -> np.ndarray:
+    """Solve ``A x = b`` for a batch of small symmetric positive definite systems, batch last.
+
+    Cholesky factorisation and substitution entry by entry, each a vector operation over the
+    batch. Systems that are not positive definite to rounding (a pivot that is not positive)
+    are solved by ``numpy.linalg.solve``.
+
+    Parameters
+    ----------
+    matrix : ndarray, shape (d, d, n)
+        The systems' matrices (only the lower triangle is read).
+    rhs : ndarray, shape (d, c, n)
+        Their right-hand sides.
+
+    Returns
+    -------
+    ndarray, shape (d, c, n)
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from eigengrad import neighbors
+    >>> A = np.array([[4.0, 2.0], [2.0, 3.0]])[:, :, None] * np.array([1.0, 2.0])  # two systems
+    >>> b = np.ones((2, 1, 2))
+    >>> x = neighbors.batched_spd_solve(A, b)
+    >>> bool(np.allclose(np.einsum("ijn,jcn->icn", A, x), b))
+    True
+    """
+    d = matrix.shape[0]
+    lower = np.zeros_like(matrix)
+    good = np.ones(matrix.shape[-1], dtype=bool)
+    for j in range(d):
+        pivot = matrix[j, j] - np.einsum("mn,mn->n", lower[j, :j], lower[j, :j])
+        good &= pivot > 0
+        lower[j, j] = np.sqrt(np.where(pivot > 0, pivot, 1.0))
+        for i in range(j + 1, d):
+            lower[i, j] = (matrix[i, j] - np.einsum("mn,mn->n", lower[i, :j], lower[j, :j])) / lower[j, j]
+    y = np.empty_like(rhs)
     for i in range(d):
-        y[:, i] = (b[:, i] - np.einsum("nj,njr->nr", L[:, i, :i], y[:, :i])) / L[:, i, i, None]
-    x = np.empty_like(b)
+        y[i] = (rhs[i] - np.einsum("mn,mcn->cn", lower[i, :i], y[:i])) / lower[i, i]
+    x = np.empty_like(rhs)
     for i in range(d - 1, -1, -1):
-        x[:, i] = (y[:, i] - np.einsum("nj,njr->nr", L[:, i + 1:, i], x[:, i + 1:])) / L[:, i, i, None]
+        x[i] = (y[i] - np.einsum("mn,mcn->cn", lower[i + 1:, i], x[i + 1:])) / lower[i, i]
+    if not good.all():
+        x[:, :, ~good] = np.linalg.solve(np.moveaxis(matrix[:, :, ~good], -1, 0),
+                                         np.moveaxis(rhs[:, :, ~good], -1, 0)).transpose(1, 2, 0)
     return x
 
 

@@ -32,7 +32,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 
-from .neighbors import quadratic_normal_equations
+from .neighbors import quadratic_fit_weights
 
 __all__ = ["ScaleEstimate", "ADAPTIVE", "MAD_TO_SD", "fit_residual_weights", "noise_sd", "coefficient_variance",
            "choose_n_function", "averaging_matrix", "stencil_matrix", "averaged", "smoothed", "smoothing_noise_ratios",
@@ -145,12 +145,9 @@ def fit_residual_weights(uv: np.ndarray) -> np.ndarray:
     >>> R.shape, bool(np.allclose(np.linalg.norm(R, axis=1), 1)), bool(np.abs((R * quadratic).sum(1)).max() < 1e-8)
     ((4, 11), True, True)
     """
-    X, XtX, _ = quadratic_normal_equations(uv)
-    unit = np.zeros((X.shape[0], X.shape[-1], 1))
-    unit[:, 0, 0] = 1.0
-    # Row 0 of the hat matrix: the fitted value at the point (its design row is e_0).
-    hat0 = np.matmul(X, np.linalg.solve(XtX, unit))[..., 0]
-    res = -hat0
+    # Row 0 of the hat matrix, the fitted value at the point (its design row is e_0), is the
+    # constant coefficient's weights.
+    res = -quadratic_fit_weights(uv, (0,))[0][:, 0]
     res[:, 0] += 1.0
     return res / np.linalg.norm(res, axis=1, keepdims=True)
 
