@@ -14,7 +14,8 @@ import scipy.sparse as sp
 from scipy.spatial import cKDTree
 
 __all__ = ["knn", "mean_spacing", "tangent_frames", "offset_frames", "project_to_frames", "quadratic_design", "transposed_quadratic_design", "fit_ridge", "quadratic_gradient",
-           "quadratic_gradient_weights", "quadratic_fit_weights", "batched_spd_solve", "quadratic_normal_equations", "mesh_ring_neighbours", "normal_frames", "refine_normals",
+           "quadratic_gradient_weights", "quadratic_fit_weights", "quadratic_columns", "quadratic_normal_sums", "add_fit_ridge",
+           "combine_columns", "batched_spd_solve", "quadratic_normal_equations", "mesh_ring_neighbours", "normal_frames", "refine_normals",
            "mesh_gradient_weights", "mesh_stencil_weights", "linear_precision_error"]
 
 
@@ -49,17 +50,30 @@ def knn(points: np.ndarray, k: int, tree: cKDTree | None = None, rows: np.ndarra
     ((162, 6), True, True)
     """
     tree = cKDTree(points) if tree is None else tree
-    rows = np.arange(points.shape[0]) if rows is None else np.asarray(rows, dtype=np.int64)
+    if rows is None:
+        # Queried in the tree's own order, nearby points one after the other (about 15% faster).
+        rows = np.asarray(tree.indices, dtype=np.int64) if tree.n == points.shape[0] else np.arange(points.shape[0])
+        order = rows
+    else:
+        rows, order = np.asarray(rows, dtype=np.int64), None
     dist, idx = tree.query(points[rows], k=k + 1, workers=-1)
+    idx = idx.astype(np.int64, copy=False)
     # The point itself comes first unless it has a duplicate at distance 0; drop one copy of i per row.
-    n = rows.shape[0]
-    line = np.arange(n)
-    is_self = idx == rows[:, None]
-    has_self = is_self.any(axis=1)
-    drop = np.where(has_self, np.argmax(is_self, axis=1), k)
-    keep = np.ones_like(idx, dtype=bool)
-    keep[line, drop] = False
-    return dist[keep].reshape(n, k), idx[keep].reshape(n, k).astype(np.int64)
+    first = idx[:, 0] == rows
+    if first.all():
+        dist, idx = dist[:, 1:], idx[:, 1:]
+    else:
+        n = rows.shape[0]
+        is_self = idx == rows[:, None]
+        drop = np.where(is_self.any(axis=1), np.argmax(is_self, axis=1), k)
+        keep = np.ones_like(idx, dtype=bool)
+        keep[np.arange(n), drop] = False
+        dist, idx = dist[keep].reshape(n, k), idx[keep].reshape(n, k)
+    if order is None:
+        return np.ascontiguousarray(dist), np.ascontiguousarray(idx)
+    out_dist, out_idx = np.empty(dist.shape), np.empty(idx.shape, dtype=np.int64)
+    out_dist[order], out_idx[order] = dist, idx
+    return out_dist, out_idx
 
 
 def mean_spacing(knn_dist: np.ndarray) -> float:
@@ -369,6 +383,89 @@ def quadratic_gradient_weights(uv: np.ndarray) -> np.ndarray:
 
 #: Exponents (a, b) of the monomials u^a v^b of the quadratic design, in its column order.
 _QUADRATIC_EXPONENTS = ((0, 0), (1, 0), (0, 1), (2, 0), (1, 1), (0, 2))
+#: Sums of degree 3 and 4 as products of two of the design's columns: (a, b) -> their indices.
+_PRODUCT_COLUMNS = {(3, 0): (3, 1), (2, 1): (3, 2), (1, 2): (5, 1), (0, 3): (5, 2), (4, 0): (3, 3),
+                    (3, 1): (3, 4), (2, 2): (3, 5), (1, 3): (4, 5), (0, 4): (5, 5)}
+
+
+def quadratic_columns(u: np.ndarray, v: np.ndarray) -> list:
+    """The quadratic design's columns over neighbours in the first axis, batch last.
+
+    Parameters
+    ----------
+    u, v : ndarray, shape (k, n)
+        Tangent coordinates of the k neighbours of n points.
+
+    Returns
+    -------
+    list
+        ``[None, u, v, u^2, u v, v^2]`` (None for the constant column 1).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from eigengrad import neighbors
+    >>> cols = neighbors.quadratic_columns(np.array([[2.0]]), np.array([[3.0]]))
+    >>> [float(c[0, 0]) for c in cols[1:]]
+    [2.0, 3.0, 4.0, 6.0, 9.0]
+    """
+    return [None, u, v, u * u, u * v, v * v]
+
+
+def quadratic_normal_sums(columns: list, lo: int = 0, hi: int | None = None) -> np.ndarray:
+    """``sum_j x_j x_j^T`` over the design rows ``x_j = [1, u, v, u^2, u v, v^2]`` of neighbours lo:hi.
+
+    Summed from the 15 monomials ``u^a v^b`` (a + b <= 4) of the rows, batch last.
+
+    Parameters
+    ----------
+    columns : list
+        From :func:`quadratic_columns`, arrays (k, n).
+    lo, hi : int, optional
+        The neighbours summed (default all).
+
+    Returns
+    -------
+    ndarray, shape (6, 6, n)
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from eigengrad import neighbors
+    >>> u, v = np.random.default_rng(0).normal(size=(2, 7, 3))
+    >>> X = neighbors.quadratic_design(u.T, v.T)  # (3, 7, 6), in units of the RMS radius
+    >>> scale = np.sqrt((u * u + v * v).mean(axis=0))
+    >>> G = neighbors.quadratic_normal_sums(neighbors.quadratic_columns(u / scale, v / scale))
+    >>> bool(np.allclose(np.moveaxis(G, -1, 0), np.swapaxes(X, 1, 2) @ X))
+    True
+    """
+    part = [None] + [c[lo:hi] for c in columns[1:]]
+    power = {(0, 0): np.full(part[1].shape[1], float(part[1].shape[0]))}
+    for exponents, column in zip(_QUADRATIC_EXPONENTS[1:], part[1:]):
+        power[exponents] = column.sum(axis=0)
+    for exponents, (left, right) in _PRODUCT_COLUMNS.items():
+        power[exponents] = np.einsum("kn,kn->n", part[left], part[right])
+    normal = np.empty((6, 6, part[1].shape[1]))
+    for i, (ai, bi) in enumerate(_QUADRATIC_EXPONENTS):
+        for j, (aj, bj) in enumerate(_QUADRATIC_EXPONENTS[i:], start=i):
+            normal[i, j] = normal[j, i] = power[ai + aj, bi + bj]
+    return normal
+
+
+def add_fit_ridge(normal: np.ndarray) -> np.ndarray:
+    """Add :func:`fit_ridge`'s ridge, 1e-12 of the trace, to batch-last normal matrices (d, d, n), in place.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from eigengrad import neighbors
+    >>> neighbors.add_fit_ridge(np.eye(2)[:, :, None].copy())[:, :, 0].tolist()
+    [[1.000000000002, 0.0], [0.0, 1.000000000002]]
+    """
+    ridge = 1e-12 * np.trace(normal)
+    for i in range(normal.shape[0]):
+        normal[i, i] += ridge
+    return normal
 
 
 def quadratic_fit_weights(uv: np.ndarray, coefficients=(0, 1, 2, 3, 4, 5)):
@@ -377,10 +474,9 @@ def quadratic_fit_weights(uv: np.ndarray, coefficients=(0, 1, 2, 3, 4, 5)):
     The quadratic ``c0 + c1 u + c2 v + c3 u^2 + c4 u v + c5 v^2`` through the point (at the
     origin) and its neighbours, in offsets divided by their RMS radius ``scale``, with the ridge
     of :func:`fit_ridge`: ``c = (X^T X)^-1 X^T [f(p), f(q_1), ..., f(q_k)]``. The normal matrix
-    is summed from the neighbours' monomials up to degree 4 and solved by a Cholesky
-    factorisation over the whole batch at once, entry by entry (numpy's batched solvers spend
-    most of their time per 6 x 6 matrix); a matrix that is not positive definite to rounding
-    is solved by ``numpy.linalg.solve``.
+    is summed from the neighbours' monomials (:func:`quadratic_normal_sums`) and solved over the
+    whole batch at once, entry by entry (:func:`batched_spd_solve`; numpy's batched solvers
+    spend most of their time per 6 x 6 matrix).
 
     Parameters
     ----------
@@ -416,34 +512,48 @@ def quadratic_fit_weights(uv: np.ndarray, coefficients=(0, 1, 2, 3, 4, 5)):
     scale[scale <= 0] = 1.0
     u /= scale
     v /= scale
-    columns = [None, u, v, u * u, u * v, v * v]  # the design's columns over the neighbours (1 first)
-    power = {}  # sums over the neighbours of u^a v^b, a + b <= 4
-    for (a, b), column in zip(_QUADRATIC_EXPONENTS[1:], columns[1:]):
-        power[a, b] = column.sum(axis=0)
-    # Degrees 3 and 4 as products of two columns: (a, b) -> the columns' indices.
-    for (a, b), (left, right) in {(3, 0): (3, 1), (2, 1): (3, 2), (1, 2): (5, 1), (0, 3): (5, 2), (4, 0): (3, 3),
-                                  (3, 1): (3, 4), (2, 2): (3, 5), (1, 3): (4, 5), (0, 4): (5, 5)}.items():
-        power[a, b] = np.einsum("kn,kn->n", columns[left], columns[right])
-    power[0, 0] = np.full(n, k + 1.0)  # the point itself samples (0, 0): it adds to c0 alone
-    normal = np.empty((6, 6, n))
-    for i, (ai, bi) in enumerate(_QUADRATIC_EXPONENTS):
-        for j, (aj, bj) in enumerate(_QUADRATIC_EXPONENTS[i:], start=i):
-            normal[i, j] = normal[j, i] = power[ai + aj, bi + bj]
-    ridge = 1e-12 * np.trace(normal)
-    for i in range(6):
-        normal[i, i] += ridge
+    columns = quadratic_columns(u, v)
+    normal = quadratic_normal_sums(columns)
+    normal[0, 0] += 1.0  # the point itself samples (0, 0)
     unit = np.zeros((6, len(coefficients), n))
     for j, c in enumerate(coefficients):
         unit[c, j] = 1.0
-    rows = batched_spd_solve(normal, unit)  # (6, c, n): (X^T X)^-1 is symmetric, its rows its columns
+    rows = batched_spd_solve(add_fit_ridge(normal), unit)  # (X^T X)^-1 is symmetric: its rows are its columns
     weights = np.empty((n, len(coefficients), k + 1))
     weights[:, :, 0] = rows[0].T
     for j in range(len(coefficients)):
-        combined = rows[0, j] + rows[1, j] * u
-        for i in range(2, 6):
-            combined += rows[i, j] * columns[i]
-        weights[:, j, 1:] = combined.T
+        weights[:, j, 1:] = combine_columns(rows[:, j], columns).T
     return weights, scale
+
+
+def combine_columns(coefficients: np.ndarray, columns: list, scales=None) -> np.ndarray:
+    """``sum_a coefficients[a] scales[a] columns[a]``: a quadratic's values at the neighbours, batch last.
+
+    Parameters
+    ----------
+    coefficients : ndarray, shape (6, n)
+    columns : list
+        From :func:`quadratic_columns`, arrays (k, n).
+    scales : ndarray, shape (6, n), optional
+        Factors per coefficient (default 1).
+
+    Returns
+    -------
+    ndarray, shape (k, n)
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from eigengrad import neighbors
+    >>> cols = neighbors.quadratic_columns(np.array([[2.0]]), np.array([[3.0]]))
+    >>> neighbors.combine_columns(np.arange(6.0)[:, None], cols).tolist()  # 0 + 2 + 6 + 12 + 24 + 45
+    [[89.0]]
+    """
+    c = coefficients if scales is None else coefficients * scales
+    out = c[0] + c[1] * columns[1]
+    for a in range(2, 6):
+        out += c[a] * columns[a]
+    return out
 
 
 def batched_spd_solve(matrix: np.ndarray, rhs: np.ndarray) -> np.ndarray:

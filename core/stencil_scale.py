@@ -32,7 +32,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 
-from .neighbors import fit_ridge, transposed_quadratic_design
+from .neighbors import add_fit_ridge, batched_spd_solve, combine_columns, quadratic_columns, quadratic_normal_sums
 from .scale import averaging_matrix, fit_residual_weights, stencil_matrix
 from .solvers.threads import over_row_blocks
 
@@ -50,7 +50,7 @@ STENCIL_PENALTY = (4.0, 2.0)
 STENCIL_SOFTNESS = (0.1, 1.0, 0.25)
 #: Neighbours over which the noise and the criterion are averaged, and how many times.
 STENCIL_AVERAGE = (30, 2)
-_CHUNK = 2048
+_CHUNK = 4096
 _TINY = np.finfo(np.float64).tiny
 
 
@@ -129,37 +129,46 @@ def stencil_ladder(points: np.ndarray, frames: np.ndarray, neighbor_idx: np.ndar
         rows = slice(lo, hi)
         base = frames[rows]
         # Every fit in the smallest width's frame: one design for all widths, whose normal
-        # matrices are sums over nested runs of neighbours.
+        # matrices are sums over nested runs of neighbours. Neighbours first, the batch last.
         local = np.matmul(points[neighbor_idx[rows, :scales[-1]]] - points[rows][:, None, :], base)
-        u, v = local[..., 0], local[..., 1]
         residual[rows] = fit_residual_weights(local[:, :scales[0], :2])
-        Xt, unit = transposed_quadratic_design(u, v, point_first=True)  # (r, 6, K + 1)
-        height = np.zeros(Xt.shape[::2])
-        height[:, 1:] = local[..., 2]
-        radius = np.sqrt(np.cumsum(u * u + v * v, axis=1) / np.arange(1, u.shape[1] + 1))
-        gram = np.zeros(Xt.shape[:2] + Xt.shape[1:2])
-        moment = np.zeros(Xt.shape[:2])
+        u, v, height = (np.ascontiguousarray(local[..., c].T) for c in range(3))  # (K, r)
+        squares = u * u + v * v
+        radius = np.sqrt(np.cumsum(squares, axis=0) / np.arange(1, u.shape[0] + 1)[:, None])
+        unit = np.sqrt(squares.mean(axis=0))
+        unit[unit <= 0] = 1.0
+        columns = quadratic_columns(u / unit, v / unit)
+        gram = np.zeros((6, 6, hi - lo))
+        gram[0, 0] = 1.0  # the point itself samples (0, 0)
+        moment = np.zeros((6, hi - lo))  # the design against the heights (the point's is 0)
+        linear = np.zeros((6, 2, hi - lo))
+        linear[1, 0] = linear[2, 1] = 1.0
         done = 0
         for s, k in enumerate(scales):
-            run = Xt[:, :, done:k + 1]
-            gram += np.matmul(run, np.swapaxes(run, 1, 2))
-            moment += np.einsum("rck,rk->rc", run, height[:, done:k + 1])
-            done = k + 1
+            gram += quadratic_normal_sums(columns, done, k)
+            moment[0] += height[done:k].sum(axis=0)
+            for a in range(1, 6):
+                moment[a] += np.einsum("kn,kn->n", columns[a][done:k], height[done:k])
+            done = k
             # To the width's own unit radius (the fits of the paper's scaling, conditioned alike).
-            scale = np.where(radius[:, k - 1] > 0, radius[:, k - 1], 1.0)
+            scale = np.where(radius[k - 1] > 0, radius[k - 1], 1.0)
             c = unit / scale
-            d = np.stack([np.ones_like(c), c, c, c * c, c * c, c * c], axis=1)
-            normal_matrix = gram * d[:, :, None] * d[:, None, :]
-            linear = np.zeros((normal_matrix.shape[0], 6, 2))
-            linear[:, 1, 0] = linear[:, 2, 1] = 1.0
-            w = np.matmul(np.ascontiguousarray(np.swapaxes(d[:, :, None] * _ridge_solve(normal_matrix, linear), 1, 2)),
-                          Xt[:, :, :k + 1]) / scale[:, None, None]  # (r, 2, k + 1): d f / d(u, v)
+            d = np.stack([np.ones_like(c), c, c, c * c, c * c, c * c])
+            normal_matrix = gram * d[:, None] * d[None, :]
+            plane_matrix = add_fit_ridge(normal_matrix[1:, 1:].copy())
+            solution = batched_spd_solve(add_fit_ridge(normal_matrix), linear)  # (6, 2, r)
+            head = [None] + [col[:k] for col in columns[1:]]
+            w = np.empty((2, k + 1, hi - lo))  # d f / d(u, v) on the point and its k neighbours
+            for t in range(2):
+                w[t, 0] = solution[0, t]
+                w[t, 1:] = combine_columns(solution[:, t], head, d)
+            w /= scale
             if s:
                 # The plane of the quadratic height fit through the point (no constant): slopes
                 # (a, b), tangents (1, 0, a) and (0, 1, b); the gradient of the surface f is
                 # [X_u X_v] G^-1 (f_u, f_v) with G = I + (a, b)(a, b)^T, in the plane's frame.
-                coef = _ridge_solve(normal_matrix[:, 1:, 1:], (d[:, 1:] * moment[:, 1:])[..., None])[..., 0]
-                slope = coef[:, :2] / scale[:, None]
+                coef = batched_spd_solve(plane_matrix, (d[1:] * moment[1:])[:, None, :])[:, 0]
+                slope = (coef[:2] / scale).T  # (r, 2)
                 normal = np.concatenate([-slope, np.ones((slope.shape[0], 1))], axis=1)
                 normal /= np.linalg.norm(normal, axis=1, keepdims=True)
                 t1 = -normal[:, 0, None] * normal
@@ -169,22 +178,18 @@ def stencil_ladder(points: np.ndarray, frames: np.ndarray, neighbor_idx: np.ndar
                 tangents = np.concatenate([np.broadcast_to(eye, slope.shape + (2,)), slope[:, None, :]], axis=1)
                 metric_inverse = eye - slope[:, :, None] * slope[:, None, :] / (1.0 + np.sum(slope ** 2, axis=1))[
                     :, None, None]
-                w = np.matmul(np.matmul(np.swapaxes(frame[:, :, :2], 1, 2), np.matmul(tangents, metric_inverse)), w)
+                to_plane = np.matmul(np.swapaxes(frame[:, :, :2], 1, 2), np.matmul(tangents, metric_inverse))
+                w = np.stack([to_plane[:, t, 0] * w[0] + to_plane[:, t, 1] * w[1] for t in range(2)])
                 frames_at[rows, s] = np.matmul(base, frame)
             else:
                 frames_at[rows, s] = base
-            weights[s][rows] = w
-            power[rows, s] = np.einsum("nij,nij->n", w, w)
+            weights[s][rows] = np.moveaxis(w, -1, 0)
+            power[rows, s] = np.einsum("tkn,tkn->n", w, w)
 
     over_row_blocks(n, block, _CHUNK)
     average = averaging_matrix(neighbor_idx[:, :min(STENCIL_AVERAGE[0], width)])
     return StencilLadder(neighbor_idx[:, :scales[-1]], scales, frames_at, weights, power,
                          stencil_matrix(residual, neighbor_idx[:, :scales[0]]), average)
-
-
-def _ridge_solve(matrix: np.ndarray, rhs: np.ndarray) -> np.ndarray:
-    """Batched ``matrix x = rhs`` with the local fits' ridge (:func:`eigengrad.neighbors.fit_ridge`)."""
-    return np.linalg.solve(matrix + fit_ridge(matrix), rhs)
 
 
 def ladder_gradients(ladder: StencilLadder, values: np.ndarray) -> np.ndarray:
