@@ -28,8 +28,10 @@ reconstruction.
 from __future__ import annotations
 
 import dataclasses
+from typing import NamedTuple
 
 import numpy as np
+import scipy.sparse as sp
 
 from . import validation
 from .geometry_noise import GeometryNoise, denoised_positions, estimate_geometry_noise
@@ -362,28 +364,54 @@ def _apply(weights: np.ndarray, idx: np.ndarray, values: np.ndarray) -> np.ndarr
     return out
 
 
-def _adaptive_operators(geom: PointGeometry, idx: np.ndarray) -> dict:
-    """The adaptive default's sparse operators of a pose, kept on its geometry per k: the
-    gradient stencils, the neighbour average, the noise power of the stencils per point and the
-    noise each smoothing leaves (:func:`eigengrad.scale.smoothing_noise_ratios`)."""
-    key = ("adaptive", idx.shape[1])
+class _LocalOperators(NamedTuple):
+    """A pose's gradient stencils and neighbour mean as sparse operators on values in the k-d
+    tree's order of its points, where neighbours lie close in memory: the adaptive default's
+    repeated products run 1.5x to 4x faster than in the points' own order."""
+
+    #: (n,) the point at each local position, and the local position of each point.
+    order: np.ndarray
+    inverse: np.ndarray
+    #: (2n, n): rows 2i and 2i + 1 the tangent gradient at local position i.
+    both: sp.csr_matrix
+    #: (n, n): the mean over each point and its neighbours.
+    average: sp.csr_matrix
+
+    def gradient(self, values: np.ndarray) -> np.ndarray:
+        """Tangent gradients (n, 2, m) of values (n, m) in the local order."""
+        return (self.both @ values).reshape(-1, 2, values.shape[1])
+
+
+def _local_operators(geom: PointGeometry, idx: np.ndarray) -> _LocalOperators:
+    """The :class:`_LocalOperators` of a pose for its k-NN ``idx``, kept on its geometry per k."""
+    key = ("local operators", idx.shape[1])
     ops = geom.cache.get(key)
     if ops is None:
         weights = _chain_weights(geom, idx)
         n = idx.shape[0]
-        # Both tangent components in one operator: rows 2i and 2i + 1 are point i's.
-        both = stencil_matrix(weights.reshape(2 * n, -1), np.repeat(idx, 2, axis=0),
+        order = np.asarray(geom.tree.indices, dtype=np.int64)
+        inverse = np.empty_like(order)
+        inverse[order] = np.arange(n)
+        local_idx = inverse[idx[order]]
+        both = stencil_matrix(weights[order].reshape(2 * n, -1), np.repeat(local_idx, 2, axis=0),
                               np.repeat(np.arange(n), 2))
-
-        def gradient_of(values):
-            return (both @ values).reshape(n, 2, values.shape[1])
-
-        average = averaging_matrix(idx)
-        ops = {"gradient": gradient_of, "average": average,
-               "noise power": averaged(np.einsum("nij,nij->n", weights, weights), average)}
-        ops["c"], ops["d"] = smoothing_noise_ratios(gradient_of, ops["average"])
-        geom.cache[key] = ops
+        ops = geom.cache[key] = _LocalOperators(order, inverse, both, averaging_matrix(local_idx))
     return ops
+
+
+def _smoothing_statistics(geom: PointGeometry, idx: np.ndarray):
+    """What the smoothing's choice needs of the geometry, in the local order of
+    :func:`_local_operators`: the noise power of the stencils per point (averaged like the
+    estimates) and the noise each smoothing leaves (:func:`eigengrad.scale.smoothing_noise_ratios`);
+    kept on the geometry per k."""
+    key = ("smoothing statistics", idx.shape[1])
+    stats = geom.cache.get(key)
+    if stats is None:
+        ops = _local_operators(geom, idx)
+        weights = _chain_weights(geom, idx)
+        power = averaged(np.einsum("nij,nij->n", weights, weights)[ops.order], ops.average)
+        stats = geom.cache[key] = (power, *smoothing_noise_ratios(ops.gradient, ops.average, order=ops.order))
+    return stats
 
 
 def _stencil_ladder(basis, geom: PointGeometry, points) -> StencilLadder:
@@ -524,8 +552,8 @@ def _adaptive_at(basis, a, k, points, k2, smooth_geometry):
     sigma = noise_sd(_fit_residuals(geom, idx) @ (a - phi @ alpha))
     k1 = choose_n_function(basis.eigenvalues[:k2], coefficient_variance(basis)[:k2], alpha, sigma)
     recon = phi @ np.where(np.arange(k2)[:, None] < k1[None, :], alpha, 0.0)
-    ops = _adaptive_operators(geom, idx)
-    low = _to_ambient(geom.frames, ops["gradient"](recon))  # (n, m, 3)
+    ops = _local_operators(geom, idx)
+    low = _to_ambient(geom.frames, ops.gradient(recon[ops.order])[ops.inverse])  # (n, m, 3)
     width = normal = None
     if basis.faces is None and not pose_geometry_noise(basis, points).clean:
         # Noise in the positions: the residual's gradient over stencils and planes of each
@@ -537,10 +565,11 @@ def _adaptive_at(basis, a, k, points, k2, smooth_geometry):
         kept_values = w * (a - recon)
         rounds = np.where(width > 0, 0, -1)
     else:
-        levels = smoothed(a - recon, ops["average"])  # J arrays (n, m)
-        h = [ops["gradient"](v) for v in levels]
-        choice, w = select_smoothing(h, ops["noise power"][:, None] * sigma[None, :] ** 2, ops["c"], ops["d"],
-                                     ops["average"])
+        # In the local order of the operators, back to the points' order once chosen.
+        power, c, d = _smoothing_statistics(geom, idx)
+        levels = smoothed((a - recon)[ops.order], ops.average)  # J arrays (n, m)
+        h = [ops.gradient(v) for v in levels]
+        choice, w = select_smoothing(h, power[:, None] * sigma[None, :] ** 2, c, d, ops.average)
         pick = np.maximum(choice, 0)
         # The chosen level's gradient and values, picked level by level (no stacked copies).
         high, kept_values = np.empty_like(h[0]), np.empty_like(levels[0])
@@ -549,6 +578,7 @@ def _adaptive_at(basis, a, k, points, k2, smooth_geometry):
             np.copyto(high, hj, where=chosen[:, None, :])
             np.copyto(kept_values, level, where=chosen)
         del h, levels
+        high, kept_values, w, choice, pick = (x[ops.inverse] for x in (high, kept_values, w, choice, pick))
         g = low + _to_ambient(geom.frames, w[:, None, :] * high)
         rounds = np.where(choice < 0, -1, np.asarray(SMOOTHING_ROUNDS)[pick])
     spread = np.ptp(a, axis=0)

@@ -374,7 +374,7 @@ def smoothed(values: np.ndarray, average: sp.spmatrix, rounds=None) -> list:
     return out
 
 
-def smoothing_noise_ratios(gradient_of, average: sp.spmatrix, rounds=None):
+def smoothing_noise_ratios(gradient_of, average: sp.spmatrix, rounds=None, order: np.ndarray | None = None):
     """How much noise each smoothing leaves in the gradient, relative to none.
 
     Parameters
@@ -385,6 +385,10 @@ def smoothing_noise_ratios(gradient_of, average: sp.spmatrix, rounds=None):
         The averaging operator.
     rounds : sequence of int, optional
         Ascending round counts; default :data:`SMOOTHING_ROUNDS`.
+    order : ndarray, shape (n,), optional
+        Where the operators take the points in an order of their own, the point at each of its
+        positions: the probes are drawn per point and put in that order, so that the ratios do
+        not depend on it.
 
     Returns
     -------
@@ -406,6 +410,7 @@ def smoothing_noise_ratios(gradient_of, average: sp.spmatrix, rounds=None):
     """
     n = average.shape[0]
     z = np.random.default_rng(0).standard_normal((n, min(PROBES, max(1, -(-PROBE_VALUES // n)))))
+    z = z if order is None else z[order]
     h = [gradient_of(s) for s in smoothed(z, average, rounds)]
     base = np.sum(h[0] ** 2)
     c = np.array([np.sum(g ** 2) for g in h]) / base
