@@ -42,8 +42,9 @@ from .neighbors import (
     mesh_ring_neighbours,
     mesh_stencil_weights,
     project_to_frames,
-    quadratic_gradient_weights,
+    quadratic_fit_weights,
     tangent_frames,
+    tangent_offsets,
 )
 from .normals import mesh_frames
 from .scale import (
@@ -61,7 +62,7 @@ from .scale import (
     smoothing_noise_ratios,
     stencil_matrix,
 )
-from .solvers.threads import with_limited_blas
+from .solvers.threads import over_row_blocks, with_limited_blas
 from .spectrum import points_hash
 from .stencil_scale import STENCIL_AVERAGE, STENCIL_SCALES, StencilLadder, select_stencil, stencil_ladder
 
@@ -85,6 +86,8 @@ ADAPTIVE_K = 15
 #: the smallest noise of benchmarks/real_shapes.py (benchmarks/RESULTS.md section 6).
 WIDE_FIT_NOISE = (1e-3, 5e-3)
 _CHUNK = 16384
+#: Rows per block of the stencils' fits (their batch-last arrays fit the caches).
+_FIT_CHUNK = 8192
 #: Fewest neighbours for the tangent-plane fits of each method.
 MIN_K = {"chain": 5, "paper": 3}
 _MIN_K_WHY = {"chain": "a quadratic through the point has 5 more unknowns",
@@ -316,9 +319,12 @@ def _chain_weights(geom: PointGeometry, idx: np.ndarray) -> np.ndarray:
     if weights is None:
         n = geom.points.shape[0]
         weights = np.empty((n, 2, idx.shape[1] + 1))
-        for lo in range(0, n, _CHUNK):
-            rows = slice(lo, min(n, lo + _CHUNK))
-            weights[rows] = quadratic_gradient_weights(_tangent_offsets(geom, idx, rows))
+
+        def block(lo, hi):
+            fit, scale = quadratic_fit_weights(*tangent_offsets(geom.points, geom.frames, idx, slice(lo, hi)), (1, 2))
+            weights[lo:hi] = fit / scale[:, None, None]
+
+        over_row_blocks(n, block, _FIT_CHUNK)
         geom.cache[key] = weights
     return weights
 
@@ -346,8 +352,7 @@ def _fit_residuals(geom: PointGeometry, idx: np.ndarray):
         weights = np.empty((rows.size, idx.shape[1] + 1))
         for lo in range(0, rows.size, _CHUNK):
             part = rows[lo:lo + _CHUNK]
-            offsets = project_to_frames(geom.points[idx[part]] - geom.points[part][:, None, :], geom.frames[part])
-            weights[lo:lo + part.size] = fit_residual_weights(offsets)
+            weights[lo:lo + part.size] = fit_residual_weights(*tangent_offsets(geom.points, geom.frames, idx, part))
         op = geom.cache[key] = stencil_matrix(weights, idx[rows], rows)  # rows end at n - 1: (r, n)
     return op
 

@@ -14,7 +14,7 @@ import scipy.sparse as sp
 from scipy.spatial import cKDTree
 
 __all__ = ["knn", "mean_spacing", "tangent_frames", "offset_frames", "project_to_frames", "quadratic_design", "transposed_quadratic_design", "fit_ridge", "quadratic_gradient",
-           "quadratic_gradient_weights", "quadratic_fit_weights", "quadratic_columns", "quadratic_normal_sums", "add_fit_ridge",
+           "quadratic_gradient_weights", "quadratic_fit_weights", "batch_last", "tangent_offsets", "quadratic_columns", "quadratic_normal_sums", "add_fit_ridge",
            "combine_columns", "batched_spd_solve", "quadratic_normal_equations", "mesh_ring_neighbours", "normal_frames", "refine_normals",
            "mesh_gradient_weights", "mesh_stencil_weights", "linear_precision_error"]
 
@@ -376,9 +376,65 @@ def quadratic_gradient_weights(uv: np.ndarray) -> np.ndarray:
     >>> W.shape, bool(np.allclose(np.einsum("ntk,nk->nt", W, f), [2.0, -1.0]))
     ((3, 2, 11), True)
     """
-    weights, scale = quadratic_fit_weights(uv, (1, 2))
+    weights, scale = quadratic_fit_weights(*batch_last(uv), (1, 2))
     weights /= scale[:, None, None]
     return weights
+
+
+def batch_last(uv: np.ndarray) -> tuple:
+    """Tangent coordinates (n, k, 2) as two contiguous arrays (k, n), the batch last.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from eigengrad import neighbors
+    >>> u, v = neighbors.batch_last(np.arange(12.0).reshape(2, 3, 2))
+    >>> u.tolist(), v.shape
+    ([[0.0, 6.0], [2.0, 8.0], [4.0, 10.0]], (3, 2))
+    """
+    return np.ascontiguousarray(uv[..., 0].T), np.ascontiguousarray(uv[..., 1].T)
+
+
+def tangent_offsets(points: np.ndarray, frames: np.ndarray, neighbor_idx: np.ndarray, rows=slice(None),
+                    dims: int = 2) -> list:
+    """Offsets of each point's neighbours in its frame, the neighbours first and the batch last.
+
+    The same coordinates as :func:`project_to_frames` of ``points[idx] - points``, one array per
+    axis, computed coordinate by coordinate (no batched 3 x 3 products).
+
+    Parameters
+    ----------
+    points : ndarray, shape (n, 3)
+    frames : ndarray, shape (n, 3, 3)
+        Orthonormal frames, columns the axes.
+    neighbor_idx : ndarray, shape (n, k)
+    rows : slice or ndarray, optional
+        The points wanted (default all).
+    dims : int, optional
+        The frame's axes to project on (2: the tangent plane, 3: with the normal).
+
+    Returns
+    -------
+    list of ndarray, shape (k, r)
+        ``dims`` arrays, in the points' units.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from eigengrad import neighbors, shapes
+    >>> v, _ = shapes.icosphere(2)
+    >>> idx = neighbors.knn(v, 6)[1]
+    >>> frames = neighbors.tangent_frames(v, idx)
+    >>> u, w = neighbors.tangent_offsets(v, frames, idx)
+    >>> uv = neighbors.project_to_frames(v[idx] - v[:, None, :], frames)
+    >>> bool(np.allclose(u, uv[..., 0].T) and np.allclose(w, uv[..., 1].T))
+    True
+    """
+    nb = neighbor_idx[rows].T
+    frame = frames[rows]
+    offsets = [points[nb, d] - points[rows, d] for d in range(3)]
+    return [offsets[0] * frame[:, 0, c] + offsets[1] * frame[:, 1, c] + offsets[2] * frame[:, 2, c]
+            for c in range(dims)]
 
 
 #: Exponents (a, b) of the monomials u^a v^b of the quadratic design, in its column order.
@@ -468,7 +524,7 @@ def add_fit_ridge(normal: np.ndarray) -> np.ndarray:
     return normal
 
 
-def quadratic_fit_weights(uv: np.ndarray, coefficients=(0, 1, 2, 3, 4, 5)):
+def quadratic_fit_weights(u: np.ndarray, v: np.ndarray, coefficients=(0, 1, 2, 3, 4, 5)):
     """Rows of the least-squares quadratic's coefficient map, as weights on a point and its neighbours.
 
     The quadratic ``c0 + c1 u + c2 v + c3 u^2 + c4 u v + c5 v^2`` through the point (at the
@@ -480,8 +536,9 @@ def quadratic_fit_weights(uv: np.ndarray, coefficients=(0, 1, 2, 3, 4, 5)):
 
     Parameters
     ----------
-    uv : ndarray, shape (n, k, 2)
-        Neighbour offsets in tangent coordinates (``k >= 5``).
+    u, v : ndarray, shape (k, n)
+        Neighbour offsets in tangent coordinates (``k >= 5``), the batch last
+        (:func:`batch_last`, :func:`tangent_offsets`).
     coefficients : sequence of int, optional
         The coefficients wanted, indices into ``(c0, ..., c5)``.
 
@@ -497,21 +554,19 @@ def quadratic_fit_weights(uv: np.ndarray, coefficients=(0, 1, 2, 3, 4, 5)):
     --------
     >>> import numpy as np
     >>> from eigengrad import neighbors
-    >>> uv = np.random.default_rng(0).normal(size=(4, 12, 2))
-    >>> W, scale = neighbors.quadratic_fit_weights(uv, (0, 4))
-    >>> u, v = uv[..., 0] / scale[:, None], uv[..., 1] / scale[:, None]
-    >>> f = np.concatenate([np.full((4, 1), 2.0), 2 + 3 * u * v - v], axis=1)  # c0 = 2, c4 = 3
+    >>> u, v = np.random.default_rng(0).normal(size=(2, 12, 4))  # 12 neighbours of 4 points
+    >>> W, scale = neighbors.quadratic_fit_weights(u, v, (0, 4))
+    >>> su, sv = u / scale, v / scale
+    >>> f = np.concatenate([np.full((1, 4), 2.0), 2 + 3 * su * sv - sv]).T  # c0 = 2, c4 = 3
     >>> W.shape, bool(np.allclose(np.einsum("nck,nk->nc", W, f), [2.0, 3.0]))
     ((4, 2, 13), True)
     """
-    n, k, _ = uv.shape
+    k, n = u.shape
     # The batch in the last axis: every step below is one vector operation over all points.
-    u = np.ascontiguousarray(uv[..., 0].T)
-    v = np.ascontiguousarray(uv[..., 1].T)
     scale = np.sqrt((u * u + v * v).mean(axis=0))
     scale[scale <= 0] = 1.0
-    u /= scale
-    v /= scale
+    u = u / scale
+    v = v / scale
     columns = quadratic_columns(u, v)
     normal = quadratic_normal_sums(columns)
     normal[0, 0] += 1.0  # the point itself samples (0, 0)

@@ -121,13 +121,14 @@ class ScaleEstimate:
         return f"{ADAPTIVE}: " + "; ".join(parts)
 
 
-def fit_residual_weights(uv: np.ndarray) -> np.ndarray:
+def fit_residual_weights(u: np.ndarray, v: np.ndarray) -> np.ndarray:
     """Weights of the residual at a point of the least-squares quadratic through it and its neighbours.
 
     Parameters
     ----------
-    uv : ndarray, shape (n, k, 2)
-        Neighbour offsets in tangent coordinates (``k >= 5``).
+    u, v : ndarray, shape (k, n)
+        Neighbour offsets in tangent coordinates (``k >= 5``), the batch last
+        (:func:`eigengrad.neighbors.tangent_offsets`).
 
     Returns
     -------
@@ -139,15 +140,15 @@ def fit_residual_weights(uv: np.ndarray) -> np.ndarray:
     --------
     >>> import numpy as np
     >>> from eigengrad import scale
-    >>> uv = np.random.default_rng(0).normal(size=(4, 10, 2))
-    >>> R = scale.fit_residual_weights(uv)
-    >>> quadratic = np.concatenate([np.ones((4, 1)), 1 + uv[..., 0] * uv[..., 1] - uv[..., 1]], axis=1)
+    >>> u, v = np.random.default_rng(0).normal(size=(2, 10, 4))  # 10 neighbours of 4 points
+    >>> R = scale.fit_residual_weights(u, v)
+    >>> quadratic = np.concatenate([np.ones((1, 4)), 1 + u * v - v]).T
     >>> R.shape, bool(np.allclose(np.linalg.norm(R, axis=1), 1)), bool(np.abs((R * quadratic).sum(1)).max() < 1e-8)
     ((4, 11), True, True)
     """
     # Row 0 of the hat matrix, the fitted value at the point (its design row is e_0), is the
     # constant coefficient's weights.
-    res = -quadratic_fit_weights(uv, (0,))[0][:, 0]
+    res = -quadratic_fit_weights(u, v, (0,))[0][:, 0]
     res[:, 0] += 1.0
     return res / np.linalg.norm(res, axis=1, keepdims=True)
 

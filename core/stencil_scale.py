@@ -32,7 +32,14 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 
-from .neighbors import add_fit_ridge, batched_spd_solve, combine_columns, quadratic_columns, quadratic_normal_sums
+from .neighbors import (
+    add_fit_ridge,
+    batched_spd_solve,
+    combine_columns,
+    quadratic_columns,
+    quadratic_normal_sums,
+    tangent_offsets,
+)
 from .scale import averaging_matrix, fit_residual_weights, stencil_matrix
 from .solvers.threads import over_row_blocks
 
@@ -130,9 +137,8 @@ def stencil_ladder(points: np.ndarray, frames: np.ndarray, neighbor_idx: np.ndar
         base = frames[rows]
         # Every fit in the smallest width's frame: one design for all widths, whose normal
         # matrices are sums over nested runs of neighbours. Neighbours first, the batch last.
-        local = np.matmul(points[neighbor_idx[rows, :scales[-1]]] - points[rows][:, None, :], base)
-        residual[rows] = fit_residual_weights(local[:, :scales[0], :2])
-        u, v, height = (np.ascontiguousarray(local[..., c].T) for c in range(3))  # (K, r)
+        u, v, height = tangent_offsets(points, frames, neighbor_idx[:, :scales[-1]], rows, dims=3)  # (K, r)
+        residual[rows] = fit_residual_weights(u[:scales[0]], v[:scales[0]])
         squares = u * u + v * v
         radius = np.sqrt(np.cumsum(squares, axis=0) / np.arange(1, u.shape[0] + 1)[:, None])
         unit = np.sqrt(squares.mean(axis=0))
