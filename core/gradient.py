@@ -370,21 +370,33 @@ def _apply(weights: np.ndarray, idx: np.ndarray, values: np.ndarray) -> np.ndarr
 
 
 class _LocalOperators(NamedTuple):
-    """A pose's gradient stencils and neighbour mean as sparse operators on values in the k-d
-    tree's order of its points, where neighbours lie close in memory: the adaptive default's
-    repeated products run 1.5x to 4x faster than in the points' own order."""
+    """A pose's gradient stencils as a sparse operator on values in the k-d tree's order of its
+    points, where neighbours lie close in memory: the adaptive default's repeated products run
+    1.5x to 4x faster than in the points' own order."""
 
     #: (n,) the point at each local position, and the local position of each point.
     order: np.ndarray
     inverse: np.ndarray
+    #: (n, k) each local position's neighbours, as local positions.
+    idx: np.ndarray
     #: (2n, n): rows 2i and 2i + 1 the tangent gradient at local position i.
     both: sp.csr_matrix
-    #: (n, n): the mean over each point and its neighbours.
-    average: sp.csr_matrix
 
     def gradient(self, values: np.ndarray) -> np.ndarray:
         """Tangent gradients (n, 2, m) of values (n, m) in the local order."""
         return (self.both @ values).reshape(-1, 2, values.shape[1])
+
+
+class _Smoothing(NamedTuple):
+    """What the smoothing's choice needs of a pose, in the order of its :class:`_LocalOperators`."""
+
+    #: (n, n) the mean over each point and its neighbours.
+    average: sp.csr_matrix
+    #: (n,) the noise power of the stencils per point under unit noise, averaged like the estimates.
+    noise_power: np.ndarray
+    #: (J,) each smoothing's noise ratios (:func:`eigengrad.scale.smoothing_noise_ratios`).
+    c: np.ndarray
+    d: np.ndarray
 
 
 def _local_operators(geom: PointGeometry, idx: np.ndarray) -> _LocalOperators:
@@ -400,23 +412,22 @@ def _local_operators(geom: PointGeometry, idx: np.ndarray) -> _LocalOperators:
         local_idx = inverse[idx[order]]
         both = stencil_matrix(weights[order].reshape(2 * n, -1), np.repeat(local_idx, 2, axis=0),
                               np.repeat(np.arange(n), 2))
-        ops = geom.cache[key] = _LocalOperators(order, inverse, both, averaging_matrix(local_idx))
+        ops = geom.cache[key] = _LocalOperators(order, inverse, local_idx, both)
     return ops
 
 
-def _smoothing_statistics(geom: PointGeometry, idx: np.ndarray):
-    """What the smoothing's choice needs of the geometry, in the local order of
-    :func:`_local_operators`: the noise power of the stencils per point (averaged like the
-    estimates) and the noise each smoothing leaves (:func:`eigengrad.scale.smoothing_noise_ratios`);
-    kept on the geometry per k."""
-    key = ("smoothing statistics", idx.shape[1])
-    stats = geom.cache.get(key)
-    if stats is None:
+def _smoothing(geom: PointGeometry, idx: np.ndarray) -> _Smoothing:
+    """The :class:`_Smoothing` of a pose for its k-NN ``idx``, kept on its geometry per k."""
+    key = ("smoothing", idx.shape[1])
+    out = geom.cache.get(key)
+    if out is None:
         ops = _local_operators(geom, idx)
         weights = _chain_weights(geom, idx)
-        power = averaged(np.einsum("nij,nij->n", weights, weights)[ops.order], ops.average)
-        stats = geom.cache[key] = (power, *smoothing_noise_ratios(ops.gradient, ops.average, order=ops.order))
-    return stats
+        average = averaging_matrix(ops.idx)
+        power = averaged(np.einsum("nij,nij->n", weights, weights)[ops.order], average)
+        out = geom.cache[key] = _Smoothing(average, power,
+                                           *smoothing_noise_ratios(ops.gradient, average, order=ops.order))
+    return out
 
 
 def _stencil_ladder(basis, geom: PointGeometry, points) -> StencilLadder:
@@ -427,7 +438,7 @@ def _stencil_ladder(basis, geom: PointGeometry, points) -> StencilLadder:
         pose = _pose_geometry(basis, points)
         width = min(pose.points.shape[0] - 1, max(max(STENCIL_SCALES), STENCIL_AVERAGE[0]))
         ladder = geom.cache["stencil ladder"] = stencil_ladder(
-            geom.points, geom.frames, knn(pose.points, width, pose.tree)[1])
+            geom.points, geom.frames, knn(pose.points, width, pose.tree)[1], order=pose.tree.indices)
     return ladder
 
 
@@ -571,10 +582,11 @@ def _adaptive_at(basis, a, k, points, k2, smooth_geometry):
         rounds = np.where(width > 0, 0, -1)
     else:
         # In the local order of the operators, back to the points' order once chosen.
-        power, c, d = _smoothing_statistics(geom, idx)
-        levels = smoothed((a - recon)[ops.order], ops.average)  # J arrays (n, m)
+        smoothing = _smoothing(geom, idx)
+        levels = smoothed((a - recon)[ops.order], smoothing.average)  # J arrays (n, m)
         h = [ops.gradient(v) for v in levels]
-        choice, w = select_smoothing(h, power[:, None] * sigma[None, :] ** 2, c, d, ops.average)
+        choice, w = select_smoothing(h, smoothing.noise_power[:, None] * sigma[None, :] ** 2, smoothing.c, smoothing.d,
+                                     smoothing.average)
         pick = np.maximum(choice, 0)
         # The chosen level's gradient and values, picked level by level (no stacked copies).
         high, kept_values = np.empty_like(h[0]), np.empty_like(levels[0])

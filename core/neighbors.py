@@ -195,14 +195,15 @@ def refine_normals(offsets: np.ndarray, frames: np.ndarray) -> np.ndarray:
     >>> bool(np.einsum("nd,nd->n", tilted, v).min() < 0.999), bool(np.einsum("nd,nd->n", refined[:, :, 2], v).min() > 0.999)
     (True, True)
     """
-    local = np.matmul(offsets, frames)  # (n, k, 3) in the PCA frame
-    u, v, w = local[..., 0], local[..., 1], local[..., 2]
-    X = quadratic_design(u, v, constant=False)
-    XtX = np.matmul(np.swapaxes(X, 1, 2), X)
-    XtX += fit_ridge(XtX)
-    coef = np.linalg.solve(XtX, np.matmul(np.swapaxes(X, 1, 2), w[..., None]))[..., 0]
-    scale = np.sqrt((u * u + v * v).mean(axis=1))
-    slope_u, slope_v = coef[:, 0] / scale, coef[:, 1] / scale
+    # In the frame, the neighbours first and the batch last (see quadratic_fit_weights).
+    u, v, w = (np.einsum("nkd,nd->kn", offsets, frames[:, :, c]) for c in range(3))
+    scale = np.sqrt((u * u + v * v).mean(axis=0))
+    scale[scale <= 0] = 1.0
+    columns = quadratic_columns(u / scale, v / scale)
+    normal_matrix = add_fit_ridge(quadratic_normal_sums(columns)[1:, 1:].copy())  # no constant
+    moment = np.stack([np.einsum("kn,kn->n", column, w) for column in columns[1:]])[:, None, :]
+    coef = batched_spd_solve(normal_matrix, moment)[:, 0]
+    slope_u, slope_v = coef[0] / scale, coef[1] / scale
     normal_local = np.stack([-slope_u, -slope_v, np.ones_like(slope_u)], axis=1)
     normal = np.einsum("nij,nj->ni", frames, normal_local)
     normal /= np.linalg.norm(normal, axis=1, keepdims=True)

@@ -82,7 +82,10 @@ class StencilLadder:
     residual : scipy.sparse.csr_matrix, shape (n, n)
         The standardised residual of each point's quadratic fit at the smallest width.
     average : scipy.sparse.csr_matrix, shape (n, n)
-        Mean over each point and its ``STENCIL_AVERAGE[0]`` nearest neighbours.
+        Mean over each point and its ``STENCIL_AVERAGE[0]`` nearest neighbours, on values in
+        the order ``order``.
+    order : ndarray, shape (n,), optional
+        The point at each position of ``average``'s order (None: the points' own).
     """
 
     idx: np.ndarray
@@ -92,10 +95,22 @@ class StencilLadder:
     power: np.ndarray
     residual: sp.csr_matrix
     average: sp.csr_matrix
+    order: np.ndarray | None = None
+
+    def neighbour_mean(self, values: np.ndarray, rounds: int = STENCIL_AVERAGE[1]) -> np.ndarray:
+        """``values`` (n, m) after ``rounds`` neighbour means, in the points' own order."""
+        local = values if self.order is None else values[self.order]
+        for _ in range(rounds):
+            local = self.average @ local
+        if self.order is None:
+            return local
+        out = np.empty_like(local)
+        out[self.order] = local
+        return out
 
 
 def stencil_ladder(points: np.ndarray, frames: np.ndarray, neighbor_idx: np.ndarray,
-                   scales=STENCIL_SCALES) -> StencilLadder:
+                   scales=STENCIL_SCALES, order: np.ndarray | None = None) -> StencilLadder:
     """Build the stencils of :class:`StencilLadder` for a pose.
 
     Parameters
@@ -110,6 +125,9 @@ def stencil_ladder(points: np.ndarray, frames: np.ndarray, neighbor_idx: np.ndar
         Nearest neighbours, nearest first; widths above K are dropped.
     scales : sequence of int, optional
         Widths, ascending, each at least 6.
+    order : ndarray, shape (n,), optional
+        A spatial order of the points (a k-d tree's ``indices``), in which the neighbour means
+        run: neighbours close in memory make the sparse products several times faster.
 
     Returns
     -------
@@ -193,9 +211,14 @@ def stencil_ladder(points: np.ndarray, frames: np.ndarray, neighbor_idx: np.ndar
             power[rows, s] = np.einsum("tkn,tkn->n", w, w)
 
     over_row_blocks(n, block, _CHUNK)
-    average = averaging_matrix(neighbor_idx[:, :min(STENCIL_AVERAGE[0], width)])
+    near = neighbor_idx[:, :min(STENCIL_AVERAGE[0], width)]
+    if order is not None:
+        order = np.asarray(order, dtype=np.int64)
+        inverse = np.empty_like(order)
+        inverse[order] = np.arange(n)
+        near = inverse[near[order]]
     return StencilLadder(neighbor_idx[:, :scales[-1]], scales, frames_at, weights, power,
-                         stencil_matrix(residual, neighbor_idx[:, :scales[0]]), average)
+                         stencil_matrix(residual, neighbor_idx[:, :scales[0]]), averaging_matrix(near), order)
 
 
 def ladder_gradients(ladder: StencilLadder, values: np.ndarray) -> np.ndarray:
@@ -283,9 +306,7 @@ def select_stencil(ladder: StencilLadder, values: np.ndarray, penalty: tuple = S
     """
     n, m = values.shape
     g = ladder_gradients(ladder, values)  # (n, S, 3, m)
-    noise = (ladder.residual @ values) ** 2
-    for _ in range(STENCIL_AVERAGE[1]):
-        noise = ladder.average @ noise
+    noise = ladder.neighbour_mean((ladder.residual @ values) ** 2)
     variance = ladder.power[:, :, None] * noise[:, None, :]  # (n, S, m)
     cb, cv = penalty
     S = len(ladder.scales)
@@ -297,10 +318,7 @@ def select_stencil(ladder: StencilLadder, values: np.ndarray, penalty: tuple = S
             d = here - g[:, j]
             bias = np.maximum(bias, np.einsum("nim,nim->nm", d, d) - cb * variance[:, j])
         criterion[:, s] = bias + (cv * variance[:, s] if s < S else 0.0)
-    flat = criterion.reshape(n, -1)
-    for _ in range(STENCIL_AVERAGE[1]):
-        flat = ladder.average @ flat
-    flat = flat.reshape(n, S + 1, m)
+    flat = ladder.neighbour_mean(criterion.reshape(n, -1)).reshape(n, S + 1, m)
     choice = np.argmin(flat, axis=1)  # (n, m)
     reference, fits, drop = STENCIL_SOFTNESS if softness is None else softness
     # The temperatures are shares of the fits' charged variance b V_k, weighted as the fits are
