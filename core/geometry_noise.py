@@ -30,7 +30,7 @@ from scipy.spatial import cKDTree
 from scipy.stats import chi2
 
 from . import validation
-from .neighbors import fit_ridge, knn, quadratic_design
+from .neighbors import add_fit_ridge, batched_spd_solve, combine_columns, knn, quadratic_columns, quadratic_normal_sums
 from .solvers.threads import with_limited_blas
 
 __all__ = ["GeometryNoise", "estimate_geometry_noise", "denoised_positions", "NOISE_SCALES",
@@ -98,17 +98,17 @@ def _height_residual_variance(points: np.ndarray, rows: np.ndarray, idx: np.ndar
     centred = offsets - offsets.mean(axis=1, keepdims=True)
     # The plane of the neighbourhood (PCA); the fit's own linear terms absorb its tilt.
     frames = np.linalg.eigh(np.matmul(np.swapaxes(centred, 1, 2), centred))[1][:, :, ::-1]
-    local = np.matmul(offsets, frames)
-    zero = np.zeros((rows.size, 1))  # the point itself samples (0, 0, 0)
-    u, v, w = (np.hstack([zero, local[..., c]]) for c in range(3))
-    X = quadratic_design(u, v, constant=True)  # (r, k + 1, 6)
-    Xt = np.swapaxes(X, 1, 2)
-    XtX = np.matmul(Xt, X)
-    XtX += fit_ridge(XtX)
-    coef = np.linalg.solve(XtX, np.matmul(Xt, w[..., None]))
-    resid = w - np.matmul(X, coef)[..., 0]
-    dof = u.shape[1] - X.shape[-1]
-    return np.einsum("nk,nk->n", resid, resid) / dof, dof
+    # In the plane's frame, the point itself (at (0, 0, 0)) first, the batch last.
+    u, v, w = (np.vstack([np.zeros((1, rows.size)), np.einsum("rkd,rd->kr", offsets, frames[:, :, c])])
+               for c in range(3))
+    scale = np.sqrt((u * u + v * v).mean(axis=0))
+    scale[scale <= 0] = 1.0
+    columns = quadratic_columns(u / scale, v / scale)
+    moment = np.stack([w.sum(axis=0)] + [np.einsum("kr,kr->r", column, w) for column in columns[1:]])
+    coef = batched_spd_solve(add_fit_ridge(quadratic_normal_sums(columns)), moment[:, None, :])[:, 0]
+    resid = w - combine_columns(coef, columns)
+    dof = u.shape[0] - 6
+    return np.einsum("kr,kr->r", resid, resid) / dof, dof
 
 
 @with_limited_blas
