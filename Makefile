@@ -14,7 +14,7 @@ CORE_TESTS := tests/test_bad_input.py tests/test_schema.py tests/test_validation
 	tests/test_laplacian.py tests/test_shapes.py tests/test_links.py tests/test_baselines.py \
 	tests/test_jacobi_set.py tests/test_isometric_reuse.py tests/test_pipeline.py tests/test_gradient.py \
 	tests/test_scale.py tests/test_geometry_noise.py tests/test_mesh_gradient_frames.py tests/test_spectrum.py \
-	tests/test_large_solvers.py tests/test_critical_points.py tests/test_docstrings.py
+	tests/test_large_solvers.py tests/test_critical_points.py tests/test_docstrings.py tests/test_neighbors.py
 
 .PHONY: test test-core lint demo reproduce benchmark clean system-deps blender-extension
 
