@@ -377,14 +377,16 @@ class _LocalOperators(NamedTuple):
     #: (n,) the point at each local position, and the local position of each point.
     order: np.ndarray
     inverse: np.ndarray
-    #: (n, k) each local position's neighbours, as local positions.
-    idx: np.ndarray
     #: (2n, n): rows 2i and 2i + 1 the tangent gradient at local position i.
     both: sp.csr_matrix
 
     def gradient(self, values: np.ndarray) -> np.ndarray:
         """Tangent gradients (n, 2, m) of values (n, m) in the local order."""
         return (self.both @ values).reshape(-1, 2, values.shape[1])
+
+    def neighbours(self, idx: np.ndarray) -> np.ndarray:
+        """Neighbour indices (n, k) of the points as those of the local positions, in local positions."""
+        return self.inverse[idx[self.order]]
 
 
 class _Smoothing(NamedTuple):
@@ -412,7 +414,7 @@ def _local_operators(geom: PointGeometry, idx: np.ndarray) -> _LocalOperators:
         local_idx = inverse[idx[order]]
         both = stencil_matrix(weights[order].reshape(2 * n, -1), np.repeat(local_idx, 2, axis=0),
                               np.repeat(np.arange(n), 2))
-        ops = geom.cache[key] = _LocalOperators(order, inverse, local_idx, both)
+        ops = geom.cache[key] = _LocalOperators(order, inverse, both)
     return ops
 
 
@@ -423,7 +425,7 @@ def _smoothing(geom: PointGeometry, idx: np.ndarray) -> _Smoothing:
     if out is None:
         ops = _local_operators(geom, idx)
         weights = _chain_weights(geom, idx)
-        average = averaging_matrix(ops.idx)
+        average = averaging_matrix(ops.neighbours(idx))
         power = averaged(np.einsum("nij,nij->n", weights, weights)[ops.order], average)
         out = geom.cache[key] = _Smoothing(average, power,
                                            *smoothing_noise_ratios(ops.gradient, average, order=ops.order))
