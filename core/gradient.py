@@ -350,9 +350,11 @@ def _fit_residuals(geom: PointGeometry, idx: np.ndarray):
         n = geom.points.shape[0]
         rows = np.arange(n) if n <= NOISE_SAMPLE else np.linspace(0, n - 1, NOISE_SAMPLE).astype(np.int64)
         weights = np.empty((rows.size, idx.shape[1] + 1))
-        for lo in range(0, rows.size, _CHUNK):
-            part = rows[lo:lo + _CHUNK]
-            weights[lo:lo + part.size] = fit_residual_weights(*tangent_offsets(geom.points, geom.frames, idx, part))
+
+        def block(lo, hi):
+            weights[lo:hi] = fit_residual_weights(*tangent_offsets(geom.points, geom.frames, idx, rows[lo:hi]))
+
+        over_row_blocks(rows.size, block, _FIT_CHUNK)
         op = geom.cache[key] = stencil_matrix(weights, idx[rows], rows)  # rows end at n - 1: (r, n)
     return op
 
