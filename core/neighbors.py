@@ -549,7 +549,7 @@ def quadratic_fit_weights(u: np.ndarray, v: np.ndarray, coefficients=(0, 1, 2, 3
         ``weights[i, j] @ [f(p), f(q_1), ...]`` is coefficient ``coefficients[j]`` at point i, in
         f's units per ``scale`` to its degree.
     scale : ndarray, shape (n,)
-        The RMS neighbour distance, in the units of ``uv`` (1 where it is 0).
+        The RMS neighbour distance, in the units of u and v (1 where it is 0).
 
     Examples
     --------
