@@ -1,7 +1,8 @@
 """How many threads eigengrad uses, so that it never runs more threads than cores.
 
 eigengrad runs two kinds of threads: its own workers (row blocks of the Gaussian operator in
-:mod:`eigengrad.solvers.multilevel`, and the k-d tree queries), and the threads of the BLAS
+:mod:`eigengrad.solvers.multilevel`, the k-d tree queries, and the row blocks of the gradient's
+local fits), and the threads of the BLAS
 and OpenMP libraries under numpy and scipy. Its own workers use every core; while it builds a
 basis (called from the main thread), BLAS runs on one thread, so that workers x BLAS threads
 <= cores. BLAS parallelism pays only on large dense products: most of a basis' work on small
