@@ -30,7 +30,16 @@ from scipy.spatial import cKDTree
 from scipy.stats import chi2
 
 from . import validation
-from .neighbors import add_fit_ridge, batched_spd_solve, combine_columns, knn, quadratic_columns, quadratic_normal_sums
+from .neighbors import (
+    add_fit_ridge,
+    batched_spd_solve,
+    combine_columns,
+    knn,
+    quadratic_columns,
+    quadratic_moments,
+    quadratic_normal_sums,
+    rms_radius,
+)
 from .solvers.threads import with_limited_blas
 
 __all__ = ["GeometryNoise", "estimate_geometry_noise", "denoised_positions", "NOISE_SCALES",
@@ -101,11 +110,9 @@ def _height_residual_variance(points: np.ndarray, rows: np.ndarray, idx: np.ndar
     # In the plane's frame, the point itself (at (0, 0, 0)) first, the batch last.
     u, v, w = (np.vstack([np.zeros((1, rows.size)), np.einsum("rkd,rd->kr", offsets, frames[:, :, c])])
                for c in range(3))
-    scale = np.sqrt((u * u + v * v).mean(axis=0))
-    scale[scale <= 0] = 1.0
+    scale = rms_radius(u, v)
     columns = quadratic_columns(u / scale, v / scale)
-    moment = np.stack([w.sum(axis=0)] + [np.einsum("kr,kr->r", column, w) for column in columns[1:]])
-    coef = batched_spd_solve(add_fit_ridge(quadratic_normal_sums(columns)), moment[:, None, :])[:, 0]
+    coef = batched_spd_solve(add_fit_ridge(quadratic_normal_sums(columns)), quadratic_moments(columns, w)[:, None, :])[:, 0]
     resid = w - combine_columns(coef, columns)
     dof = u.shape[0] - 6
     return np.einsum("kr,kr->r", resid, resid) / dof, dof

@@ -14,7 +14,8 @@ import scipy.sparse as sp
 from scipy.spatial import cKDTree
 
 __all__ = ["knn", "mean_spacing", "tangent_frames", "offset_frames", "project_to_frames", "quadratic_design", "transposed_quadratic_design", "fit_ridge", "quadratic_gradient",
-           "quadratic_gradient_weights", "quadratic_fit_weights", "batch_last", "tangent_offsets", "quadratic_columns", "quadratic_normal_sums", "add_fit_ridge",
+           "quadratic_gradient_weights", "quadratic_fit_weights", "batch_last", "tangent_offsets", "quadratic_columns", "rms_radius", "quadratic_moments", "quadratic_normal_sums",
+           "add_fit_ridge",
            "combine_columns", "batched_spd_solve", "quadratic_normal_equations", "mesh_ring_neighbours", "normal_frames", "refine_normals",
            "mesh_gradient_weights", "mesh_stencil_weights", "linear_precision_error"]
 
@@ -197,12 +198,10 @@ def refine_normals(offsets: np.ndarray, frames: np.ndarray) -> np.ndarray:
     """
     # In the frame, the neighbours first and the batch last (see quadratic_fit_weights).
     u, v, w = (np.einsum("nkd,nd->kn", offsets, frames[:, :, c]) for c in range(3))
-    scale = np.sqrt((u * u + v * v).mean(axis=0))
-    scale[scale <= 0] = 1.0
+    scale = rms_radius(u, v)
     columns = quadratic_columns(u / scale, v / scale)
     normal_matrix = add_fit_ridge(quadratic_normal_sums(columns)[1:, 1:].copy())  # no constant
-    moment = np.stack([np.einsum("kn,kn->n", column, w) for column in columns[1:]])[:, None, :]
-    coef = batched_spd_solve(normal_matrix, moment)[:, 0]
+    coef = batched_spd_solve(normal_matrix, quadratic_moments(columns, w)[1:, None, :])[:, 0]
     slope_u, slope_v = coef[0] / scale, coef[1] / scale
     normal_local = np.stack([-slope_u, -slope_v, np.ones_like(slope_u)], axis=1)
     normal = np.einsum("nij,nj->ni", frames, normal_local)
@@ -469,6 +468,59 @@ def quadratic_columns(u: np.ndarray, v: np.ndarray) -> list:
     return [None, u, v, u * u, u * v, v * v]
 
 
+def rms_radius(u: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """RMS distance of each point's neighbours in its tangent plane, batch last; 1 where it is 0.
+
+    Parameters
+    ----------
+    u, v : ndarray, shape (k, n)
+        Tangent coordinates of the k neighbours of n points.
+
+    Returns
+    -------
+    ndarray, shape (n,)
+        In the units of u and v.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from eigengrad import neighbors
+    >>> neighbors.rms_radius(np.array([[3.0, 0.0]]), np.array([[4.0, 0.0]])).tolist()
+    [5.0, 1.0]
+    """
+    radius = np.sqrt((u * u + v * v).mean(axis=0))
+    radius[radius <= 0] = 1.0
+    return radius
+
+
+def quadratic_moments(columns: list, values: np.ndarray, lo: int = 0, hi: int | None = None) -> np.ndarray:
+    """``sum_j x_j values_j`` over the design rows of neighbours lo:hi (the normal equations' right side).
+
+    Parameters
+    ----------
+    columns : list
+        From :func:`quadratic_columns`, arrays (k, n).
+    values : ndarray, shape (k, n)
+        A value at each neighbour, batch last.
+    lo, hi : int, optional
+        The neighbours summed (default all).
+
+    Returns
+    -------
+    ndarray, shape (6, n)
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from eigengrad import neighbors
+    >>> cols = neighbors.quadratic_columns(np.array([[2.0], [1.0]]), np.array([[3.0], [0.0]]))
+    >>> neighbors.quadratic_moments(cols, np.array([[1.0], [2.0]]))[:, 0].tolist()  # rows (1,2,3,4,6,9), (1,1,0,1,0,0)
+    [3.0, 4.0, 3.0, 6.0, 6.0, 9.0]
+    """
+    part = values[lo:hi]
+    return np.stack([part.sum(axis=0)] + [np.einsum("kn,kn->n", column[lo:hi], part) for column in columns[1:]])
+
+
 def quadratic_normal_sums(columns: list, lo: int = 0, hi: int | None = None) -> np.ndarray:
     """``sum_j x_j x_j^T`` over the design rows ``x_j = [1, u, v, u^2, u v, v^2]`` of neighbours lo:hi.
 
@@ -564,11 +616,8 @@ def quadratic_fit_weights(u: np.ndarray, v: np.ndarray, coefficients=(0, 1, 2, 3
     """
     k, n = u.shape
     # The batch in the last axis: every step below is one vector operation over all points.
-    scale = np.sqrt((u * u + v * v).mean(axis=0))
-    scale[scale <= 0] = 1.0
-    u = u / scale
-    v = v / scale
-    columns = quadratic_columns(u, v)
+    scale = rms_radius(u, v)
+    columns = quadratic_columns(u / scale, v / scale)
     normal = quadratic_normal_sums(columns)
     normal[0, 0] += 1.0  # the point itself samples (0, 0)
     unit = np.zeros((6, len(coefficients), n))

@@ -37,7 +37,9 @@ from .neighbors import (
     batched_spd_solve,
     combine_columns,
     quadratic_columns,
+    quadratic_moments,
     quadratic_normal_sums,
+    rms_radius,
     tangent_offsets,
 )
 from .scale import averaging_matrix, fit_residual_weights, stencil_matrix
@@ -157,10 +159,8 @@ def stencil_ladder(points: np.ndarray, frames: np.ndarray, neighbor_idx: np.ndar
         # matrices are sums over nested runs of neighbours. Neighbours first, the batch last.
         u, v, height = tangent_offsets(points, frames, neighbor_idx[:, :scales[-1]], rows, dims=3)  # (K, r)
         residual[rows] = fit_residual_weights(u[:scales[0]], v[:scales[0]])
-        squares = u * u + v * v
-        radius = np.sqrt(np.cumsum(squares, axis=0) / np.arange(1, u.shape[0] + 1)[:, None])
-        unit = np.sqrt(squares.mean(axis=0))
-        unit[unit <= 0] = 1.0
+        radius = np.sqrt(np.cumsum(u * u + v * v, axis=0) / np.arange(1, u.shape[0] + 1)[:, None])
+        unit = rms_radius(u, v)
         columns = quadratic_columns(u / unit, v / unit)
         gram = np.zeros((6, 6, hi - lo))
         gram[0, 0] = 1.0  # the point itself samples (0, 0)
@@ -170,9 +170,7 @@ def stencil_ladder(points: np.ndarray, frames: np.ndarray, neighbor_idx: np.ndar
         done = 0
         for s, k in enumerate(scales):
             gram += quadratic_normal_sums(columns, done, k)
-            moment[0] += height[done:k].sum(axis=0)
-            for a in range(1, 6):
-                moment[a] += np.einsum("kn,kn->n", columns[a][done:k], height[done:k])
+            moment += quadratic_moments(columns, height, done, k)
             done = k
             # To the width's own unit radius (the fits of the paper's scaling, conditioned alike).
             scale = np.where(radius[k - 1] > 0, radius[k - 1], 1.0)
