@@ -41,6 +41,7 @@ from .neighbors import (
     mean_spacing,
     mesh_ring_neighbours,
     mesh_stencil_weights,
+    neighbours_in_order,
     project_to_frames,
     quadratic_fit_weights,
     tangent_frames,
@@ -411,9 +412,7 @@ def _local_operators(geom: PointGeometry, idx: np.ndarray) -> _LocalOperators:
         weights = _chain_weights(geom, idx)
         n = idx.shape[0]
         order = np.asarray(geom.tree.indices, dtype=np.int64)
-        inverse = np.empty_like(order)
-        inverse[order] = np.arange(n)
-        local_idx = inverse[idx[order]]
+        inverse, local_idx = neighbours_in_order(idx, order)
         both = stencil_matrix(weights[order].reshape(2 * n, -1), np.repeat(local_idx, 2, axis=0),
                               np.repeat(np.arange(n), 2))
         ops = geom.cache[key] = _LocalOperators(order, inverse, both)

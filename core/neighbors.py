@@ -14,7 +14,7 @@ import scipy.sparse as sp
 from scipy.spatial import cKDTree
 
 __all__ = ["knn", "mean_spacing", "tangent_frames", "offset_frames", "project_to_frames", "quadratic_design", "transposed_quadratic_design", "fit_ridge", "quadratic_gradient",
-           "quadratic_gradient_weights", "quadratic_fit_weights", "batch_last", "tangent_offsets", "quadratic_columns", "rms_radius", "quadratic_moments", "quadratic_normal_sums",
+           "quadratic_gradient_weights", "quadratic_fit_weights", "batch_last", "neighbours_in_order", "tangent_offsets", "quadratic_columns", "rms_radius", "quadratic_moments", "quadratic_normal_sums",
            "add_fit_ridge",
            "combine_columns", "batched_spd_solve", "quadratic_normal_equations", "mesh_ring_neighbours", "normal_frames", "refine_normals",
            "mesh_gradient_weights", "mesh_stencil_weights", "linear_precision_error"]
@@ -393,6 +393,37 @@ def batch_last(uv: np.ndarray) -> tuple:
     ([[0.0, 6.0], [2.0, 8.0], [4.0, 10.0]], (3, 2))
     """
     return np.ascontiguousarray(uv[..., 0].T), np.ascontiguousarray(uv[..., 1].T)
+
+
+def neighbours_in_order(neighbor_idx: np.ndarray, order: np.ndarray):
+    """Neighbour indices restated for the points taken in another order (e.g. a k-d tree's).
+
+    Parameters
+    ----------
+    neighbor_idx : ndarray, shape (n, k)
+        Each point's neighbours.
+    order : ndarray, shape (n,)
+        The point at each position of the new order (a permutation).
+
+    Returns
+    -------
+    inverse : ndarray, shape (n,)
+        The position of each point in the new order.
+    local : ndarray, shape (n, k)
+        Row i: the neighbours of the point at position i, as positions.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from eigengrad import neighbors
+    >>> inverse, local = neighbors.neighbours_in_order(np.array([[1], [2], [0]]), np.array([2, 0, 1]))
+    >>> inverse.tolist(), local.ravel().tolist()
+    ([1, 2, 0], [1, 2, 0])
+    """
+    order = np.asarray(order, dtype=np.int64)
+    inverse = np.empty_like(order)
+    inverse[order] = np.arange(order.size)
+    return inverse, inverse[neighbor_idx[order]]
 
 
 def tangent_offsets(points: np.ndarray, frames: np.ndarray, neighbor_idx: np.ndarray, rows=slice(None),

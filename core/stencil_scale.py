@@ -36,6 +36,7 @@ from .neighbors import (
     add_fit_ridge,
     batched_spd_solve,
     combine_columns,
+    neighbours_in_order,
     quadratic_columns,
     quadratic_moments,
     quadratic_normal_sums,
@@ -212,9 +213,7 @@ def stencil_ladder(points: np.ndarray, frames: np.ndarray, neighbor_idx: np.ndar
     near = neighbor_idx[:, :min(STENCIL_AVERAGE[0], width)]
     if order is not None:
         order = np.asarray(order, dtype=np.int64)
-        inverse = np.empty_like(order)
-        inverse[order] = np.arange(n)
-        near = inverse[near[order]]
+        near = neighbours_in_order(near, order)[1]
     return StencilLadder(neighbor_idx[:, :scales[-1]], scales, frames_at, weights, power,
                          stencil_matrix(residual, neighbor_idx[:, :scales[0]]), averaging_matrix(near), order)
 
