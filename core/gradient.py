@@ -581,7 +581,7 @@ def _adaptive_at(basis, a, k, points, k2, smooth_geometry):
         g = low + np.swapaxes(high, 1, 2)
         normal = np.swapaxes(normal, 1, 2)  # (n, m, 3)
         g -= np.einsum("nmd,nmd->nm", g, normal)[..., None] * normal
-        kept_values = w * (a - recon)
+        kept_values = a - recon  # F keeps the share w of it, as the gradient does
         rounds = np.where(width > 0, 0, -1)
     else:
         # In the local order of the operators, back to the points' order once chosen.

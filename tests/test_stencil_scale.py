@@ -120,6 +120,21 @@ def test_default_under_noisy_positions_against_the_exact_gradient(noisy_sphere):
     assert np.abs(np.einsum("ij,ij->i", g, scale.normals)).max() <= 1e-9 * np.linalg.norm(g, axis=1).max()
 
 
+def test_reconstruction_under_noisy_positions_keeps_the_share_the_gradient_keeps(noisy_sphere):
+    """F = the K1-term reconstruction + w (f - it), with w the kept share of the gradient's
+    residual (a noisy function: all its fits over the wide neighbourhoods, no blend)."""
+    p, q = noisy_sphere
+    basis = eg.SpectralBasis.from_points(q, n_eigs=30)
+    f = p[:, 1] + 0.02 * np.random.default_rng(4).standard_normal(len(p))
+    assert eg.gradient.wide_fit_share(basis, f[:, None]).tolist() == [1.0]
+    F, scale = eg.adaptive_reconstruction(basis, f)
+    assert scale.stencil is not None
+    recon = basis.reconstruct(f, scale.n_function)
+    w = scale.weights
+    assert np.mean((w > 0.05) & (w < 0.95)) > 0.01  # shares strictly between 0 and 1 tell w from w^2
+    np.testing.assert_allclose(F, recon + w * (f - recon), atol=1e-10 * np.ptp(f))
+
+
 def test_degenerate_functions_under_noisy_positions(noisy_sphere):
     _, q = noisy_sphere
     basis = eg.SpectralBasis.from_points(q, n_eigs=30)
