@@ -33,12 +33,12 @@ import time
 
 import numpy as np
 
-from eigengrad import links
+from eigengrad import links, shapes
 from eigengrad.laplacian import point_geometry
 from eigengrad.links import link_index, mesh_edges, tangent_fans
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-import real_shapes  # noqa: E402  (the shapes and the sampler of the real-shape benchmark)
+import real_shapes  # noqa: E402  (the shapes of the real-shape benchmark)
 from report import print_table  # noqa: E402
 
 GEOMETRY_NOISE = (0.0, 0.0025, 0.005, 0.01)
@@ -49,7 +49,7 @@ def clouds(n_points: int, seed: int = 0, names=None):
     for name, (v, f) in real_shapes.shapes_list().items():
         if name not in real_shapes.EULER or (names and not any(s in name for s in names)):
             continue
-        p, _, _ = real_shapes.sample_surface(v, f, n_points, np.random.default_rng(seed))
+        p, _, _ = shapes.sample_mesh_surface(v, f, n_points, seed)
         diameter = 2.0 * np.max(np.linalg.norm(p - p.mean(axis=0), axis=1))
         for geo in GEOMETRY_NOISE:
             noise = np.random.default_rng(7 + int(geo * 1e4)).standard_normal(p.shape) / np.sqrt(3)
@@ -96,7 +96,7 @@ def critical(n_points: int, n_eigs: int, seed: int = 0) -> list:
     for name, (v, f) in real_shapes.shapes_list().items():
         if name not in real_shapes.EULER:
             continue
-        p, _, _ = real_shapes.sample_surface(v, f, n_points, np.random.default_rng(seed))
+        p, _, _ = shapes.sample_mesh_surface(v, f, n_points, seed)
         diameter = 2.0 * np.max(np.linalg.norm(p - p.mean(axis=0), axis=1))
         values, _ = real_shapes.functions(p, v.mean(axis=0), np.ptp(v, axis=0).max())
         for case, geo, fun in real_shapes.CASES:

@@ -36,6 +36,7 @@ import zlib
 import numpy as np
 
 import eigengrad as eg
+from eigengrad import shapes
 from eigengrad.fileio import atomic_output
 from eigengrad.gradient import _neighbourhoods as default_neighbourhoods
 
@@ -99,17 +100,6 @@ def shapes_list():
 EULER = {"cow (closed)": 2, "bone (closed)": 2, "torus knot (closed, genus 1)": 0}
 #: Cases whose critical points are counted (the index rule, the adaptive default, f1).
 EULER_CASES = ("clean", "f 3%", "geom 0.5%", "both 0.5% / 3%")
-
-
-def sample_surface(v, f, n, rng):
-    """Area-uniform i.i.d. samples, their triangles and barycentric coordinates."""
-    area = 0.5 * np.linalg.norm(np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]]), axis=1)
-    tri = rng.choice(len(f), size=n, p=area / area.sum())
-    r1, r2 = rng.random(n), rng.random(n)
-    s = np.sqrt(r1)
-    bary = np.c_[1 - s, s * (1 - r2), s * r2]
-    p = np.einsum("ni,nid->nd", bary, v[f[tri]])
-    return p, tri, bary
 
 
 def functions(p, centre, size):
@@ -178,7 +168,7 @@ def run(n_points: int, n_eigs: int, seed: int = 0, shape_names=None):
         if shape_names and not any(s in name for s in shape_names):
             continue
         rng = np.random.default_rng(seed)
-        p, tri, bary = sample_surface(v, f, n_points, rng)
+        p, tri, bary = shapes.sample_mesh_surface(v, f, n_points, rng)
         normals = np.einsum("ni,nid->nd", bary, eg.mesh_vertex_normals(v, f)[f[tri]])
         normals /= np.linalg.norm(normals, axis=1, keepdims=True)
         centre, size = v.mean(axis=0), np.ptp(v, axis=0).max()

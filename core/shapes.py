@@ -29,6 +29,7 @@ __all__ = [
     "torus",
     "sample_sphere",
     "density_jump_sphere",
+    "sample_mesh_surface",
     "TestFunction",
     "FUNCTIONS",
     "surface_gradient",
@@ -293,6 +294,59 @@ def density_jump_sphere(n_north: int, n_south: int, seed: int = 0) -> np.ndarray
         v /= np.linalg.norm(v, axis=1, keepdims=True)
         sides.append(v[np.sign(v[:, 2]) == sign][:count])
     return np.concatenate(sides)
+
+
+def sample_mesh_surface(vertices, faces, n: int, seed=0):
+    """Area-uniform i.i.d. samples of a triangle mesh's surface (a point cloud of the faceted
+    surface), with the triangle and barycentric coordinates of each.
+
+    Parameters
+    ----------
+    vertices : array_like, shape (v, 3)
+        Positions.
+    faces : array_like, shape (t, 3)
+        Vertex indices of the triangles.
+    n : int
+        Samples, positive.
+    seed : int or numpy.random.Generator, optional
+        Seed for ``numpy.random.default_rng``, or the generator to draw from.
+
+    Returns
+    -------
+    points : ndarray, shape (n, 3)
+        The samples.
+    triangle : ndarray, shape (n,)
+        The face each sample lies on.
+    barycentric : ndarray, shape (n, 3)
+        Its coordinates on that face's three vertices (non-negative, summing to 1).
+
+    Raises
+    ------
+    ValueError
+        If the mesh is malformed, has no area, or ``n`` is not a positive integer.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from eigengrad import shapes
+    >>> v, f = shapes.icosphere(1)
+    >>> p, tri, bary = shapes.sample_mesh_surface(v, f, 500)
+    >>> p.shape, bool(np.allclose(np.einsum("ni,nid->nd", bary, v[f[tri]]), p))
+    ((500, 3), True)
+    """
+    v = validation.check_points(vertices, "vertices")
+    f = validation.check_faces(faces, v.shape[0], allow_degenerate=True)  # no area: never drawn
+    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
+        raise ValueError(f"n must be a positive integer number of samples, got {n!r}")
+    area = 0.5 * np.linalg.norm(np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]]), axis=1)
+    if not area.sum() > 0:
+        raise ValueError(f"the mesh has no area to sample ({f.shape[0]} faces, all degenerate)")
+    rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
+    tri = rng.choice(len(f), size=n, p=area / area.sum())
+    r1, r2 = rng.random(n), rng.random(n)
+    s = np.sqrt(r1)
+    bary = np.c_[1 - s, s * (1 - r2), s * r2]
+    return np.einsum("ni,nid->nd", bary, v[f[tri]]), tri, bary
 
 
 def _lloyd_on_sphere(p: np.ndarray, density: Callable, iterations: int) -> np.ndarray:

@@ -244,3 +244,28 @@ def test_torus_is_closed_genus_one_and_wound_outwards():
     assert np.all(np.einsum("ij,ij->i", face_normal, n[f].mean(axis=1)) > 0)
     with pytest.raises(ValueError, match="minor < major"):
         shapes.torus(major=1.0, minor=1.0)
+
+
+def test_mesh_surface_samples_lie_on_their_faces_area_uniformly():
+    # Two triangles of areas 1 and 3 in the plane z = 0.
+    v = np.array([[0.0, 0, 0], [2, 0, 0], [0, 1, 0], [4, 0, 0], [2, 3, 0]])
+    f = np.array([[0, 1, 2], [1, 3, 4]])
+    p, tri, bary = shapes.sample_mesh_surface(v, f, 20000, seed=5)
+    assert bary.min() >= 0.0 and np.allclose(bary.sum(axis=1), 1.0)
+    np.testing.assert_allclose(p, np.einsum("ni,nid->nd", bary, v[f[tri]]), atol=1e-15)
+    share = np.mean(tri == 1)
+    assert abs(share - 0.75) <= 4 * np.sqrt(0.75 * 0.25 / 20000)  # binomial, four sd
+    # Uniform within a face: the samples' mean is the centroid (four standard errors).
+    on = p[tri == 1]
+    assert np.abs(on.mean(axis=0) - v[f[1]].mean(axis=0)).max() <= 4 * on.std(axis=0).max() / np.sqrt(len(on))
+    again = shapes.sample_mesh_surface(v, f, 20000, seed=np.random.default_rng(5))[0]
+    np.testing.assert_array_equal(again, p)
+
+
+def test_mesh_surface_sampling_refuses_bad_input():
+    v, f = shapes.icosphere(1)
+    for n in (0, 2.5, True):
+        with pytest.raises(ValueError, match="positive integer"):
+            shapes.sample_mesh_surface(v, f, n)
+    with pytest.raises(ValueError, match="no area"):
+        shapes.sample_mesh_surface([[0.0, 0, 0], [1, 0, 0], [2, 0, 0], [0, 1, 0]], [[0, 1, 2]], 10)  # a line
