@@ -1,13 +1,17 @@
 """Time of the adaptive default against the K1 = N step (the previous default) at 100,000 points.
 
-Both on one basis (i.i.d. uniform samples of the unit sphere, 100 eigenpairs), one function (basis cached under /tmp); "first" clears the
-geometry's cached stencils before each call (what a first gradient on a new basis pays), "again"
-keeps them. Best of three, each side alternated in one process.
+Both on one basis (i.i.d. uniform samples of the unit sphere or of a mesh, 100 eigenpairs), one
+function (basis cached under /tmp); "first" clears the geometry's cached stencils before each
+call (what a first gradient on a new basis pays), "again" keeps them. Best of three, each side alternated in one process.
 
-Run: ``python benchmarks/adaptive_speed.py [n] [noise]``, noise the standard deviation of
+Run: ``python benchmarks/adaptive_speed.py [n] [noise] [shape] [f_noise]``, noise the standard deviation of
 Gaussian noise added to each coordinate of the positions (default 0; under noise the default fits
-the residual over stencils of each point's width, :mod:`eigengrad.stencil_scale`); prints a
-markdown table (copied into ``benchmarks/RESULTS.md``).
+the residual over stencils of each point's width, :mod:`eigengrad.stencil_scale`), shape
+``sphere`` (the default) or the name of a PyMeshLab sample mesh (e.g. ``bunny.obj``), sampled
+area-uniformly and scaled to unit size (its facets make the positions rough: a clean function's
+residual is fitted over the stencils too), f_noise the standard deviation of the function's noise
+(default 0.03; 0 for a clean function); prints a markdown table (copied into
+``benchmarks/RESULTS.md``).
 """
 
 from __future__ import annotations
@@ -26,9 +30,17 @@ def main(argv=None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     n = int(argv[0]) if argv else 100_000
     noise = float(argv[1]) if len(argv) > 1 else 0.0
-    p = shapes.sample_sphere(n, "uniform", seed=0, spacing="random")
+    shape = argv[2] if len(argv) > 2 else "sphere"
+    if shape == "sphere":
+        p = shapes.sample_sphere(n, "uniform", seed=0, spacing="random")
+    else:
+        from real_shapes import load_mesh
+
+        v, faces = load_mesh(shape)
+        p = shapes.sample_mesh_surface(v, faces, n, seed=0)[0]
+        p = (p - v.mean(axis=0)) / np.ptp(v, axis=0).max()
     p = p + noise * np.random.default_rng(1).standard_normal(p.shape)
-    cache = f"/tmp/eigengrad_adaptive_speed_{n}_{noise:g}.npz"
+    cache = f"/tmp/eigengrad_adaptive_speed_{n}_{noise:g}" + ("" if shape == "sphere" else f"_{shape}") + ".npz"
     t = time.perf_counter()
     if os.path.exists(cache):
         basis = eg.SpectralBasis.load(cache)
@@ -36,7 +48,8 @@ def main(argv=None) -> int:
         basis = eg.SpectralBasis.from_points(p, n_eigs=100)
         basis.save(cache)
     build = time.perf_counter() - t
-    f = np.sin(3 * p[:, 0]) * p[:, 1] + 0.03 * np.random.default_rng(0).standard_normal(n)
+    f_noise = float(argv[3]) if len(argv) > 3 else 0.03
+    f = np.sin(3 * p[:, 0]) * p[:, 1] + f_noise * np.random.default_rng(0).standard_normal(n)
     calls = {"adaptive default": lambda: eg.eigen_gradient(basis, f),
              "K1 = N (previous default)": lambda: eg.eigen_gradient(basis, f, n_function=basis.n_eigs)}
     best = {(name, mode): np.inf for name in calls for mode in ("first", "again")}
@@ -47,8 +60,8 @@ def main(argv=None) -> int:
                 t = time.perf_counter()
                 call()
                 best[(name, mode)] = min(best[(name, mode)], time.perf_counter() - t)
-    print(f"{n} points, positions' noise sd {noise:g}, 100 eigenpairs (basis {build:.0f} s); "
-          f"{eg.infer_scale(basis, f).summary()}\n")
+    print(f"{n} points of the {shape}, positions' noise sd {noise:g}, f's noise sd {f_noise:g}, 100 eigenpairs (basis {build:.0f} s); "
+          f"{eg.estimate_geometry_noise(p)}; {eg.infer_scale(basis, f).summary()}\n")
     print("| call | first (s) | again (s) |\n|---|---|---|")
     for name in calls:
         print(f"| {name} | {best[(name, 'first')]:.3f} | {best[(name, 'again')]:.3f} |")

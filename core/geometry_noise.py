@@ -43,7 +43,7 @@ from .neighbors import (
 from .solvers.threads import with_limited_blas
 
 __all__ = ["GeometryNoise", "estimate_geometry_noise", "denoised_positions", "NOISE_SCALES",
-           "CLEAN_FRACTION", "NOISE_SAMPLE", "MAX_NOISE_TO_RADIUS", "DENOISE_ROUNDS"]
+           "CLEAN_FRACTION", "SMOOTH_FRACTION", "NOISE_SAMPLE", "MAX_NOISE_TO_RADIUS", "DENOISE_ROUNDS"]
 
 #: Neighbour counts at which the height-field residual is measured.
 NOISE_SCALES = (8, 16, 32, 64)
@@ -56,6 +56,10 @@ NOISE_SAMPLE = 2000
 #: Below this fraction of the mean spacing d0 the positions count as clean: the geometry is used
 #: as it is (an estimate this small is the surface's own unresolved shape, not noise).
 CLEAN_FRACTION = 0.02
+#: Below this fraction of d0 the positions are also smooth at the spacing (analytic samples):
+#: between it and CLEAN_FRACTION they are rough (a faceted mesh's samples, a scan's fine relief),
+#: where the planes and stencils of a clean function are chosen per point's width as under noise.
+SMOOTH_FRACTION = 2.5e-3
 
 
 @dataclass(frozen=True)
@@ -77,6 +81,9 @@ class GeometryNoise:
         The neighbour count whose residual gave the estimate.
     clean : bool
         Whether ``sd < CLEAN_FRACTION * spacing`` (the geometry is then used as it is).
+    rough : bool
+        Whether ``sd >= SMOOTH_FRACTION * spacing`` (a property): relief at the spacing's scale,
+        clean or not.
 
     Examples
     --------
@@ -93,9 +100,16 @@ class GeometryNoise:
     k: int
     clean: bool
 
+    @property
+    def rough(self) -> bool:
+        """Whether ``sd >= SMOOTH_FRACTION * spacing``: relief at the scale of the spacing."""
+        return bool(self.sd >= SMOOTH_FRACTION * self.spacing)
+
     def __str__(self) -> str:
         if self.clean:
-            return f"geometry noise: none found (sd {self.sd:.3g}, below {CLEAN_FRACTION:g} of the spacing {self.spacing:.3g})"
+            relief = f"; relief above {SMOOTH_FRACTION:g} of it" if self.rough else ""
+            return (f"geometry noise: none found (sd {self.sd:.3g}, below {CLEAN_FRACTION:g} of the spacing "
+                    f"{self.spacing:.3g}{relief})")
         return (f"geometry noise: sd {self.sd:.3g} ({100 * self.relative:.2g}% of the diameter as RMS, "
                 f"{self.sd / self.spacing:.2g} of the spacing)")
 

@@ -65,7 +65,7 @@ from .scale import (
 )
 from .solvers.threads import over_row_blocks, with_limited_blas
 from .spectrum import points_hash
-from .stencil_scale import STENCIL_AVERAGE, STENCIL_SCALES, StencilLadder, select_stencil, stencil_ladder
+from .stencil_scale import RELIEF_SCALES, STENCIL_AVERAGE, STENCIL_SCALES, StencilLadder, select_stencil, stencil_ladder
 
 __all__ = ["eigen_gradient", "eigen_gradient_magnitude", "estimate_noise", "infer_scale", "adaptive_reconstruction",
            "adaptive_gradient", "gradient_and_scale",
@@ -433,15 +433,16 @@ def _smoothing(geom: PointGeometry, idx: np.ndarray) -> _Smoothing:
     return out
 
 
-def _stencil_ladder(basis, geom: PointGeometry, points) -> StencilLadder:
-    """The pose's gradient stencils at the widths of :mod:`eigengrad.stencil_scale`, over the
-    pose's own nearest neighbours and ``geom``'s positions and frames; kept on ``geom``."""
-    ladder = geom.cache.get("stencil ladder")
+def _stencil_ladder(basis, geom: PointGeometry, points, scales: tuple) -> StencilLadder:
+    """The pose's gradient stencils at the widths ``scales``, over the pose's own nearest
+    neighbours and ``geom``'s positions and frames; kept on ``geom``."""
+    key = ("stencil ladder", scales)
+    ladder = geom.cache.get(key)
     if ladder is None:
         pose = _pose_geometry(basis, points)
-        width = min(pose.points.shape[0] - 1, max(max(STENCIL_SCALES), STENCIL_AVERAGE[0]))
-        ladder = geom.cache["stencil ladder"] = stencil_ladder(
-            geom.points, geom.frames, knn(pose.points, width, pose.tree)[1], order=pose.tree.indices)
+        width = min(pose.points.shape[0] - 1, max(max(scales), STENCIL_AVERAGE[0]))
+        ladder = geom.cache[key] = stencil_ladder(geom.points, geom.frames, knn(pose.points, width, pose.tree)[1],
+                                                  scales, order=pose.tree.indices)
     return ladder
 
 
@@ -451,21 +452,39 @@ def _adaptive(basis, f, k, points, n_embed, smooth_geometry):
 
     With ``k=None`` the fits span :data:`PAPER_K` neighbours where f is clean and :data:`ADAPTIVE_K`
     where it is noisy (a wider fit averages noise and costs bias), blended per function between
-    the two by its relative noise (:func:`wide_fit_share`).
+    the two by its relative noise (:func:`wide_fit_share`). The residual's gradient comes from
+    the stencil ladder (:mod:`eigengrad.stencil_scale`) under noisy positions, and for the clean
+    functions' part on rough ones (:attr:`~eigengrad.geometry_noise.GeometryNoise.rough`); from
+    the smoothings of :mod:`eigengrad.scale` otherwise.
     """
     a, single = validation.check_function(f, basis.n_points)
     _, k2 = validation.check_counts(None, n_embed, basis.n_eigs)
+    noise = None if basis.faces is not None else pose_geometry_noise(basis, points)  # a mesh's vertices stay
+    stencils = STENCIL_SCALES if noise is not None and not noise.clean else None
     if k is not None:
-        F, g, est = _adaptive_at(basis, a, k, points, k2, smooth_geometry)
+        F, g, est = _adaptive_at(basis, a, k, points, k2, smooth_geometry, stencils)
         return a, single, F, g, _one_function(est) if single else est
     share = wide_fit_share(basis, a, points, k2)
+    # On rough positions a clean function's residual is fitted at each point's width too: the
+    # planes of the nearest neighbours follow the relief (benchmarks/RESULTS.md, "Real shapes").
+    narrow_stencils = RELIEF_SCALES if noise is not None and noise.clean and noise.rough else stencils
     parts = {}
     for count, columns in ((PAPER_K, share < 1.0), (ADAPTIVE_K, share > 0.0)):
         if columns.any():
-            parts[count] = (columns, _adaptive_at(basis, a[:, columns], count, points, k2, smooth_geometry))
+            parts[count] = (columns, _adaptive_at(basis, a[:, columns], count, points, k2, smooth_geometry,
+                                                  narrow_stencils if count == PAPER_K else stencils))
     if len(parts) == 1:
         F, g, est = next(iter(parts.values()))[1]
     else:
+        if (parts[PAPER_K][1][2].stencil is None) != (parts[ADAPTIVE_K][1][2].stencil is None):
+            # A clean function's stencils on rough positions beside a noisy one's smoothing: the
+            # smoothed part's planes are its frames, its stencils its fits' neighbours.
+            count = PAPER_K if parts[PAPER_K][1][2].stencil is None else ADAPTIVE_K
+            columns, (Fc, gc, ec) = parts[count]
+            frames = _neighbourhoods(basis, count, points, smooth_geometry, k2, "chain")[0].frames
+            ec = dataclasses.replace(ec, stencil=np.full(Fc.shape[1], float(count)),
+                                     normals=np.repeat(frames[:, None, :, 2], Fc.shape[1], axis=1))
+            parts[count] = (columns, (Fc, gc, ec))
         F, g = np.zeros(a.shape), np.zeros(a.shape + (3,))
         normals = None
         for count, (columns, (Fc, gc, ec)) in parts.items():
@@ -478,7 +497,7 @@ def _adaptive(basis, f, k, points, n_embed, smooth_geometry):
         # The estimate reported for a blended function is that of the fit with the larger share.
         est = _merged_estimates(parts[PAPER_K], parts[ADAPTIVE_K], share >= 0.5)
         if normals is not None:
-            # Under noisy positions each width has its own planes: the blend goes in their mean.
+            # Over the stencil ladder each width has its own planes: the blend goes in their mean.
             normals /= np.linalg.norm(normals, axis=2, keepdims=True)
             g -= np.einsum("nmd,nmd->nm", g, normals)[..., None] * normals
             est = dataclasses.replace(est, normals=normals)
@@ -562,9 +581,10 @@ def _one_function(est: ScaleEstimate) -> ScaleEstimate:
                          None if est.neighbours is None else float(np.atleast_1d(est.neighbours)[0]))
 
 
-def _adaptive_at(basis, a, k, points, k2, smooth_geometry):
+def _adaptive_at(basis, a, k, points, k2, smooth_geometry, stencils):
     """The adaptive default with the fits over k neighbours: F (n, m), the gradient (n, m, 3) and
-    the ScaleEstimate (arrays over the m functions)."""
+    the ScaleEstimate (arrays over the m functions); the residual's gradient over the stencil
+    ladder of the widths ``stencils`` where given, else over the smoothings of :mod:`eigengrad.scale`."""
     geom, idx = _neighbourhoods(basis, k, points, smooth_geometry, k2, "chain")
     phi = basis.eigenvectors[:, :k2]
     alpha = phi.T @ (basis.areas[:, None] * a)  # (K2, m)
@@ -574,10 +594,10 @@ def _adaptive_at(basis, a, k, points, k2, smooth_geometry):
     ops = _local_operators(geom, idx)
     low = _to_ambient(geom.frames, ops.gradient(recon[ops.order])[ops.inverse])  # (n, m, 3)
     width = normal = None
-    if basis.faces is None and not pose_geometry_noise(basis, points).clean:
-        # Noise in the positions: the residual's gradient over stencils and planes of each
-        # point's width, the whole gradient in the chosen plane.
-        high, normal, width, w = select_stencil(_stencil_ladder(basis, geom, points), a - recon)
+    if stencils is not None:
+        # Noise or relief in the positions: the residual's gradient over stencils and planes of
+        # each point's width, the whole gradient in the chosen plane.
+        high, normal, width, w = select_stencil(_stencil_ladder(basis, geom, points, stencils), a - recon)
         g = low + np.swapaxes(high, 1, 2)
         normal = np.swapaxes(normal, 1, 2)  # (n, m, 3)
         g -= np.einsum("nmd,nmd->nm", g, normal)[..., None] * normal

@@ -78,11 +78,14 @@ class ScaleEstimate:
         int, the rounds of neighbour averaging of the residual chosen at every point (-1 where it
         was dropped).
     stencil : float or ndarray, shape (m,), optional
-        Under noisy positions, the median width (neighbours) of the stencils the residual's
-        gradient was fitted over where it was kept (:mod:`eigengrad.stencil_scale`); None otherwise.
+        Where the residual's gradient was fitted over stencils of each point's width (noisy
+        positions; a clean function on rough ones, :mod:`eigengrad.stencil_scale`), the median
+        width (neighbours) where it was kept; for a function of the same call whose residual was
+        smoothed instead, its fits' neighbours. None where no function's was.
     normals : ndarray, shape (n, 3) or (n, m, 3), optional
-        Under noisy positions, the unit normal of the plane each gradient lies in (the planes
-        are fitted at the chosen widths); None otherwise (the planes are the pose's frames).
+        With ``stencil``, the unit normal of the plane each gradient lies in (the planes fitted
+        at the chosen widths; a smoothed function's, its frames'); None otherwise (the planes are
+        the pose's frames).
     neighbours : float or ndarray, shape (m,), optional
         The neighbours of the tangent-plane fits (:data:`eigengrad.gradient.ADAPTIVE_K` or the
         paper's 10; between the two where both are blended by the noise in f).

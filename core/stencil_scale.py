@@ -46,11 +46,14 @@ from .neighbors import (
 from .scale import averaging_matrix, fit_residual_weights, stencil_matrix
 from .solvers.threads import over_row_blocks
 
-__all__ = ["STENCIL_SCALES", "STENCIL_PENALTY", "STENCIL_AVERAGE", "StencilLadder", "stencil_ladder",
+__all__ = ["STENCIL_SCALES", "RELIEF_SCALES", "STENCIL_PENALTY", "STENCIL_AVERAGE", "StencilLadder", "stencil_ladder",
            "ladder_gradients", "select_stencil"]
 
 #: Neighbour counts of the residual's fits (the smallest is the paper's k = 10).
 STENCIL_SCALES = (10, 15, 20, 30, 40, 60)
+#: The widths for a clean function on rough positions (the relief of a faceted mesh's samples or
+#: a scan, below the noise the positions are denoised for): the rule picks no wider ones there.
+RELIEF_SCALES = (10, 15, 20, 30)
 #: The rule's constants: the variances a difference must exceed to count as bias, and the
 #: variances charged to a width's own estimate (chosen on benchmarks/real_shapes.py).
 STENCIL_PENALTY = (4.0, 2.0)

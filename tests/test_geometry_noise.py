@@ -53,6 +53,19 @@ def test_estimate_follows_units_and_rigid_motions():
     np.testing.assert_allclose(moved.relative, est.relative, rtol=1e-6)
 
 
+def test_facet_samples_are_rough_and_analytic_samples_smooth():
+    """Samples of a faceted mesh leave a quadratic's residual of a few thousandths of the spacing
+    (the facets' creases; measured 0.0056 for these), analytic samples of a sphere far less:
+    the former are rough, both clean; the flag does not depend on the units."""
+    v, f = shapes.icosphere(3)
+    facets = shapes.sample_mesh_surface(v, f, 5000, seed=0)[0]
+    est = eg.estimate_geometry_noise(facets)
+    assert est.clean and est.rough and "relief above" in str(est)
+    assert eg.estimate_geometry_noise(1000.0 * facets).rough
+    smooth = eg.estimate_geometry_noise(shapes.sample_sphere(3000, "uniform", seed=1, spacing="random"))
+    assert smooth.clean and not smooth.rough and "relief" not in str(smooth)
+
+
 def test_bad_input_is_a_value_error():
     p = shapes.sample_sphere(500, "uniform", seed=0)
     with pytest.raises(ValueError, match="scales"):

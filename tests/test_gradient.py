@@ -301,8 +301,11 @@ def test_deformed_pose_gives_fields_tangent_to_the_pose(ellipsoid, ellipsoid_bas
     pose = ellipsoid * [1.0, 1.3, 0.9] + 0.1 * np.sin(3 * ellipsoid[:, [1, 2, 0]])
     normals = point_geometry(pose).frames[:, :, 2]
     for method in METHODS:
-        g = eg.eigen_gradient(ellipsoid_basis, ellipsoid_functions[:, 0], points=pose, method=method)
-        assert np.abs(np.einsum("ij,ij->i", g, normals)).max() <= 1e-12 * np.abs(g).max()
+        g, scale = eg.gradient.gradient_and_scale(ellipsoid_basis, ellipsoid_functions[:, 0], points=pose, method=method)
+        # The planes of the stencils' widths where the estimate chose them (rough or noisy
+        # positions), else the pose's own frames.
+        planes = normals if scale is None or scale.normals is None else scale.normals
+        assert np.abs(np.einsum("ij,ij->i", g, planes)).max() <= 1e-12 * np.abs(g).max()
 
 
 # -- smoothing the geometry ------------------------------------------------------------------

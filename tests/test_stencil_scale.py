@@ -147,3 +147,48 @@ def test_degenerate_functions_under_noisy_positions(noisy_sphere):
     for f in (spike, np.random.default_rng(2).standard_normal(len(q))):
         g = eg.eigen_gradient(basis, f)
         assert np.isfinite(g).all()
+
+
+@pytest.fixture(scope="module")
+def facet_sphere():
+    """5000 area-uniform samples of an icosphere's 1280 flat faces (rough, clean positions), the
+    truth's normals interpolated from the vertices', and a basis."""
+    v, f = shapes.icosphere(3)
+    p, tri, bary = shapes.sample_mesh_surface(v, f, 5000, seed=0)
+    normals = np.einsum("ni,nid->nd", bary, eg.mesh_vertex_normals(v, f)[f[tri]])
+    normals /= np.linalg.norm(normals, axis=1, keepdims=True)
+    return p, normals, eg.SpectralBasis.from_points(p, n_eigs=60)
+
+
+def test_clean_functions_on_rough_positions_take_the_stencil_widths(facet_sphere):
+    """Mean angle against the smooth surface's gradient: measured 0.47 and 0.54 deg (the
+    smoothing of the clean path on the same positions: 0.75 and 1.02 deg)."""
+    p, normals, basis = facet_sphere
+    assert eg.gradient.pose_geometry_noise(basis).rough
+    f = np.c_[np.sin(2 * p[:, 0]) + p[:, 2], np.cos(2 * p[:, 1] - p[:, 0])]
+    ambient = np.stack([np.c_[2 * np.cos(2 * p[:, 0]), np.zeros(len(p)), np.ones(len(p))],
+                        np.c_[np.sin(2 * p[:, 1] - p[:, 0]), -2 * np.sin(2 * p[:, 1] - p[:, 0]), np.zeros(len(p))]], axis=1)
+    truth = ambient - np.einsum("nmd,nd->nm", ambient, normals)[..., None] * normals[:, None, :]
+    g, _, scale = eg.gradient.adaptive_gradient(basis, f)
+    assert scale.stencil is not None and scale.normals.shape == g.shape
+    assert np.abs(np.einsum("nmd,nmd->nm", g, scale.normals)).max() <= 1e-9 * np.linalg.norm(g, axis=2).max()
+    cos = np.einsum("nmd,nmd->nm", g, truth) / (np.linalg.norm(g, axis=2) * np.linalg.norm(truth, axis=2))
+    assert (np.degrees(np.arccos(np.clip(cos, -1, 1))).mean(axis=0) <= [0.6, 0.7]).all()
+
+
+def test_clean_and_noisy_functions_on_rough_positions_batch_equals_loop(facet_sphere):
+    """A clean function (stencil widths) beside a noisy one (smoothing over the wider fits) in
+    one call: each as alone; the noisy one's planes are the frames its fits use."""
+    p, _, basis = facet_sphere
+    f = np.c_[np.sin(2 * p[:, 0]) + p[:, 2], p[:, 1] + 0.05 * np.random.default_rng(1).standard_normal(len(p))]
+    assert eg.gradient.wide_fit_share(basis, f).tolist() == [0.0, 1.0]
+    g, F, scale = eg.gradient.adaptive_gradient(basis, f)
+    for j in range(2):
+        gj, Fj, sj = eg.gradient.adaptive_gradient(basis, f[:, j])
+        np.testing.assert_allclose(g[:, j], gj, rtol=0, atol=1e-12 * np.abs(gj).max())
+        np.testing.assert_allclose(F[:, j], Fj, rtol=0, atol=1e-12 * np.ptp(f[:, j]))
+        assert np.abs(np.einsum("nd,nd->n", g[:, j], scale.normals[:, j])).max() <= 1e-9 * np.abs(gj).max()
+    assert sj.stencil is None and sj.normals is None  # alone, the noisy function is smoothed in its frames
+    assert scale.stencil[1] == eg.gradient.ADAPTIVE_K
+    frames = eg.gradient.pose_neighbourhoods(basis, eg.gradient.ADAPTIVE_K)[0].frames
+    np.testing.assert_allclose(scale.normals[:, 1], frames[:, :, 2], rtol=0, atol=1e-15)  # renormalised
