@@ -51,6 +51,8 @@ def main(argv=None) -> int:
     f_noise = float(argv[3]) if len(argv) > 3 else 0.03
     f = np.sin(3 * p[:, 0]) * p[:, 1] + f_noise * np.random.default_rng(0).standard_normal(n)
     calls = {"adaptive default": lambda: eg.eigen_gradient(basis, f),
+             # k given: the adaptive scale with the smoothing, never the stencil widths of rough positions
+             "adaptive, k = 10 given": lambda: eg.eigen_gradient(basis, f, k=10),
              "K1 = N (previous default)": lambda: eg.eigen_gradient(basis, f, n_function=basis.n_eigs)}
     best = {(name, mode): np.inf for name in calls for mode in ("first", "again")}
     for _ in range(3):
