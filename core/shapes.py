@@ -23,6 +23,7 @@ from typing import Callable
 import numpy as np
 
 from . import validation
+from .areas import triangle_areas
 
 __all__ = [
     "icosphere",
@@ -338,7 +339,7 @@ def sample_mesh_surface(vertices, faces, n: int, seed=0):
     f = validation.check_faces(faces, v.shape[0], allow_degenerate=True)  # no area: never drawn
     if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
         raise ValueError(f"n must be a positive integer number of samples, got {n!r}")
-    area = 0.5 * np.linalg.norm(np.cross(v[f[:, 1]] - v[f[:, 0]], v[f[:, 2]] - v[f[:, 0]]), axis=1)
+    area = triangle_areas(v, f)
     if not area.sum() > 0:
         raise ValueError(f"the mesh has no area to sample ({f.shape[0]} faces, all degenerate)")
     rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
