@@ -641,7 +641,7 @@ def adaptive_gradient(basis, f, k: int | None = None, points=None, n_embed=None,
         Function values at the basis' points.
     k : int or None, optional
         Neighbours of the tangent-plane fits (None: 10 or 15 by the noise in f,
-        :func:`wide_fit_share`).
+        :func:`wide_fit_share`), as for :func:`eigen_gradient`.
     points : array_like, shape (n, 3), optional
         Positions of a deformed pose; the basis' own by default.
     n_embed : int, optional
@@ -870,7 +870,9 @@ def eigen_gradient(basis, f, n_function=None, n_embed=None, t=None, k: int | Non
     k : int or None, optional
         Neighbours of the tangent-plane fits. None: under the adaptive default the paper's
         :data:`PAPER_K` (10) where f is clean and :data:`ADAPTIVE_K` (15) where it is noisy,
-        blended between (:func:`wide_fit_share`); with K1 given or ``method="paper"``, 10.
+        blended between (:func:`wide_fit_share`); with K1 given or ``method="paper"``, 10. A k
+        given keeps the smoothing for every function on rough positions (the stencil widths a
+        clean function gets there without one cost several times the step).
     points : array_like, shape (n, 3), optional
         Positions of a deformed (isometric) pose of the same shape; the spectral part is reused
         and the tangent planes come from the pose.

@@ -52,7 +52,8 @@ __all__ = ["STENCIL_SCALES", "RELIEF_SCALES", "STENCIL_PENALTY", "STENCIL_AVERAG
 #: Neighbour counts of the residual's fits (the smallest is the paper's k = 10).
 STENCIL_SCALES = (10, 15, 20, 30, 40, 60)
 #: The widths for a clean function on rough positions (the relief of a faceted mesh's samples or
-#: a scan, below the noise the positions are denoised for): the rule picks no wider ones there.
+#: a scan, below the noise the positions are denoised for); wider ones changed little there
+#: (benchmarks/RESULTS.md, "Rough positions").
 RELIEF_SCALES = (10, 15, 20, 30)
 #: The rule's constants: the variances a difference must exceed to count as bias, and the
 #: variances charged to a width's own estimate (chosen on benchmarks/real_shapes.py).

@@ -174,6 +174,7 @@ def test_clean_functions_on_rough_positions_take_the_stencil_widths(facet_sphere
     assert np.abs(np.einsum("nmd,nmd->nm", g, scale.normals)).max() <= 1e-9 * np.linalg.norm(g, axis=2).max()
     cos = np.einsum("nmd,nmd->nm", g, truth) / (np.linalg.norm(g, axis=2) * np.linalg.norm(truth, axis=2))
     assert (np.degrees(np.arccos(np.clip(cos, -1, 1))).mean(axis=0) <= [0.6, 0.7]).all()
+    assert eg.gradient.adaptive_gradient(basis, f, k=10)[2].stencil is None  # a k given keeps the smoothing
 
 
 def test_clean_and_noisy_functions_on_rough_positions_batch_equals_loop(facet_sphere):
