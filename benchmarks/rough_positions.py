@@ -25,6 +25,7 @@ from eigengrad import shapes
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 import real_shapes  # noqa: E402  (its meshes, functions, angles and cached bases)
+from report import print_table  # noqa: E402
 
 CASES = (("airplane.obj", 10000), ("airplane.obj", 30000), ("bunny.obj", 3000), ("bunny.obj", 10000),
          ("bunny.obj", 30000))
@@ -61,11 +62,7 @@ def main(argv=None) -> int:
                      f"{'yes' if noise.clean and noise.rough else 'no'} | {pair['default']} | {pair['k10']} | "
                      f"{ratio[0]:.2f}x / {ratio[1]:.2f}x | {pair['fit10']} | {pair['fit15']} |")
         print(lines[-1], flush=True)
-    text = "\n".join(lines) + "\n"
-    print(text)
-    if args.markdown:
-        with open(args.markdown, "w") as fh:
-            fh.write(text)
+    print_table(lines, args.markdown, append=False)
     return 0
 
 
