@@ -2,10 +2,11 @@
 
 Both on one basis (i.i.d. uniform samples of the unit sphere or of a mesh, 100 eigenpairs), one
 function (basis cached under /tmp); "first" clears the geometry's cached stencils before each
-call (what a first gradient on a new basis pays), "again" keeps them. Best of three, each side alternated in one process.
+call (what a first gradient on a new basis pays), "again" keeps them. Best of three, each side
+alternated in one process.
 
-Run: ``python benchmarks/adaptive_speed.py [n] [noise] [shape] [f_noise]``, noise the standard deviation of
-Gaussian noise added to each coordinate of the positions (default 0; under noise the default fits
+Run: ``python benchmarks/adaptive_speed.py [n] [noise] [shape] [f_noise]``, noise the standard
+deviation of Gaussian noise added to each coordinate of the positions (default 0; under noise the default fits
 the residual over stencils of each point's width, :mod:`eigengrad.stencil_scale`), shape
 ``sphere`` (the default) or the name of a PyMeshLab sample mesh (e.g. ``bunny.obj``), sampled
 area-uniformly and scaled to unit size (its facets make the positions rough: a clean function's

@@ -114,6 +114,17 @@ def functions(p, centre, size):
     return np.c_[f1, f2], np.stack([g1, g2], axis=1) / size
 
 
+def sampled_truth(v, f, n: int, seed: int = 0):
+    """Area-uniform samples of a mesh, the two functions there, their ambient gradients and the
+    truth (those projected on the interpolated vertex normals): (n, 3), (n, 2), (n, 2, 3), (n, 2, 3)."""
+    p, tri, bary = shapes.sample_mesh_surface(v, f, n, seed)
+    normals = np.einsum("ni,nid->nd", bary, eg.mesh_vertex_normals(v, f)[f[tri]])
+    normals /= np.linalg.norm(normals, axis=1, keepdims=True)
+    values, ambient = functions(p, v.mean(axis=0), np.ptp(v, axis=0).max())
+    truth = ambient - np.einsum("nmd,nd->nm", ambient, normals)[..., None] * normals[:, None, :]
+    return p, values, ambient, truth
+
+
 def angle_errors(g, truth):
     """Per-point angles (deg) between (n, m, 3) fields; a zero estimate counts 90 degrees."""
     ng, nt = np.linalg.norm(g, axis=-1), np.linalg.norm(truth, axis=-1)
@@ -167,14 +178,8 @@ def run(n_points: int, n_eigs: int, seed: int = 0, shape_names=None):
     for name, (v, f) in shapes_list().items():
         if shape_names and not any(s in name for s in shape_names):
             continue
-        rng = np.random.default_rng(seed)
-        p, tri, bary = shapes.sample_mesh_surface(v, f, n_points, rng)
-        normals = np.einsum("ni,nid->nd", bary, eg.mesh_vertex_normals(v, f)[f[tri]])
-        normals /= np.linalg.norm(normals, axis=1, keepdims=True)
-        centre, size = v.mean(axis=0), np.ptp(v, axis=0).max()
+        p, values, ambient, truth = sampled_truth(v, f, n_points, seed)
         diameter = 2.0 * np.max(np.linalg.norm(p - p.mean(axis=0), axis=1))
-        values, ambient = functions(p, centre, size)
-        truth = ambient - np.einsum("nmd,nd->nm", ambient, normals)[..., None] * normals[:, None, :]
         bases = {}
         for case, geo, fun in CASES:
             crng = np.random.default_rng([seed, zlib.crc32(case.encode())])

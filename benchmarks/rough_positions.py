@@ -18,10 +18,7 @@ import argparse
 import os
 import sys
 
-import numpy as np
-
 import eigengrad as eg
-from eigengrad import shapes
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 import real_shapes  # noqa: E402  (its meshes, functions, angles and cached bases)
@@ -46,11 +43,7 @@ def main(argv=None) -> int:
              "| mesh (vertices) | samples | residual / spacing | rough | default | k = 10 (smoothing) | default / k = 10 "
              "| fit k = 10 | fit k = 15 |", "|---|---|---|---|---|---|---|---|---|"]
     for label, (v, f), n in meshes():
-        p, tri, bary = shapes.sample_mesh_surface(v, f, n, np.random.default_rng(0))
-        normals = np.einsum("ni,nid->nd", bary, eg.mesh_vertex_normals(v, f)[f[tri]])
-        normals /= np.linalg.norm(normals, axis=1, keepdims=True)
-        values, ambient = real_shapes.functions(p, v.mean(axis=0), np.ptp(v, axis=0).max())
-        truth = ambient - np.einsum("nmd,nd->nm", ambient, normals)[..., None] * normals[:, None, :]
+        p, values, _, truth = real_shapes.sampled_truth(v, f, n)
         basis = real_shapes.basis_for(p, 100)
         noise = eg.estimate_geometry_noise(p)
         err = {key: real_shapes.angle_errors(g, truth).mean(axis=0) for key, g in (
