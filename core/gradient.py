@@ -155,12 +155,22 @@ def pose_neighbourhoods(basis, k: int, points=None) -> tuple[PointGeometry, np.n
     k = validation.check_k(k, geom.points.shape[0])
     if basis.faces is not None:
         return _mesh_pose(geom, basis.faces, k)
+    return geom, _pose_knn(geom, k)
+
+
+def _pose_knn(geom: PointGeometry, k: int) -> np.ndarray:
+    """The k nearest neighbours (n, k) of a pose's points, kept on its geometry: the first k of
+    a wider set already found there (the stencil ladder's), else a query of its tree."""
     if k == geom.knn_idx.shape[1]:
-        return geom, geom.knn_idx
+        return geom.knn_idx
     idx = geom.cache.get(("knn", k))
     if idx is None:
-        idx = geom.cache[("knn", k)] = knn(geom.points, k, geom.tree)[1]
-    return geom, idx
+        wider = [key[1] for key in geom.cache if isinstance(key, tuple) and key[0] == "knn" and key[1] > k]
+        if wider:
+            idx = geom.cache[("knn", k)] = np.ascontiguousarray(geom.cache[("knn", min(wider))][:, :k])
+        else:
+            idx = geom.cache[("knn", k)] = knn(geom.points, k, geom.tree)[1]
+    return idx
 
 
 def _pose_geometry(basis, points) -> PointGeometry:
@@ -440,10 +450,14 @@ def _stencil_ladder(basis, geom: PointGeometry, points, scales: tuple) -> Stenci
     ladder = geom.cache.get(key)
     if ladder is None:
         pose = _pose_geometry(basis, points)
-        width = min(pose.points.shape[0] - 1, max(max(scales), STENCIL_AVERAGE[0]))
-        ladder = geom.cache[key] = stencil_ladder(geom.points, geom.frames, knn(pose.points, width, pose.tree)[1],
+        ladder = geom.cache[key] = stencil_ladder(geom.points, geom.frames, _pose_knn(pose, _ladder_width(pose, scales)),
                                                   scales, order=pose.tree.indices)
     return ladder
+
+
+def _ladder_width(pose: PointGeometry, scales: tuple) -> int:
+    """Neighbours of the stencil ladder of the widths ``scales`` on a pose."""
+    return min(pose.points.shape[0] - 1, max(max(scales), STENCIL_AVERAGE[0]))
 
 
 def _adaptive(basis, f, k, points, n_embed, smooth_geometry):
@@ -585,6 +599,10 @@ def _adaptive_at(basis, a, k, points, k2, smooth_geometry, stencils):
     """The adaptive default with the fits over k neighbours: F (n, m), the gradient (n, m, 3) and
     the ScaleEstimate (arrays over the m functions); the residual's gradient over the stencil
     ladder of the widths ``stencils`` where given, else over the smoothings of :mod:`eigengrad.scale`."""
+    if stencils is not None:
+        # The ladder's neighbours first: the fits' k nearest are their first columns.
+        pose = _pose_geometry(basis, points)
+        _pose_knn(pose, _ladder_width(pose, stencils))
     geom, idx = _neighbourhoods(basis, k, points, smooth_geometry, k2, "chain")
     phi = basis.eigenvectors[:, :k2]
     alpha = phi.T @ (basis.areas[:, None] * a)  # (K2, m)

@@ -35,7 +35,6 @@ import scipy.sparse as sp
 from .neighbors import (
     add_fit_ridge,
     batched_spd_solve,
-    combine_columns,
     neighbours_in_order,
     quadratic_columns,
     quadratic_moments,
@@ -167,6 +166,12 @@ def stencil_ladder(points: np.ndarray, frames: np.ndarray, neighbor_idx: np.ndar
         radius = np.sqrt(np.cumsum(u * u + v * v, axis=0) / np.arange(1, u.shape[0] + 1)[:, None])
         unit = rms_radius(u, v)
         columns = quadratic_columns(u / unit, v / unit)
+        # The design point by point, (r, K, 6), to expand every width's coefficient maps over
+        # its neighbours by one batched product, in the layout the weights are kept in.
+        design = np.empty((hi - lo, u.shape[0], 6))
+        design[:, :, 0] = 1.0
+        for a in range(1, 6):
+            design[:, :, a] = columns[a].T
         gram = np.zeros((6, 6, hi - lo))
         gram[0, 0] = 1.0  # the point itself samples (0, 0)
         moment = np.zeros((6, hi - lo))  # the design against the heights (the point's is 0)
@@ -183,13 +188,9 @@ def stencil_ladder(points: np.ndarray, frames: np.ndarray, neighbor_idx: np.ndar
             d = np.stack([np.ones_like(c), c, c, c * c, c * c, c * c])
             normal_matrix = gram * d[:, None] * d[None, :]
             plane_matrix = add_fit_ridge(normal_matrix[1:, 1:].copy())
-            solution = batched_spd_solve(add_fit_ridge(normal_matrix), linear)  # (6, 2, r)
-            head = [None] + [col[:k] for col in columns[1:]]
-            w = np.empty((2, k + 1, hi - lo))  # d f / d(u, v) on the point and its k neighbours
-            for t in range(2):
-                w[t, 0] = solution[0, t]
-                w[t, 1:] = combine_columns(solution[:, t], head, d)
-            w /= scale
+            # The coefficient maps (6, 2, r), per length; the maps of the gradient to the width's
+            # plane act on them before they are expanded over the neighbours.
+            solution = batched_spd_solve(add_fit_ridge(normal_matrix), linear) / scale
             if s:
                 # The plane of the quadratic height fit through the point (no constant): slopes
                 # (a, b), tangents (1, 0, a) and (0, 1, b); the gradient of the surface f is
@@ -205,13 +206,18 @@ def stencil_ladder(points: np.ndarray, frames: np.ndarray, neighbor_idx: np.ndar
                 tangents = np.concatenate([np.broadcast_to(eye, slope.shape + (2,)), slope[:, None, :]], axis=1)
                 metric_inverse = eye - slope[:, :, None] * slope[:, None, :] / (1.0 + np.sum(slope ** 2, axis=1))[
                     :, None, None]
-                to_plane = np.matmul(np.swapaxes(frame[:, :, :2], 1, 2), np.matmul(tangents, metric_inverse))
-                w = np.stack([to_plane[:, t, 0] * w[0] + to_plane[:, t, 1] * w[1] for t in range(2)])
+                to_plane = np.moveaxis(np.matmul(np.swapaxes(frame[:, :, :2], 1, 2), np.matmul(tangents, metric_inverse)),
+                                       0, -1)  # (2, 2, r)
+                solution = np.stack([to_plane[t, 0] * solution[:, 0] + to_plane[t, 1] * solution[:, 1]
+                                     for t in range(2)], axis=1)
                 frames_at[rows, s] = np.matmul(base, frame)
             else:
                 frames_at[rows, s] = base
-            weights[s][rows] = np.moveaxis(w, -1, 0)
-            power[rows, s] = np.einsum("tkn,tkn->n", w, w)
+            # d f / d(u, v) on the point and its k neighbours: (r, k, 2)
+            near = np.matmul(design[:, :k], np.moveaxis(solution * d[:, None], -1, 0))
+            weights[s][rows, :, 0] = solution[0].T
+            weights[s][rows, :, 1:] = np.swapaxes(near, 1, 2)
+            power[rows, s] = np.einsum("rkt,rkt->r", near, near) + np.einsum("tr,tr->r", solution[0], solution[0])
 
     over_row_blocks(n, block, _CHUNK)
     near = neighbor_idx[:, :min(STENCIL_AVERAGE[0], width)]

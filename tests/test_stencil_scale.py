@@ -50,6 +50,23 @@ def test_wider_widths_find_the_plane_from_a_tilted_frame():
     np.testing.assert_allclose(np.linalg.det(frames), 1.0, atol=1e-12)
 
 
+def test_power_is_the_squared_norm_of_the_stored_weights(noisy_sphere):
+    _, q = noisy_sphere
+    ladder = ladder_of(q)
+    for s in range(len(ladder.scales)):
+        w = ladder.weights[s].astype(np.float64)
+        # The weights are kept in float32, the power from the float64 fits.
+        np.testing.assert_allclose(ladder.power[:, s], np.einsum("ntk,ntk->n", w, w), rtol=1e-6)
+
+
+def test_fits_neighbours_taken_from_the_ladders_are_the_nearest(noisy_sphere):
+    _, q = noisy_sphere
+    basis = eg.SpectralBasis.from_points(q, n_eigs=20)
+    eg.eigen_gradient(basis, q[:, 0])  # noisy positions: the ladder's 60 neighbours are found first
+    idx = eg.gradient.pose_neighbourhoods(basis, eg.gradient.ADAPTIVE_K)[1]
+    np.testing.assert_array_equal(idx, neighbors.knn(q, eg.gradient.ADAPTIVE_K)[1])
+
+
 def test_batch_equals_loop(noisy_sphere):
     _, q = noisy_sphere
     ladder = ladder_of(q)
