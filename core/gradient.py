@@ -615,7 +615,10 @@ def _adaptive_at(basis, a, k, points, k2, smooth_geometry, stencils):
     if stencils is not None:
         # Noise or relief in the positions: the residual's gradient over stencils and planes of
         # each point's width, the whole gradient in the chosen plane.
-        high, normal, width, w = select_stencil(_stencil_ladder(basis, geom, points, stencils), a - recon)
+        # Under noisy positions the residual carries their noise and is kept in its Wiener share;
+        # on clean (rough) positions a clean function's residual is all signal and kept whole.
+        high, normal, width, w = select_stencil(_stencil_ladder(basis, geom, points, stencils), a - recon,
+                                                shrink=not pose_geometry_noise(basis, points).clean)
         g = low + np.swapaxes(high, 1, 2)
         normal = np.swapaxes(normal, 1, 2)  # (n, m, 3)
         g -= np.einsum("nmd,nmd->nm", g, normal)[..., None] * normal

@@ -6,23 +6,27 @@ varies over the surface, and the fitted plane's coordinates of every neighbour a
 Averaging the residual's values does not remove it; fitting over more neighbours does, while
 bending with the function's curvature (and the plane fitted to them, with the surface's). So
 under noisy positions the residual's gradient is fitted at every point over its k nearest
-neighbours, in the plane fitted to them, for each k of ``STENCIL_SCALES``, beside
-the candidate 0 (the residual dropped), and one is chosen by the Goldenshluger-Lepski rule:
-with ``g_k`` the fit at k and ``V_k`` its noise variance,
+neighbours, in the plane fitted to them, for each k of ``STENCIL_SCALES``, and one is chosen
+by the Goldenshluger-Lepski rule: with ``g_k`` the fit at k and ``V_k`` its noise variance,
 
     B_k = max_{j < k} ( |g_k - g_j|^2 - a V_j )_+ ,        choose  argmin_k  B_k + b V_k ,
 
-(the candidate 0 last, with ``V = 0``), the criterion averaged over each point's neighbours
-first. ``V_k`` is the stencil's power ``|W_k|^2`` times the local noise variance, the squared
+the criterion averaged over each point's neighbours first. ``V_k`` is the stencil's power ``|W_k|^2`` times the local noise variance, the squared
 standardised residual of the point's own quadratic fit averaged over its neighbours; both are
 in f's units per length squared, so the choice does not depend on the units.
 
 The rule's minimum jumps from one width to the next where two criteria cross, and a change of
 the data far below the noise would move the gradient there by as much as the widths' fits
-differ. So the fits are weighted, ``exp(-(C_k - C_min) / T)``, and the residual kept in the share
-``1 / (1 + exp((C_min - C_0) / T_0))`` against the candidate 0, with ``T`` and ``T_0`` shares
+differ. So the fits are weighted, ``exp(-(C_k - C_min) / T)``, with ``T`` a share
 (``STENCIL_SOFTNESS``) of the fits' charged variance ``b V`` near the best fit: the estimate is
 continuous in the data, and as sharp as the rule where the criteria stand apart.
+
+The residual is kept in the Wiener share of the weighted fit ``g``, ``max(0, 1 - <V> / <|g|^2>)``
+with ``V`` its noise variance (the ``V_k`` weighted alike) and ``<.>`` the mean over the point's
+neighbours: as far as its power stands above its noise. (A candidate "residual dropped" in the
+rule, ``V = 0`` and compared with every width, kept a tenth to a fifth of pure noise: the
+narrowest fits' variance is tens of times the widest's, and their excursions above ``a V_j``,
+averaged, match the widest fit's ``b V_k``; benchmarks/RESULTS.md, section 6.)
 """
 
 from __future__ import annotations
@@ -58,9 +62,9 @@ RELIEF_SCALES = (10, 15, 20, 30)
 #: variances charged to a width's own estimate (chosen on benchmarks/real_shapes.py).
 STENCIL_PENALTY = (4.0, 2.0)
 #: The weights' temperatures: of the reference variance (a share of the least criterion), then
-#: over the widths and of the residual's share kept (shares of that variance); 0: all on the
-#: least criterion. Chosen on benchmarks/real_shapes.py.
-STENCIL_SOFTNESS = (0.1, 1.0, 0.25)
+#: over the widths (a share of that variance); 0: all on the least criterion. Chosen on
+#: benchmarks/real_shapes.py.
+STENCIL_SOFTNESS = (0.1, 1.0)
 #: Neighbours over which the noise and the criterion are averaged, and how many times.
 STENCIL_AVERAGE = (30, 2)
 _CHUNK = 4096
@@ -270,7 +274,7 @@ def ladder_gradients(ladder: StencilLadder, values: np.ndarray) -> np.ndarray:
 
 
 def select_stencil(ladder: StencilLadder, values: np.ndarray, penalty: tuple = STENCIL_PENALTY,
-                   softness: tuple | None = None):
+                   softness: tuple | None = None, shrink: bool = True):
     """The residual's gradient at each point's width by the Goldenshluger-Lepski rule (module docstring).
 
     Parameters
@@ -280,8 +284,11 @@ def select_stencil(ladder: StencilLadder, values: np.ndarray, penalty: tuple = S
         The residuals.
     penalty : (float, float), optional
         The rule's ``a`` and ``b``.
-    softness : (float, float, float), optional
-        The temperatures (default ``STENCIL_SOFTNESS``); ``(0, 0, 0)``: the rule's minimum alone.
+    softness : (float, float), optional
+        The temperatures (default ``STENCIL_SOFTNESS``); ``(0, 0)``: the rule's minimum alone.
+    shrink : bool, optional
+        Keep the residual in its Wiener share (the default); False keeps it whole (a residual
+        that is all signal: a clean function on clean positions).
 
     Returns
     -------
@@ -290,14 +297,14 @@ def select_stencil(ladder: StencilLadder, values: np.ndarray, penalty: tuple = S
     normal : ndarray, shape (n, 3, m)
         The unit normal of the plane the gradient lies in: the fits' normals, weighted as the fits.
     width : ndarray, shape (n, m)
-        int, the neighbours of the stencil the rule ranks first, 0 where it ranks the candidate
-        0 (the residual dropped) first.
+        int, the neighbours of the stencil the rule ranks first, 0 where the residual is
+        dropped (its share kept is 0).
     kept : ndarray, shape (n, m)
-        The share of the residual kept, in [0, 1].
+        The share of the residual kept, in [0, 1]: the weighted fit's Wiener share.
 
     Examples
     --------
-    A clean linear residual keeps the paper's ten neighbours; pure noise is dropped:
+    A clean linear residual keeps the paper's ten neighbours; pure noise is dropped at most points:
 
     >>> import numpy as np
     >>> from eigengrad import neighbors
@@ -308,7 +315,7 @@ def select_stencil(ladder: StencilLadder, values: np.ndarray, penalty: tuple = S
     >>> int(np.median(width))
     10
     >>> g, _, width, kept = select_stencil(ladder, np.random.default_rng(0).standard_normal((900, 1)))
-    >>> bool(np.mean(width == 0) > 0.8), bool(np.median(kept) < 0.1)
+    >>> bool(np.mean(width == 0) > 0.5), bool(np.median(kept) < 0.1)
     (True, True)
     """
     n, m = values.shape
@@ -317,31 +324,32 @@ def select_stencil(ladder: StencilLadder, values: np.ndarray, penalty: tuple = S
     variance = ladder.power[:, :, None] * noise[:, None, :]  # (n, S, m)
     cb, cv = penalty
     S = len(ladder.scales)
-    criterion = np.empty((n, S + 1, m))
-    for s in range(S + 1):
-        here = g[:, s] if s < S else np.zeros_like(g[:, 0])
+    criterion = np.empty((n, S, m))
+    for s in range(S):
         bias = np.zeros((n, m))
         for j in range(s):
-            d = here - g[:, j]
+            d = g[:, s] - g[:, j]
             bias = np.maximum(bias, np.einsum("nim,nim->nm", d, d) - cb * variance[:, j])
-        criterion[:, s] = bias + (cv * variance[:, s] if s < S else 0.0)
-    flat = ladder.neighbour_mean(criterion.reshape(n, -1)).reshape(n, S + 1, m)
+        criterion[:, s] = bias + cv * variance[:, s]
+    flat = ladder.neighbour_mean(criterion.reshape(n, -1)).reshape(n, S, m)
     choice = np.argmin(flat, axis=1)  # (n, m)
-    reference, fits, drop = STENCIL_SOFTNESS if softness is None else softness
+    reference, fits = STENCIL_SOFTNESS if softness is None else softness
     # The temperatures are shares of the fits' charged variance b V_k, weighted as the fits are
     # at a share of the least criterion: near the best fit's, and continuous in the data.
-    least = flat[:, :S].min(axis=1)
-    charged = cv * np.einsum("nsm,nsm->nm", _weights(flat[:, :S], reference * least), variance)
-    fit_weight = _weights(flat[:, :S], fits * charged)  # (n, S, m)
-    if drop > 0:
-        margin = np.clip((least - flat[:, S]) / np.maximum(drop * charged, _TINY), -700.0, 700.0)
-        kept = 1.0 / (1.0 + np.exp(margin))
+    least = flat.min(axis=1)
+    charged = cv * np.einsum("nsm,nsm->nm", _weights(flat, reference * least), variance)
+    fit_weight = _weights(flat, fits * charged)  # (n, S, m)
+    fit = np.einsum("nsm,nsdm->ndm", fit_weight, g)
+    if shrink:
+        power = ladder.neighbour_mean(np.einsum("ndm,ndm->nm", fit, fit))
+        noise_power = ladder.neighbour_mean(np.einsum("nsm,nsm->nm", fit_weight, variance))
+        kept = np.clip(1.0 - np.divide(noise_power, power, out=np.ones_like(power), where=power > 0), 0.0, 1.0)
     else:
-        kept = (least <= flat[:, S]).astype(np.float64)
-    gradient = kept[:, None, :] * np.einsum("nsm,nsdm->ndm", fit_weight, g)
+        kept = np.ones((n, m))
+    gradient = kept[:, None, :] * fit
     normal = np.einsum("nsm,nsd->ndm", fit_weight, ladder.frames[:, :, :, 2])
     normal /= np.linalg.norm(normal, axis=1, keepdims=True)
-    width = np.append(np.asarray(ladder.scales), 0)[choice]
+    width = np.where(kept > 0, np.asarray(ladder.scales)[choice], 0)
     return gradient, normal, width, kept
 
 

@@ -376,7 +376,7 @@ def figure3_sphere():
 
 
 #: Cells of figure 3(b) the default misses (the report lists them): held instead to the measured
-#: value (mean angle 5.14 deg with 3% function noise, the adaptive default; 6.11 at K1 = N) plus
+#: value (mean angle 5.07 deg with 3% function noise, the adaptive default; 6.33 at K1 = N) plus
 #: a margin for BLAS and CPU changes.
 FIGURE3B_MISSED_ANGLE = {"function_noise_3pc": 5.6}
 

@@ -121,20 +121,40 @@ def test_the_estimate_is_continuous_in_the_data(noisy_sphere):
         assert np.linalg.norm(g1 - g0, axis=1).max() <= 20.0 * eps * scale
 
 
+def default_against_sin_2x_plus_z(p, q, noise):
+    """The default's mean angle (deg) against the exact gradient of f = sin(2x) + z on the unit
+    sphere's points p, f known at the displaced points q with noise of the given share of its
+    range (60 eigenpairs); the gradient and the scale."""
+    fn = np.sin(2 * p[:, 0]) + p[:, 2]
+    f = fn + noise * np.ptp(fn) * np.random.default_rng(4).standard_normal(len(p))
+    ambient = np.c_[2 * np.cos(2 * p[:, 0]), np.zeros(len(p)), np.ones(len(p))]
+    truth = ambient - np.einsum("ij,ij->i", ambient, p)[:, None] * p
+    g, _, scale = eg.gradient.adaptive_gradient(eg.SpectralBasis.from_points(q, n_eigs=60), f)
+    cos = np.einsum("ij,ij->i", g, truth) / (np.linalg.norm(g, axis=1) * np.linalg.norm(truth, axis=1))
+    return np.degrees(np.arccos(np.clip(cos, -1, 1))).mean(), g, scale
+
+
 def test_default_under_noisy_positions_against_the_exact_gradient(noisy_sphere):
     """2500 uniform points of the unit sphere, positions with noise of sd 0.01 per coordinate,
     f = sin(2x) + z at the clean points, 60 eigenpairs. Measured mean angle 1.06 deg (the residual
-    dropped at 99% of the points; fit_gradient at k = 15: 2.73 deg, at its best k = 40: 1.65 deg)."""
+    dropped at 89% of the points, 2.4% of it kept on average; fit_gradient at k = 15: 2.73 deg, at
+    its best k = 40: 1.65 deg)."""
     p, q = noisy_sphere
-    fn = np.sin(2 * p[:, 0]) + p[:, 2]
-    ambient = np.c_[2 * np.cos(2 * p[:, 0]), np.zeros(len(p)), np.ones(len(p))]
-    truth = ambient - np.einsum("ij,ij->i", ambient, p)[:, None] * p
-    basis = eg.SpectralBasis.from_points(q, n_eigs=60)
-    g, _, scale = eg.gradient.adaptive_gradient(basis, fn)
-    cos = np.einsum("ij,ij->i", g, truth) / (np.linalg.norm(g, axis=1) * np.linalg.norm(truth, axis=1))
-    assert np.degrees(np.arccos(np.clip(cos, -1, 1))).mean() <= 1.3
+    angle, g, scale = default_against_sin_2x_plus_z(p, q, 0.0)
+    assert angle <= 1.3
     assert scale.stencil is not None and scale.normals.shape == (len(p), 3)
     assert np.abs(np.einsum("ij,ij->i", g, scale.normals)).max() <= 1e-9 * np.linalg.norm(g, axis=1).max()
+
+
+def test_a_residual_of_noise_is_dropped_under_noisy_positions(noisy_sphere):
+    """The same cloud and function with noise of 10% of its range: the residual beyond the
+    reconstruction is noise, kept in its Wiener share. Measured: 2.8% of it kept on average, mean
+    angle 2.97 deg (fit_gradient at k = 15: 44.2 deg, at k = 60: 11.7 deg; a rule that compared
+    the residual dropped with every width kept 6.3%, 3.33 deg)."""
+    p, q = noisy_sphere
+    angle, _, scale = default_against_sin_2x_plus_z(p, q, 0.1)
+    assert angle <= 3.1
+    assert scale.kept <= 0.04
 
 
 def test_reconstruction_under_noisy_positions_keeps_the_share_the_gradient_keeps(noisy_sphere):
@@ -191,6 +211,7 @@ def test_clean_functions_on_rough_positions_take_the_stencil_widths(facet_sphere
     assert np.abs(np.einsum("nmd,nmd->nm", g, scale.normals)).max() <= 1e-9 * np.linalg.norm(g, axis=2).max()
     cos = np.einsum("nmd,nmd->nm", g, truth) / (np.linalg.norm(g, axis=2) * np.linalg.norm(truth, axis=2))
     assert (np.degrees(np.arccos(np.clip(cos, -1, 1))).mean(axis=0) <= [0.6, 0.7]).all()
+    np.testing.assert_array_equal(scale.weights, 1.0)  # clean positions and f: the residual is all signal
     assert eg.gradient.adaptive_gradient(basis, f, k=10)[2].stencil is None  # a k given keeps the smoothing
 
 
