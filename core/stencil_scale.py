@@ -11,9 +11,10 @@ by the Goldenshluger-Lepski rule: with ``g_k`` the fit at k and ``V_k`` its nois
 
     B_k = max_{j < k} ( |g_k - g_j|^2 - a V_j )_+ ,        choose  argmin_k  B_k + b V_k ,
 
-the criterion averaged over each point's neighbours first. ``V_k`` is the stencil's power ``|W_k|^2`` times the local noise variance, the squared
-standardised residual of the point's own quadratic fit averaged over its neighbours; both are
-in f's units per length squared, so the choice does not depend on the units.
+the criterion averaged over each point's neighbours first. ``V_k`` is the stencil's power
+``|W_k|^2`` times the local noise variance, the squared standardised residual of the point's own
+quadratic fit averaged over its neighbours; both are in f's units per length squared, so the
+choice does not depend on the units.
 
 The rule's minimum jumps from one width to the next where two criteria cross, and a change of
 the data far below the noise would move the gradient there by as much as the widths' fits
@@ -25,8 +26,8 @@ The residual is kept in the Wiener share of the weighted fit ``g``, ``max(0, 1 -
 with ``V`` its noise variance (the ``V_k`` weighted alike) and ``<.>`` the mean over the point's
 neighbours: as far as its power stands above its noise. (A candidate "residual dropped" in the
 rule, ``V = 0`` and compared with every width, kept a tenth to a fifth of pure noise: the
-narrowest fits' variance is tens of times the widest's, and their excursions above ``a V_j``,
-averaged, match the widest fit's ``b V_k``; benchmarks/RESULTS.md, section 6.)
+narrowest fit's variance is 80 to 95 times the widest's on real shapes, and its excursions above
+``a V_j``, averaged, match the widest fit's ``b V_k``; benchmarks/RESULTS.md, section 6.)
 """
 
 from __future__ import annotations
@@ -341,9 +342,10 @@ def select_stencil(ladder: StencilLadder, values: np.ndarray, penalty: tuple = S
     fit_weight = _weights(flat, fits * charged)  # (n, S, m)
     fit = np.einsum("nsm,nsdm->ndm", fit_weight, g)
     if shrink:
-        power = ladder.neighbour_mean(np.einsum("ndm,ndm->nm", fit, fit))
-        noise_power = ladder.neighbour_mean(np.einsum("nsm,nsm->nm", fit_weight, variance))
-        kept = np.clip(1.0 - np.divide(noise_power, power, out=np.ones_like(power), where=power > 0), 0.0, 1.0)
+        fit_power = ladder.neighbour_mean(np.einsum("ndm,ndm->nm", fit, fit))
+        fit_noise = ladder.neighbour_mean(np.einsum("nsm,nsm->nm", fit_weight, variance))
+        kept = np.clip(1.0 - np.divide(fit_noise, fit_power, out=np.ones_like(fit_power), where=fit_power > 0),
+                       0.0, 1.0)
     else:
         kept = np.ones((n, m))
     gradient = kept[:, None, :] * fit
