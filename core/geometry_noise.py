@@ -12,6 +12,12 @@ passed over (the fitted plane turns to take the noise up, and the residual under
 Clean data give a small fraction of the spacing; sharp features and a few outliers move the
 median little.
 
+Relief. Clean samples whose residual is still a few thousandths of the spacing are either on a
+surface with creases at the spacing's scale (a faceted mesh's samples, a scan's fine relief) or
+on a smooth surface sampled coarsely for its curvature. The two differ in how the residual grows
+with the neighbourhood: a smooth surface's is its third-order terms, growing like ``r^3``; a
+crease's grows slower. The exponent between 8 and 32 neighbours tells them apart.
+
 The denoised positions (:func:`denoised_positions`). A spectral basis' low-pass reconstruction of
 the positions holds the shape up to its finest eigenvector and almost none of the noise; the
 residual beyond it holds the finer detail and the rest of the noise. The residual is split into
@@ -43,7 +49,8 @@ from .neighbors import (
 from .solvers.threads import with_limited_blas
 
 __all__ = ["GeometryNoise", "estimate_geometry_noise", "denoised_positions", "NOISE_SCALES",
-           "CLEAN_FRACTION", "SMOOTH_FRACTION", "NOISE_SAMPLE", "MAX_NOISE_TO_RADIUS", "DENOISE_ROUNDS"]
+           "CLEAN_FRACTION", "SMOOTH_FRACTION", "GROWTH_SCALES", "SMOOTH_GROWTH", "NOISE_SAMPLE",
+           "MAX_NOISE_TO_RADIUS", "DENOISE_ROUNDS"]
 
 #: Neighbour counts at which the height-field residual is measured.
 NOISE_SCALES = (8, 16, 32, 64)
@@ -60,6 +67,11 @@ CLEAN_FRACTION = 0.02
 #: between it and CLEAN_FRACTION they are rough (a faceted mesh's samples, a scan's fine relief),
 #: where the planes and stencils of a clean function are chosen per point's width as under noise.
 SMOOTH_FRACTION = 2.5e-3
+#: Neighbour counts between which the residual's growth with the radius is measured.
+GROWTH_SCALES = (8, 32)
+#: At or above this exponent of that growth the residual is a smooth surface's own third-order
+#: terms (``r^3``) and the positions are not rough, however coarse the sampling.
+SMOOTH_GROWTH = 2.85
 
 
 @dataclass(frozen=True)
@@ -81,9 +93,13 @@ class GeometryNoise:
         The neighbour count whose residual gave the estimate.
     clean : bool
         Whether ``sd < CLEAN_FRACTION * spacing`` (the geometry is then used as it is).
+    growth : float
+        Exponent of the residual's growth with the neighbourhood's RMS radius between
+        ``GROWTH_SCALES`` neighbours (about 3 on a smooth surface, less at creases; ``nan`` for
+        sets of no more points than the larger of them).
     rough : bool
-        Whether ``sd >= SMOOTH_FRACTION * spacing`` (a property): relief at the spacing's scale,
-        clean or not.
+        Whether ``sd >= SMOOTH_FRACTION * spacing`` and ``growth < SMOOTH_GROWTH`` (a property):
+        relief at the spacing's scale, clean or not.
 
     Examples
     --------
@@ -99,11 +115,13 @@ class GeometryNoise:
     spacing: float
     k: int
     clean: bool
+    growth: float = float("nan")
 
     @property
     def rough(self) -> bool:
-        """Whether ``sd >= SMOOTH_FRACTION * spacing``: relief at the scale of the spacing."""
-        return bool(self.sd >= SMOOTH_FRACTION * self.spacing)
+        """Whether ``sd >= SMOOTH_FRACTION * spacing`` and the residual grows slower than a smooth
+        surface's: relief at the scale of the spacing."""
+        return bool(self.sd >= SMOOTH_FRACTION * self.spacing and self.growth < SMOOTH_GROWTH)
 
     def __str__(self) -> str:
         if self.clean:
@@ -172,26 +190,35 @@ def estimate_geometry_noise(points, scales=NOISE_SCALES, tree: cKDTree | None = 
     tree = cKDTree(p) if tree is None else tree
     # A median needs no more than a few thousand points; a fixed draw keeps it reproducible.
     rows = np.arange(n) if n <= NOISE_SAMPLE else np.sort(np.random.default_rng(0).choice(n, NOISE_SAMPLE, replace=False))
-    dist, idx = knn(p, ks[-1], tree, rows=rows)
+    growth_ks = GROWTH_SCALES if GROWTH_SCALES[1] < n else ()
+    dist, idx = knn(p, max([ks[-1], *growth_ks]), tree, rows=rows)
     spacing = float(dist[:, :10].mean()) if dist.shape[1] >= 10 else float(dist.mean())
+    median, variance, radius = {}, {}, {}
+    for k in sorted({*ks, *growth_ks}):
+        var, dof = _height_residual_variance(p, rows, idx[:, :k])
+        median[k] = float(np.median(var))
+        # The median of a chi-square variable over its degrees of freedom is below 1; divide it out.
+        variance[k] = median[k] / (chi2.median(dof) / dof)
+        radius[k] = float(np.median(np.sqrt((dist[:, :k] ** 2).mean(axis=1))))
+    growth = float("nan")
+    if growth_ks and min(median[k] for k in growth_ks) > 0:
+        # The surface's own residual is not chi-square: its growth is the medians' as they are.
+        low, high = growth_ks
+        growth = 0.5 * np.log(median[high] / median[low]) / np.log(radius[high] / radius[low])
     best, best_k = np.inf, ks[-1]
     for k in ks:
-        var, dof = _height_residual_variance(p, rows, idx[:, :k])
-        # The median of a chi-square variable over its degrees of freedom is below 1; divide it out.
-        est = float(np.median(var)) / (chi2.median(dof) / dof)
-        radius = float(np.median(np.sqrt((dist[:, :k] ** 2).mean(axis=1))))
+        est = variance[k]
         # A plane fitted to few points turns to take up noise comparable to their spread: such a
         # scale underestimates, and the next one is asked.
-        if np.sqrt(est) <= MAX_NOISE_TO_RADIUS * radius and est < best:
+        if np.sqrt(est) <= MAX_NOISE_TO_RADIUS * radius[k] and est < best:
             best, best_k = est, k
     if not np.isfinite(best):  # noise beyond every scale's reach: the largest one's residual
-        var, dof = _height_residual_variance(p, rows, idx)
-        best = float(np.median(var)) / (chi2.median(dof) / dof)
+        best = variance[ks[-1]]
     sd = float(np.sqrt(max(best, 0.0)))
     diameter = 2.0 * float(np.max(np.linalg.norm(p - p.mean(axis=0), axis=1)))
     rms = float(np.sqrt(3.0) * sd)
     return GeometryNoise(sd=sd, rms=rms, relative=rms / diameter if diameter > 0 else 0.0, spacing=spacing,
-                         k=best_k, clean=bool(sd < CLEAN_FRACTION * spacing))
+                         k=best_k, clean=bool(sd < CLEAN_FRACTION * spacing), growth=float(growth))
 
 
 def _mean_operator(idx: np.ndarray) -> sp.csr_matrix:

@@ -7,7 +7,7 @@ from scipy.spatial.transform import Rotation
 
 import eigengrad as eg
 from eigengrad import shapes
-from eigengrad.geometry_noise import denoised_positions
+from eigengrad.geometry_noise import SMOOTH_FRACTION, denoised_positions
 from eigengrad.gradient import _neighbourhoods, pose_geometry_noise
 from eigengrad.reproduce import gradient_errors, noisy_sample
 
@@ -55,15 +55,21 @@ def test_estimate_follows_units_and_rigid_motions():
 
 def test_facet_samples_are_rough_and_analytic_samples_smooth():
     """Samples of a faceted mesh leave a quadratic's residual of a few thousandths of the spacing
-    (the facets' creases; measured 0.0056 for these), analytic samples of a sphere far less:
-    the former are rough, both clean; the flag does not depend on the units."""
+    (the facets' creases; measured 0.0056 for these), growing slower than a smooth surface's r^3
+    (measured exponent 1.31); analytic samples of a sphere leave far less. A coarse ellipsoid's
+    residual is as large as the facets' (0.0032 of the spacing) but grows like r^3 (measured
+    3.22). The facets are rough, the others not, all clean; units change neither."""
     v, f = shapes.icosphere(3)
     facets = shapes.sample_mesh_surface(v, f, 5000, seed=0)[0]
     est = eg.estimate_geometry_noise(facets)
-    assert est.clean and est.rough and "relief above" in str(est)
-    assert eg.estimate_geometry_noise(1000.0 * facets).rough
+    assert est.clean and est.rough and est.growth < 2.0 and "relief above" in str(est)
+    scaled = eg.estimate_geometry_noise(1000.0 * facets)
+    assert scaled.rough and scaled.growth == pytest.approx(est.growth, rel=1e-9)
     smooth = eg.estimate_geometry_noise(shapes.sample_sphere(3000, "uniform", seed=1, spacing="random"))
     assert smooth.clean and not smooth.rough and "relief" not in str(smooth)
+    coarse = eg.estimate_geometry_noise(shapes.sample_sphere(600, "uniform", seed=0) * [1.0, 0.7, 0.5])
+    assert coarse.clean and coarse.sd >= SMOOTH_FRACTION * coarse.spacing
+    assert coarse.growth >= 3.0 and not coarse.rough and "relief" not in str(coarse)
 
 
 def test_bad_input_is_a_value_error():

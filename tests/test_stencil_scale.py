@@ -197,22 +197,52 @@ def facet_sphere():
     return p, normals, eg.SpectralBasis.from_points(p, n_eigs=60)
 
 
+def two_functions_against_truth(p, normals):
+    """f1 = sin(2x) + z and f2 = cos(2y - x) at ``p`` (n, 2), and a function from gradients
+    (n, 2, 3) to the mean angle (2,) of each (deg) against their ambient gradients projected on
+    the planes of ``normals``."""
+    f = np.c_[np.sin(2 * p[:, 0]) + p[:, 2], np.cos(2 * p[:, 1] - p[:, 0])]
+    ambient = np.stack([np.c_[2 * np.cos(2 * p[:, 0]), np.zeros(len(p)), np.ones(len(p))],
+                        np.c_[np.sin(2 * p[:, 1] - p[:, 0]), -2 * np.sin(2 * p[:, 1] - p[:, 0]), np.zeros(len(p))]], axis=1)
+    truth = ambient - np.einsum("nmd,nd->nm", ambient, normals)[..., None] * normals[:, None, :]
+
+    def mean_angle(g):
+        cos = np.einsum("nmd,nmd->nm", g, truth) / (np.linalg.norm(g, axis=2) * np.linalg.norm(truth, axis=2))
+        return np.degrees(np.arccos(np.clip(cos, -1, 1))).mean(axis=0)
+
+    return f, mean_angle
+
+
 def test_clean_functions_on_rough_positions_take_the_stencil_widths(facet_sphere):
     """Mean angle against the smooth surface's gradient: measured 0.47 and 0.54 deg (the
     smoothing of the clean path on the same positions: 0.75 and 1.02 deg)."""
     p, normals, basis = facet_sphere
     assert eg.gradient.pose_geometry_noise(basis).rough
-    f = np.c_[np.sin(2 * p[:, 0]) + p[:, 2], np.cos(2 * p[:, 1] - p[:, 0])]
-    ambient = np.stack([np.c_[2 * np.cos(2 * p[:, 0]), np.zeros(len(p)), np.ones(len(p))],
-                        np.c_[np.sin(2 * p[:, 1] - p[:, 0]), -2 * np.sin(2 * p[:, 1] - p[:, 0]), np.zeros(len(p))]], axis=1)
-    truth = ambient - np.einsum("nmd,nd->nm", ambient, normals)[..., None] * normals[:, None, :]
+    f, mean_angle = two_functions_against_truth(p, normals)
     g, _, scale = eg.gradient.adaptive_gradient(basis, f)
     assert scale.stencil is not None and scale.normals.shape == g.shape
     assert np.abs(np.einsum("nmd,nmd->nm", g, scale.normals)).max() <= 1e-9 * np.linalg.norm(g, axis=2).max()
-    cos = np.einsum("nmd,nmd->nm", g, truth) / (np.linalg.norm(g, axis=2) * np.linalg.norm(truth, axis=2))
-    assert (np.degrees(np.arccos(np.clip(cos, -1, 1))).mean(axis=0) <= [0.6, 0.7]).all()
+    assert (mean_angle(g) <= [0.6, 0.7]).all()
     np.testing.assert_array_equal(scale.weights, 1.0)  # clean positions and f: the residual is all signal
     assert eg.gradient.adaptive_gradient(basis, f, k=10)[2].stencil is None  # a k given keeps the smoothing
+
+
+def test_coarse_smooth_samples_keep_the_smoothing():
+    """600 uniform samples of the ellipsoid of axes 1, 0.7, 0.5: a residual above SMOOTH_FRACTION
+    of the spacing (0.32%) that grows like a smooth surface's; not rough, so the default is the
+    smoothing's. Mean angle against the exact gradient measured 0.83 and 1.19 deg (the stencil
+    widths, which the rough flag gave before it asked for the growth: 1.03 and 1.28 deg)."""
+    axes = np.array([1.0, 0.7, 0.5])
+    p = shapes.sample_sphere(600, "uniform", seed=0) * axes
+    normals = p / axes**2
+    normals /= np.linalg.norm(normals, axis=1, keepdims=True)
+    basis = eg.SpectralBasis.from_points(p, n_eigs=100)
+    noise = eg.gradient.pose_geometry_noise(basis)
+    assert noise.clean and noise.sd >= eg.geometry_noise.SMOOTH_FRACTION * noise.spacing and not noise.rough
+    f, mean_angle = two_functions_against_truth(p, normals)
+    g, _, scale = eg.gradient.adaptive_gradient(basis, f)
+    assert scale.stencil is None
+    assert (mean_angle(g) <= [0.9, 1.25]).all()
 
 
 def test_clean_and_noisy_functions_on_rough_positions_batch_equals_loop(facet_sphere):
