@@ -160,16 +160,22 @@ def pose_neighbourhoods(basis, k: int, points=None) -> tuple[PointGeometry, np.n
 
 def _pose_knn(geom: PointGeometry, k: int) -> np.ndarray:
     """The k nearest neighbours (n, k) of a pose's points, kept on its geometry: the first k of
-    a wider set already found there (the stencil ladder's), else a query of its tree."""
+    a wider set already found there (the geometry's own, the stencil ladder's), else a query of
+    its tree."""
     if k == geom.knn_idx.shape[1]:
         return geom.knn_idx
     idx = geom.cache.get(("knn", k))
-    if idx is None:
+    if idx is not None:
+        return idx
+    first = geom.knn_idx.shape[1]
+    if k < first:
+        idx = np.ascontiguousarray(geom.knn_idx[:, :k])
+    elif geom.more_idx is not None and k <= first + geom.more_idx.shape[1]:
+        idx = np.hstack([geom.knn_idx, geom.more_idx[:, :k - first]])
+    else:
         wider = [key[1] for key in geom.cache if isinstance(key, tuple) and key[0] == "knn" and key[1] > k]
-        if wider:
-            idx = geom.cache[("knn", k)] = np.ascontiguousarray(geom.cache[("knn", min(wider))][:, :k])
-        else:
-            idx = geom.cache[("knn", k)] = knn(geom.points, k, geom.tree)[1]
+        idx = np.ascontiguousarray(geom.cache[("knn", min(wider))][:, :k]) if wider else knn(geom.points, k, geom.tree)[1]
+    geom.cache[("knn", k)] = idx
     return idx
 
 

@@ -62,6 +62,9 @@ DEFAULT_H_PERCENTILE = 90.0
 DEFAULT_TRUNCATION = 1e-4
 #: Neighbours for spacing, tangent planes and the eigen-gradient.
 K_SPACING = 10
+#: Neighbours a point cloud's geometry finds once and keeps (the adaptive default's fits over
+#: noisy f span 15): one wider query at construction costs less than a second one later.
+K_KEPT = 15
 #: Variable width ``h_i = c(q) s_ref^(2 - 2b) sbar_i^(2b)`` (:func:`adaptive_h`): ``sbar`` is the
 #: local spacing after SPACING_ROUNDS rounds of averaging over the 10 nearest neighbours, which
 #: makes it vary on a scale wider than the kernel (the symmetric widths cancel the first-order
@@ -103,6 +106,9 @@ class PointGeometry:
         PCA tangent frames, column 2 the unoriented normal.
     d0 : float
         Mean distance to the 10 nearest neighbours, in the points' units.
+    more_idx : ndarray, shape (n, K_KEPT - 10), optional
+        The next nearest neighbours after those 10, nearest first (int32), where they were found
+        with them.
     cache : dict, optional
         Per-geometry results later steps reuse (e.g. the gradient's fit weights per k).
 
@@ -110,8 +116,8 @@ class PointGeometry:
     --------
     >>> from eigengrad import laplacian, shapes
     >>> geom = laplacian.point_geometry(shapes.icosphere(2)[0])
-    >>> geom.knn_idx.shape, geom.frames.shape, geom.local_spacing.shape
-    ((162, 10), (162, 3, 3), (162,))
+    >>> geom.knn_idx.shape, geom.more_idx.shape, geom.frames.shape, geom.local_spacing.shape
+    ((162, 10), (162, 5), (162, 3, 3), (162,))
     """
 
     points: np.ndarray  # (n, 3)
@@ -120,6 +126,7 @@ class PointGeometry:
     knn_idx: np.ndarray  # (n, 10)
     frames: np.ndarray  # (n, 3, 3) PCA frames, column 2 the unoriented normal
     d0: float  # mean distance to the 10 nearest neighbours
+    more_idx: np.ndarray | None = None  # (n, K_KEPT - 10) int32, the next nearest
     #: Per-geometry results later steps reuse (e.g. the gradient's fit weights per k).
     cache: dict = field(default_factory=dict, repr=False, compare=False)
 
@@ -162,11 +169,13 @@ def point_geometry(points, name: str = "points", allow_duplicates: bool = False)
     """
     p = validation.check_points(points, name, min_points=K_SPACING + 2)
     tree = cKDTree(p)
-    dist, idx = knn(p, K_SPACING, tree)
+    dist, idx = knn(p, min(K_KEPT, p.shape[0] - 1), tree)
+    more = idx[:, K_SPACING:].astype(np.int32)
+    dist, idx = np.ascontiguousarray(dist[:, :K_SPACING]), np.ascontiguousarray(idx[:, :K_SPACING])
     if not allow_duplicates:
         validation.check_distinct(p, dist[:, 0], name)
     frames = tangent_frames(p, idx)
-    return PointGeometry(p, tree, dist, idx, frames, mean_spacing(dist))
+    return PointGeometry(p, tree, dist, idx, frames, mean_spacing(dist), more)
 
 
 def global_h(geometry: PointGeometry) -> float:

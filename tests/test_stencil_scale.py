@@ -67,6 +67,16 @@ def test_fits_neighbours_taken_from_the_ladders_are_the_nearest(noisy_sphere):
     np.testing.assert_array_equal(idx, neighbors.knn(q, eg.gradient.ADAPTIVE_K)[1])
 
 
+@pytest.mark.parametrize("k", [7, 12, 15, 20])
+def test_fits_neighbours_from_the_geometrys_kept_ones_are_the_nearest(noisy_sphere, k):
+    """The geometry keeps the nearest K_KEPT (the first 10 and the next ones); fewer, as many
+    and more are the k nearest."""
+    _, q = noisy_sphere
+    basis = eg.SpectralBasis.from_points(q, n_eigs=20)
+    assert basis.geometry.knn_idx.shape[1] + basis.geometry.more_idx.shape[1] == eg.laplacian.K_KEPT
+    np.testing.assert_array_equal(eg.gradient.pose_neighbourhoods(basis, k)[1], neighbors.knn(q, k)[1])
+
+
 def test_batch_equals_loop(noisy_sphere):
     _, q = noisy_sphere
     ladder = ladder_of(q)
