@@ -72,6 +72,13 @@ def test_facet_samples_are_rough_and_analytic_samples_smooth():
     assert coarse.growth >= 3.0 and not coarse.rough and "relief" not in str(coarse)
 
 
+def test_growth_needs_more_points_than_its_wider_scale():
+    """30 points have no 32 neighbours to grow to: no growth, so not rough; the estimate stands."""
+    few = eg.estimate_geometry_noise(shapes.sample_sphere(30, "uniform", seed=0), scales=(8, 16))
+    assert np.isnan(few.growth) and not few.rough and np.isfinite(few.sd)
+    assert np.isfinite(eg.estimate_geometry_noise(shapes.sample_sphere(40, "uniform", seed=0), scales=(8, 16)).growth)
+
+
 def test_bad_input_is_a_value_error():
     p = shapes.sample_sphere(500, "uniform", seed=0)
     with pytest.raises(ValueError, match="scales"):
