@@ -46,7 +46,7 @@ from .neighbors import (
     quadratic_normal_sums,
     rms_radius,
 )
-from .solvers.threads import with_limited_blas
+from .solvers.threads import over_row_blocks, with_limited_blas
 
 __all__ = ["GeometryNoise", "estimate_geometry_noise", "denoised_positions", "NOISE_SCALES",
            "CLEAN_FRACTION", "SMOOTH_FRACTION", "GROWTH_SCALES", "SMOOTH_GROWTH", "NOISE_SAMPLE",
@@ -60,6 +60,7 @@ MAX_NOISE_TO_RADIUS = 0.25
 DENOISE_ROUNDS = 3
 #: Points whose fits enter the median (a fixed random subset of larger sets).
 NOISE_SAMPLE = 2000
+_FIT_BLOCK = 1024
 #: Below this fraction of the mean spacing d0 the positions count as clean: the geometry is used
 #: as it is (an estimate this small is the surface's own unresolved shape, not noise).
 CLEAN_FRACTION = 0.02
@@ -193,12 +194,20 @@ def estimate_geometry_noise(points, scales=NOISE_SCALES, tree: cKDTree | None = 
     growth_ks = GROWTH_SCALES if GROWTH_SCALES[1] < n else ()
     dist, idx = knn(p, max([ks[-1], *growth_ks]), tree, rows=rows)
     spacing = float(dist[:, :10].mean()) if dist.shape[1] >= 10 else float(dist.mean())
+    fitted = sorted({*ks, *growth_ks})
+    residuals, dofs = np.empty((len(fitted), rows.size)), {}
+
+    def block(lo, hi):
+        for s, k in enumerate(fitted):
+            residuals[s, lo:hi], dofs[k] = _height_residual_variance(p, rows[lo:hi], idx[lo:hi, :k])
+
+    # Blocks of rows on the workers (a fixed cost of every first gradient on a cloud).
+    over_row_blocks(rows.size, block, _FIT_BLOCK)
     median, variance, radius = {}, {}, {}
-    for k in sorted({*ks, *growth_ks}):
-        var, dof = _height_residual_variance(p, rows, idx[:, :k])
-        median[k] = float(np.median(var))
+    for s, k in enumerate(fitted):
+        median[k] = float(np.median(residuals[s]))
         # The median of a chi-square variable over its degrees of freedom is below 1; divide it out.
-        variance[k] = median[k] / (chi2.median(dof) / dof)
+        variance[k] = median[k] / (chi2.median(dofs[k]) / dofs[k])
         radius[k] = float(np.median(np.sqrt((dist[:, :k] ** 2).mean(axis=1))))
     growth = float("nan")
     if growth_ks and min(median[k] for k in growth_ks) > 0:

@@ -218,11 +218,12 @@ def stencil_ladder(points: np.ndarray, frames: np.ndarray, neighbor_idx: np.ndar
                 frames_at[rows, s] = np.matmul(base, frame)
             else:
                 frames_at[rows, s] = base
-            # d f / d(u, v) on the point and its k neighbours: (r, k, 2)
-            near = np.matmul(design[:, :k], np.moveaxis(solution * d[:, None], -1, 0))
+            # d f / d(u, v) on the point's k neighbours, (r, 2, k): the maps' transposes times the
+            # design's, in the layout the weights are kept in (no copy of either).
+            near = np.matmul(np.moveaxis(solution * d[:, None], -1, 0).swapaxes(1, 2), design[:, :k].swapaxes(1, 2))
             weights[s][rows, :, 0] = solution[0].T
-            weights[s][rows, :, 1:] = np.swapaxes(near, 1, 2)
-            power[rows, s] = np.einsum("rkt,rkt->r", near, near) + np.einsum("tr,tr->r", solution[0], solution[0])
+            weights[s][rows, :, 1:] = near
+            power[rows, s] = np.einsum("rtk,rtk->r", near, near) + np.einsum("tr,tr->r", solution[0], solution[0])
 
     over_row_blocks(n, block, _CHUNK)
     near = neighbor_idx[:, :min(STENCIL_AVERAGE[0], width)]
