@@ -42,9 +42,9 @@ from .neighbors import (
     mesh_ring_neighbours,
     mesh_stencil_weights,
     neighbours_in_order,
+    offset_frames,
     project_to_frames,
     quadratic_fit_weights,
-    tangent_frames,
     tangent_offsets,
 )
 from .normals import mesh_frames
@@ -261,10 +261,22 @@ def _neighbourhoods(basis, k: int, points, smooth_geometry, k2: int, method: str
         out = _mesh_pose(PointGeometry(smooth, geom.tree, geom.knn_dist, geom.knn_idx, geom.frames, geom.d0),
                          basis.faces, k, idx)
     else:
-        out = (PointGeometry(smooth, geom.tree, geom.knn_dist, geom.knn_idx, tangent_frames(smooth, idx), geom.d0),
+        out = (PointGeometry(smooth, geom.tree, geom.knn_dist, geom.knn_idx, _frames_in_blocks(smooth, idx), geom.d0),
                idx)
     geom.cache[key] = out
     return out
+
+
+def _frames_in_blocks(points: np.ndarray, idx: np.ndarray) -> np.ndarray:
+    """:func:`~eigengrad.neighbors.tangent_frames` of ``points`` (n, 3) over ``idx`` (n, k), in
+    row blocks on the workers."""
+    frames = np.empty((points.shape[0], 3, 3))
+
+    def block(lo, hi):
+        frames[lo:hi] = offset_frames(points[idx[lo:hi]] - points[lo:hi, None, :])
+
+    over_row_blocks(points.shape[0], block, _FIT_CHUNK)
+    return frames
 
 
 def pose_geometry_noise(basis, points=None) -> GeometryNoise:
