@@ -69,6 +69,8 @@ STENCIL_SOFTNESS = (0.1, 1.0)
 #: Neighbours over which the noise and the criterion are averaged, and how many times.
 STENCIL_AVERAGE = (30, 2)
 _CHUNK = 4096
+#: Bytes of the widths' gradients of the functions the rule takes in one pass.
+_SELECT_BYTES = 512 * 2**20
 _TINY = np.finfo(np.float64).tiny
 
 
@@ -321,6 +323,13 @@ def select_stencil(ladder: StencilLadder, values: np.ndarray, penalty: tuple = S
     (True, True)
     """
     n, m = values.shape
+    per_pass = max(1, _SELECT_BYTES // (8 * 3 * n * len(ladder.scales)))
+    if m > per_pass:
+        # Every function on its own: a few at a time keep the widths' gradients (n, S, 3, m) and
+        # the rule's arrays within _SELECT_BYTES, whatever the number of functions.
+        parts = [select_stencil(ladder, values[:, lo:lo + per_pass], penalty, softness, shrink)
+                 for lo in range(0, m, per_pass)]
+        return tuple(np.concatenate([part[i] for part in parts], axis=-1) for i in range(4))
     g = ladder_gradients(ladder, values)  # (n, S, 3, m)
     noise = ladder.neighbour_mean((ladder.residual @ values) ** 2)
     variance = ladder.power[:, :, None] * noise[:, None, :]  # (n, S, m)

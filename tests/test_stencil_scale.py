@@ -5,7 +5,7 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 import eigengrad as eg
-from eigengrad import neighbors, shapes
+from eigengrad import neighbors, shapes, stencil_scale
 from eigengrad.stencil_scale import ladder_gradients, select_stencil, stencil_ladder
 
 
@@ -88,6 +88,21 @@ def test_batch_equals_loop(noisy_sphere):
         np.testing.assert_array_equal(w[:, j], wj[:, 0])
         np.testing.assert_allclose(n[..., j], nj[..., 0], rtol=0, atol=1e-12)
         np.testing.assert_allclose(kept[:, j], kj[:, 0], rtol=0, atol=1e-12)
+
+
+def test_functions_in_several_passes_equal_one_pass(noisy_sphere, monkeypatch):
+    # Many functions on a large cloud go through the rule a few at a time (a memory budget);
+    # a budget of two functions a pass gives the one pass' result for five.
+    _, q = noisy_sphere
+    ladder = ladder_of(q)
+    f = np.c_[q[:, 2], np.sin(3 * q[:, 0]), q[:, 0] * q[:, 1], np.cos(2 * q[:, 1]),
+              np.random.default_rng(5).standard_normal(q.shape[0])]
+    whole = select_stencil(ladder, f)
+    monkeypatch.setattr(stencil_scale, "_SELECT_BYTES", 2 * 8 * 3 * q.shape[0] * len(ladder.scales))
+    passes = select_stencil(ladder, f)
+    for a, b in zip(whole, passes):
+        assert a.shape == b.shape
+        np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-12)
 
 
 def test_units_and_rotation_do_not_change_the_choice(noisy_sphere):
