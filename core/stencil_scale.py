@@ -325,8 +325,8 @@ def select_stencil(ladder: StencilLadder, values: np.ndarray, penalty: tuple = S
     n, m = values.shape
     per_pass = max(1, _SELECT_BYTES // (8 * 3 * n * len(ladder.scales)))
     if m > per_pass:
-        # Every function on its own: a few at a time keep the widths' gradients (n, S, 3, m) and
-        # the rule's arrays within _SELECT_BYTES, whatever the number of functions.
+        # Each function's result is its own: a few at a time keep the widths' gradients (n, S, 3, m)
+        # within _SELECT_BYTES a pass, and the rule's arrays, which scale with them, bounded too.
         parts = [select_stencil(ladder, values[:, lo:lo + per_pass], penalty, softness, shrink)
                  for lo in range(0, m, per_pass)]
         return tuple(np.concatenate([part[i] for part in parts], axis=-1) for i in range(4))
