@@ -87,9 +87,15 @@ class StencilLadder:
     frames : ndarray, shape (n, S, 3, 3)
         Per width, the tangent frame of the quadratic height fit to the point's first k
         neighbours (made in the smallest width's frame, which the smallest width keeps).
-    weights : list of ndarray, shape (n, 2, k + 1)
-        Per width, the tangent gradient's weights on the point and its first k neighbours, in
-        that width's frame (float32: they are large and only multiply).
+    offsets : ndarray, shape (2, n, K)
+        The neighbours' coordinates (u, then v) in the smallest width's tangent plane, in units
+        of the RMS radius of all K (float32: they are large; the fits are made on these rounded
+        coordinates, so the maps annihilate their quadratics to float64 rounding).
+    maps : ndarray, shape (n, S, 2, 6)
+        Per width, the tangent gradient in that width's frame as a map of the moments
+        ``f(p) e_0 + sum_{j<k} x_j f(q_j)`` of the quadratic design rows ``x_j = [1, u, v, u^2,
+        u v, v^2]`` over ``offsets``: the widths' fits are sums over nested runs of neighbours,
+        mapped, with no (n, 2, k) weights kept per width (:meth:`StencilLadder.weights`).
     power : ndarray, shape (n, S)
         ``|W_k|^2`` per point and width, per length squared.
     residual : scipy.sparse.csr_matrix, shape (n, n)
@@ -104,7 +110,8 @@ class StencilLadder:
     idx: np.ndarray
     scales: tuple
     frames: np.ndarray
-    weights: list
+    offsets: np.ndarray
+    maps: np.ndarray
     power: np.ndarray
     residual: sp.csr_matrix
     average: sp.csr_matrix
@@ -120,6 +127,37 @@ class StencilLadder:
         out = np.empty_like(local)
         out[self.order] = local
         return out
+
+    def weights(self, s: int) -> np.ndarray:
+        """The stencil of the width ``scales[s]``, expanded.
+
+        Parameters
+        ----------
+        s : int
+            The width's position in ``scales``.
+
+        Returns
+        -------
+        ndarray, shape (n, 2, k + 1)
+            Weights of the tangent gradient in that width's frame on the point and its first k
+            neighbours, per length.
+
+        Examples
+        --------
+        >>> import numpy as np
+        >>> from eigengrad import neighbors
+        >>> u, v = np.meshgrid(np.arange(10.0), np.arange(10.0))
+        >>> p = np.c_[u.ravel(), v.ravel(), np.zeros(100)]
+        >>> ladder = stencil_ladder(p, np.broadcast_to(np.eye(3), (100, 3, 3)), neighbors.knn(p, 20)[1])
+        >>> w = ladder.weights(1)  # 15 neighbours
+        >>> w.shape, bool(np.abs(w.sum(axis=2)).max() < 1e-5)  # constants have no gradient
+        ((100, 2, 16), True)
+        """
+        k = self.scales[s]
+        u, v = (self.offsets[c, :, :k].astype(np.float64) for c in range(2))
+        design = np.stack([np.ones_like(u), u, v, u * u, u * v, v * v], axis=1)  # (n, 6, k)
+        maps = self.maps[:, s]
+        return np.concatenate([maps[:, :, :1], np.matmul(maps, design)], axis=2)
 
 
 def stencil_ladder(points: np.ndarray, frames: np.ndarray, neighbor_idx: np.ndarray,
@@ -152,12 +190,14 @@ def stencil_ladder(points: np.ndarray, frames: np.ndarray, neighbor_idx: np.ndar
     >>> v, _ = shapes.icosphere(3)
     >>> idx = neighbors.knn(v, 30)[1]
     >>> ladder = stencil_ladder(v, neighbors.tangent_frames(v, idx[:, :10]), idx)
-    >>> ladder.scales, ladder.weights[-1].shape, ladder.frames.shape
-    ((10, 15, 20, 30), (642, 2, 31), (642, 4, 3, 3))
+    >>> ladder.scales, ladder.offsets.shape, ladder.maps.shape, ladder.frames.shape
+    ((10, 15, 20, 30), (2, 642, 30), (642, 4, 2, 6), (642, 4, 3, 3))
     """
     n, width = neighbor_idx.shape
     scales = tuple(int(k) for k in scales if k <= width)
-    weights = [np.empty((n, 2, k + 1), np.float32) for k in scales]
+    K = scales[-1]
+    offsets = np.empty((2, n, K), np.float32)
+    maps = np.empty((n, len(scales), 2, 6))
     frames_at = np.empty((n, len(scales), 3, 3))
     power = np.empty((n, len(scales)))
     residual = np.empty((n, scales[0] + 1))
@@ -168,17 +208,15 @@ def stencil_ladder(points: np.ndarray, frames: np.ndarray, neighbor_idx: np.ndar
         base = frames[rows]
         # Every fit in the smallest width's frame: one design for all widths, whose normal
         # matrices are sums over nested runs of neighbours. Neighbours first, the batch last.
-        u, v, height = tangent_offsets(points, frames, neighbor_idx[:, :scales[-1]], rows, dims=3)  # (K, r)
+        u, v, height = tangent_offsets(points, frames, neighbor_idx[:, :K], rows, dims=3)  # (K, r)
         residual[rows] = fit_residual_weights(u[:scales[0]], v[:scales[0]])
-        radius = np.sqrt(np.cumsum(u * u + v * v, axis=0) / np.arange(1, u.shape[0] + 1)[:, None])
+        radius = np.sqrt(np.cumsum(u * u + v * v, axis=0) / np.arange(1, K + 1)[:, None])
         unit = rms_radius(u, v)
-        columns = quadratic_columns(u / unit, v / unit)
-        # The design point by point, (r, K, 6), to expand every width's coefficient maps over
-        # its neighbours by one batched product, in the layout the weights are kept in.
-        design = np.empty((hi - lo, u.shape[0], 6))
-        design[:, :, 0] = 1.0
-        for a in range(1, 6):
-            design[:, :, a] = columns[a].T
+        # The fits' coordinates as kept (float32): the maps then annihilate the stored design's
+        # quadratics to float64 rounding.
+        offsets[0, rows] = (u / unit).T
+        offsets[1, rows] = (v / unit).T
+        columns = quadratic_columns(*(offsets[c, rows].T.astype(np.float64) for c in range(2)))
         gram = np.zeros((6, 6, hi - lo))
         gram[0, 0] = 1.0  # the point itself samples (0, 0)
         moment = np.zeros((6, hi - lo))  # the design against the heights (the point's is 0)
@@ -196,7 +234,7 @@ def stencil_ladder(points: np.ndarray, frames: np.ndarray, neighbor_idx: np.ndar
             normal_matrix = gram * d[:, None] * d[None, :]
             plane_matrix = add_fit_ridge(normal_matrix[1:, 1:].copy())
             # The coefficient maps (6, 2, r), per length; the maps of the gradient to the width's
-            # plane act on them before they are expanded over the neighbours.
+            # plane act on them.
             solution = batched_spd_solve(add_fit_ridge(normal_matrix), linear) / scale
             if s:
                 # The plane of the quadratic height fit through the point (no constant): slopes
@@ -220,19 +258,18 @@ def stencil_ladder(points: np.ndarray, frames: np.ndarray, neighbor_idx: np.ndar
                 frames_at[rows, s] = np.matmul(base, frame)
             else:
                 frames_at[rows, s] = base
-            # d f / d(u, v) on the point's k neighbours, (r, 2, k): the maps' transposes times the
-            # design's, in the layout the weights are kept in (no copy of either).
-            near = np.matmul(np.moveaxis(solution * d[:, None], -1, 0).swapaxes(1, 2), design[:, :k].swapaxes(1, 2))
-            weights[s][rows, :, 0] = solution[0].T
-            weights[s][rows, :, 1:] = near
-            power[rows, s] = np.einsum("rtk,rtk->r", near, near) + np.einsum("tr,tr->r", solution[0], solution[0])
+            # On the moments of the design in the unit radius of all K neighbours (d rescales).
+            solution *= d[:, None]
+            maps[rows, s] = np.moveaxis(solution, -1, 0).swapaxes(1, 2)
+            # |W|^2 of the weights W = maps @ x_j over the point and its k neighbours.
+            power[rows, s] = np.einsum("atr,abr,btr->r", solution, gram, solution)
 
     over_row_blocks(n, block, _CHUNK)
     near = neighbor_idx[:, :min(STENCIL_AVERAGE[0], width)]
     if order is not None:
         order = np.asarray(order, dtype=np.int64)
         near = neighbours_in_order(near, order)[1]
-    return StencilLadder(neighbor_idx[:, :scales[-1]], scales, frames_at, weights, power,
+    return StencilLadder(neighbor_idx[:, :K], scales, frames_at, offsets, maps, power,
                          stencil_matrix(residual, neighbor_idx[:, :scales[0]]), averaging_matrix(near), order)
 
 
@@ -266,12 +303,21 @@ def ladder_gradients(ladder: StencilLadder, values: np.ndarray) -> np.ndarray:
     n, m = values.shape
     out = np.empty((n, len(ladder.scales), 3, m))
 
+    starts = np.r_[0, ladder.scales[:-1]]
+    columns = np.ascontiguousarray(values.T)
+
     def block(lo, hi):
         rows = slice(lo, hi)
-        stacked = np.concatenate([values[rows][:, None, :], values[ladder.idx[rows]]], axis=1)
-        for s, k in enumerate(ladder.scales):
-            g2 = np.matmul(ladder.weights[s][rows].astype(np.float64), stacked[:, :k + 1])  # (r, 2, m)
-            out[rows, s] = np.matmul(ladder.frames[rows, s, :, :2], g2)
+        u, v = (ladder.offsets[c, rows].astype(np.float64) for c in range(2))  # (r, K)
+        for j, f in enumerate(columns):
+            near = f[ladder.idx[rows]]
+            uf, vf = u * near, v * near
+            # The moments over the runs of neighbours between widths, then summed up to each.
+            moments = np.cumsum(np.stack([np.add.reduceat(x, starts, axis=1)
+                                          for x in (near, uf, vf, u * uf, u * vf, v * vf)], axis=2), axis=1)
+            moments[:, :, 0] += f[rows, None]  # (r, S, 6)
+            tangent = np.einsum("rsta,rsa->rst", ladder.maps[rows], moments)
+            out[rows, :, :, j] = np.einsum("rsdt,rst->rsd", ladder.frames[rows, :, :, :2], tangent)
 
     over_row_blocks(n, block, _CHUNK)
     return out

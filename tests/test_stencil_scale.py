@@ -25,8 +25,8 @@ def test_linear_function_on_a_plane_is_exact_at_every_width():
     rng = np.random.default_rng(0)
     p = np.c_[rng.random((1500, 2)), np.zeros(1500)]
     g = ladder_gradients(ladder_of(p), (3 * p[:, 0] - p[:, 1])[:, None])
-    # The stencils are stored in float32: exact to its rounding (about 1e-7 relative per weight).
-    assert np.abs(g[..., 0] - [3.0, -1.0, 0.0]).max() <= 1e-4
+    # The fits' coordinates are kept in float32: exact to their rounding (about 1e-7 relative).
+    assert np.abs(g[..., 0] - [3.0, -1.0, 0.0]).max() <= 1e-5
 
 
 def test_wider_widths_find_the_plane_from_a_tilted_frame():
@@ -50,13 +50,18 @@ def test_wider_widths_find_the_plane_from_a_tilted_frame():
     np.testing.assert_allclose(np.linalg.det(frames), 1.0, atol=1e-12)
 
 
-def test_power_is_the_squared_norm_of_the_stored_weights(noisy_sphere):
+def test_power_and_gradients_are_those_of_the_expanded_weights(noisy_sphere):
     _, q = noisy_sphere
     ladder = ladder_of(q)
-    for s in range(len(ladder.scales)):
-        w = ladder.weights[s].astype(np.float64)
-        # The weights are kept in float32, the power from the float64 fits.
-        np.testing.assert_allclose(ladder.power[:, s], np.einsum("ntk,ntk->n", w, w), rtol=1e-6)
+    f = np.c_[q[:, 2], np.sin(3 * q[:, 0])]
+    g = ladder_gradients(ladder, f)
+    stacked = np.concatenate([f[:, None, :], f[ladder.idx]], axis=1)
+    for s, k in enumerate(ladder.scales):
+        w = ladder.weights(s)
+        assert w.shape == (q.shape[0], 2, k + 1)
+        np.testing.assert_allclose(ladder.power[:, s], np.einsum("ntk,ntk->n", w, w), rtol=1e-10)
+        expanded = ladder.frames[:, s, :, :2] @ (w @ stacked[:, :k + 1])
+        np.testing.assert_allclose(g[:, s], expanded, rtol=0, atol=1e-10 * np.abs(expanded).max())
 
 
 def test_fits_neighbours_taken_from_the_ladders_are_the_nearest(noisy_sphere):
