@@ -216,7 +216,7 @@ def stencil_ladder(points: np.ndarray, frames: np.ndarray, neighbor_idx: np.ndar
         # quadratics to float64 rounding.
         offsets[0, rows] = (u / unit).T
         offsets[1, rows] = (v / unit).T
-        columns = quadratic_columns(*(offsets[c, rows].T.astype(np.float64) for c in range(2)))
+        columns = quadratic_columns(*(np.ascontiguousarray(offsets[c, rows].T, dtype=np.float64) for c in range(2)))
         gram = np.zeros((6, 6, hi - lo))
         gram[0, 0] = 1.0  # the point itself samples (0, 0)
         moment = np.zeros((6, hi - lo))  # the design against the heights (the point's is 0)
