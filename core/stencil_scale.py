@@ -155,7 +155,7 @@ class StencilLadder:
         """
         k = self.scales[s]
         u, v = (self.offsets[c, :, :k].astype(np.float64) for c in range(2))
-        design = np.stack([np.ones_like(u), u, v, u * u, u * v, v * v], axis=1)  # (n, 6, k)
+        design = np.stack([np.ones_like(u), *quadratic_columns(u, v)[1:]], axis=1)  # (n, 6, k)
         maps = self.maps[:, s]
         return np.concatenate([maps[:, :, :1], np.matmul(maps, design)], axis=2)
 
@@ -213,7 +213,9 @@ def stencil_ladder(points: np.ndarray, frames: np.ndarray, neighbor_idx: np.ndar
         radius = np.sqrt(np.cumsum(u * u + v * v, axis=0) / np.arange(1, K + 1)[:, None])
         unit = rms_radius(u, v)
         # The fits' coordinates as kept (float32): the maps then annihilate the stored design's
-        # quadratics to float64 rounding.
+        # quadratics to float64 rounding. Read back in C order: the offsets come Fortran-ordered
+        # (gathered by a transposed index), and the normal sums over runs of neighbours are 3.5x
+        # slower so.
         offsets[0, rows] = (u / unit).T
         offsets[1, rows] = (v / unit).T
         columns = quadratic_columns(*(np.ascontiguousarray(offsets[c, rows].T, dtype=np.float64) for c in range(2)))
