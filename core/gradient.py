@@ -627,23 +627,32 @@ def _adaptive_at(basis, a, k, points, k2, smooth_geometry, stencils):
     sigma = noise_sd(_fit_residuals(geom, idx) @ (a - phi @ alpha))
     k1 = choose_n_function(basis.eigenvalues[:k2], coefficient_variance(basis)[:k2], alpha, sigma)
     recon = phi @ np.where(np.arange(k2)[:, None] < k1[None, :], alpha, 0.0)
-    ops = _local_operators(geom, idx)
-    low = _to_ambient(geom.frames, ops.gradient(recon[ops.order])[ops.inverse])  # (n, m, 3)
     width = normal = None
     if stencils is not None:
         # Noise or relief in the positions: the residual's gradient over stencils and planes of
         # each point's width, the whole gradient in the chosen plane.
-        # Under noisy positions the residual carries their noise and is kept in its Wiener share;
-        # on clean (rough) positions a clean function's residual is all signal and kept whole.
-        high, normal, width, w = select_stencil(_stencil_ladder(basis, geom, points, stencils), a - recon,
-                                                shrink=not pose_geometry_noise(basis, points).clean)
-        g = low + np.swapaxes(high, 1, 2)
+        ladder = _stencil_ladder(basis, geom, points, stencils)
+        if pose_geometry_noise(basis, points).clean:
+            # Rough positions, a clean function: its residual is all signal and kept whole, and
+            # the reconstruction's gradient is fitted over the same widths (in the narrow planes of
+            # a faceted mesh's samples it would keep their tilt).
+            g, normal, width, w = select_stencil(ladder, a - recon, shrink=False, base=recon)
+            g = np.swapaxes(g, 1, 2)
+        else:
+            # Under noisy positions the residual carries their noise and is kept in its Wiener
+            # share; the reconstruction's gradient is the fits' over k neighbours.
+            ops = _local_operators(geom, idx)
+            low = _to_ambient(geom.frames, ops.gradient(recon[ops.order])[ops.inverse])  # (n, m, 3)
+            high, normal, width, w = select_stencil(ladder, a - recon)
+            g = low + np.swapaxes(high, 1, 2)
         normal = np.swapaxes(normal, 1, 2)  # (n, m, 3)
         g -= np.einsum("nmd,nmd->nm", g, normal)[..., None] * normal
         kept_values = a - recon  # F keeps the share w of it, as the gradient does
         rounds = np.where(width > 0, 0, -1)
     else:
         # In the local order of the operators, back to the points' order once chosen.
+        ops = _local_operators(geom, idx)
+        low = _to_ambient(geom.frames, ops.gradient(recon[ops.order])[ops.inverse])  # (n, m, 3)
         smoothing = _smoothing(geom, idx)
         levels = smoothed((a - recon)[ops.order], smoothing.average)  # J arrays (n, m)
         h = [ops.gradient(v) for v in levels]

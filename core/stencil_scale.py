@@ -16,6 +16,14 @@ the criterion averaged over each point's neighbours first. ``V_k`` is the stenci
 quadratic fit averaged over its neighbours; both are in f's units per length squared, so the
 choice does not depend on the units.
 
+Where the whole gradient is fitted over the widths (the low-pass reconstruction's part as well as
+the residual's), each width's plane is an estimate too: its height fit's slopes are off by a
+``delta`` of mean square about ``|W_k|^2 sigma_h^2`` (the same design, ``sigma_h^2`` the heights' noise
+variance read as f's is), which turns a gradient ``g`` out of the plane by ``g . delta``. So each
+width is charged ``TILT_SHARE |W_k|^2 sigma_h^2 |g|^2`` as well, ``TILT_SHARE = 1/2`` the mean of
+``(g . delta)^2`` over the directions of ``delta``, ``g`` the widest fit's. The planes of a few
+neighbours on a faceted mesh's samples follow the facets; this is what widens them there.
+
 The rule's minimum jumps from one width to the next where two criteria cross, and a change of
 the data far below the noise would move the gradient there by as much as the widths' fits
 differ. So the fits are weighted, ``exp(-(C_k - C_min) / T)``, with ``T`` a share
@@ -50,7 +58,7 @@ from .neighbors import (
 from .scale import averaging_matrix, fit_residual_weights, stencil_matrix
 from .solvers.threads import over_row_blocks
 
-__all__ = ["STENCIL_SCALES", "RELIEF_SCALES", "STENCIL_PENALTY", "STENCIL_AVERAGE", "StencilLadder", "stencil_ladder",
+__all__ = ["STENCIL_SCALES", "RELIEF_SCALES", "STENCIL_PENALTY", "STENCIL_AVERAGE", "TILT_SHARE", "StencilLadder", "stencil_ladder",
            "ladder_gradients", "select_stencil"]
 
 #: Neighbour counts of the residual's fits (the smallest is the paper's k = 10).
@@ -68,6 +76,8 @@ STENCIL_PENALTY = (4.0, 2.0)
 STENCIL_SOFTNESS = (0.1, 1.0)
 #: Neighbours over which the noise and the criterion are averaged, and how many times.
 STENCIL_AVERAGE = (30, 2)
+#: The share of a width's squared slope error that turns the gradient out of its plane (module docstring).
+TILT_SHARE = 0.5
 _CHUNK = 4096
 #: Bytes of the widths' gradients of the functions the rule takes in one pass.
 _SELECT_BYTES = 512 * 2**20
@@ -100,6 +110,8 @@ class StencilLadder:
         ``|W_k|^2`` per point and width, per length squared.
     residual : scipy.sparse.csr_matrix, shape (n, n)
         The standardised residual of each point's quadratic fit at the smallest width.
+    height_residual : ndarray, shape (n,)
+        That residual of the neighbours' heights over the point's frame (a length).
     average : scipy.sparse.csr_matrix, shape (n, n)
         Mean over each point and its ``STENCIL_AVERAGE[0]`` nearest neighbours, on values in
         the order ``order``.
@@ -114,6 +126,7 @@ class StencilLadder:
     maps: np.ndarray
     power: np.ndarray
     residual: sp.csr_matrix
+    height_residual: np.ndarray
     average: sp.csr_matrix
     order: np.ndarray | None = None
 
@@ -201,6 +214,7 @@ def stencil_ladder(points: np.ndarray, frames: np.ndarray, neighbor_idx: np.ndar
     frames_at = np.empty((n, len(scales), 3, 3))
     power = np.empty((n, len(scales)))
     residual = np.empty((n, scales[0] + 1))
+    height_residual = np.empty(n)
     eye = np.eye(2)
 
     def block(lo, hi):
@@ -210,6 +224,7 @@ def stencil_ladder(points: np.ndarray, frames: np.ndarray, neighbor_idx: np.ndar
         # matrices are sums over nested runs of neighbours. Neighbours first, the batch last.
         u, v, height = tangent_offsets(points, frames, neighbor_idx[:, :K], rows, dims=3)  # (K, r)
         residual[rows] = fit_residual_weights(u[:scales[0]], v[:scales[0]])
+        height_residual[rows] = np.einsum("rk,kr->r", residual[rows, 1:], height[:scales[0]])  # the point's is 0
         radius = np.sqrt(np.cumsum(u * u + v * v, axis=0) / np.arange(1, K + 1)[:, None])
         unit = rms_radius(u, v)
         # The fits' coordinates as kept (float32): the maps then annihilate the stored design's
@@ -272,7 +287,8 @@ def stencil_ladder(points: np.ndarray, frames: np.ndarray, neighbor_idx: np.ndar
         order = np.asarray(order, dtype=np.int64)
         near = neighbours_in_order(near, order)[1]
     return StencilLadder(neighbor_idx[:, :K], scales, frames_at, offsets, maps, power,
-                         stencil_matrix(residual, neighbor_idx[:, :scales[0]]), averaging_matrix(near), order)
+                         stencil_matrix(residual, neighbor_idx[:, :scales[0]]), height_residual, averaging_matrix(near),
+                         order)
 
 
 def ladder_gradients(ladder: StencilLadder, values: np.ndarray) -> np.ndarray:
@@ -326,7 +342,7 @@ def ladder_gradients(ladder: StencilLadder, values: np.ndarray) -> np.ndarray:
 
 
 def select_stencil(ladder: StencilLadder, values: np.ndarray, penalty: tuple = STENCIL_PENALTY,
-                   softness: tuple | None = None, shrink: bool = True):
+                   softness: tuple | None = None, shrink: bool = True, base: np.ndarray | None = None):
     """The residual's gradient at each point's width by the Goldenshluger-Lepski rule (module docstring).
 
     Parameters
@@ -341,11 +357,16 @@ def select_stencil(ladder: StencilLadder, values: np.ndarray, penalty: tuple = S
     shrink : bool, optional
         Keep the residual in its Wiener share (the default); False keeps it whole (a residual
         that is all signal: a clean function on clean positions).
+    base : ndarray, shape (n, m), optional
+        What the residuals are added to (the low-pass reconstruction). Its gradient is fitted
+        over the same widths and planes, the rule ranks the sums' fits, each width charged its
+        plane's tilt as well, and the gradient returned is the sum's.
 
     Returns
     -------
     gradient : ndarray, shape (n, 3, m)
-        Ambient gradients: the fits' weighted mean times the share kept.
+        Ambient gradients: the fits' weighted mean times the share kept (plus the base's
+        weighted fits, where given).
     normal : ndarray, shape (n, 3, m)
         The unit normal of the plane the gradient lies in: the fits' normals, weighted as the fits.
     width : ndarray, shape (n, m)
@@ -371,32 +392,42 @@ def select_stencil(ladder: StencilLadder, values: np.ndarray, penalty: tuple = S
     (True, True)
     """
     n, m = values.shape
-    per_pass = max(1, _SELECT_BYTES // (8 * 3 * n * len(ladder.scales)))
+    stacks = 1 if base is None else 2
+    per_pass = max(1, _SELECT_BYTES // (8 * 3 * n * len(ladder.scales) * stacks))
     if m > per_pass:
         # Each function's result is its own: a few at a time keep the widths' gradients (n, S, 3, m)
         # within _SELECT_BYTES a pass, and the rule's arrays, which scale with them, bounded too.
-        parts = [select_stencil(ladder, values[:, lo:lo + per_pass], penalty, softness, shrink)
+        parts = [select_stencil(ladder, values[:, lo:lo + per_pass], penalty, softness, shrink,
+                                None if base is None else base[:, lo:lo + per_pass])
                  for lo in range(0, m, per_pass)]
         return tuple(np.concatenate([part[i] for part in parts], axis=-1) for i in range(4))
     g = ladder_gradients(ladder, values)  # (n, S, 3, m)
     noise = ladder.neighbour_mean((ladder.residual @ values) ** 2)
     variance = ladder.power[:, :, None] * noise[:, None, :]  # (n, S, m)
+    ranked, charged_variance = g, variance
+    if base is not None:
+        ranked = ladder_gradients(ladder, base)
+        ranked += g
+        widest = ranked[:, -1]
+        slope = ladder.neighbour_mean(np.einsum("ndm,ndm->nm", widest, widest))
+        tilt = ladder.neighbour_mean(ladder.height_residual[:, None] ** 2)
+        charged_variance = variance + TILT_SHARE * ladder.power[:, :, None] * (tilt * slope)[:, None, :]
     cb, cv = penalty
     S = len(ladder.scales)
     criterion = np.empty((n, S, m))
     for s in range(S):
         bias = np.zeros((n, m))
         for j in range(s):
-            d = g[:, s] - g[:, j]
-            bias = np.maximum(bias, np.einsum("nim,nim->nm", d, d) - cb * variance[:, j])
-        criterion[:, s] = bias + cv * variance[:, s]
+            d = ranked[:, s] - ranked[:, j]
+            bias = np.maximum(bias, np.einsum("nim,nim->nm", d, d) - cb * charged_variance[:, j])
+        criterion[:, s] = bias + cv * charged_variance[:, s]
     flat = ladder.neighbour_mean(criterion.reshape(n, -1)).reshape(n, S, m)
     choice = np.argmin(flat, axis=1)  # (n, m)
     reference, fits = STENCIL_SOFTNESS if softness is None else softness
     # The temperatures are shares of the fits' charged variance b V_k, weighted as the fits are
     # at a share of the least criterion: near the best fit's, and continuous in the data.
     least = flat.min(axis=1)
-    charged = cv * np.einsum("nsm,nsm->nm", _weights(flat, reference * least), variance)
+    charged = cv * np.einsum("nsm,nsm->nm", _weights(flat, reference * least), charged_variance)
     fit_weight = _weights(flat, fits * charged)  # (n, S, m)
     fit = np.einsum("nsm,nsdm->ndm", fit_weight, g)
     if shrink:
@@ -407,6 +438,8 @@ def select_stencil(ladder: StencilLadder, values: np.ndarray, penalty: tuple = S
     else:
         kept = np.ones((n, m))
     gradient = kept[:, None, :] * fit
+    if base is not None:
+        gradient += np.einsum("nsm,nsdm->ndm", fit_weight, ranked) - fit  # the base's weighted fits
     normal = np.einsum("nsm,nsd->ndm", fit_weight, ladder.frames[:, :, :, 2])
     normal /= np.linalg.norm(normal, axis=1, keepdims=True)
     width = np.where(kept > 0, np.asarray(ladder.scales)[choice], 0)

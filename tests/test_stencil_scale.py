@@ -110,6 +110,53 @@ def test_functions_in_several_passes_equal_one_pass(noisy_sphere, monkeypatch):
         np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-12)
 
 
+def test_functions_with_a_base_in_several_passes_equal_one_pass(noisy_sphere, monkeypatch):
+    _, q = noisy_sphere
+    ladder = ladder_of(q)
+    base = np.c_[q[:, 2], np.sin(3 * q[:, 0]), q[:, 0] * q[:, 1]]
+    f = 0.01 * np.c_[np.cos(2 * q[:, 1]), q[:, 0] ** 3, q[:, 1]]
+    whole = select_stencil(ladder, f, shrink=False, base=base)
+    monkeypatch.setattr(stencil_scale, "_SELECT_BYTES", 2 * 2 * 8 * 3 * q.shape[0] * len(ladder.scales))
+    passes = select_stencil(ladder, f, shrink=False, base=base)
+    for a, b in zip(whole, passes):
+        assert a.shape == b.shape
+        np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-12)
+
+
+def tilted_facets_sheet(n=3000, seed=0, cells=30):
+    """n uniform points of the unit square on a sheet of small random facets (a grid of cells x
+    cells, each tilted by up to 3 degrees about z = 0: about three points a facet), and f = 3x - y +
+    2z at them: its gradient on the sheet the facets stand for is (3, -1, 0)."""
+    rng = np.random.default_rng(seed)
+    xy = rng.random((n, 2))
+    cell = np.minimum((xy * cells).astype(int), cells - 1)
+    slopes = np.tan(np.radians(3.0)) * rng.uniform(-1, 1, (cells, cells, 2))
+    centre = (cell + 0.5) / cells
+    z = np.einsum("nd,nd->n", slopes[cell[:, 0], cell[:, 1]], xy - centre)
+    p = np.c_[xy, z]
+    return p, p @ np.array([3.0, -1.0, 2.0])
+
+
+def test_tilted_narrow_planes_widen_the_whole_gradients_stencils():
+    """On facets the planes of few neighbours follow them, and a function with a normal derivative
+    has its gradient turned with them. The whole gradient (the function given as the base, no
+    residual) is charged its planes' tilt, so the rule widens its stencils where the narrowest is
+    off. Measured on the interior: mean angle 0.32 deg against 1.06 deg at the narrowest width
+    (0.10 at the widest, 60; without the tilt charge the rule keeps the narrowest); median width 20."""
+    p, f = tilted_facets_sheet()
+    ladder = ladder_of(p)
+    g, _, width, _ = select_stencil(ladder, np.zeros((len(p), 1)), shrink=False, base=f[:, None])
+    inner = np.all((p[:, :2] > 0.15) & (p[:, :2] < 0.85), axis=1)
+
+    def mean_angle(x):
+        cos = x @ [3.0, -1.0, 0.0] / (np.linalg.norm(x, axis=1) * np.sqrt(10.0))
+        return np.degrees(np.arccos(np.clip(cos[inner], -1, 1))).mean()
+
+    narrowest = ladder_gradients(ladder, f[:, None])[:, 0, :, 0]
+    assert mean_angle(g[..., 0]) <= 0.5 * mean_angle(narrowest)
+    assert np.median(width[inner]) >= 15
+
+
 def test_units_and_rotation_do_not_change_the_choice(noisy_sphere):
     _, q = noisy_sphere
     f = np.sin(2 * q[:, 0]) + q[:, 2]
@@ -244,15 +291,16 @@ def two_functions_against_truth(p, normals):
 
 
 def test_clean_functions_on_rough_positions_take_the_stencil_widths(facet_sphere):
-    """Mean angle against the smooth surface's gradient: measured 0.47 and 0.54 deg (the
-    smoothing of the clean path on the same positions: 0.75 and 1.02 deg)."""
+    """Mean angle against the smooth surface's gradient: measured 0.40 and 0.38 deg (0.47 and
+    0.54 with the reconstruction's part fitted over ten neighbours; the smoothing of the clean
+    path on the same positions: 0.75 and 1.02 deg; fit_gradient at k = 15: 0.46 and 0.48)."""
     p, normals, basis = facet_sphere
     assert eg.gradient.pose_geometry_noise(basis).rough
     f, mean_angle = two_functions_against_truth(p, normals)
     g, _, scale = eg.gradient.adaptive_gradient(basis, f)
     assert scale.stencil is not None and scale.normals.shape == g.shape
     assert np.abs(np.einsum("nmd,nmd->nm", g, scale.normals)).max() <= 1e-9 * np.linalg.norm(g, axis=2).max()
-    assert (mean_angle(g) <= [0.6, 0.7]).all()
+    assert (mean_angle(g) <= [0.5, 0.5]).all()
     np.testing.assert_array_equal(scale.weights, 1.0)  # clean positions and f: the residual is all signal
     assert eg.gradient.adaptive_gradient(basis, f, k=10)[2].stencil is None  # a k given keeps the smoothing
 
