@@ -392,7 +392,7 @@ def select_stencil(ladder: StencilLadder, values: np.ndarray, penalty: tuple = S
     (True, True)
     """
     n, m = values.shape
-    stacks = 1 if base is None else 2
+    stacks = 2 if base is not None and shrink else 1  # the residual's fits beside the whole's
     per_pass = max(1, _SELECT_BYTES // (8 * 3 * n * len(ladder.scales) * stacks))
     if m > per_pass:
         # Each function's result is its own: a few at a time keep the widths' gradients (n, S, 3, m)
@@ -401,13 +401,15 @@ def select_stencil(ladder: StencilLadder, values: np.ndarray, penalty: tuple = S
                                 None if base is None else base[:, lo:lo + per_pass])
                  for lo in range(0, m, per_pass)]
         return tuple(np.concatenate([part[i] for part in parts], axis=-1) for i in range(4))
-    g = ladder_gradients(ladder, values)  # (n, S, 3, m)
     noise = ladder.neighbour_mean((ladder.residual @ values) ** 2)
     variance = ladder.power[:, :, None] * noise[:, None, :]  # (n, S, m)
-    ranked, charged_variance = g, variance
-    if base is not None:
-        ranked = ladder_gradients(ladder, base)
-        ranked += g
+    charged_variance = variance
+    if base is None:
+        ranked = g = ladder_gradients(ladder, values)  # (n, S, 3, m)
+    else:
+        # The residual's own fits only where its share is read from them.
+        g = ladder_gradients(ladder, values) if shrink else None
+        ranked = ladder_gradients(ladder, base + values)
         widest = ranked[:, -1]
         slope = ladder.neighbour_mean(np.einsum("ndm,ndm->nm", widest, widest))
         tilt = ladder.neighbour_mean(ladder.height_residual[:, None] ** 2)
@@ -429,17 +431,16 @@ def select_stencil(ladder: StencilLadder, values: np.ndarray, penalty: tuple = S
     least = flat.min(axis=1)
     charged = cv * np.einsum("nsm,nsm->nm", _weights(flat, reference * least), charged_variance)
     fit_weight = _weights(flat, fits * charged)  # (n, S, m)
-    fit = np.einsum("nsm,nsdm->ndm", fit_weight, g)
+    gradient = np.einsum("nsm,nsdm->ndm", fit_weight, ranked)
     if shrink:
+        fit = gradient if base is None else np.einsum("nsm,nsdm->ndm", fit_weight, g)  # the residual's
         fit_power = ladder.neighbour_mean(np.einsum("ndm,ndm->nm", fit, fit))
         fit_noise = ladder.neighbour_mean(np.einsum("nsm,nsm->nm", fit_weight, variance))
         kept = np.clip(1.0 - np.divide(fit_noise, fit_power, out=np.ones_like(fit_power), where=fit_power > 0),
                        0.0, 1.0)
+        gradient = kept[:, None, :] * fit if base is None else gradient - (1.0 - kept[:, None, :]) * fit
     else:
         kept = np.ones((n, m))
-    gradient = kept[:, None, :] * fit
-    if base is not None:
-        gradient += np.einsum("nsm,nsdm->ndm", fit_weight, ranked) - fit  # the base's weighted fits
     normal = np.einsum("nsm,nsd->ndm", fit_weight, ladder.frames[:, :, :, 2])
     normal /= np.linalg.norm(normal, axis=1, keepdims=True)
     width = np.where(kept > 0, np.asarray(ladder.scales)[choice], 0)
