@@ -486,8 +486,9 @@ def _adaptive(basis, f, k, points, n_embed, smooth_geometry):
     where it is noisy (a wider fit averages noise and costs bias), blended per function between
     the two by its relative noise (:func:`wide_fit_share`). The residual's gradient comes from
     the stencil ladder (:mod:`eigengrad.stencil_scale`) under noisy positions, and for the clean
-    functions' part on rough ones (:attr:`~eigengrad.geometry_noise.GeometryNoise.rough`); from
-    the smoothings of :mod:`eigengrad.scale` otherwise.
+    functions' part on rough ones (:attr:`~eigengrad.geometry_noise.GeometryNoise.rough`), where
+    the reconstruction's gradient is fitted over the same widths; from the smoothings of
+    :mod:`eigengrad.scale` otherwise.
     """
     a, single = validation.check_function(f, basis.n_points)
     _, k2 = validation.check_counts(None, n_embed, basis.n_eigs)
