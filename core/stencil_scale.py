@@ -18,11 +18,14 @@ choice does not depend on the units.
 
 Where the whole gradient is fitted over the widths (the low-pass reconstruction's part as well as
 the residual's), each width's plane is an estimate too: its height fit's slopes are off by a
-``delta`` of mean square about ``|W_k|^2 sigma_h^2`` (the same design, ``sigma_h^2`` the heights' noise
-variance read as f's is), which turns a gradient ``g`` out of the plane by ``g . delta``. So each
-width is charged ``TILT_SHARE |W_k|^2 sigma_h^2 |g|^2`` as well, ``TILT_SHARE = 1/2`` the mean of
-``(g . delta)^2`` over the directions of ``delta``, ``g`` the widest fit's. The planes of a few
-neighbours on a faceted mesh's samples follow the facets; this is what widens them there.
+``delta`` of mean square about ``|W_k|^2 sigma_k^2`` (the same design; ``sigma_k^2`` the residual
+variance of that width's height fit, averaged over the neighbours as f's noise is), which turns a
+gradient ``g`` out of the plane by ``g . delta``. So each width is charged ``TILT_SHARE |W_k|^2
+sigma_k^2 |g|^2`` as well, ``TILT_SHARE = 1/2`` the mean of ``(g . delta)^2`` over the directions
+of ``delta``, ``g`` the widest fit's. The planes of a few neighbours on a faceted mesh's samples
+follow the facets; this is what widens them there. Each width's own residual, not the narrowest's:
+a facet's relief is correlated over it, and a wider fit's residual grows with the facets it spans
+as its plane's tilt falls slower than a white relief's would.
 
 The rule's minimum jumps from one width to the next where two criteria cross, and a change of
 the data far below the noise would move the gradient there by as much as the widths' fits
@@ -110,8 +113,9 @@ class StencilLadder:
         ``|W_k|^2`` per point and width, per length squared.
     residual : scipy.sparse.csr_matrix, shape (n, n)
         The standardised residual of each point's quadratic fit at the smallest width.
-    height_residual : ndarray, shape (n,)
-        That residual of the neighbours' heights over the point's frame (a length).
+    height_variance : ndarray, shape (n, S)
+        Per width, the residual variance of the quadratic height fit through the point (per
+        neighbour beyond its five coefficients; a length squared): the relief its plane follows.
     average : scipy.sparse.csr_matrix, shape (n, n)
         Mean over each point and its ``STENCIL_AVERAGE[0]`` nearest neighbours, on values in
         the order ``order``.
@@ -126,7 +130,7 @@ class StencilLadder:
     maps: np.ndarray
     power: np.ndarray
     residual: sp.csr_matrix
-    height_residual: np.ndarray
+    height_variance: np.ndarray
     average: sp.csr_matrix
     order: np.ndarray | None = None
 
@@ -214,7 +218,7 @@ def stencil_ladder(points: np.ndarray, frames: np.ndarray, neighbor_idx: np.ndar
     frames_at = np.empty((n, len(scales), 3, 3))
     power = np.empty((n, len(scales)))
     residual = np.empty((n, scales[0] + 1))
-    height_residual = np.empty(n)
+    height_variance = np.empty((n, len(scales)))
     eye = np.eye(2)
 
     def block(lo, hi):
@@ -224,7 +228,6 @@ def stencil_ladder(points: np.ndarray, frames: np.ndarray, neighbor_idx: np.ndar
         # matrices are sums over nested runs of neighbours. Neighbours first, the batch last.
         u, v, height = tangent_offsets(points, frames, neighbor_idx[:, :K], rows, dims=3)  # (K, r)
         residual[rows] = fit_residual_weights(u[:scales[0]], v[:scales[0]])
-        height_residual[rows] = np.einsum("rk,kr->r", residual[rows, 1:], height[:scales[0]])  # the point's is 0
         radius = np.sqrt(np.cumsum(u * u + v * v, axis=0) / np.arange(1, K + 1)[:, None])
         unit = rms_radius(u, v)
         # The fits' coordinates as kept (float32): the maps then annihilate the stored design's
@@ -237,6 +240,7 @@ def stencil_ladder(points: np.ndarray, frames: np.ndarray, neighbor_idx: np.ndar
         gram = np.zeros((6, 6, hi - lo))
         gram[0, 0] = 1.0  # the point itself samples (0, 0)
         moment = np.zeros((6, hi - lo))  # the design against the heights (the point's is 0)
+        squares = np.cumsum(height * height, axis=0)
         linear = np.zeros((6, 2, hi - lo))
         linear[1, 0] = linear[2, 1] = 1.0
         done = 0
@@ -253,11 +257,15 @@ def stencil_ladder(points: np.ndarray, frames: np.ndarray, neighbor_idx: np.ndar
             # The coefficient maps (6, 2, r), per length; the maps of the gradient to the width's
             # plane act on them.
             solution = batched_spd_solve(add_fit_ridge(normal_matrix), linear) / scale
+            # The quadratic height fit through the point (no constant), and its residual's variance.
+            heights = d[1:] * moment[1:]
+            coef = batched_spd_solve(plane_matrix, heights[:, None, :])[:, 0]
+            fitted = 2.0 * np.einsum("ar,ar->r", coef, heights) - np.einsum("ar,abr,br->r", coef, normal_matrix[1:, 1:], coef)
+            height_variance[rows, s] = np.maximum(squares[k - 1] - fitted, 0.0) / (k - 5)
             if s:
-                # The plane of the quadratic height fit through the point (no constant): slopes
-                # (a, b), tangents (1, 0, a) and (0, 1, b); the gradient of the surface f is
-                # [X_u X_v] G^-1 (f_u, f_v) with G = I + (a, b)(a, b)^T, in the plane's frame.
-                coef = batched_spd_solve(plane_matrix, (d[1:] * moment[1:])[:, None, :])[:, 0]
+                # The plane of that fit: slopes (a, b), tangents (1, 0, a) and (0, 1, b); the
+                # gradient of the surface f is [X_u X_v] G^-1 (f_u, f_v) with G = I + (a, b)(a, b)^T,
+                # in the plane's frame.
                 slope = (coef[:2] / scale).T  # (r, 2)
                 normal = np.concatenate([-slope, np.ones((slope.shape[0], 1))], axis=1)
                 normal /= np.linalg.norm(normal, axis=1, keepdims=True)
@@ -287,7 +295,7 @@ def stencil_ladder(points: np.ndarray, frames: np.ndarray, neighbor_idx: np.ndar
         order = np.asarray(order, dtype=np.int64)
         near = neighbours_in_order(near, order)[1]
     return StencilLadder(neighbor_idx[:, :K], scales, frames_at, offsets, maps, power,
-                         stencil_matrix(residual, neighbor_idx[:, :scales[0]]), height_residual, averaging_matrix(near),
+                         stencil_matrix(residual, neighbor_idx[:, :scales[0]]), height_variance, averaging_matrix(near),
                          order)
 
 
@@ -412,8 +420,8 @@ def select_stencil(ladder: StencilLadder, values: np.ndarray, penalty: tuple = S
         ranked = ladder_gradients(ladder, base + values)
         widest = ranked[:, -1]
         slope = ladder.neighbour_mean(np.einsum("ndm,ndm->nm", widest, widest))
-        tilt = ladder.neighbour_mean(ladder.height_residual[:, None] ** 2)
-        charged_variance = variance + TILT_SHARE * ladder.power[:, :, None] * (tilt * slope)[:, None, :]
+        tilt = ladder.power * ladder.neighbour_mean(ladder.height_variance)  # (n, S)
+        charged_variance = variance + TILT_SHARE * tilt[:, :, None] * slope[:, None, :]
     cb, cv = penalty
     S = len(ladder.scales)
     criterion = np.empty((n, S, m))

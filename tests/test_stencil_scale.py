@@ -141,8 +141,8 @@ def test_tilted_narrow_planes_widen_the_whole_gradients_stencils():
     """On facets the planes of few neighbours follow them, and a function with a normal derivative
     has its gradient turned with them. The whole gradient (the function given as the base, no
     residual) is charged its planes' tilt, so the rule widens its stencils where the narrowest is
-    off. Measured on the interior: mean angle 0.32 deg against 1.06 deg at the narrowest width
-    (0.10 at the widest, 60; without the tilt charge the rule keeps the narrowest); median width 20."""
+    off. Measured on the interior: mean angle 0.23 deg against 1.06 deg at the narrowest width
+    (0.10 at the widest, 60; without the tilt charge the rule keeps the narrowest); median width 30."""
     p, f = tilted_facets_sheet()
     ladder = ladder_of(p)
     g, _, width, _ = select_stencil(ladder, np.zeros((len(p), 1)), shrink=False, base=f[:, None])
@@ -291,7 +291,7 @@ def two_functions_against_truth(p, normals):
 
 
 def test_clean_functions_on_rough_positions_take_the_stencil_widths(facet_sphere):
-    """Mean angle against the smooth surface's gradient: measured 0.40 and 0.38 deg (0.47 and
+    """Mean angle against the smooth surface's gradient: measured 0.38 and 0.34 deg (0.47 and
     0.54 with the reconstruction's part fitted over ten neighbours; the smoothing of the clean
     path on the same positions: 0.75 and 1.02 deg; fit_gradient at k = 15: 0.46 and 0.48)."""
     p, normals, basis = facet_sphere
