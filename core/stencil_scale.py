@@ -115,7 +115,8 @@ class StencilLadder:
         The standardised residual of each point's quadratic fit at the smallest width.
     height_variance : ndarray, shape (n, S)
         Per width, the residual variance of the quadratic height fit through the point (per
-        neighbour beyond its five coefficients; a length squared): the relief its plane follows.
+        neighbour beyond its five coefficients; a length squared), averaged as f's noise is in
+        :func:`select_stencil`: the relief the width's plane follows.
     average : scipy.sparse.csr_matrix, shape (n, n)
         Mean over each point and its ``STENCIL_AVERAGE[0]`` nearest neighbours, on values in
         the order ``order``.
@@ -294,9 +295,11 @@ def stencil_ladder(points: np.ndarray, frames: np.ndarray, neighbor_idx: np.ndar
     if order is not None:
         order = np.asarray(order, dtype=np.int64)
         near = neighbours_in_order(near, order)[1]
-    return StencilLadder(neighbor_idx[:, :K], scales, frames_at, offsets, maps, power,
-                         stencil_matrix(residual, neighbor_idx[:, :scales[0]]), height_variance, averaging_matrix(near),
-                         order)
+    ladder = StencilLadder(neighbor_idx[:, :K], scales, frames_at, offsets, maps, power,
+                           stencil_matrix(residual, neighbor_idx[:, :scales[0]]), height_variance, averaging_matrix(near),
+                           order)
+    ladder.height_variance = ladder.neighbour_mean(height_variance)  # geometry alone: once per ladder
+    return ladder
 
 
 def ladder_gradients(ladder: StencilLadder, values: np.ndarray) -> np.ndarray:
@@ -420,7 +423,7 @@ def select_stencil(ladder: StencilLadder, values: np.ndarray, penalty: tuple = S
         ranked = ladder_gradients(ladder, base + values)
         widest = ranked[:, -1]
         slope = ladder.neighbour_mean(np.einsum("ndm,ndm->nm", widest, widest))
-        tilt = ladder.power * ladder.neighbour_mean(ladder.height_variance)  # (n, S)
+        tilt = ladder.power * ladder.height_variance  # (n, S)
         charged_variance = variance + TILT_SHARE * tilt[:, :, None] * slope[:, None, :]
     cb, cv = penalty
     S = len(ladder.scales)
