@@ -24,8 +24,8 @@ gradient ``g`` out of the plane by ``g . delta``. So each width is charged ``TIL
 sigma_k^2 |g|^2`` as well, ``TILT_SHARE = 1/2`` the mean of ``(g . delta)^2`` over the directions
 of ``delta``, ``g`` the widest fit's. The planes of a few neighbours on a faceted mesh's samples
 follow the facets; this is what widens them there. Each width's own residual, not the narrowest's:
-a facet's relief is correlated over it, and a wider fit's residual grows with the facets it spans
-as its plane's tilt falls slower than a white relief's would.
+a facet's relief is correlated over the facet, so a narrow plane's tilt falls slower with the
+width than a white relief's would, and a wider fit's residual grows with the facets it spans.
 
 The rule's minimum jumps from one width to the next where two criteria cross, and a change of
 the data far below the noise would move the gradient there by as much as the widths' fits
@@ -115,8 +115,8 @@ class StencilLadder:
         The standardised residual of each point's quadratic fit at the smallest width.
     height_variance : ndarray, shape (n, S)
         Per width, the residual variance of the quadratic height fit through the point (per
-        neighbour beyond its five coefficients; a length squared), averaged as f's noise is in
-        :func:`select_stencil`: the relief the width's plane follows.
+        neighbour beyond its five coefficients; a length squared), averaged over each point's
+        neighbours as f's noise is: the relief the width's plane follows.
     average : scipy.sparse.csr_matrix, shape (n, n)
         Mean over each point and its ``STENCIL_AVERAGE[0]`` nearest neighbours, on values in
         the order ``order``.
