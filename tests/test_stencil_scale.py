@@ -157,6 +157,19 @@ def test_tilted_narrow_planes_widen_the_whole_gradients_stencils():
     assert np.median(width[inner]) >= 15
 
 
+def test_the_whole_gradients_choice_does_not_depend_on_units_or_rotation():
+    p, f = tilted_facets_sheet()
+    residual = 1e-3 * np.sin(7 * p[:, 0])[:, None]  # a residual beside the base
+    g, _, width = select_stencil(ladder_of(p), residual, shrink=False, base=f[:, None])[:3]
+    scale = np.linalg.norm(g, axis=1).max()
+    R = Rotation.from_euler("xyz", [0.4, 1.2, -0.7]).as_matrix()
+    moved = (1000.0 * p) @ R.T + [5.0, -3.0, 2.0]
+    g_moved, _, width_moved = select_stencil(ladder_of(moved), residual, shrink=False, base=f[:, None])[:3]
+    same = (width_moved == width)[:, 0]
+    assert same.mean() >= 0.99  # ties broken by rounding at a few points
+    np.testing.assert_allclose(1000.0 * g_moved[same, :, 0], g[same, :, 0] @ R.T, rtol=0, atol=1e-5 * scale)
+
+
 def test_units_and_rotation_do_not_change_the_choice(noisy_sphere):
     _, q = noisy_sphere
     f = np.sin(2 * q[:, 0]) + q[:, 2]
