@@ -43,7 +43,7 @@ narrowest fit's variance is 80 to 95 times the widest's on real shapes, and its 
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import scipy.sparse as sp
@@ -115,8 +115,8 @@ class StencilLadder:
         The standardised residual of each point's quadratic fit at the smallest width.
     height_variance : ndarray, shape (n, S)
         Per width, the residual variance of the quadratic height fit through the point (per
-        neighbour beyond its five coefficients; a length squared), averaged over each point's
-        neighbours as f's noise is: the relief the width's plane follows.
+        neighbour beyond its five coefficients; a length squared): the relief the width's plane
+        follows (:meth:`StencilLadder.relief` averages it).
     average : scipy.sparse.csr_matrix, shape (n, n)
         Mean over each point and its ``STENCIL_AVERAGE[0]`` nearest neighbours, on values in
         the order ``order``.
@@ -134,6 +134,14 @@ class StencilLadder:
     height_variance: np.ndarray
     average: sp.csr_matrix
     order: np.ndarray | None = None
+    _relief: np.ndarray | None = field(default=None, repr=False)
+
+    def relief(self) -> np.ndarray:
+        """``height_variance`` (n, S) after the neighbour means f's noise takes; made on first use
+        (only the whole gradient's rule charges the planes' tilt), then kept."""
+        if self._relief is None:
+            self._relief = self.neighbour_mean(self.height_variance)
+        return self._relief
 
     def neighbour_mean(self, values: np.ndarray, rounds: int = STENCIL_AVERAGE[1]) -> np.ndarray:
         """``values`` (n, m) after ``rounds`` neighbour means, in the points' own order."""
@@ -261,7 +269,8 @@ def stencil_ladder(points: np.ndarray, frames: np.ndarray, neighbor_idx: np.ndar
             # The quadratic height fit through the point (no constant), and its residual's variance.
             heights = d[1:] * moment[1:]
             coef = batched_spd_solve(plane_matrix, heights[:, None, :])[:, 0]
-            fitted = 2.0 * np.einsum("ar,ar->r", coef, heights) - np.einsum("ar,abr,br->r", coef, normal_matrix[1:, 1:], coef)
+            # The residual's sum of squares is |h|^2 - c . X^T h at the normal equations' solution.
+            fitted = np.einsum("ar,ar->r", coef, heights)
             height_variance[rows, s] = np.maximum(squares[k - 1] - fitted, 0.0) / (k - 5)
             if s:
                 # The plane of that fit: slopes (a, b), tangents (1, 0, a) and (0, 1, b); the
@@ -295,11 +304,9 @@ def stencil_ladder(points: np.ndarray, frames: np.ndarray, neighbor_idx: np.ndar
     if order is not None:
         order = np.asarray(order, dtype=np.int64)
         near = neighbours_in_order(near, order)[1]
-    ladder = StencilLadder(neighbor_idx[:, :K], scales, frames_at, offsets, maps, power,
-                           stencil_matrix(residual, neighbor_idx[:, :scales[0]]), height_variance, averaging_matrix(near),
-                           order)
-    ladder.height_variance = ladder.neighbour_mean(height_variance)  # geometry alone: once per ladder
-    return ladder
+    return StencilLadder(neighbor_idx[:, :K], scales, frames_at, offsets, maps, power,
+                         stencil_matrix(residual, neighbor_idx[:, :scales[0]]), height_variance, averaging_matrix(near),
+                         order)
 
 
 def ladder_gradients(ladder: StencilLadder, values: np.ndarray) -> np.ndarray:
@@ -423,7 +430,7 @@ def select_stencil(ladder: StencilLadder, values: np.ndarray, penalty: tuple = S
         ranked = ladder_gradients(ladder, base + values)
         widest = ranked[:, -1]
         slope = ladder.neighbour_mean(np.einsum("ndm,ndm->nm", widest, widest))
-        tilt = ladder.power * ladder.height_variance  # (n, S)
+        tilt = ladder.power * ladder.relief()  # (n, S)
         charged_variance = variance + TILT_SHARE * tilt[:, :, None] * slope[:, None, :]
     cb, cv = penalty
     S = len(ladder.scales)
