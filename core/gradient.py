@@ -447,6 +447,12 @@ def _local_operators(geom: PointGeometry, idx: np.ndarray) -> _LocalOperators:
     return ops
 
 
+def _fits_gradient(geom: PointGeometry, idx: np.ndarray, values: np.ndarray) -> np.ndarray:
+    """Gradients (n, m, 3) of values (n, m) by the pose's fits over its k-NN ``idx``, in its frames."""
+    ops = _local_operators(geom, idx)
+    return _to_ambient(geom.frames, ops.gradient(values[ops.order])[ops.inverse])
+
+
 def _smoothing(geom: PointGeometry, idx: np.ndarray) -> _Smoothing:
     """The :class:`_Smoothing` of a pose for its k-NN ``idx``, kept on its geometry per k."""
     key = ("smoothing", idx.shape[1])
@@ -642,10 +648,8 @@ def _adaptive_at(basis, a, k, points, k2, smooth_geometry, stencils):
         else:
             # Under noisy positions the residual carries their noise and is kept in its Wiener
             # share; the reconstruction's gradient is the fits' over k neighbours.
-            ops = _local_operators(geom, idx)
-            low = _to_ambient(geom.frames, ops.gradient(recon[ops.order])[ops.inverse])  # (n, m, 3)
             high, normal, width, w = select_stencil(ladder, a - recon)
-            g = low + np.swapaxes(high, 1, 2)
+            g = _fits_gradient(geom, idx, recon) + np.swapaxes(high, 1, 2)
         normal = np.swapaxes(normal, 1, 2)  # (n, m, 3)
         g -= np.einsum("nmd,nmd->nm", g, normal)[..., None] * normal
         kept_values = a - recon  # F keeps the share w of it, as the gradient does
@@ -653,7 +657,7 @@ def _adaptive_at(basis, a, k, points, k2, smooth_geometry, stencils):
     else:
         # In the local order of the operators, back to the points' order once chosen.
         ops = _local_operators(geom, idx)
-        low = _to_ambient(geom.frames, ops.gradient(recon[ops.order])[ops.inverse])  # (n, m, 3)
+        low = _fits_gradient(geom, idx, recon)
         smoothing = _smoothing(geom, idx)
         levels = smoothed((a - recon)[ops.order], smoothing.average)  # J arrays (n, m)
         h = [ops.gradient(v) for v in levels]

@@ -267,10 +267,10 @@ def stencil_ladder(points: np.ndarray, frames: np.ndarray, neighbor_idx: np.ndar
             # plane act on them.
             solution = batched_spd_solve(add_fit_ridge(normal_matrix), linear) / scale
             # The quadratic height fit through the point (no constant), and its residual's variance.
-            heights = d[1:] * moment[1:]
-            coef = batched_spd_solve(plane_matrix, heights[:, None, :])[:, 0]
+            height_moments = d[1:] * moment[1:]
+            coef = batched_spd_solve(plane_matrix, height_moments[:, None, :])[:, 0]
             # The residual's sum of squares is |h|^2 - c . X^T h at the normal equations' solution.
-            fitted = np.einsum("ar,ar->r", coef, heights)
+            fitted = np.einsum("ar,ar->r", coef, height_moments)
             height_variance[rows, s] = np.maximum(squares[k - 1] - fitted, 0.0) / (k - 5)
             if s:
                 # The plane of that fit: slopes (a, b), tangents (1, 0, a) and (0, 1, b); the
