@@ -31,7 +31,6 @@ import dataclasses
 from typing import NamedTuple
 
 import numpy as np
-import scipy.sparse as sp
 
 from . import validation
 from .geometry_noise import GeometryNoise, denoised_positions, estimate_geometry_noise
@@ -63,7 +62,7 @@ from .scale import (
     smoothing_noise_ratios,
     stencil_matrix,
 )
-from .solvers.threads import over_row_blocks, with_limited_blas
+from .solvers.threads import RowBlockMatrix, over_row_blocks, with_limited_blas
 from .spectrum import points_hash
 from .stencil_scale import RELIEF_SCALES, STENCIL_AVERAGE, STENCIL_SCALES, StencilLadder, select_stencil, stencil_ladder
 
@@ -408,8 +407,8 @@ class _LocalOperators(NamedTuple):
     #: (n,) the point at each local position, and the local position of each point.
     order: np.ndarray
     inverse: np.ndarray
-    #: (2n, n): rows 2i and 2i + 1 the tangent gradient at local position i.
-    both: sp.csr_matrix
+    #: (2n, n): rows 2i and 2i + 1 the tangent gradient at local position i (its products on the workers).
+    both: RowBlockMatrix
 
     def gradient(self, values: np.ndarray) -> np.ndarray:
         """Tangent gradients (n, 2, m) of values (n, m) in the local order."""
@@ -423,8 +422,8 @@ class _LocalOperators(NamedTuple):
 class _Smoothing(NamedTuple):
     """What the smoothing's choice needs of a pose, in the order of its :class:`_LocalOperators`."""
 
-    #: (n, n) the mean over each point and its neighbours.
-    average: sp.csr_matrix
+    #: (n, n) the mean over each point and its neighbours (its products on the workers).
+    average: RowBlockMatrix
     #: (n,) the noise power of the stencils per point under unit noise, averaged like the estimates.
     noise_power: np.ndarray
     #: (J,) each smoothing's noise ratios (:func:`eigengrad.scale.smoothing_noise_ratios`).
@@ -443,7 +442,7 @@ def _local_operators(geom: PointGeometry, idx: np.ndarray) -> _LocalOperators:
         inverse, local_idx = neighbours_in_order(idx, order)
         both = stencil_matrix(weights[order].reshape(2 * n, -1), np.repeat(local_idx, 2, axis=0),
                               np.repeat(np.arange(n), 2))
-        ops = geom.cache[key] = _LocalOperators(order, inverse, both)
+        ops = geom.cache[key] = _LocalOperators(order, inverse, RowBlockMatrix(both))
     return ops
 
 
@@ -460,7 +459,7 @@ def _smoothing(geom: PointGeometry, idx: np.ndarray) -> _Smoothing:
     if out is None:
         ops = _local_operators(geom, idx)
         weights = _chain_weights(geom, idx)
-        average = averaging_matrix(ops.neighbours(idx))
+        average = RowBlockMatrix(averaging_matrix(ops.neighbours(idx)))
         power = averaged(np.einsum("nij,nij->n", weights, weights)[ops.order], average)
         out = geom.cache[key] = _Smoothing(average, power,
                                            *smoothing_noise_ratios(ops.gradient, average, order=ops.order))

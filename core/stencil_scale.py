@@ -59,7 +59,7 @@ from .neighbors import (
     tangent_offsets,
 )
 from .scale import averaging_matrix, fit_residual_weights, stencil_matrix
-from .solvers.threads import over_row_blocks
+from .solvers.threads import RowBlockMatrix, over_row_blocks
 
 __all__ = ["STENCIL_SCALES", "RELIEF_SCALES", "STENCIL_PENALTY", "STENCIL_AVERAGE", "TILT_SHARE", "StencilLadder", "stencil_ladder",
            "ladder_gradients", "select_stencil"]
@@ -117,9 +117,9 @@ class StencilLadder:
         Per width, the residual variance of the quadratic height fit through the point (per
         neighbour beyond its five coefficients; a length squared): the relief the width's plane
         follows (:meth:`StencilLadder.relief` averages it).
-    average : scipy.sparse.csr_matrix, shape (n, n)
+    average : RowBlockMatrix, shape (n, n)
         Mean over each point and its ``STENCIL_AVERAGE[0]`` nearest neighbours, on values in
-        the order ``order``.
+        the order ``order`` (its products on the workers).
     order : ndarray, shape (n,), optional
         The point at each position of ``average``'s order (None: the points' own).
     """
@@ -132,7 +132,7 @@ class StencilLadder:
     power: np.ndarray
     residual: sp.csr_matrix
     height_variance: np.ndarray
-    average: sp.csr_matrix
+    average: RowBlockMatrix
     order: np.ndarray | None = None
     _relief: np.ndarray | None = field(default=None, repr=False)
 
@@ -305,7 +305,7 @@ def stencil_ladder(points: np.ndarray, frames: np.ndarray, neighbor_idx: np.ndar
         order = np.asarray(order, dtype=np.int64)
         near = neighbours_in_order(near, order)[1]
     return StencilLadder(neighbor_idx[:, :K], scales, frames_at, offsets, maps, power,
-                         stencil_matrix(residual, neighbor_idx[:, :scales[0]]), height_variance, averaging_matrix(near),
+                         stencil_matrix(residual, neighbor_idx[:, :scales[0]]), height_variance, RowBlockMatrix(averaging_matrix(near)),
                          order)
 
 

@@ -659,3 +659,24 @@ def test_dense_steps_on_tall_blocks_get_the_cores(monkeypatch):
         monkeypatch.setenv("OPENBLAS_NUM_THREADS", "2")
         with threads.blas_for_blocks(1000, 10):
             assert set(_blas_threads()) == {2}
+
+
+@pytest.mark.parametrize("workers", ["1", "2", "5"])
+def test_row_block_products_are_scipys_bit_for_bit(monkeypatch, workers):
+    """Row blocks on the workers, column spans of PRODUCT_COLUMNS: every entry the same sum in the
+    same order as the sparse product's, for vectors, a few columns and more than one span."""
+    from eigengrad import neighbors, scale
+    from eigengrad.solvers import threads
+
+    monkeypatch.setenv("OMP_NUM_THREADS", workers)
+    monkeypatch.setattr(threads, "PARALLEL_PRODUCT_WORK", 0)  # the workers even on a small cloud
+    cloud = shapes.sample_sphere(3000, "uniform", seed=2, spacing="random")
+    average = scale.averaging_matrix(neighbors.knn(cloud, 12)[1])
+    blocks = threads.RowBlockMatrix(average)
+    assert len(blocks.blocks) == min(int(workers), threads.available_cores())
+    assert [b[0] for b in blocks.blocks][0] == 0 and blocks.blocks[-1][1] == 3000
+    values = np.random.default_rng(0).standard_normal((3000, 2 * threads.PRODUCT_COLUMNS + 3))
+    for x in (values[:, 0], values[:, :4], values, np.asfortranarray(values)):
+        np.testing.assert_array_equal(blocks @ x, average @ x)
+    with pytest.raises(ValueError, match=r"multiplies arrays of 3000 rows.*got shape \(2999, 4\)"):
+        blocks @ values[:-1, :4]

@@ -26,10 +26,12 @@ import os
 import threading
 from concurrent.futures import ThreadPoolExecutor
 
+import numpy as np
+import scipy.sparse as sp
 from threadpoolctl import threadpool_limits
 
 __all__ = ["USER_VARIABLES", "THREAD_CONTROL", "BLOCK_BLAS_ELEMENTS", "available_cores", "user_thread_settings",
-           "worker_count", "limited_blas", "with_limited_blas", "blas_for_blocks", "over_row_blocks"]
+           "worker_count", "limited_blas", "with_limited_blas", "blas_for_blocks", "over_row_blocks", "RowBlockMatrix"]
 
 #: The environment variables through which a user sets the threads of BLAS and OpenMP.
 USER_VARIABLES = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
@@ -37,6 +39,12 @@ USER_VARIABLES = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
 THREAD_CONTROL = True
 #: Dense blocks of at least this many entries (rows x columns) get one BLAS thread per core.
 BLOCK_BLAS_ELEMENTS = 1_000_000
+#: Products of a :class:`RowBlockMatrix` with fewer multiply-adds (non-zeros x columns) stay on
+#: the calling thread: below it, starting the workers costs more than they save.
+PARALLEL_PRODUCT_WORK = 4_000_000
+#: Columns of a dense block that a :class:`RowBlockMatrix` multiplies in one pass: a sparse row
+#: reads whole rows of the block, which then stay in cache (wider blocks run 1.5x to 2x slower).
+PRODUCT_COLUMNS = 32
 
 
 def available_cores() -> int:
@@ -229,3 +237,75 @@ def over_row_blocks(n: int, work, rows: int = 32768) -> None:
     with limited_blas(), ThreadPoolExecutor(max_workers=max(1, min(len(blocks), workers))) as pool:
         for _ in pool.map(lambda block: work(*block), blocks):
             pass
+
+
+class RowBlockMatrix:
+    """A sparse matrix kept in row blocks, one per worker, whose products with dense arrays run
+    on the workers.
+
+    scipy's sparse products run on one thread and release the GIL; the blocks are cut once, so
+    that each product only starts the workers (:func:`worker_count`). Every entry of a product
+    is the same sum, in the same order, as ``matrix @ values`` gives: the result is bit for bit
+    scipy's.
+
+    Parameters
+    ----------
+    matrix : scipy.sparse matrix or ndarray, shape (n, c)
+        Kept in CSR row blocks (the matrix given is not kept).
+
+    Attributes
+    ----------
+    shape : tuple of int
+        ``(n, c)``.
+    blocks : tuple of (int, int, scipy.sparse.csr_matrix)
+        ``(lo, hi, rows lo:hi)``.
+
+    Examples
+    --------
+    >>> import numpy as np, scipy.sparse as sp
+    >>> A = sp.diags([1.0, -2.0, 1.0], [-1, 0, 1], shape=(3000, 3000))
+    >>> x = np.random.default_rng(0).standard_normal((3000, 40))
+    >>> B = RowBlockMatrix(A)
+    >>> bool(np.array_equal(B @ x, A @ x)), bool(np.array_equal(B @ x[:, 0], A @ x[:, 0]))
+    (True, True)
+    """
+
+    def __init__(self, matrix):
+        matrix = sp.csr_matrix(matrix)
+        self.shape = matrix.shape
+        self.dtype = matrix.dtype
+        self.nnz = matrix.nnz
+        n = matrix.shape[0]
+        count = max(1, min(worker_count(), n))
+        # Cut where the non-zeros split evenly: each worker gets the same work.
+        cuts = np.searchsorted(matrix.indptr, np.linspace(0, matrix.nnz, count + 1)[1:-1])
+        bounds = np.unique(np.r_[0, np.minimum(cuts, n), n])
+        self.blocks = tuple((int(lo), int(hi), matrix[lo:hi]) for lo, hi in zip(bounds[:-1], bounds[1:]))
+
+    def __matmul__(self, values):
+        values = np.asarray(values)
+        if values.ndim not in (1, 2) or values.shape[0] != self.shape[1]:
+            raise ValueError(f"a RowBlockMatrix of shape {self.shape} multiplies arrays of {self.shape[1]} rows "
+                             f"(one or two axes), got shape {values.shape}")
+        columns = 1 if values.ndim == 1 else values.shape[1]
+        out = np.empty((self.shape[0],) + values.shape[1:], np.result_type(self.dtype, values.dtype))
+        spans = [(lo, min(columns, lo + PRODUCT_COLUMNS)) for lo in range(0, columns, PRODUCT_COLUMNS)]
+        parts = [values] if len(spans) == 1 else [np.ascontiguousarray(values[:, lo:hi]) for lo, hi in spans]
+
+        def work(block):
+            lo, hi, rows = block
+            if len(spans) == 1:
+                out[lo:hi] = rows @ values
+            else:
+                for (c0, c1), part in zip(spans, parts):
+                    out[lo:hi, c0:c1] = rows @ part
+
+        workers = min(len(self.blocks), worker_count())
+        if workers < 2 or self.nnz * columns < PARALLEL_PRODUCT_WORK:
+            for block in self.blocks:
+                work(block)
+        else:
+            with ThreadPoolExecutor(max_workers=workers) as pool:
+                for _ in pool.map(work, self.blocks):
+                    pass
+        return out
