@@ -5,14 +5,15 @@ function (basis cached under /tmp); "first" clears the geometry's cached stencil
 call (what a first gradient on a new basis pays), "again" keeps them. Best of three, each side
 alternated in one process.
 
-Run: ``python benchmarks/adaptive_speed.py [n] [noise] [shape] [f_noise]``, noise the standard
+Run: ``python benchmarks/adaptive_speed.py [n] [noise] [shape] [f_noise] [functions]``, noise the standard
 deviation of Gaussian noise added to each coordinate of the positions (default 0; under noise the default fits
 the residual over stencils of each point's width, :mod:`eigengrad.stencil_scale`), shape
 ``sphere`` (the default) or the name of a PyMeshLab sample mesh (e.g. ``bunny.obj``), sampled
 area-uniformly and scaled to unit size (its facets make the positions rough: a clean function's
 residual is fitted over the stencils too), f_noise the standard deviation of the function's noise
-(default 0.03; 0 for a clean function); prints a markdown table (copied into
-``benchmarks/RESULTS.md``).
+(default 0.03; 0 for a clean function), functions how many go in one call (default 1: f =
+sin(3x) y; more add sin(a x_i) x_j of other frequencies and axes, each with noise of its own); prints a
+markdown table (copied into ``benchmarks/RESULTS.md``).
 """
 
 from __future__ import annotations
@@ -51,6 +52,10 @@ def main(argv=None) -> int:
     build = time.perf_counter() - t
     f_noise = float(argv[3]) if len(argv) > 3 else 0.03
     f = np.sin(3 * p[:, 0]) * p[:, 1] + f_noise * np.random.default_rng(0).standard_normal(n)
+    functions = int(argv[4]) if len(argv) > 4 else 1
+    if functions > 1:
+        f = np.column_stack([f] + [np.sin((1 + j % 4) * p[:, j % 3]) * p[:, (j + 1) % 3]
+                                   + f_noise * np.random.default_rng(j).standard_normal(n) for j in range(1, functions)])
     calls = {"adaptive default": lambda: eg.eigen_gradient(basis, f),
              # k given: the adaptive scale with the smoothing, never the stencil widths of rough positions
              "adaptive, k = 10 given": lambda: eg.eigen_gradient(basis, f, k=10),
@@ -63,8 +68,9 @@ def main(argv=None) -> int:
                 t = time.perf_counter()
                 call()
                 best[(name, mode)] = min(best[(name, mode)], time.perf_counter() - t)
-    print(f"{n} points of the {shape}, positions' noise sd {noise:g}, f's noise sd {f_noise:g}, 100 eigenpairs (basis {build:.0f} s); "
-          f"{eg.estimate_geometry_noise(p)}; {eg.infer_scale(basis, f).summary()}\n")
+    scale = eg.infer_scale(basis, f if functions == 1 else f[:, 0])
+    print(f"{n} points of the {shape}, positions' noise sd {noise:g}, f's noise sd {f_noise:g}, {functions} function(s) a call, "
+          f"100 eigenpairs (basis {build:.0f} s); {eg.estimate_geometry_noise(p)}; first function: {scale.summary()}\n")
     print("| call | first (s) | again (s) |\n|---|---|---|")
     for name in calls:
         print(f"| {name} | {best[(name, 'first')]:.3f} | {best[(name, 'again')]:.3f} |")

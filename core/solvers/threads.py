@@ -1,8 +1,8 @@
 """How many threads eigengrad uses, so that it never runs more threads than cores.
 
 eigengrad runs two kinds of threads: its own workers (row blocks of the Gaussian operator in
-:mod:`eigengrad.solvers.multilevel`, the k-d tree queries, and the row blocks of the gradient's
-local fits), and the threads of the BLAS
+:mod:`eigengrad.solvers.multilevel`, the k-d tree queries, the row blocks of the gradient's
+local fits and of the adaptive scale's sparse averages, :class:`RowBlockMatrix`), and the threads of the BLAS
 and OpenMP libraries under numpy and scipy. Its own workers use every core; while it builds a
 basis (called from the main thread), BLAS runs on one thread, so that workers x BLAS threads
 <= cores. BLAS parallelism pays only on large dense products: most of a basis' work on small
@@ -280,7 +280,7 @@ class RowBlockMatrix:
         # Cut where the non-zeros split evenly: each worker gets the same work.
         cuts = np.searchsorted(matrix.indptr, np.linspace(0, matrix.nnz, count + 1)[1:-1])
         bounds = np.unique(np.r_[0, np.minimum(cuts, n), n])
-        self.blocks = tuple((int(lo), int(hi), matrix[lo:hi]) for lo, hi in zip(bounds[:-1], bounds[1:]))
+        self.blocks = tuple((int(lo), int(hi), _row_block(matrix, lo, hi)) for lo, hi in zip(bounds[:-1], bounds[1:]))
 
     def __matmul__(self, values):
         values = np.asarray(values)
@@ -309,3 +309,10 @@ class RowBlockMatrix:
                 for _ in pool.map(work, self.blocks):
                     pass
         return out
+
+
+def _row_block(matrix: sp.csr_matrix, lo: int, hi: int) -> sp.csr_matrix:
+    """Rows lo:hi of a CSR matrix on views of its entries (slicing would copy them)."""
+    start, end = matrix.indptr[lo], matrix.indptr[hi]
+    return sp.csr_matrix((matrix.data[start:end], matrix.indices[start:end], matrix.indptr[lo:hi + 1] - start),
+                         shape=(hi - lo, matrix.shape[1]), copy=False)
