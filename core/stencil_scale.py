@@ -434,42 +434,72 @@ def select_stencil(ladder: StencilLadder, values: np.ndarray, penalty: tuple = S
         charged_variance = variance + TILT_SHARE * tilt[:, :, None] * slope[:, None, :]
     cb, cv = penalty
     S = len(ladder.scales)
-    criterion = np.empty((n, S, m))
-    for s in range(S):
-        bias = np.zeros((n, m))
-        for j in range(s):
-            d = ranked[:, s] - ranked[:, j]
-            bias = np.maximum(bias, np.einsum("nim,nim->nm", d, d) - cb * charged_variance[:, j])
-        criterion[:, s] = bias + cv * charged_variance[:, s]
-    flat = ladder.neighbour_mean(criterion.reshape(n, -1)).reshape(n, S, m)
-    choice = np.argmin(flat, axis=1)  # (n, m)
     reference, fits = STENCIL_SOFTNESS if softness is None else softness
+    # What each point's rows alone decide runs in row blocks on the workers; the neighbour means
+    # between the steps couple the rows.
+    criterion = np.empty((n, S, m))
+
+    def criteria(rows):
+        for s in range(S):
+            bias = np.zeros((rows.stop - rows.start, m))
+            for j in range(s):
+                d = ranked[rows, s] - ranked[rows, j]
+                bias = np.maximum(bias, np.einsum("nim,nim->nm", d, d) - cb * charged_variance[rows, j])
+            criterion[rows, s] = bias + cv * charged_variance[rows, s]
+
+    _over_rows(n, criteria)
+    flat = ladder.neighbour_mean(criterion.reshape(n, -1)).reshape(n, S, m)
     # The temperatures are shares of the fits' charged variance b V_k, weighted as the fits are
     # at a share of the least criterion: near the best fit's, and continuous in the data.
-    least = flat.min(axis=1)
-    charged = cv * np.einsum("nsm,nsm->nm", _weights(flat, reference * least), charged_variance)
-    fit_weight = _weights(flat, fits * charged)  # (n, S, m)
-    gradient = np.einsum("nsm,nsdm->ndm", fit_weight, ranked)
+    first = reference * flat.min(axis=1)
+    sharp = not np.any(first > 0)
+    charged = np.empty((n, m))
+
+    def charges(rows):
+        charged[rows] = cv * np.einsum("nsm,nsm->nm", _weights(flat[rows], first[rows], sharp), charged_variance[rows])
+
+    _over_rows(n, charges)
+    second = fits * charged
+    sharp = not np.any(second > 0)
+    fit_weight, gradient, normal = np.empty((n, S, m)), np.empty((n, 3, m)), np.empty((n, 3, m))
+    fit = gradient if base is None else np.empty((n, 3, m))  # the residual's
+    fit_power, fit_noise = np.empty((n, m)), np.empty((n, m))
+    choice = np.empty((n, m), dtype=np.int64)
+
+    def weighted(rows):
+        fit_weight[rows] = _weights(flat[rows], second[rows], sharp)
+        choice[rows] = np.argmin(flat[rows], axis=1)
+        gradient[rows] = np.einsum("nsm,nsdm->ndm", fit_weight[rows], ranked[rows])
+        normal[rows] = np.einsum("nsm,nsd->ndm", fit_weight[rows], ladder.frames[rows, :, :, 2])
+        normal[rows] /= np.linalg.norm(normal[rows], axis=1, keepdims=True)
+        if shrink:
+            if base is not None:
+                fit[rows] = np.einsum("nsm,nsdm->ndm", fit_weight[rows], g[rows])
+            fit_power[rows] = np.einsum("ndm,ndm->nm", fit[rows], fit[rows])
+            fit_noise[rows] = np.einsum("nsm,nsm->nm", fit_weight[rows], variance[rows])
+
+    _over_rows(n, weighted)
     if shrink:
-        fit = gradient if base is None else np.einsum("nsm,nsdm->ndm", fit_weight, g)  # the residual's
-        fit_power = ladder.neighbour_mean(np.einsum("ndm,ndm->nm", fit, fit))
-        fit_noise = ladder.neighbour_mean(np.einsum("nsm,nsm->nm", fit_weight, variance))
+        fit_power, fit_noise = (ladder.neighbour_mean(x) for x in (fit_power, fit_noise))
         kept = np.clip(1.0 - np.divide(fit_noise, fit_power, out=np.ones_like(fit_power), where=fit_power > 0),
                        0.0, 1.0)
         gradient = kept[:, None, :] * fit if base is None else gradient - (1.0 - kept[:, None, :]) * fit
     else:
         kept = np.ones((n, m))
-    normal = np.einsum("nsm,nsd->ndm", fit_weight, ladder.frames[:, :, :, 2])
-    normal /= np.linalg.norm(normal, axis=1, keepdims=True)
     width = np.where(kept > 0, np.asarray(ladder.scales)[choice], 0)
     return gradient, normal, width, kept
 
 
-def _weights(criterion: np.ndarray, temperature: np.ndarray) -> np.ndarray:
+def _over_rows(n: int, work) -> None:
+    """``work(rows)`` over slices of ``n`` rows on the workers (:func:`over_row_blocks`)."""
+    over_row_blocks(n, lambda lo, hi: work(slice(lo, hi)), _CHUNK)
+
+
+def _weights(criterion: np.ndarray, temperature: np.ndarray, sharp: bool) -> np.ndarray:
     """Weights over the candidates (axis 1) ``exp(-(C_s - C_min) / T)``, normalised; all on the
-    least criterion where ``T`` is 0."""
+    least criterion where ``sharp`` (every ``T`` of the call, over all rows, is 0)."""
     low = criterion.min(axis=1, keepdims=True)
-    if not np.any(temperature > 0):
+    if sharp:
         return (criterion == low) / np.sum(criterion == low, axis=1, keepdims=True)
     w = np.exp(-(criterion - low) / np.maximum(temperature, _TINY)[:, None, :])
     return w / w.sum(axis=1, keepdims=True)
