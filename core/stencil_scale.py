@@ -81,7 +81,12 @@ STENCIL_SOFTNESS = (0.1, 1.0)
 STENCIL_AVERAGE = (30, 2)
 #: The share of a width's squared slope error that turns the gradient out of its plane (module docstring).
 TILT_SHARE = 0.5
-_CHUNK = 4096
+#: Rows of the blocks of the widths' gradients and of the rule.
+_CHUNK = 8192
+#: Neighbour entries (rows x widest width) of the ladder's build blocks: each block makes a few
+#: hundred vector steps per width, and larger blocks spend less of the workers' time between them
+#: (benchmarks/RESULTS.md, section 6, "Row blocks").
+_LADDER_ENTRIES = 2**19
 #: Bytes of the widths' gradients of the functions the rule takes in one pass.
 _SELECT_BYTES = 512 * 2**20
 _TINY = np.finfo(np.float64).tiny
@@ -299,7 +304,7 @@ def stencil_ladder(points: np.ndarray, frames: np.ndarray, neighbor_idx: np.ndar
             # |W|^2 of the weights W = maps @ x_j over the point and its k neighbours.
             power[rows, s] = np.einsum("atr,abr,btr->r", solution, gram, solution)
 
-    over_row_blocks(n, block, _CHUNK)
+    over_row_blocks(n, block, max(1024, _LADDER_ENTRIES // K))
     near = neighbor_idx[:, :min(STENCIL_AVERAGE[0], width)]
     if order is not None:
         order = np.asarray(order, dtype=np.int64)
