@@ -33,6 +33,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from .neighbors import quadratic_fit_weights
+from .solvers.threads import RowBlockMatrix
 
 __all__ = ["ScaleEstimate", "ADAPTIVE", "MAD_TO_SD", "fit_residual_weights", "noise_sd", "coefficient_variance",
            "choose_n_function", "averaging_matrix", "stencil_matrix", "averaged", "smoothed", "smoothing_noise_ratios",
@@ -308,15 +309,16 @@ def averaging_matrix(idx: np.ndarray) -> sp.csr_matrix:
     return stencil_matrix(np.full((idx.shape[0], idx.shape[1] + 1), 1.0 / (idx.shape[1] + 1)), idx)
 
 
-def averaged(values: np.ndarray, average: sp.spmatrix, rounds: int | None = None) -> np.ndarray:
+def averaged(values: np.ndarray, average: sp.spmatrix | RowBlockMatrix, rounds: int | None = None) -> np.ndarray:
     """``values`` after ``rounds`` rounds of ``average``.
 
     Parameters
     ----------
     values : ndarray, shape (n,) or (n, m)
         Values at the points.
-    average : scipy.sparse matrix, shape (n, n)
-        Averaging operator, as from :func:`averaging_matrix`.
+    average : scipy.sparse matrix or RowBlockMatrix, shape (n, n)
+        Averaging operator, as from :func:`averaging_matrix` (or its
+        :class:`~eigengrad.solvers.threads.RowBlockMatrix`, whose products run on the workers).
     rounds : int, optional
         Rounds applied; default :data:`RISK_ROUNDS`.
 
@@ -340,15 +342,16 @@ def averaged(values: np.ndarray, average: sp.spmatrix, rounds: int | None = None
     return values
 
 
-def smoothed(values: np.ndarray, average: sp.spmatrix, rounds=None) -> list:
+def smoothed(values: np.ndarray, average: sp.spmatrix | RowBlockMatrix, rounds=None) -> list:
     """``values`` after each number of rounds of ``average`` in ``rounds``.
 
     Parameters
     ----------
     values : ndarray, shape (n, m)
         Values at the points.
-    average : scipy.sparse matrix, shape (n, n)
-        Averaging operator, as from :func:`averaging_matrix`.
+    average : scipy.sparse matrix or RowBlockMatrix, shape (n, n)
+        Averaging operator, as from :func:`averaging_matrix` (or its
+        :class:`~eigengrad.solvers.threads.RowBlockMatrix`, whose products run on the workers).
     rounds : sequence of int, optional
         Ascending round counts; default :data:`SMOOTHING_ROUNDS`.
 
@@ -378,14 +381,14 @@ def smoothed(values: np.ndarray, average: sp.spmatrix, rounds=None) -> list:
     return out
 
 
-def smoothing_noise_ratios(gradient_of, average: sp.spmatrix, rounds=None, order: np.ndarray | None = None):
+def smoothing_noise_ratios(gradient_of, average: sp.spmatrix | RowBlockMatrix, rounds=None, order: np.ndarray | None = None):
     """How much noise each smoothing leaves in the gradient, relative to none.
 
     Parameters
     ----------
     gradient_of : callable
         ``gradient_of(values (n, m)) -> (n, 2, m)``, a linear gradient estimate.
-    average : scipy.sparse matrix, shape (n, n)
+    average : scipy.sparse matrix or RowBlockMatrix, shape (n, n)
         The averaging operator.
     rounds : sequence of int, optional
         Ascending round counts; default :data:`SMOOTHING_ROUNDS`.
@@ -422,7 +425,7 @@ def smoothing_noise_ratios(gradient_of, average: sp.spmatrix, rounds=None, order
     return c, d
 
 
-def select_smoothing(h: list, noise_power: np.ndarray, c: np.ndarray, d: np.ndarray, average: sp.spmatrix):
+def select_smoothing(h: list, noise_power: np.ndarray, c: np.ndarray, d: np.ndarray, average: sp.spmatrix | RowBlockMatrix):
     """Per point, the candidate gradient of the residual of least estimated error, and its weight.
 
     Parameters
@@ -436,7 +439,7 @@ def select_smoothing(h: list, noise_power: np.ndarray, c: np.ndarray, d: np.ndar
         Noise power ratios of the smoothed gradients, from :func:`smoothing_noise_ratios`.
     d : ndarray, shape (J,)
         Noise power ratios of their differences, from :func:`smoothing_noise_ratios`.
-    average : scipy.sparse matrix, shape (n, n)
+    average : scipy.sparse matrix or RowBlockMatrix, shape (n, n)
         Averaging operator; the estimates are averaged ``RISK_ROUNDS`` times.
 
     Returns
