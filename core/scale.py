@@ -27,13 +27,14 @@ Every quantity is a ratio of values of f or of lengths, so no unit enters.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
 import scipy.sparse as sp
 
 from .neighbors import quadratic_fit_weights
-from .solvers.threads import RowBlockMatrix
+from .solvers.threads import RowBlockMatrix, over_row_blocks
 
 __all__ = ["ScaleEstimate", "ADAPTIVE", "MAD_TO_SD", "fit_residual_weights", "noise_sd", "coefficient_variance",
            "choose_n_function", "averaging_matrix", "stencil_matrix", "averaged", "smoothed", "smoothing_noise_ratios",
@@ -45,6 +46,8 @@ ADAPTIVE = "adaptive"
 MAD_TO_SD = 1.482602218505602
 #: The residual's gradient is kept where its power exceeds this many times the noise's.
 NOISE_MARGIN = 3.0
+#: Rows of the blocks in which the smoothing's choice runs on the workers.
+_ROWS = 8192
 #: Rounds of neighbour averaging of the residual tried before its quadratic-fit gradient (0: none).
 SMOOTHING_ROUNDS = (0, 1, 2, 4, 8, 16)
 #: Rounds of neighbour averaging of the estimated errors before the choice (fewer: noisier choice).
@@ -475,30 +478,40 @@ def select_smoothing(h: list, noise_power: np.ndarray, c: np.ndarray, d: np.ndar
     J, m = len(h), noise_power.shape[1]
     n = h[0].shape[0]
     # The squared magnitudes |h_j|^2 and |h_j - h_0|^2 written side by side in one (n, 2J - 1, m)
-    # array, averaged together.
+    # array, averaged together; each point's own steps in row blocks on the workers.
     maps = np.empty((n, 2 * J - 1, m))
-    for j, g in enumerate(h):
-        np.einsum("nim,nim->nm", g, g, out=maps[:, j])
-    for j, g in enumerate(h[1:]):
-        step = g - h[0]
-        np.einsum("nim,nim->nm", step, step, out=maps[:, J + j])
-    local = averaged(maps.reshape(n, (2 * J - 1) * m), average)
+    over_row_blocks(n, functools.partial(_squared_magnitudes, h, maps), _ROWS)
+    local = averaged(maps.reshape(n, (2 * J - 1) * m), average).reshape(n, 2 * J - 1, m)
     del maps
-    local = local.reshape(n, 2 * J - 1, m)
-    powers = local[:, :J]
-    diffs = np.concatenate([np.zeros_like(local[:, :1]), local[:, J:]], axis=1)  # h_0 - h_0 = 0
-    noise = noise_power
-    risks = np.concatenate([np.maximum(powers[:, :1] - noise[:, None], 0.0),
-                            np.maximum(diffs - d[None, :, None] * noise[:, None], 0.0)
-                            + c[None, :, None] * noise[:, None]], axis=1)  # (n, J + 1, m)
-    choice = np.argmin(risks, axis=1) - 1
-    pick = np.maximum(choice, 0)
-    power = np.take_along_axis(powers, pick[:, None, :], axis=1)[:, 0]
-    cn = c[pick] * noise
-    weight = np.ones_like(power)
-    has = power > 0
-    weight[has] = 1.0 - NOISE_MARGIN * cn[has] / power[has]
-    weight[~has & (cn > 0)] = 0.0
-    weight = np.clip(weight, 0.0, 1.0)
-    weight[choice < 0] = 0.0
+    choice, weight = np.empty((n, m), dtype=np.int64), np.empty((n, m))
+
+    def choose(lo, hi):
+        powers, noise = local[lo:hi, :J], noise_power[lo:hi]
+        diffs = np.concatenate([np.zeros_like(local[lo:hi, :1]), local[lo:hi, J:]], axis=1)  # h_0 - h_0 = 0
+        risks = np.concatenate([np.maximum(powers[:, :1] - noise[:, None], 0.0),
+                                np.maximum(diffs - d[None, :, None] * noise[:, None], 0.0)
+                                + c[None, :, None] * noise[:, None]], axis=1)  # (r, J + 1, m)
+        chosen = np.argmin(risks, axis=1) - 1
+        pick = np.maximum(chosen, 0)
+        power = np.take_along_axis(powers, pick[:, None, :], axis=1)[:, 0]
+        cn = c[pick] * noise
+        kept = np.ones_like(power)
+        has = power > 0
+        kept[has] = 1.0 - NOISE_MARGIN * cn[has] / power[has]
+        kept[~has & (cn > 0)] = 0.0
+        kept = np.clip(kept, 0.0, 1.0)
+        kept[chosen < 0] = 0.0
+        choice[lo:hi], weight[lo:hi] = chosen, kept
+
+    over_row_blocks(n, choose, _ROWS)
     return choice, weight
+
+
+def _squared_magnitudes(h: list, out: np.ndarray, lo: int, hi: int) -> None:
+    """Rows lo:hi of ``out`` (n, 2J - 1, m): ``|h_j|^2`` for each j, then ``|h_j - h_0|^2`` for j >= 1."""
+    J = len(h)
+    for j, g in enumerate(h):
+        np.einsum("nim,nim->nm", g[lo:hi], g[lo:hi], out=out[lo:hi, j])
+    for j, g in enumerate(h[1:]):
+        step = g[lo:hi] - h[0][lo:hi]
+        np.einsum("nim,nim->nm", step, step, out=out[lo:hi, J + j])
