@@ -456,23 +456,24 @@ def select_stencil(ladder: StencilLadder, values: np.ndarray, penalty: tuple = S
     flat = ladder.neighbour_mean(criterion.reshape(n, -1)).reshape(n, S, m)
     # The temperatures are shares of the fits' charged variance b V_k, weighted as the fits are
     # at a share of the least criterion: near the best fit's, and continuous in the data.
-    first = reference * flat.min(axis=1)
-    sharp = not np.any(first > 0)
+    reference_temperature = reference * flat.min(axis=1)
+    sharp = not np.any(reference_temperature > 0)
     charged = np.empty((n, m))
 
     def charges(rows):
-        charged[rows] = cv * np.einsum("nsm,nsm->nm", _weights(flat[rows], first[rows], sharp), charged_variance[rows])
+        charged[rows] = cv * np.einsum("nsm,nsm->nm", _weights(flat[rows], reference_temperature[rows], sharp),
+                                       charged_variance[rows])
 
     _over_rows(n, charges)
-    second = fits * charged
-    sharp = not np.any(second > 0)
+    fit_temperature = fits * charged
+    sharp = not np.any(fit_temperature > 0)
     fit_weight, gradient, normal = np.empty((n, S, m)), np.empty((n, 3, m)), np.empty((n, 3, m))
     fit = gradient if base is None else np.empty((n, 3, m))  # the residual's
     fit_power, fit_noise = np.empty((n, m)), np.empty((n, m))
     choice = np.empty((n, m), dtype=np.int64)
 
     def weighted(rows):
-        fit_weight[rows] = _weights(flat[rows], second[rows], sharp)
+        fit_weight[rows] = _weights(flat[rows], fit_temperature[rows], sharp)
         choice[rows] = np.argmin(flat[rows], axis=1)
         gradient[rows] = np.einsum("nsm,nsdm->ndm", fit_weight[rows], ranked[rows])
         normal[rows] = np.einsum("nsm,nsd->ndm", fit_weight[rows], ladder.frames[rows, :, :, 2])

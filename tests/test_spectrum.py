@@ -674,7 +674,9 @@ def test_row_block_products_are_scipys_bit_for_bit(monkeypatch, workers):
     average = scale.averaging_matrix(neighbors.knn(cloud, 12)[1])
     blocks = threads.RowBlockMatrix(average)
     assert len(blocks.blocks) == min(int(workers), threads.available_cores())
-    assert [b[0] for b in blocks.blocks][0] == 0 and blocks.blocks[-1][1] == 3000
+    bounds = [(lo, hi) for lo, hi, _ in blocks.blocks]
+    assert bounds[0][0] == 0 and bounds[-1][1] == 3000  # the blocks tile the rows, in order
+    assert all(hi == lo for (_, hi), (lo, _) in zip(bounds[:-1], bounds[1:]))
     values = np.random.default_rng(0).standard_normal((3000, 2 * threads.PRODUCT_COLUMNS + 3))
     for x in (values[:, 0], values[:, :4], values, np.asfortranarray(values)):
         np.testing.assert_array_equal(blocks @ x, average @ x)
